@@ -1,0 +1,29 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'omniball_driver'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='omniball developers',
+    maintainer_email='omniball@example.com',
+    description='Driver for two CANopen CiA 402 DC motor drives (profile velocity mode) with a simulator fallback.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'driver_node = omniball_driver.ros.driver_node:main',
+            'bringup = omniball_driver.ros.bringup:main',
+        ],
+    },
+)

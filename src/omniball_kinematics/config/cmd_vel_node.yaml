@@ -1,0 +1,14 @@
+# cmd_vel_node: inverse kinematics, limits and watchdog (DESIGN §1-2).
+# `/**:` applies to the node under any name and namespace.
+/**:
+  ros__parameters:
+    roller_radius: 0.025        # m, R: roller radius at the ball contact
+    roller_angle: 0.7853981633974483  # rad, α = π/4
+    ball_radius: 0.075          # m, r
+    max_linear_speed: 3.0       # m/s (Table 1)
+    max_linear_accel: 2.0       # m/s², also the deceleration of the watchdog stop
+    max_roller_speed: 150.0     # rad/s
+    cmd_vel_timeout: 0.5        # s, 0 disables the watchdog
+    publish_rate: 50.0          # Hz
+    cmd_vel_type: auto          # auto | twist | twist_stamped
+    yaw_joint: ""               # empty: angular.z is reported and ignored

@@ -1,0 +1,136 @@
+"""Speed, roller-speed and acceleration limits on platform velocity commands.
+
+Every limit scales a whole vector, never one component, so the robot keeps the direction
+it was told to go: the platform speed limit and the roller speed limit scale the target
+velocity, the acceleration limit scales the change of velocity. The result of a step is a
+convex combination of the previous command and the limited target, so when both satisfy
+the speed limits the output does too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from omniball_kinematics.roller_kinematics import RollerKinematics
+
+#: Commands faster than this multiple of ``max_linear_speed`` are not scaled but refused:
+#: no caller means 10× the robot's top speed, so the message is corrupt or in wrong units.
+ABSURD_SPEED_FACTOR = 10.0
+
+
+class RejectReason(Enum):
+    """Why a command never reached the rollers."""
+
+    NON_FINITE = 'non_finite'
+    ABSURD = 'absurd'
+    STALE = 'stale'
+
+
+@dataclass(frozen=True)
+class CommandLimits:
+    """:param max_linear_speed: [m/s] :param max_linear_accel: [m/s²]
+    :param max_roller_speed: [rad/s]"""
+
+    max_linear_speed: float
+    max_linear_accel: float
+    max_roller_speed: float
+
+
+def check_command(vx: float, vy: float, wz: float, limits: CommandLimits) -> RejectReason | None:
+    """Reason to refuse a twist outright, or None when it may be limited and used."""
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+        return RejectReason.NON_FINITE
+    if math.hypot(vx, vy) > ABSURD_SPEED_FACTOR * limits.max_linear_speed:
+        return RejectReason.ABSURD
+    return None
+
+
+@dataclass(frozen=True)
+class LimitedCommand:
+    """One limiter output: velocity [m/s], roller speeds [rad/s], which limits acted."""
+
+    vx: float
+    vy: float
+    w1: float
+    w2: float
+    speed_limited: bool
+    roller_limited: bool
+    accel_limited: bool
+
+    @property
+    def saturated(self) -> bool:
+        return self.speed_limited or self.roller_limited or self.accel_limited
+
+
+class CommandLimiter:
+    """Stateful limiter: remembers the last output to bound the acceleration.
+
+    :param kinematics: roller geometry used to express the roller speed limit.
+    :param limits: the three limits; replace with :meth:`set_limits`.
+    """
+
+    def __init__(self, kinematics: RollerKinematics, limits: CommandLimits) -> None:
+        self.kinematics = kinematics
+        self.limits = limits
+        self.vx = 0.0
+        self.vy = 0.0
+
+    def set_limits(self, kinematics: RollerKinematics, limits: CommandLimits) -> None:
+        """New geometry or limits; the next step already obeys them."""
+        self.kinematics = kinematics
+        self.limits = limits
+
+    def reset(self) -> None:
+        """Forget the previous command (the robot is known to be at rest)."""
+        self.vx = 0.0
+        self.vy = 0.0
+
+    def _speed_scale(self, vx: float, vy: float) -> tuple[float, bool, bool]:
+        """Factor ≤ 1 that brings (vx, vy) inside both speed limits."""
+        scale = 1.0
+        speed = math.hypot(vx, vy)
+        speed_limited = speed > self.limits.max_linear_speed
+        if speed_limited:
+            scale = self.limits.max_linear_speed / speed
+        w1, w2 = self.kinematics.roller_speeds_scalar(vx * scale, vy * scale)
+        fastest = max(abs(w1), abs(w2))
+        roller_limited = fastest > self.limits.max_roller_speed
+        if roller_limited:
+            scale *= self.limits.max_roller_speed / fastest
+        return scale, speed_limited, roller_limited
+
+    def step(self, target_vx: float, target_vy: float, dt: float) -> LimitedCommand:
+        """Advance the command by ``dt`` seconds towards the target.
+
+        :param target_vx: commanded body velocity along x [m/s], finite.
+        :param target_vy: commanded body velocity along y [m/s], finite.
+        :param dt: time since the previous step [s]; 0 allows no change at all.
+        """
+        scale, speed_limited, roller_limited = self._speed_scale(target_vx, target_vy)
+        goal_vx = target_vx * scale
+        goal_vy = target_vy * scale
+
+        dvx = goal_vx - self.vx
+        dvy = goal_vy - self.vy
+        change = math.hypot(dvx, dvy)
+        max_change = self.limits.max_linear_accel * max(dt, 0.0)
+        accel_limited = change > max_change
+        if accel_limited:
+            fraction = max_change / change
+            dvx *= fraction
+            dvy *= fraction
+        vx = self.vx + dvx
+        vy = self.vy + dvy
+
+        # A limit lowered at runtime may leave the previous command outside it: enforce the
+        # speed limits on the output too, so a lowered limit takes effect at once.
+        scale, again_speed, again_roller = self._speed_scale(vx, vy)
+        vx *= scale
+        vy *= scale
+        self.vx = vx
+        self.vy = vy
+        w1, w2 = self.kinematics.roller_speeds_scalar(vx, vy)
+        return LimitedCommand(vx, vy, w1, w2, speed_limited or again_speed,
+                              roller_limited or again_roller, accel_limited)

@@ -1,0 +1,254 @@
+"""cmd_vel_node: Twist or TwistStamped on cmd_vel → limited roller speed setpoints.
+
+Subscribes ``cmd_vel``; publishes ``roller_setpoints`` (sensor_msgs/JointState, velocity in
+rad/s at each roller) on every accepted command and at ``publish_rate``, and /diagnostics
+once a second. All names are relative, so ``__ns`` and remapping apply.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+
+from omniball_kinematics.command_limiter import (CommandLimiter, CommandLimits, RejectReason,
+                                                 check_command)
+from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, ParameterSpec
+from omniball_kinematics.roller_kinematics import RollerKinematics
+from omniball_kinematics.ros import diagnostics
+from omniball_kinematics.ros.parameters import DeclaredParameters
+from omniball_kinematics.ros.process import run_nodes
+
+JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
+TWIST_TYPE = 'geometry_msgs/msg/Twist'
+TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
+MESSAGE_CLASSES = {TWIST_TYPE: Twist, TWIST_STAMPED_TYPE: TwistStamped}
+#: |angular.z| below this is numerical noise from a planner, not a request to turn.
+YAW_RATE_DEADBAND = 1e-6
+
+CMD_VEL_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + (
+    ParameterSpec('max_linear_speed', 3.0, 'platform speed limit (Table 1: 3 m/s)', 'm/s',
+                  0.01, 20.0),
+    ParameterSpec('max_linear_accel', 2.0,
+                  'limit on the change of the velocity vector, also used to decelerate',
+                  'm/s^2', 0.01, 50.0),
+    ParameterSpec('max_roller_speed', 150.0, 'speed limit of each roller', 'rad/s', 0.1, 5000.0),
+    ParameterSpec('cmd_vel_timeout', 0.5,
+                  'stop when no command arrives for this long; TwistStamped older than this '
+                  'are dropped; 0 disables both', 's', 0.0, 60.0),
+    ParameterSpec('publish_rate', 50.0, 'rate of roller_setpoints while no command arrives',
+                  'Hz', 1.0, 1000.0),
+    ParameterSpec('cmd_vel_type', 'auto',
+                  'message type on cmd_vel; auto follows the publishers on the topic', '',
+                  choices=('auto', 'twist', 'twist_stamped')),
+    ParameterSpec('yaw_joint', '',
+                  'if set, angular.z is forwarded as a third setpoint of this joint (a yaw '
+                  'axis such as the paper\'s manipulator); if empty it is reported and ignored'),
+)
+
+FIXED_TYPES = {'twist': TWIST_TYPE, 'twist_stamped': TWIST_STAMPED_TYPE}
+
+
+class CmdVelNode(Node):
+    """Inverse kinematics, limits and watchdog between cmd_vel and the roller setpoints."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('cmd_vel_node', **kwargs)
+        self._params = DeclaredParameters(self, CMD_VEL_PARAMETERS, on_change=self._reconfigure)
+        self._limiter = CommandLimiter(*self._geometry_and_limits())
+        self._target = (0.0, 0.0, 0.0)
+        now = time.monotonic()
+        self._last_command_time = now
+        self._last_step_time = now
+        self._timed_out = True
+        self._counts = {reason: 0 for reason in RejectReason}
+        self._accepted = 0
+        self._saturated = 0
+        self._timeouts = 0
+        self._yaw_ignored = 0
+        self._report = {'accepted': 0, 'time': now, 'events': set()}
+        self._output = (0.0, 0.0)
+
+        self._setpoints = JointState()
+        self._setpoint_publisher = self.create_publisher(JointState, 'roller_setpoints',
+                                                         QoSProfile(depth=10))
+        self._diagnostics = diagnostics.DiagnosticsPublisher(self)
+        self._subscription = None
+        self._subscribed_type = ''
+        self._topic = self.resolve_topic_name('cmd_vel')
+        self._follow_type()
+        self._type_timer = self.create_timer(0.5, self._follow_type)
+        self._publish_timer = self.create_timer(1.0 / self._params['publish_rate'], self._on_tick)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(
+            f'listening on {self._topic} ({self._params["cmd_vel_type"]}), publishing '
+            f'{self.resolve_topic_name("roller_setpoints")} at {self._params["publish_rate"]} Hz')
+
+    # -- configuration -------------------------------------------------------------------
+    def _geometry_and_limits(self) -> tuple[RollerKinematics, CommandLimits]:
+        p = self._params
+        return (RollerKinematics(p['roller_radius'], p['roller_angle']),
+                CommandLimits(p['max_linear_speed'], p['max_linear_accel'],
+                              p['max_roller_speed']))
+
+    def _reconfigure(self, changed: set[str]) -> None:
+        self._limiter.set_limits(*self._geometry_and_limits())
+        if 'publish_rate' in changed:
+            self.destroy_timer(self._publish_timer)
+            self._publish_timer = self.create_timer(1.0 / self._params['publish_rate'],
+                                                    self._on_tick)
+        if 'cmd_vel_type' in changed:
+            self._follow_type()
+
+    def _wanted_type(self) -> str:
+        """The message type to subscribe with: fixed by parameter, or that of the publishers."""
+        choice = self._params['cmd_vel_type']
+        if choice in FIXED_TYPES:
+            return FIXED_TYPES[choice]
+        published = {info.topic_type for info in self.get_publishers_info_by_topic(self._topic)}
+        published &= set(MESSAGE_CLASSES)
+        if self._subscribed_type in published or not published:
+            return self._subscribed_type or TWIST_TYPE
+        if len(published) > 1:
+            self.get_logger().warn(
+                f'publishers of both Twist and TwistStamped on {self._topic}; following '
+                f'{sorted(published)[0]}', throttle_duration_sec=10.0)
+        return sorted(published)[0]
+
+    def _follow_type(self) -> None:
+        wanted = self._wanted_type()
+        if wanted == self._subscribed_type:
+            return
+        if self._subscription is not None:
+            self.destroy_subscription(self._subscription)
+        callback = self._on_twist if wanted == TWIST_TYPE else self._on_twist_stamped
+        self._subscription = self.create_subscription(MESSAGE_CLASSES[wanted], 'cmd_vel',
+                                                      callback, QoSProfile(depth=10))
+        if self._subscribed_type:
+            self.get_logger().info(f'{self._topic}: now subscribed as {wanted}')
+        self._subscribed_type = wanted
+
+    # -- commands ------------------------------------------------------------------------
+    def _on_twist(self, msg: Twist) -> None:
+        self._command(msg.linear.x, msg.linear.y, msg.angular.z)
+
+    def _on_twist_stamped(self, msg: TwistStamped) -> None:
+        stamp = Time.from_msg(msg.header.stamp, clock_type=self.get_clock().clock_type)
+        timeout = self._params['cmd_vel_timeout']
+        if timeout > 0.0 and stamp.nanoseconds != 0:
+            age = (self.get_clock().now() - stamp).nanoseconds * 1e-9
+            if age > timeout:
+                self._reject(RejectReason.STALE, f'TwistStamped is {age:.3f} s old '
+                             f'(cmd_vel_timeout {timeout} s)')
+                return
+        twist = msg.twist
+        self._command(twist.linear.x, twist.linear.y, twist.angular.z)
+
+    def _reject(self, reason: RejectReason, detail: str) -> None:
+        self._counts[reason] += 1
+        self._report['events'].add(f'rejected {reason.value}')
+        self.get_logger().warn(f'cmd_vel rejected ({reason.value}): {detail}; stopping',
+                               throttle_duration_sec=1.0)
+        # A refused command must not leave the previous one running: decelerate to rest.
+        self._target = (0.0, 0.0, 0.0)
+        self._step()
+
+    def _command(self, vx: float, vy: float, wz: float) -> None:
+        limits = self._limiter.limits
+        reason = check_command(vx, vy, wz, limits)
+        if reason is not None:
+            self._reject(reason, f'linear=({vx}, {vy}) angular.z={wz}')
+            return
+        if abs(wz) > YAW_RATE_DEADBAND and not self._params['yaw_joint']:
+            self._yaw_ignored += 1
+            self._report['events'].add('angular.z ignored')
+            self.get_logger().warn(
+                f'angular.z={wz:.3f} rad/s ignored: the ball drive cannot turn the platform '
+                '(set yaw_joint to forward it to a yaw axis)', throttle_duration_sec=5.0)
+        self._accepted += 1
+        self._report['accepted'] += 1
+        self._last_command_time = time.monotonic()
+        self._timed_out = False
+        self._target = (vx, vy, wz)
+        self._step()
+
+    # -- output --------------------------------------------------------------------------
+    def _on_tick(self) -> None:
+        timeout = self._params['cmd_vel_timeout']
+        silent_for = time.monotonic() - self._last_command_time
+        if timeout > 0.0 and not self._timed_out and silent_for > timeout:
+            self._timed_out = True
+            self._timeouts += 1
+            self._report['events'].add('watchdog')
+            self._target = (0.0, 0.0, 0.0)
+            self.get_logger().warn(f'no cmd_vel for {silent_for:.2f} s: stopping the rollers')
+        self._step()
+
+    def _step(self) -> None:
+        now = time.monotonic()
+        # After an executor stall, do not let one step jump by more than two periods allow.
+        dt = min(now - self._last_step_time, 2.0 / self._params['publish_rate'])
+        self._last_step_time = now
+        limited = self._limiter.step(self._target[0], self._target[1], dt)
+        if limited.saturated:
+            self._saturated += 1
+        self._output = (limited.w1, limited.w2)
+        self._publish(limited.w1, limited.w2, self._target[2])
+
+    def _publish(self, w1: float, w2: float, yaw_rate: float) -> None:
+        msg = self._setpoints
+        msg.header.stamp = self.get_clock().now().to_msg()
+        yaw_joint = self._params['yaw_joint']
+        if yaw_joint:
+            msg.name = [*JOINT_NAMES, yaw_joint]
+            msg.velocity = [w1, w2, yaw_rate]
+        else:
+            msg.name = list(JOINT_NAMES)
+            msg.velocity = [w1, w2]
+        self._setpoint_publisher.publish(msg)
+
+    def stop_safely(self) -> None:
+        """Last word on shutdown: zero roller speeds."""
+        self._target = (0.0, 0.0, 0.0)
+        self._limiter.reset()
+        self._publish(0.0, 0.0, 0.0)
+
+    # -- diagnostics ---------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        window = now - self._report['time']
+        rate = self._report['accepted'] / window if window > 0 else 0.0
+        events = self._report['events']
+        if events:
+            level, message = diagnostics.WARN, ', '.join(sorted(events))
+        elif self._timed_out:
+            level, message = diagnostics.OK, 'idle: rollers held at zero'
+        else:
+            level, message = diagnostics.OK, 'following cmd_vel'
+        values = {
+            'cmd_vel type': self._subscribed_type,
+            'command rate [Hz]': rate,
+            'commands accepted': self._accepted,
+            'watchdog timeouts': self._timeouts,
+            'saturated outputs': self._saturated,
+            'angular.z ignored': self._yaw_ignored,
+            'roller_1 setpoint [rad/s]': self._output[0],
+            'roller_2 setpoint [rad/s]': self._output[1],
+        }
+        values.update({f'rejected {reason.value}': count for reason, count in self._counts.items()})
+        self._diagnostics.publish([diagnostics.status(
+            f'{self.get_fully_qualified_name()}: cmd_vel', level, message, values)])
+        self._report = {'accepted': 0, 'time': now, 'events': set()}
+
+
+def main(args: list[str] | None = None) -> None:
+    run_nodes([CmdVelNode], args)
+
+
+if __name__ == '__main__':
+    main()

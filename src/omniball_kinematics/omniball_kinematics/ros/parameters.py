@@ -1,0 +1,124 @@
+"""Turn a :class:`ParameterSpec` table into declared, validated rclpy parameters.
+
+A value outside its range is refused with the reason both at start (the override is
+logged as refused and the default kept, so a typo in a YAML file never stops the robot
+from coming up safely) and at ``ros2 param set`` (the set fails, the old value stays).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from omniball_kinematics.parameter_spec import ParameterSpec, Value
+
+CrossCheck = Callable[[dict[str, Value]], str | None]
+
+INT64_MIN = -2 ** 63
+INT64_MAX = 2 ** 63 - 1
+
+
+def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
+    """rclpy descriptor with the type's native range where rclpy has one."""
+    descriptor = ParameterDescriptor(name=spec.name, description=spec.summary())
+    default = spec.default
+    bounded = spec.minimum is not None or spec.maximum is not None
+    if isinstance(default, float) and bounded:
+        descriptor.floating_point_range = [FloatingPointRange(
+            from_value=-math.inf if spec.minimum is None else float(spec.minimum),
+            to_value=math.inf if spec.maximum is None else float(spec.maximum),
+            step=0.0)]
+    elif isinstance(default, int) and not isinstance(default, bool) and bounded:
+        descriptor.integer_range = [IntegerRange(
+            from_value=INT64_MIN if spec.minimum is None else int(spec.minimum),
+            to_value=INT64_MAX if spec.maximum is None else int(spec.maximum),
+            step=1)]
+    if spec.choices:
+        descriptor.additional_constraints = 'one of: ' + ', '.join(spec.choices)
+    return descriptor
+
+
+def _plain(value: object) -> Value:
+    """rclpy hands arrays back as array.array; the tables work with lists."""
+    if isinstance(value, (str, bool, int, float)):
+        return value
+    return list(value)
+
+
+class DeclaredParameters:
+    """The current values of one node's parameter table, kept up to date.
+
+    :param node: the node that declares the table.
+    :param specs: the table.
+    :param cross_check: rules that involve several parameters; returns a reason or None.
+    :param on_change: called with the names that changed after a successful runtime set.
+    """
+
+    def __init__(self, node: Node, specs: tuple[ParameterSpec, ...],
+                 cross_check: CrossCheck | None = None,
+                 on_change: Callable[[set[str]], None] | None = None) -> None:
+        self._node = node
+        self._specs = {spec.name: spec for spec in specs}
+        self._cross_check = cross_check
+        self._on_change = on_change
+        self.values: dict[str, Value] = {}
+        node.add_on_set_parameters_callback(self._validate)
+        for spec in specs:
+            self.values[spec.name] = self._declare(spec)
+        reason = cross_check(self.values) if cross_check else None
+        if reason:
+            node.get_logger().error(
+                f'parameters refused at start: {reason}; using the defaults of '
+                f'{", ".join(self._specs)}')
+            node.set_parameters([Parameter(spec.name, value=spec.default) for spec in specs])
+            self.values = {spec.name: spec.default for spec in specs}
+        node.add_post_set_parameters_callback(self._apply)
+
+    def __getitem__(self, name: str) -> Value:
+        return self.values[name]
+
+    def _declare(self, spec: ParameterSpec) -> Value:
+        try:
+            parameter = self._node.declare_parameter(spec.name, spec.default,
+                                                     descriptor_for(spec))
+        except (InvalidParameterValueException, InvalidParameterTypeException) as error:
+            self._node.get_logger().error(
+                f'parameter {spec.name}: override refused ({error}); using the default '
+                f'{spec.default!r}')
+            parameter = self._node.declare_parameter(spec.name, spec.default,
+                                                     descriptor_for(spec), ignore_override=True)
+        return _plain(parameter.value)
+
+    def _validate(self, parameters: list[Parameter]) -> SetParametersResult:
+        proposed = dict(self.values)
+        for parameter in parameters:
+            spec = self._specs.get(parameter.name)
+            if spec is None:
+                continue
+            value = _plain(parameter.value)
+            reason = spec.reason_invalid(value)
+            if reason:
+                return SetParametersResult(successful=False,
+                                           reason=f'{parameter.name}: {reason}')
+            proposed[parameter.name] = value
+        # Cross-field rules only once the whole table exists (not while declaring it).
+        if self._cross_check and len(proposed) == len(self._specs):
+            reason = self._cross_check(proposed)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _apply(self, parameters: list[Parameter]) -> None:
+        changed = set()
+        for parameter in parameters:
+            if parameter.name in self._specs:
+                self.values[parameter.name] = _plain(parameter.value)
+                changed.add(parameter.name)
+        if changed and self._on_change:
+            self._on_change(changed)

@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'omniball_kinematics'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='omniball developers',
+    maintainer_email='omniball@example.com',
+    description='Inverse kinematics of the two-roller spherical-wheel drive, command limits and the cmd_vel node.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'cmd_vel_node = omniball_kinematics.ros.cmd_vel_node:main',
+        ],
+    },
+)

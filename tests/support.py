@@ -1,0 +1,188 @@
+"""Helpers for tests that talk to real rclpy nodes over DDS on loopback.
+
+Every ROS test gets its own ROS_DOMAIN_ID, reserved with an exclusive lock file so that
+concurrent test runs on one machine (two checkouts, CI beside a developer) never share a
+domain. Waits are bounded and driven by events (a message arriving, a condition turning
+true), never by sleeping for a guessed time.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+LOCK_DIR = Path('/tmp/omniball-ros-domains')
+#: Domain 0 is left to interactive use (`make run`); ids above 101 collide with ephemeral
+#: ports in Fast DDS's default port mapping.
+DOMAIN_IDS = range(1, 101)
+REPO = Path(__file__).resolve().parents[1]
+VENV_BIN = Path(sys.executable).parent
+
+
+class DomainLease:
+    """An exclusive ROS_DOMAIN_ID for the lifetime of the object."""
+
+    def __init__(self) -> None:
+        LOCK_DIR.mkdir(exist_ok=True)
+        start = os.getpid() % len(DOMAIN_IDS)
+        for offset in range(len(DOMAIN_IDS)):
+            domain = DOMAIN_IDS[(start + offset) % len(DOMAIN_IDS)]
+            handle = open(LOCK_DIR / f'{domain}.lock', 'w')
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                handle.close()
+                continue
+            self.domain_id = domain
+            self._handle = handle
+            return
+        raise RuntimeError('every ROS domain id in 1..100 is taken by another test run')
+
+    def release(self) -> None:
+        fcntl.flock(self._handle, fcntl.LOCK_UN)
+        self._handle.close()
+
+
+def wait_for(condition: Callable[[], bool], timeout: float, what: str,
+             poll: threading.Event | None = None) -> None:
+    """Wait until ``condition()`` holds; fail with ``what`` after ``timeout`` seconds.
+
+    ``poll`` is an event set whenever the inputs of the condition change (a message came
+    in); without one the condition is re-checked every millisecond.
+    """
+    deadline = time.monotonic() + timeout
+    while not condition():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+        if poll is not None:
+            poll.wait(min(remaining, 0.05))
+            poll.clear()
+        else:
+            time.sleep(0.001)
+
+
+class Inbox:
+    """Every message received on one topic, with its monotonic arrival time."""
+
+    def __init__(self, node: Node, msg_type: type, topic: str,
+                 qos: QoSProfile | int = 10) -> None:
+        self.messages: list = []
+        self.times: list[float] = []
+        self._lock = threading.Lock()
+        self.arrived = threading.Event()
+        self.subscription = node.create_subscription(msg_type, topic, self._store, qos)
+
+    def _store(self, msg: object) -> None:
+        with self._lock:
+            self.messages.append(msg)
+            self.times.append(time.monotonic())
+        self.arrived.set()
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self.messages)
+
+    def last(self):
+        with self._lock:
+            return self.messages[-1] if self.messages else None
+
+    def since(self, start: float) -> list:
+        """Messages that arrived at or after monotonic time ``start``."""
+        with self._lock:
+            return [m for m, t in zip(self.messages, self.times) if t >= start]
+
+    def wait_for(self, condition: Callable[[list], bool], timeout: float, what: str) -> None:
+        """Wait until ``condition(messages)`` holds."""
+        def check() -> bool:
+            with self._lock:
+                return condition(list(self.messages))
+        wait_for(check, timeout, what, self.arrived)
+
+
+class RosHarness:
+    """A private rclpy context on a leased domain, spun by a background executor."""
+
+    def __init__(self, domain_id: int) -> None:
+        self.domain_id = domain_id
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.nodes: list[Node] = []
+        self._thread = threading.Thread(target=self._spin, name='test-executor', daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self.executor.spin()
+        except Exception:  # noqa: BLE001 - the executor ends when the context shuts down
+            if self.context.ok():
+                raise
+
+    def add(self, node: Node) -> Node:
+        """Spin ``node`` (created with ``context=harness.context``)."""
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def node(self, name: str) -> Node:
+        """A plain node for the test's own publishers and subscriptions."""
+        return self.add(Node(name, context=self.context))
+
+    def env(self) -> dict[str, str]:
+        """Environment for a node started as a separate process on this harness's domain."""
+        env = dict(os.environ)
+        env['ROS_DOMAIN_ID'] = str(self.domain_id)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        env['PYTHONUNBUFFERED'] = '1'
+        return env
+
+    def wait_for_subscribers(self, publisher, count: int = 1, timeout: float = 10.0) -> None:
+        wait_for(lambda: publisher.get_subscription_count() >= count, timeout,
+                 f'{count} subscriber(s) on {publisher.topic_name}')
+
+    def wait_for_publishers(self, subscription, count: int = 1, timeout: float = 10.0) -> None:
+        wait_for(lambda: subscription.get_publisher_count() >= count, timeout,
+                 f'{count} publisher(s) on {subscription.topic_name}')
+
+    def close(self) -> None:
+        for node in self.nodes:
+            stop = getattr(node, 'stop_safely', None)
+            if stop is not None:
+                stop()
+        self.executor.shutdown(timeout_sec=5.0)
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=self.context)
+        self._thread.join(timeout=5.0)
+
+
+def start_executable(name: str, args: list[str], env: dict[str, str]) -> subprocess.Popen:
+    """Start one of the package executables from the venv, its output captured."""
+    return subprocess.Popen([str(VENV_BIN / name), *args], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def stop_process(process: subprocess.Popen, timeout: float = 10.0) -> str:
+    """SIGINT (as Ctrl-C and ros2 launch do), then the output; kill if it hangs."""
+    if process.poll() is None:
+        process.send_signal(2)
+    try:
+        output, _ = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        output, _ = process.communicate()
+        raise AssertionError(f'{process.args[0]} ignored SIGINT for {timeout} s:\n{output}')
+    return output
