@@ -1,0 +1,185 @@
+"""Lagrange model of the platform in roller coordinates (paper §4.3 and §5.2, DESIGN §3).
+
+Generalised coordinates are the two roller angles; the rolling constraint v = J w (no slip
+at the rollers, none at the floor) eliminates the platform velocity, so
+
+    K = ½ M_eff |J w|² + ½ I_W |w|²   ⇒   H = M_eff JᵀJ + I_W I₂,   M_eff = M + I_M / r²
+
+because the ball rolls on the floor at |v| / r. The paper's Eq. 22 instead attaches I_M to
+the yaw rate, which this drive cannot produce, so its I_M drops out (M_eff = M); that form
+is kept selectable (``inertia_form='paper_eq22'``) for comparison.
+
+External generalised forces enter through the resisting force the drive must supply::
+
+    F_res = M g sin β · u + C_rr M g cos β · v̂          (base_link, N)
+    τ     = H ẇ + Jᵀ F_res                               (inverse dynamics, N·m per roller)
+    ẇ     = H⁻¹ (τ − Jᵀ F_res)                           (forward dynamics)
+
+with u the uphill unit vector in base_link. The floor must pass F_f = M a + F_res through
+the ball, which grips up to μ_T λ M g cos β.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+
+from omniball_kinematics.parameter_spec import ParameterSpec
+from omniball_kinematics.roller_kinematics import RollerKinematics
+
+GRAVITY = 9.80665
+#: Below this speed [m/s] the rolling-resistance direction fades out linearly, so the
+#: force is continuous through rest instead of flipping sign at every zero crossing.
+ROLLING_RESISTANCE_SPEED_EPSILON = 1e-3
+INERTIA_FORMS = ('rolling', 'paper_eq22')
+#: Table 1 gives 15 kg for the robot; §5.2 computes with 10.1 + 0.5 + 0.4 = 11 kg.
+TABLE1_TOTAL_MASS = 15.0
+
+
+@dataclass(frozen=True)
+class PlatformParameters:
+    """Physical parameters; defaults reproduce the paper's §5.2 values.
+
+    The paper leaves C_rr, μ_T, λ and the slope unstated; the defaults here are assumptions:
+    C_rr = 0.02 (rubber on concrete), μ_T = 0.8 (dry rubber on concrete), λ = 0.5 (the
+    shock absorber presses the ball with half the weight; the casters carry the rest).
+    The inertias are the paper's placeholders (0.0125 kg·m² fits no 0.5 kg ball of this size).
+    """
+
+    mass_platform: float = 10.1
+    mass_active_wheel: float = 0.5
+    mass_passive_wheels: float = 0.4
+    inertia_robot: float = 0.6895
+    inertia_ball: float = 0.0125
+    inertia_roller: float = 0.0125
+    ball_radius: float = 0.075
+    slope_angle: float = 0.0
+    slope_direction: float = 0.0
+    rolling_resistance: float = 0.02
+    traction_coefficient: float = 0.8
+    active_wheel_load_share: float = 0.5
+    inertia_form: str = 'rolling'
+
+    @property
+    def total_mass(self) -> float:
+        """M = M_p + M_RA + M_RP."""
+        return self.mass_platform + self.mass_active_wheel + self.mass_passive_wheels
+
+    @classmethod
+    def table1(cls, **overrides: float) -> PlatformParameters:
+        """The 15 kg robot of Table 1: the difference goes to the platform mass."""
+        base = cls(**overrides)
+        wheels = base.mass_active_wheel + base.mass_passive_wheels
+        return replace(base, mass_platform=TABLE1_TOTAL_MASS - wheels)
+
+    @classmethod
+    def from_values(cls, values: dict[str, object]) -> PlatformParameters:
+        """Build from a parameter dictionary, ignoring names that are not fields."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in values.items() if k in names})
+
+
+#: Parameters of the model as every node and the simulator declare them (DESIGN §1).
+PLATFORM_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('mass_platform', 10.1, 'platform mass M_p (14.1 gives the 15 kg of Table 1)',
+                  'kg', 0.1, 1000.0),
+    ParameterSpec('mass_active_wheel', 0.5, 'mass of the active spherical wheel M_RA', 'kg',
+                  0.0, 100.0),
+    ParameterSpec('mass_passive_wheels', 0.4, 'mass of the four passive casters M_RP', 'kg',
+                  0.0, 100.0),
+    ParameterSpec('inertia_robot', 0.6895, 'yaw inertia I_R of the robot (paper Eq. 22 form only)',
+                  'kg*m^2', 0.0, 1000.0),
+    ParameterSpec('inertia_ball', 0.0125, 'inertia I_M of the active ball', 'kg*m^2', 0.0, 10.0),
+    ParameterSpec('inertia_roller', 0.0125, 'inertia I_W of each roller and its drive train, '
+                  'at the roller', 'kg*m^2', 1e-6, 10.0),
+    ParameterSpec('slope_angle', 0.0, 'floor inclination β', 'rad', -math.pi / 3, math.pi / 3),
+    ParameterSpec('slope_direction', 0.0, 'uphill heading of the slope in the odom frame',
+                  'rad', -2 * math.pi, 2 * math.pi),
+    ParameterSpec('rolling_resistance', 0.02, 'rolling-resistance coefficient C_rr', '', 0.0, 1.0),
+    ParameterSpec('traction_coefficient', 0.8, 'ball-floor friction coefficient μ_T', '',
+                  0.01, 3.0),
+    ParameterSpec('active_wheel_load_share', 0.5,
+                  'share λ of the normal load carried by the active ball', '', 0.01, 1.0),
+    ParameterSpec('inertia_form', 'rolling',
+                  'rolling: ball inertia as it rolls (M + I_M/r²); paper_eq22: as printed', '',
+                  choices=INERTIA_FORMS),
+)
+
+
+@dataclass(frozen=True)
+class TractionState:
+    """Floor force through the ball [N], the most it can grip [N], and the margin [-]."""
+
+    floor_force: np.ndarray
+    grip_limit: float
+    margin: float
+
+
+class PlatformModel:
+    """Inverse and forward dynamics of the platform for one geometry and parameter set."""
+
+    def __init__(self, kinematics: RollerKinematics, parameters: PlatformParameters) -> None:
+        if parameters.inertia_form not in INERTIA_FORMS:
+            raise ValueError(f'inertia_form must be one of {INERTIA_FORMS}, '
+                             f'got {parameters.inertia_form!r}')
+        self.kinematics = kinematics
+        self.parameters = parameters
+        p = parameters
+        self.total_mass = p.total_mass
+        if p.inertia_form == 'rolling':
+            self.effective_mass = p.total_mass + p.inertia_ball / p.ball_radius ** 2
+        else:
+            self.effective_mass = p.total_mass
+        jacobian = kinematics.jacobian
+        self.inertia_matrix = self.effective_mass * jacobian.T @ jacobian + \
+            p.inertia_roller * np.eye(2)
+        self.inverse_inertia_matrix = np.linalg.inv(self.inertia_matrix)
+        weight = p.total_mass * GRAVITY
+        self.gravity_force = weight * math.sin(p.slope_angle)
+        self.normal_force = weight * math.cos(p.slope_angle)
+        self.grip_limit = p.traction_coefficient * p.active_wheel_load_share * self.normal_force
+
+    def uphill_direction(self, heading: float) -> np.ndarray:
+        """u = Rot(θ)ᵀ (cos ψ, sin ψ): the uphill unit vector in base_link."""
+        relative = self.parameters.slope_direction - heading
+        return np.array([math.cos(relative), math.sin(relative)])
+
+    def resisting_force(self, body_velocity: np.ndarray, heading: float) -> np.ndarray:
+        """F_res [N] in base_link that the drive must supply to hold or keep the speed."""
+        v = np.asarray(body_velocity, dtype=float)
+        speed = math.hypot(v[0], v[1])
+        rolling_direction = v / max(speed, ROLLING_RESISTANCE_SPEED_EPSILON)
+        return (self.gravity_force * self.uphill_direction(heading) +
+                self.parameters.rolling_resistance * self.normal_force * rolling_direction)
+
+    def inverse_dynamics(self, roller_speeds: np.ndarray, roller_accelerations: np.ndarray,
+                         heading: float = 0.0) -> np.ndarray:
+        """τ = H ẇ + Jᵀ F_res: the torque at each roller [N·m] for the desired motion."""
+        body_velocity = self.kinematics.body_velocity(roller_speeds)
+        return (self.inertia_matrix @ np.asarray(roller_accelerations, dtype=float) +
+                self.kinematics.jacobian.T @ self.resisting_force(body_velocity, heading))
+
+    def forward_dynamics(self, roller_torques: np.ndarray, roller_speeds: np.ndarray,
+                         heading: float = 0.0) -> np.ndarray:
+        """ẇ = H⁻¹ (τ − Jᵀ F_res): roller accelerations [rad/s²] under the given torques."""
+        body_velocity = self.kinematics.body_velocity(roller_speeds)
+        generalised = (np.asarray(roller_torques, dtype=float) -
+                       self.kinematics.jacobian.T @ self.resisting_force(body_velocity, heading))
+        return self.inverse_inertia_matrix @ generalised
+
+    def kinetic_energy(self, roller_speeds: np.ndarray) -> float:
+        """K = ½ wᵀ H w [J]."""
+        w = np.asarray(roller_speeds, dtype=float)
+        return 0.5 * float(w @ self.inertia_matrix @ w)
+
+    def traction(self, roller_speeds: np.ndarray, roller_accelerations: np.ndarray,
+                 heading: float = 0.0) -> TractionState:
+        """F_f = M a + F_res against μ_T λ M g cos β; a margin below 0 means the ball slips."""
+        body_velocity = self.kinematics.body_velocity(roller_speeds)
+        body_acceleration = self.kinematics.body_velocity(roller_accelerations)
+        floor_force = (self.total_mass * body_acceleration +
+                       self.resisting_force(body_velocity, heading))
+        margin = 1.0 - float(np.hypot(*floor_force)) / self.grip_limit
+        return TractionState(floor_force, self.grip_limit, margin)

@@ -1,0 +1,1 @@
+"""rclpy nodes of omniball_sim."""
