@@ -19,7 +19,7 @@ from typing import Callable
 
 import rclpy
 from rclpy.context import Context
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
@@ -112,16 +112,15 @@ class Inbox:
         wait_for(check, timeout, what, self.arrived)
 
 
-class RosHarness:
-    """A private rclpy context on a leased domain, spun by a background executor."""
+class _SpunContext:
+    """One rclpy context (one DDS participant) and the thread spinning its nodes."""
 
-    def __init__(self, domain_id: int) -> None:
-        self.domain_id = domain_id
+    def __init__(self, domain_id: int, name: str) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.nodes: list[Node] = []
-        self._thread = threading.Thread(target=self._spin, name='test-executor', daemon=True)
+        self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
         self._thread.start()
 
     def _spin(self) -> None:
@@ -132,14 +131,40 @@ class RosHarness:
                 raise
 
     def add(self, node: Node) -> Node:
-        """Spin ``node`` (created with ``context=harness.context``)."""
         self.nodes.append(node)
         self.executor.add_node(node)
         return node
 
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=5.0)
+        for node in self.nodes:
+            node.destroy_node()
+        rclpy.shutdown(context=self.context)
+        self._thread.join(timeout=5.0)
+
+
+class RosHarness:
+    """Private rclpy contexts on a leased domain, each spun by a background thread.
+
+    Nodes under test live in ``context``; the test's own publishers and subscriptions
+    (``node()``) live in a second context, a separate DDS participant as a separate
+    process would be. That matters: one participant cannot hold one topic name with two
+    message types, which a Twist-vs-TwistStamped test needs.
+    """
+
+    def __init__(self, domain_id: int) -> None:
+        self.domain_id = domain_id
+        self._system = _SpunContext(domain_id, 'test-system-executor')
+        self._probe = _SpunContext(domain_id, 'test-probe-executor')
+        self.context = self._system.context
+
+    def add(self, node: Node) -> Node:
+        """Spin ``node`` (created with ``context=harness.context``)."""
+        return self._system.add(node)
+
     def node(self, name: str) -> Node:
-        """A plain node for the test's own publishers and subscriptions."""
-        return self.add(Node(name, context=self.context))
+        """A plain node, in its own participant, for the test's publishers and subscriptions."""
+        return self._probe.add(Node(name, context=self._probe.context))
 
     def env(self) -> dict[str, str]:
         """Environment for a node started as a separate process on this harness's domain."""
@@ -158,15 +183,12 @@ class RosHarness:
                  f'{count} publisher(s) on {subscription.topic_name}')
 
     def close(self) -> None:
-        for node in self.nodes:
+        for node in self._system.nodes:
             stop = getattr(node, 'stop_safely', None)
             if stop is not None:
                 stop()
-        self.executor.shutdown(timeout_sec=5.0)
-        for node in self.nodes:
-            node.destroy_node()
-        rclpy.shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
+        self._probe.close()
+        self._system.close()
 
 
 def start_executable(name: str, args: list[str], env: dict[str, str]) -> subprocess.Popen:

@@ -1,0 +1,270 @@
+"""cmd_vel_node over real DDS: kinematics, limits, watchdog, message types, parameters."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import Twist, TwistStamped
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.duration import Duration
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from support import REPO, Inbox, start_executable, stop_process, wait_for
+
+from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
+
+R = 0.025
+SQRT2 = math.sqrt(2.0)
+# v = (0.5, 0.2) m/s at R = 25 mm, α = π/4: w = (0.3, 0.7)/(√2 R) = (8.48528, 19.79899) rad/s.
+EXPECTED_05_02 = (0.3 / (SQRT2 * R), 0.7 / (SQRT2 * R))
+
+
+def twist(vx: float = 0.0, vy: float = 0.0, wz: float = 0.0) -> Twist:
+    msg = Twist()
+    msg.linear.x, msg.linear.y, msg.angular.z = vx, vy, wz
+    return msg
+
+
+def start_node(ros, **overrides) -> CmdVelNode:
+    parameters = [Parameter(name, value=value) for name, value in overrides.items()]
+    return ros.add(CmdVelNode(context=ros.context, parameter_overrides=parameters))
+
+
+def rig(ros, prefix: str = ''):
+    """The test's own node: a Twist publisher and a setpoint inbox, matched to the node."""
+    probe = ros.node('probe')
+    publisher = probe.create_publisher(Twist, f'{prefix}cmd_vel', 10)
+    setpoints = Inbox(probe, JointState, f'{prefix}roller_setpoints')
+    ros.wait_for_subscribers(publisher)
+    ros.wait_for_publishers(setpoints.subscription)
+    return probe, publisher, setpoints
+
+
+def close_to(expected: tuple[float, ...], tolerance: float = 1e-6):
+    def check(messages: list) -> bool:
+        return bool(messages) and len(messages[-1].velocity) == len(expected) and all(
+            abs(a - b) <= tolerance for a, b in zip(messages[-1].velocity, expected))
+    return check
+
+
+def latest_diagnostics(inbox: Inbox) -> dict[str, str]:
+    return {kv.key: kv.value for kv in inbox.last().status[0].values}
+
+
+def test_twist_succeeds_giving_hand_computed_roller_speeds(ros):
+    start_node(ros, max_linear_accel=50.0)
+    _, publisher, setpoints = rig(ros)
+    publisher.publish(twist(0.5, 0.2))
+    # The accel limit lets 50 m/s² × one step through; a few publish periods reach the target.
+    setpoints.wait_for(close_to(EXPECTED_05_02), 5.0, 'setpoints for v = (0.5, 0.2)')
+    last = setpoints.last()
+    assert list(last.name) == ['roller_1_joint', 'roller_2_joint']
+    assert last.velocity[0] == pytest.approx(8.48528, abs=1e-5)
+    assert last.velocity[1] == pytest.approx(19.79899, abs=1e-5)
+
+
+def test_limits_succeed_keeping_direction_and_acceleration_bound(ros):
+    start_node(ros, max_linear_speed=1.0, max_linear_accel=2.0, cmd_vel_timeout=5.0)
+    _, publisher, setpoints = rig(ros)
+    start = time.monotonic()
+    publisher.publish(twist(3.0, 4.0))   # 5 m/s along (0.6, 0.8) → 1 m/s: (0.6, 0.8)
+    # w = J⁻¹ (0.6, 0.8) = (-0.2, 1.4)/(√2 R) = (-5.65685, 39.59798) rad/s.
+    expected = (-0.2 / (SQRT2 * R), 1.4 / (SQRT2 * R))
+    setpoints.wait_for(close_to(expected, 1e-6), 5.0, 'speed-limited setpoints')
+    # Every setpoint on the way lies on the commanded direction, and successive ones never
+    # change the body velocity faster than 2 m/s² (from the header stamps).
+    ramp = setpoints.since(start)
+    previous = None
+    for msg in ramp:
+        w1, w2 = msg.velocity
+        vx, vy = R * (w1 + w2) / SQRT2, R * (w2 - w1) / SQRT2   # Eq. 12 by hand
+        assert vx * 0.8 - vy * 0.6 == pytest.approx(0.0, abs=1e-9)
+        assert math.hypot(vx, vy) <= 1.0 + 1e-9
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if previous is not None:
+            dt = stamp - previous[0]
+            # 10 ms of slack for the gap between the limiter's clock and the stamp.
+            assert math.hypot(vx - previous[1], vy - previous[2]) <= 2.0 * (dt + 0.01) + 1e-9
+        previous = (stamp, vx, vy)
+    assert len(ramp) >= 10   # 1 m/s at 2 m/s² takes 0.5 s: the ramp was really limited
+
+
+def test_watchdog_succeeds_stopping_after_timeout_within_decel(ros):
+    start_node(ros, cmd_vel_timeout=0.3, max_linear_accel=8.0, publish_rate=100.0)
+    _, publisher, setpoints = rig(ros)
+    sent = time.monotonic()   # the node receives the command at or after this instant
+    publisher.publish(twist(1.0, 0.0))
+    # Straight ahead at 1 m/s: w1 = w2 = 1/(√2 R) = 28.28427 rad/s, reached after
+    # 1 m/s / 8 m/s² = 0.125 s, before the 0.3 s timeout.
+    full = 1.0 / (SQRT2 * R)
+    setpoints.wait_for(close_to((full, full), 1e-6), 5.0, 'full speed')
+    setpoints.wait_for(close_to((0.0, 0.0), 1e-9), 5.0, 'watchdog stop')
+    stopped = time.monotonic()
+    after_full = [t for t, m in zip(setpoints.times, setpoints.messages)
+                  if abs(m.velocity[0] - full) < 1e-6]
+    first_decel = next(t for t, m in zip(setpoints.times, setpoints.messages)
+                       if t > after_full[0] and m.velocity[0] < full - 1e-6)
+    # The rollers hold speed until the timeout; then 1 m/s at 8 m/s² takes 0.125 s. Allow
+    # 0.5 s beyond that for scheduling on a loaded machine.
+    assert first_decel - sent >= 0.3
+    assert stopped - sent <= 0.3 + 0.125 + 0.5
+    assert all(m.velocity[0] >= -1e-12 for m in setpoints.since(sent))   # never reverses
+
+
+def test_bad_twists_fail_reaching_the_rollers(ros):
+    start_node(ros, max_linear_accel=50.0)
+    probe, publisher, setpoints = rig(ros)
+    diagnostics = Inbox(probe, DiagnosticArray, '/diagnostics')
+    publisher.publish(twist(0.5, 0.0))
+    setpoints.wait_for(lambda m: m and m[-1].velocity[0] > 10.0, 5.0, 'moving')
+    for bad in (twist(math.nan, 0.0), twist(0.0, math.inf), twist(0.0, 0.0, -math.inf),
+                twist(1e9, 0.0)):
+        publisher.publish(bad)
+    setpoints.wait_for(close_to((0.0, 0.0), 1e-9), 5.0, 'stop after rejected commands')
+    assert all(math.isfinite(v) for m in setpoints.messages for v in m.velocity)
+    diagnostics.wait_for(
+        lambda m: m and {kv.key: kv.value for kv in m[-1].status[0].values}.get(
+            'rejected non_finite') == '3', 5.0, 'three non-finite rejections reported')
+    values = latest_diagnostics(diagnostics)
+    assert values['rejected absurd'] == '1'
+
+
+def test_angular_z_succeeds_being_reported_not_dropped(ros):
+    start_node(ros)
+    probe, publisher, setpoints = rig(ros)
+    diagnostics = Inbox(probe, DiagnosticArray, '/diagnostics')
+    publisher.publish(twist(0.0, 0.0, 0.8))
+    publisher.publish(twist(0.0, 0.0, 0.8))
+    diagnostics.wait_for(
+        lambda m: any(s.level == DiagnosticStatus.WARN and 'angular.z ignored' in s.message
+                      for a in m for s in a.status), 5.0, 'a WARN about angular.z')
+    diagnostics.wait_for(
+        lambda m: m and {kv.key: kv.value for kv in m[-1].status[0].values}.get(
+            'angular.z ignored') == '2', 5.0, 'count of ignored yaw commands')
+
+
+def test_yaw_joint_succeeds_forwarding_angular_z(ros):
+    start_node(ros, yaw_joint='pan_joint')
+    _, publisher, setpoints = rig(ros)
+    publisher.publish(twist(0.0, 0.0, 0.8))
+    setpoints.wait_for(close_to((0.0, 0.0, 0.8)), 5.0, 'yaw rate on the third joint')
+    assert list(setpoints.last().name)[2] == 'pan_joint'
+
+
+def stamped(vx: float, stamp: TimeMsg) -> TwistStamped:
+    msg = TwistStamped()
+    msg.header.stamp = stamp
+    msg.twist.linear.x = vx
+    return msg
+
+
+def test_twist_stamped_succeeds_when_fresh_or_zero_stamped_and_drops_stale(ros):
+    node = start_node(ros, cmd_vel_type='twist_stamped', max_linear_accel=50.0)
+    probe = ros.node('probe')
+    publisher = probe.create_publisher(TwistStamped, 'cmd_vel', 10)
+    setpoints = Inbox(probe, JointState, 'roller_setpoints')
+    probe_diag = Inbox(probe, DiagnosticArray, '/diagnostics')
+    ros.wait_for_subscribers(publisher)
+    now = node.get_clock().now()
+    stale = (now - Duration(seconds=2.0)).to_msg()
+    publisher.publish(stamped(1.0, stale))
+    probe_diag.wait_for(
+        lambda m: m and {kv.key: kv.value for kv in m[-1].status[0].values}.get(
+            'rejected stale') == '1', 5.0, 'stale TwistStamped counted')
+    assert all(abs(v) < 1e-12 for m in setpoints.messages for v in m.velocity)
+    # Straight ahead at 0.5 m/s: w1 = w2 = 0.5/(√2 R) = 14.14214 rad/s.
+    half = 0.5 / (SQRT2 * R)
+    publisher.publish(stamped(0.5, TimeMsg()))
+    setpoints.wait_for(close_to((half, half)), 5.0, 'zero stamp taken as now')
+    publisher.publish(stamped(1.0, node.get_clock().now().to_msg()))
+    full = 1.0 / (SQRT2 * R)
+    setpoints.wait_for(close_to((full, full)), 5.0, 'fresh TwistStamped followed')
+
+
+def test_auto_type_succeeds_following_a_twist_stamped_publisher(ros):
+    start_node(ros, max_linear_accel=50.0)   # cmd_vel_type: auto
+    probe = ros.node('probe')
+    setpoints = Inbox(probe, JointState, 'roller_setpoints')
+    publisher = probe.create_publisher(TwistStamped, 'cmd_vel', 10)
+    # The node notices the publisher's type and re-subscribes as TwistStamped.
+    ros.wait_for_subscribers(publisher, timeout=10.0)
+    msg = TwistStamped()
+    msg.twist.linear.y = 0.5
+    publisher.publish(msg)
+    # Pure sideways 0.5 m/s: w1 = -0.5/(√2 R) = -14.14214, w2 = +14.14214 rad/s.
+    side = 0.5 / (SQRT2 * R)
+    setpoints.wait_for(close_to((-side, side)), 5.0, 'setpoints from TwistStamped')
+
+
+def set_parameter_over_dds(ros, probe, node_name: str, name: str, value: ParameterValue):
+    client = probe.create_client(SetParameters, f'/{node_name}/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=value)])
+    future = client.call_async(request)
+    wait_for(future.done, 10.0, f'set_parameters {name}')
+    return future.result().results[0]
+
+
+def test_parameters_fail_out_of_range_and_succeed_in_range(ros):
+    node = start_node(ros, max_linear_speed=-2.0, cmd_vel_type='sideways',
+                      max_linear_accel=50.0)
+    # Refused at start: the defaults stay.
+    assert node.get_parameter('max_linear_speed').value == 3.0
+    assert node.get_parameter('cmd_vel_type').value == 'auto'
+    probe, publisher, setpoints = rig(ros)
+    double = ParameterType.PARAMETER_DOUBLE
+    for bad in (-1.0, math.nan, math.inf, 500.0):
+        result = set_parameter_over_dds(ros, probe, 'cmd_vel_node', 'max_linear_speed',
+                                        ParameterValue(type=double, double_value=bad))
+        assert not result.successful and 'max_linear_speed' in result.reason
+    result = set_parameter_over_dds(ros, probe, 'cmd_vel_node', 'cmd_vel_type',
+                                    ParameterValue(type=ParameterType.PARAMETER_STRING,
+                                                   string_value='sideways'))
+    assert not result.successful and 'auto' in result.reason
+    assert node.get_parameter('max_linear_speed').value == 3.0
+    # A valid change takes effect: 0.5 m/s cap, so a 2 m/s forward command gives
+    # w1 = w2 = 0.5/(√2 R) = 14.14214 rad/s.
+    result = set_parameter_over_dds(ros, probe, 'cmd_vel_node', 'max_linear_speed',
+                                    ParameterValue(type=double, double_value=0.5))
+    assert result.successful
+    publisher.publish(twist(2.0, 0.0))
+    half = 0.5 / (SQRT2 * R)
+    setpoints.wait_for(close_to((half, half)), 5.0, 'new speed limit in effect')
+
+
+def test_namespace_and_remap_succeed(ros):
+    ros.add(CmdVelNode(context=ros.context, cli_args=[
+        '--ros-args', '-r', '__ns:=/robot1', '-r', 'cmd_vel:=teleop/cmd_vel',
+        '-p', 'max_linear_accel:=50.0']))
+    probe = ros.node('probe')
+    publisher = probe.create_publisher(Twist, '/robot1/teleop/cmd_vel', 10)
+    setpoints = Inbox(probe, JointState, '/robot1/roller_setpoints')
+    ros.wait_for_subscribers(publisher)
+    publisher.publish(twist(0.5, 0.2))
+    setpoints.wait_for(close_to(EXPECTED_05_02), 5.0, 'setpoints under /robot1')
+
+
+def test_executable_succeeds_running_with_shared_config_and_stopping_at_zero(ros):
+    config = REPO / 'src/omniball_driver/config/omniball.yaml'
+    process = start_executable('cmd_vel_node', ['--ros-args', '--params-file', str(config),
+                                                '-p', 'max_linear_accel:=50.0'], ros.env())
+    try:
+        probe = ros.node('probe')
+        publisher = probe.create_publisher(Twist, 'cmd_vel', 10)
+        setpoints = Inbox(probe, JointState, 'roller_setpoints')
+        ros.wait_for_subscribers(publisher, timeout=20.0)
+        publisher.publish(twist(0.5, 0.2))
+        setpoints.wait_for(close_to(EXPECTED_05_02), 10.0, 'setpoints from the executable')
+        count = len(setpoints)
+    finally:
+        output = stop_process(process)
+    assert process.returncode == 0, output
+    # Its last word on SIGINT is a zero command.
+    setpoints.wait_for(lambda m: len(m) > count and close_to((0.0, 0.0), 0.0)(m), 5.0,
+                       'zero setpoint at shutdown')
