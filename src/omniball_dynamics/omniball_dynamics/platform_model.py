@@ -108,6 +108,34 @@ PLATFORM_PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 
 
+def reason_invalid(parameters: PlatformParameters) -> str | None:
+    """Why these parameters give no usable model (a division by zero, a NaN), or None.
+
+    The node's parameter table enforces tighter ranges; this guards direct library users
+    such as the simulator and the validation scripts.
+    """
+    p = parameters
+    if p.inertia_form not in INERTIA_FORMS:
+        return f'inertia_form must be one of {INERTIA_FORMS}, got {p.inertia_form!r}'
+    numbers = {f.name: getattr(p, f.name) for f in fields(p) if f.name != 'inertia_form'}
+    for name, value in numbers.items():
+        if not math.isfinite(value):
+            return f'{name} must be finite, got {value!r}'
+    for name in ('mass_platform', 'mass_active_wheel', 'mass_passive_wheels', 'inertia_robot',
+                 'inertia_ball', 'inertia_roller', 'rolling_resistance'):
+        if numbers[name] < 0.0:
+            return f'{name} must not be negative, got {numbers[name]!r}'
+    for name in ('ball_radius', 'traction_coefficient', 'active_wheel_load_share'):
+        if numbers[name] <= 0.0:
+            return f'{name} must be positive, got {numbers[name]!r}'
+    if p.total_mass <= 0.0:
+        # H = M_eff JᵀJ + I_W I₂ is positive definite for any invertible J once M > 0.
+        return f'the total mass must be positive, got {p.total_mass!r} kg'
+    if abs(p.slope_angle) >= math.pi / 2:
+        return f'|slope_angle| must be below π/2 (a wall is no floor), got {p.slope_angle!r}'
+    return None
+
+
 @dataclass(frozen=True)
 class TractionState:
     """Floor force through the ball [N], the most it can grip [N], and the margin [-]."""
@@ -121,9 +149,9 @@ class PlatformModel:
     """Inverse and forward dynamics of the platform for one geometry and parameter set."""
 
     def __init__(self, kinematics: RollerKinematics, parameters: PlatformParameters) -> None:
-        if parameters.inertia_form not in INERTIA_FORMS:
-            raise ValueError(f'inertia_form must be one of {INERTIA_FORMS}, '
-                             f'got {parameters.inertia_form!r}')
+        reason = reason_invalid(parameters)
+        if reason:
+            raise ValueError(reason)
         self.kinematics = kinematics
         self.parameters = parameters
         p = parameters

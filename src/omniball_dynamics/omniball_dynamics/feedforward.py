@@ -1,0 +1,107 @@
+"""Feedforward torque from the roller setpoint stream (DESIGN §3: τ = H ẇ + Jᵀ F_res).
+
+The setpoints are the motion the drives are about to follow, so differentiating them gives
+an acceleration that leads the measured motion by the drives' own lag. ẇ is the finite
+difference of two successive setpoints over their stamps, then
+
+- low-pass filtered (first order, time constant ``time_constant``; 0 turns it off): the
+  setpoint stream of cmd_vel_node mixes periodic messages with ones sent on each command,
+  so two stamps can be a millisecond apart, and stamp jitter would otherwise be amplified
+  into torque spikes;
+- clamped so that the body acceleration |J ẇ| stays within what the floor can transmit,
+  μ_T λ g cos β: a setpoint step (a restart, a source without acceleration limits) would
+  otherwise command a torque that cannot move the robot faster, only spin the ball on the
+  floor. The traction margin is computed from the unclamped demand, so such a step is
+  reported as slipping rather than hidden.
+
+Samples whose stamp is not after the last one are refused with a reason, as in odometry.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from omniball_dynamics.odometry import NANOSECONDS, SampleRejection
+from omniball_dynamics.platform_model import PlatformModel, TractionState
+
+
+@dataclass(frozen=True)
+class Feedforward:
+    """One setpoint turned into torque.
+
+    :ivar roller_speeds: w [rad/s] of the setpoint.
+    :ivar roller_accelerations: ẇ [rad/s²] used for the torque (filtered, clamped).
+    :ivar torque: τ at each roller [N·m].
+    :ivar traction: floor force and margin of the unclamped demand.
+    :ivar clamped: whether the acceleration was clamped to the grip limit.
+    """
+
+    roller_speeds: np.ndarray
+    roller_accelerations: np.ndarray
+    torque: np.ndarray
+    traction: TractionState
+    clamped: bool
+
+
+class SetpointFeedforward:
+    """Turns successive roller setpoints into feedforward torques with a platform model.
+
+    :param model: the platform model (geometry, masses, slope).
+    :param time_constant: [s] of the first-order filter on ẇ; 0 disables it.
+    """
+
+    def __init__(self, model: PlatformModel, time_constant: float) -> None:
+        self.model = model
+        self.time_constant = float(time_constant)
+        self._last: tuple[int, np.ndarray] | None = None
+        self._acceleration = np.zeros(2)
+
+    def configure(self, model: PlatformModel, time_constant: float) -> None:
+        """New model or filter; the filter state and the last setpoint stay."""
+        self.model = model
+        self.time_constant = float(time_constant)
+
+    def reset(self) -> None:
+        """Forget the last setpoint: the next one is taken as steady (ẇ = 0)."""
+        self._last = None
+        self._acceleration = np.zeros(2)
+
+    def update(self, stamp_ns: int, roller_speeds: tuple[float, float],
+               heading: float) -> Feedforward | SampleRejection:
+        """The torque for this setpoint, or why the setpoint was refused.
+
+        :param stamp_ns: setpoint time [ns].
+        :param roller_speeds: desired (w1, w2) [rad/s].
+        :param heading: platform yaw in odom [rad], which orients the slope.
+        """
+        speeds = np.asarray(roller_speeds, dtype=float)
+        if not np.all(np.isfinite(speeds)):
+            return SampleRejection.NON_FINITE
+        if self._last is not None:
+            last_stamp, last_speeds = self._last
+            if stamp_ns < last_stamp:
+                return SampleRejection.OUT_OF_ORDER
+            if stamp_ns == last_stamp:
+                return SampleRejection.DUPLICATE
+            dt = (stamp_ns - last_stamp) * NANOSECONDS
+            raw = (speeds - last_speeds) / dt
+            gain = dt / (self.time_constant + dt)   # backward-Euler first-order filter
+            self._acceleration = self._acceleration + gain * (raw - self._acceleration)
+        self._last = (stamp_ns, speeds)
+        demanded = self._acceleration
+        used, clamped = self._clamp(demanded)
+        torque = self.model.inverse_dynamics(speeds, used, heading)
+        traction = self.model.traction(speeds, demanded, heading)
+        return Feedforward(speeds, used, torque, traction, clamped)
+
+    def _clamp(self, accelerations: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Scale ẇ (keeping its direction) so |J ẇ| ≤ μ_T λ g cos β."""
+        limit = self.model.grip_limit / self.model.total_mass
+        body = self.model.kinematics.body_velocity(accelerations)
+        magnitude = math.hypot(float(body[0]), float(body[1]))
+        if magnitude <= limit:
+            return accelerations, False
+        return accelerations * (limit / magnitude), True

@@ -1,0 +1,365 @@
+"""Planar odometry from roller positions (DESIGN §2, REP 105), with its covariance.
+
+The pose integrates roller POSITIONS, not velocities: each accepted sample moves the
+platform by d = J Δφ in base_link, turned into odom with the midpoint heading,
+
+    p ← p + Rot(θ̄) J Δφ,    θ̄ = θ_prev + ½ wrap(θ_now − θ_prev),
+
+so a lost or late message loses no distance, and a constant-heading path is exact whatever
+the sample rate. The ball drive cannot yaw, so the heading comes from an IMU — its
+orientation when it reports one, else its integrated yaw rate — or is held.
+
+The covariance over (x, y, θ) is propagated to first order at every step,
+P ← F P Fᵀ + Q with F = ∂p'/∂(p, θ) = [[1, 0, −d_y], [0, 1, d_x], [0, 0, 1]] (d in odom),
+and Q = k_p |d| I₂ (wheel slip grows with distance) plus, while the heading is held,
+k_θ |d| on θ: it never shrinks while the robot moves, and it never starts at zero. An
+IMU orientation replaces the heading variance with the IMU's (plus the variance it had
+when the IMU was first anchored); an integrated yaw rate adds σ_ω² dt² per IMU sample.
+The twist variance is not accumulated — a velocity error does not add up — but scales
+with speed (slip is proportional to speed), on top of a floor.
+
+Samples that could not come from a working robot are refused with a counted reason: a
+stamp not after the last one (out of order or duplicate), a NaN or infinity, a roller
+that moved faster than any motor could between two samples, or a measured speed above
+that bound. After an impossible jump the odometry re-anchors on the new position without
+moving: an encoder reset or a glitch loses the step instead of teleporting the robot.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from omniball_kinematics.roller_kinematics import RollerKinematics
+
+LOGGER = logging.getLogger(__name__)
+NANOSECONDS = 1e-9
+
+
+class SampleRejection(Enum):
+    """Why a roller or IMU sample was not used."""
+
+    NON_FINITE = 'non_finite'
+    OUT_OF_ORDER = 'out_of_order'
+    DUPLICATE = 'duplicate'
+    IMPOSSIBLE_JUMP = 'impossible_jump'
+    IMPOSSIBLE_SPEED = 'impossible_speed'
+    NO_HEADING = 'no_heading'
+
+
+class HeadingSource(Enum):
+    """Where the heading of the last step came from."""
+
+    HELD = 'held'
+    IMU_ORIENTATION = 'imu_orientation'
+    IMU_YAW_RATE = 'imu_yaw_rate'
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Growth rates and floors of the covariance; assumptions, documented as such.
+
+    :param position_variance_per_metre: [m²/m] slip at the rollers and the floor;
+        1e-4 is 1 cm standard deviation after 1 m.
+    :param heading_variance_per_metre: [rad²/m] drift of a held heading (caster scrub
+        turns the platform a little); 1e-4 is 0.57° after 1 m.
+    :param speed_variance_ratio: [-] twist variance per (m/s)² of speed; 1e-3 is 3 % slip.
+    :param minimum_variance: floor of every variance, so none is ever zero.
+    :param yaw_rate_variance: [(rad/s)²] of an IMU that does not report its own, and of the
+        yaw rate assumed 0 while the heading is held.
+    :param orientation_variance: [rad²] of an IMU orientation that reports none.
+    """
+
+    position_variance_per_metre: float = 1e-4
+    heading_variance_per_metre: float = 1e-4
+    speed_variance_ratio: float = 1e-3
+    minimum_variance: float = 1e-9
+    yaw_rate_variance: float = 1e-4
+    orientation_variance: float = 1e-4
+
+
+@dataclass(frozen=True)
+class OdometryState:
+    """Pose in odom, twist in base_link, their 3×3 covariances over (x, y, θ), (vx, vy, ω).
+
+    :ivar stamp_ns: time of the last accepted roller sample [ns], 0 before the first.
+    :ivar distance: path length travelled since the last reset [m].
+    """
+
+    stamp_ns: int
+    x: float
+    y: float
+    theta: float
+    vx: float
+    vy: float
+    yaw_rate: float
+    pose_covariance: np.ndarray
+    twist_covariance: np.ndarray
+    distance: float
+    heading_source: HeadingSource
+
+
+def wrap_angle(angle: float) -> float:
+    """The same angle in [−π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def yaw_from_quaternion(x: float, y: float, z: float, w: float) -> float:
+    """Yaw (rotation about z, REP 103) of a unit quaternion, any roll and pitch."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class RollerOdometry:
+    """Integrates roller positions and IMU headings into a pose with covariance.
+
+    :param kinematics: the roller geometry (J).
+    :param max_roller_speed: [rad/s] no roller can turn faster: a larger step between two
+        samples, or a larger measured speed, is a glitch.
+    :param noise: covariance model.
+    """
+
+    def __init__(self, kinematics: RollerKinematics, max_roller_speed: float,
+                 noise: OdometryNoise = OdometryNoise()) -> None:
+        self.kinematics = kinematics
+        self.max_roller_speed = float(max_roller_speed)
+        self.noise = noise
+        self.joint_rejections = {reason: 0 for reason in SampleRejection}
+        self.imu_rejections = {reason: 0 for reason in SampleRejection}
+        self.accepted_samples = 0
+        self._last_positions: tuple[float, float] | None = None
+        self._last_stamp_ns = 0
+        self._last_imu_stamp_ns: int | None = None
+        self._last_yaw_rate: float | None = None
+        self._yaw_rate_variance = noise.yaw_rate_variance
+        self._orientation_offset: float | None = None
+        self._anchor_variance = 0.0
+        self._source = HeadingSource.HELD
+        self.set_pose(0.0, 0.0, 0.0)
+
+    # -- configuration -------------------------------------------------------------------
+    def configure(self, kinematics: RollerKinematics, max_roller_speed: float,
+                  noise: OdometryNoise) -> None:
+        """New geometry, bound or noise model; the pose and the roller anchor stay."""
+        self.kinematics = kinematics
+        self.max_roller_speed = float(max_roller_speed)
+        self.noise = noise
+
+    def reset(self) -> None:
+        """Back to the origin of odom, heading 0, distance 0."""
+        self.set_pose(0.0, 0.0, 0.0)
+
+    def set_pose(self, x: float, y: float, theta: float,
+                 covariance: np.ndarray | None = None) -> None:
+        """Put the platform at (x, y, θ) in odom, with a 3×3 covariance over (x, y, θ).
+
+        Without a covariance, or with one below the floor, each variance is the floor.
+        The next IMU orientation is re-anchored to θ; the next roller sample integrates from
+        where the rollers are then, so motion between the call and that sample is lost.
+
+        :raises ValueError: for a non-finite pose or covariance, or one that is not 3×3.
+        """
+        if not _finite(x, y, theta):
+            raise ValueError(f'pose ({x}, {y}, {theta}) is not finite')
+        floor = self.noise.minimum_variance * np.eye(3)
+        if covariance is None:
+            covariance = floor
+        covariance = np.array(covariance, dtype=float)
+        if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)):
+            raise ValueError('the pose covariance must be a finite 3×3 matrix over (x, y, θ)')
+        covariance = 0.5 * (covariance + covariance.T)
+        np.fill_diagonal(covariance, np.maximum(np.diag(covariance),
+                                                self.noise.minimum_variance))
+        self._x, self._y = float(x), float(y)
+        self._theta = wrap_angle(float(theta))
+        self._theta_at_last_sample = self._theta
+        self._covariance = covariance
+        self._vx = self._vy = 0.0
+        self._distance = 0.0
+        self._orientation_offset = None
+
+    # -- roller samples ------------------------------------------------------------------
+    def update(self, stamp_ns: int, positions: tuple[float, float],
+               velocities: tuple[float, float] | None = None) -> SampleRejection | None:
+        """Integrate one roller sample; returns why it was refused, or None.
+
+        :param stamp_ns: sample time [ns]; must increase from sample to sample.
+        :param positions: (φ1, φ2) roller angles [rad], unwrapped (continuous).
+        :param velocities: (w1, w2) measured [rad/s] for the twist; without them the twist
+            is Δφ/Δt.
+        """
+        reason = self._check_sample(stamp_ns, positions, velocities)
+        if reason is not None:
+            self.joint_rejections[reason] += 1
+            if reason is SampleRejection.IMPOSSIBLE_JUMP:
+                LOGGER.debug('roller jump %s rad in %.6f s is impossible: re-anchoring',
+                             self._jump(positions), self._dt(stamp_ns))
+                self._anchor(stamp_ns, positions)
+            return reason
+        self.accepted_samples += 1
+        if self._last_positions is None:
+            self._anchor(stamp_ns, positions)
+            if velocities is not None:
+                self._vx, self._vy = self.kinematics.body_velocity_scalar(*velocities)
+            return None
+        dt = self._dt(stamp_ns)
+        d1 = positions[0] - self._last_positions[0]
+        d2 = positions[1] - self._last_positions[1]
+        self._step(*self.kinematics.body_velocity_scalar(d1, d2))
+        if velocities is not None:
+            self._vx, self._vy = self.kinematics.body_velocity_scalar(*velocities)
+        else:
+            self._vx, self._vy = self.kinematics.body_velocity_scalar(d1 / dt, d2 / dt)
+        self._anchor(stamp_ns, positions)
+        return None
+
+    def _check_sample(self, stamp_ns: int, positions: tuple[float, float],
+                      velocities: tuple[float, float] | None) -> SampleRejection | None:
+        if not _finite(*positions) or (velocities is not None and not _finite(*velocities)):
+            return SampleRejection.NON_FINITE
+        if velocities is not None and max(abs(v) for v in velocities) > self.max_roller_speed:
+            return SampleRejection.IMPOSSIBLE_SPEED
+        if self._last_positions is None:
+            return None
+        if stamp_ns < self._last_stamp_ns:
+            return SampleRejection.OUT_OF_ORDER
+        if stamp_ns == self._last_stamp_ns:
+            return SampleRejection.DUPLICATE
+        if max(self._jump(positions)) > self.max_roller_speed * self._dt(stamp_ns):
+            return SampleRejection.IMPOSSIBLE_JUMP
+        return None
+
+    def _jump(self, positions: tuple[float, float]) -> tuple[float, float]:
+        assert self._last_positions is not None
+        return (abs(positions[0] - self._last_positions[0]),
+                abs(positions[1] - self._last_positions[1]))
+
+    def _dt(self, stamp_ns: int) -> float:
+        return (stamp_ns - self._last_stamp_ns) * NANOSECONDS
+
+    def _anchor(self, stamp_ns: int, positions: tuple[float, float]) -> None:
+        self._last_positions = (float(positions[0]), float(positions[1]))
+        self._last_stamp_ns = stamp_ns
+        self._theta_at_last_sample = self._theta
+
+    def _step(self, body_dx: float, body_dy: float) -> None:
+        """Move by the body displacement with the midpoint heading; propagate P."""
+        previous = self._theta_at_last_sample
+        midpoint = previous + 0.5 * wrap_angle(self._theta - previous)
+        c, s = math.cos(midpoint), math.sin(midpoint)
+        dx = c * body_dx - s * body_dy
+        dy = s * body_dx + c * body_dy
+        self._x += dx
+        self._y += dy
+        length = math.hypot(body_dx, body_dy)
+        self._distance += length
+        jacobian = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
+        growth = np.zeros((3, 3))
+        growth[0, 0] = growth[1, 1] = self.noise.position_variance_per_metre * length
+        if self._source is HeadingSource.HELD:
+            growth[2, 2] = self.noise.heading_variance_per_metre * length
+        self._covariance = jacobian @ self._covariance @ jacobian.T + growth
+
+    # -- heading -------------------------------------------------------------------------
+    def update_imu(self, stamp_ns: int, yaw: float | None, yaw_variance: float | None,
+                   yaw_rate: float | None,
+                   yaw_rate_variance: float | None) -> SampleRejection | None:
+        """Take the heading from one IMU sample; returns why it was refused, or None.
+
+        :param yaw: orientation yaw [rad] when the IMU reports an orientation, else None.
+        :param yaw_variance: its variance [rad²]; None or ≤ 0 means not reported.
+        :param yaw_rate: angular velocity about z [rad/s], else None.
+        :param yaw_rate_variance: its variance [(rad/s)²]; None or ≤ 0 means not reported.
+        """
+        reason = self._check_imu(stamp_ns, yaw, yaw_variance, yaw_rate, yaw_rate_variance)
+        if reason is not None:
+            self.imu_rejections[reason] += 1
+            return reason
+        if yaw is not None:
+            self._use_orientation(yaw, yaw_variance)
+        else:
+            assert yaw_rate is not None
+            if self._last_imu_stamp_ns is not None and self._last_yaw_rate is not None:
+                dt = (stamp_ns - self._last_imu_stamp_ns) * NANOSECONDS
+                # Trapezoidal rule between two rate samples.
+                self._theta = wrap_angle(self._theta +
+                                         0.5 * (self._last_yaw_rate + yaw_rate) * dt)
+                rate_variance = self._reported(yaw_rate_variance, self.noise.yaw_rate_variance)
+                self._covariance[2, 2] += rate_variance * dt * dt
+            self._source = HeadingSource.IMU_YAW_RATE
+            self._orientation_offset = None
+        self._last_imu_stamp_ns = stamp_ns
+        self._last_yaw_rate = yaw_rate
+        if yaw_rate is not None:
+            self._yaw_rate_variance = self._reported(yaw_rate_variance,
+                                                     self.noise.yaw_rate_variance)
+        return None
+
+    def _check_imu(self, stamp_ns: int, yaw: float | None, yaw_variance: float | None,
+                   yaw_rate: float | None,
+                   yaw_rate_variance: float | None) -> SampleRejection | None:
+        given = [v for v in (yaw, yaw_variance, yaw_rate, yaw_rate_variance) if v is not None]
+        if not _finite(*given):
+            return SampleRejection.NON_FINITE
+        if yaw is None and yaw_rate is None:
+            return SampleRejection.NO_HEADING
+        if self._last_imu_stamp_ns is not None:
+            if stamp_ns < self._last_imu_stamp_ns:
+                return SampleRejection.OUT_OF_ORDER
+            if stamp_ns == self._last_imu_stamp_ns:
+                return SampleRejection.DUPLICATE
+        return None
+
+    def hold_heading(self) -> None:
+        """Stop following the IMU (it went silent or was switched off): hold the heading.
+
+        Its variance grows with distance again, and the next IMU sample re-anchors.
+        """
+        self._source = HeadingSource.HELD
+        self._orientation_offset = None
+        self._last_yaw_rate = None
+
+    def _use_orientation(self, yaw: float, yaw_variance: float | None) -> None:
+        if self._orientation_offset is None:
+            # Anchor: the IMU's yaw now is the odometry's heading now, so the heading stays
+            # continuous and a set pose holds.
+            self._orientation_offset = self._theta - yaw
+            self._anchor_variance = float(self._covariance[2, 2])
+        self._theta = wrap_angle(yaw + self._orientation_offset)
+        variance = self._anchor_variance + self._reported(yaw_variance,
+                                                          self.noise.orientation_variance)
+        # A measured heading is independent of the position error: drop the cross terms so
+        # that P stays positive semi-definite when its heading variance shrinks.
+        self._covariance[2, :2] = 0.0
+        self._covariance[:2, 2] = 0.0
+        self._covariance[2, 2] = variance
+        self._source = HeadingSource.IMU_ORIENTATION
+
+    def _reported(self, variance: float | None, default: float) -> float:
+        if variance is None or variance <= 0.0:
+            return max(default, self.noise.minimum_variance)
+        return max(variance, self.noise.minimum_variance)
+
+    # -- output --------------------------------------------------------------------------
+    @property
+    def state(self) -> OdometryState:
+        """The current pose, twist and covariances (copies)."""
+        noise = self.noise
+        speed_squared = self._vx * self._vx + self._vy * self._vy
+        twist_covariance = np.zeros((3, 3))
+        twist_covariance[0, 0] = twist_covariance[1, 1] = (
+            noise.minimum_variance + noise.speed_variance_ratio * speed_squared)
+        held = self._source is HeadingSource.HELD
+        twist_covariance[2, 2] = (max(noise.yaw_rate_variance, noise.minimum_variance)
+                                  if held else self._yaw_rate_variance)
+        yaw_rate = 0.0 if held or self._last_yaw_rate is None else self._last_yaw_rate
+        return OdometryState(self._last_stamp_ns, self._x, self._y, self._theta, self._vx,
+                             self._vy, yaw_rate, self._covariance.copy(), twist_covariance,
+                             self._distance, self._source)
