@@ -1,0 +1,1 @@
+"""Reproduction of the paper's numerical validation (§5) with the corrected model."""

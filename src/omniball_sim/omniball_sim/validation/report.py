@@ -1,0 +1,224 @@
+"""`validate`: reproduce the paper's numerical validation (§5) with the corrections.
+
+Writes PNG figures, ``report.md`` and ``validation.json`` (the report's numbers, for
+tools and tests) to the output directory.
+
+    validate --output-dir out/validation [--slope-max-deg 30] [--mass-model paper|table1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')  # files only: no display on a robot or a CI machine
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from omniball_dynamics.platform_model import PlatformParameters  # noqa: E402
+from omniball_dynamics.slope_torque import slope_torque_curve  # noqa: E402
+from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, defaults  # noqa: E402
+from omniball_kinematics.roller_kinematics import RollerKinematics  # noqa: E402
+from omniball_kinematics.sheth_uicker_frames import PlatformGeometry  # noqa: E402
+from omniball_sim.reference_path import PAPER_FIG8_PATH, path_length  # noqa: E402
+from omniball_sim.validation.errata import Erratum, compute_errata  # noqa: E402
+from omniball_sim.validation.kinematic_validation import (KinematicValidation,  # noqa: E402
+                                                          validate_kinematics)
+
+#: The slope at which the errata table compares printed and corrected torques.
+ERRATA_SLOPE_DEG = 10.0
+
+
+def plot_path(validation: KinematicValidation, path: Path) -> None:
+    figure, axes = plt.subplots(figsize=(6, 5))
+    axes.plot(*validation.commanded.T, 'k-', linewidth=2)
+    axes.plot(*validation.commanded[0], 'go', label='start')
+    axes.set(xlabel='x [m]', ylabel='y [m]', title='Fig. 8: path to follow (heading held at 0)')
+    axes.axis('equal')
+    axes.grid(True)
+    axes.legend()
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def plot_displacement(validation: KinematicValidation, path: Path) -> None:
+    figure, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    t = validation.times
+    for index, axis_name in enumerate('xy'):
+        axes[index].plot(t, validation.commanded[:, index], 'k-', linewidth=4, alpha=0.25,
+                         label='commanded')
+        axes[index].plot(t, validation.corrected[:, index], 'b-', label='Eq. 9–12 corrected')
+        axes[index].plot(t, validation.printed[:, index], 'r--', label='Eq. 10 as printed')
+        axes[index].set(xlabel='time [s]', ylabel=f'{axis_name} [m]',
+                        title=f'Fig. 9: displacement along {axis_name}')
+        axes[index].grid(True)
+        axes[index].legend(fontsize=8)
+    plane = axes[2]
+    plane.plot(*validation.commanded.T, 'k-', linewidth=4, alpha=0.25, label='path to follow')
+    plane.plot(*validation.corrected.T, 'b-', label='corrected Eq. 10')
+    plane.plot(*validation.printed.T, 'r--', label='Eq. 10 as printed')
+    plane.set(xlabel='x [m]', ylabel='y [m]', title='Fig. 9: displacement in the plane')
+    plane.axis('equal')
+    plane.grid(True)
+    plane.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
+def plot_slope_torque(curve, path: Path) -> None:
+    degrees = np.degrees(curve.slope_angles)
+    figure, left = plt.subplots(figsize=(7, 4.5))
+    left.plot(degrees, curve.torque[:, 0], 'b-', linewidth=2,
+              label='corrected τ1 = τ2 (lever arm R) [N·m]')
+    slipping = degrees[curve.traction_margin < 0.0]
+    if slipping.size:
+        left.axvspan(slipping[0], degrees[-1], color='orange', alpha=0.15,
+                     label='traction margin < 0: the ball slips')
+    left.set(xlabel='slope inclination β [deg]', ylabel='roller torque [N·m]',
+             title='Fig. 12: roller torque to hold the platform on a slope')
+    left.grid(True)
+    right = left.twinx()
+    right.plot(degrees, curve.printed.gravity_term[:, 0], 'r--',
+               label='printed gravity term ½mg(…)/h [N]')
+    right.plot(degrees, curve.printed.total[:, 0], 'r:',
+               label='printed τ total incl. μ_T F_n [mixed N, N·m]')
+    right.set_ylabel('printed formula [N]', color='r')
+    handles = left.get_legend_handles_labels()[0] + right.get_legend_handles_labels()[0]
+    labels = left.get_legend_handles_labels()[1] + right.get_legend_handles_labels()[1]
+    left.legend(handles, labels, fontsize=8, loc='upper left')
+    figure.tight_layout()
+    figure.savefig(path, dpi=120)
+    plt.close(figure)
+
+
+def errata_table(errata: list[Erratum]) -> str:
+    rows = ['| where | printed | used instead | check | printed gives | corrected gives |',
+            '|---|---|---|---|---|---|']
+    for e in errata:
+        unit = f' {e.unit}' if e.unit else ''
+        cells = [e.where, e.printed, e.used_instead, e.check, f'{e.printed_value:.6g}',
+                 f'{e.corrected_value:.6g}{unit}']
+        # A bare | inside a cell (|v|) would end the cell.
+        rows.append('| ' + ' | '.join(c.replace('|', '\\|') for c in cells) + ' |')
+    return '\n'.join(rows)
+
+
+def build_report(output: Path, slope_max_deg: float, parameters: PlatformParameters) -> dict:
+    """Write every figure and the report; return the numbers the report states."""
+    output.mkdir(parents=True, exist_ok=True)
+    geometry_defaults = defaults(GEOMETRY_PARAMETERS)
+    kinematics = RollerKinematics(geometry_defaults['roller_radius'],
+                                  geometry_defaults['roller_angle'])
+    geometry = PlatformGeometry()
+
+    kinematic = validate_kinematics(PAPER_FIG8_PATH, kinematics)
+    plot_path(kinematic, output / 'fig8_path.png')
+    plot_displacement(kinematic, output / 'fig9_displacement.png')
+
+    slopes = np.radians(np.linspace(0.0, slope_max_deg, 61))
+    curve = slope_torque_curve(slopes, kinematics, parameters)
+    plot_slope_torque(curve, output / 'fig12_slope_torque.png')
+    slipping = curve.slope_angles[curve.traction_margin < 0.0]
+
+    errata = compute_errata(kinematics, parameters, geometry, math.radians(ERRATA_SLOPE_DEG))
+    numbers = {
+        'roller_radius': kinematics.roller_radius,
+        'roller_angle': kinematics.roller_angle,
+        'total_mass': parameters.total_mass,
+        'path_length': path_length(PAPER_FIG8_PATH),
+        'path_deviation_corrected': kinematic.max_deviation('corrected'),
+        'path_deviation_printed': kinematic.max_deviation('printed'),
+        'slope_max_deg': slope_max_deg,
+        'holding_torque_at_max_slope': float(curve.torque[-1, 0]),
+        'printed_gravity_term_at_max_slope': float(curve.printed.gravity_term[-1, 0]),
+        'slip_from_deg': float(np.degrees(slipping[0])) if slipping.size else None,
+        'errata': [asdict(e) for e in errata],
+    }
+    (output / 'validation.json').write_text(json.dumps(numbers, indent=2))
+    (output / 'report.md').write_text(render_markdown(numbers, parameters, errata))
+    return numbers
+
+
+def render_markdown(numbers: dict, parameters: PlatformParameters,
+                    errata: list[Erratum]) -> str:
+    p = parameters
+    slip = (f'the ball slips from β = {numbers["slip_from_deg"]:.1f}° on (traction margin < 0)'
+            if numbers['slip_from_deg'] is not None else
+            f'the ball grips over the whole range up to {numbers["slope_max_deg"]:.0f}°')
+    return f"""# omniball validation report
+
+Reproduces the numerical validation of Filomeno Amador & Castillo Castañeda (2022), §5, with
+the corrected model of DESIGN §2–3. Generated by `validate`; every number below is also in
+`validation.json`.
+
+## Parameters and assumptions
+
+| quantity | value | source |
+|---|---|---|
+| roller radius R | {numbers['roller_radius']:.4g} m | assumption (the paper gives none) |
+| roller angle α | {math.degrees(numbers['roller_angle']):.1f}° | paper §4.1 |
+| ball radius r | {p.ball_radius:.4g} m | assumption |
+| masses M_p, M_RA, M_RP | {p.mass_platform:.4g}, {p.mass_active_wheel:.4g}, \
+{p.mass_passive_wheels:.4g} kg (M = {numbers['total_mass']:.4g} kg) | paper §5.2 (Table 1: 15 kg) |
+| inertias I_R, I_M, I_W | {p.inertia_robot:.4g}, {p.inertia_ball:.4g}, {p.inertia_roller:.4g} kg·m² \
+| paper §5.2 (placeholders) |
+| C_rr, μ_T, λ | {p.rolling_resistance:.3g}, {p.traction_coefficient:.3g}, \
+{p.active_wheel_load_share:.3g} | assumptions |
+| inertia form | {p.inertia_form} | DESIGN §3 (ball rolls at \\|v\\|/r) |
+
+## Fig. 8 and Fig. 9: kinematics (§5.1)
+
+![Fig. 8](fig8_path.png)
+![Fig. 9](fig9_displacement.png)
+
+The path ({numbers['path_length']:.3f} m, heading held) is driven by the roller speeds of the
+inverse kinematics. Integrating Eq. 9 with the corrected Eq. 10 reproduces it to
+{numbers['path_deviation_corrected']:.2e} m. With Eq. 10 as printed, vx and vy are both
+proportional to w1 + w2: the platform can only move along one diagonal and ends
+{numbers['path_deviation_printed']:.3f} m away from the path at worst.
+
+## Fig. 12: torque against inclination (§5.2)
+
+![Fig. 12](fig12_slope_torque.png)
+
+Holding the platform straight uphill on {numbers['slope_max_deg']:.0f}° takes
+{numbers['holding_torque_at_max_slope']:.4f} N·m per roller: the printed gravity term,
+{numbers['printed_gravity_term_at_max_slope']:.3f} N, times the lever arm R that the printed
+formula lacks. The printed μ_T F_n is the grip limit of the ball, not a load; with it,
+{slip}.
+
+## Errata
+
+{errata_table(errata)}
+"""
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--output-dir', type=Path, default=Path('out/validation'),
+                        help='directory for the figures and report (created if missing)')
+    parser.add_argument('--slope-max-deg', type=float, default=30.0,
+                        help='largest inclination of Fig. 12 [deg]')
+    parser.add_argument('--mass-model', choices=('paper', 'table1'), default='paper',
+                        help='paper: 11 kg as §5.2 computes; table1: the 15 kg of Table 1')
+    args = parser.parse_args(argv)
+    if not 0.0 < args.slope_max_deg < 89.0:
+        parser.error('--slope-max-deg must lie in (0, 89) degrees')
+    parameters = PlatformParameters.table1() if args.mass_model == 'table1' else \
+        PlatformParameters()
+    parameters = replace(parameters, ball_radius=defaults(GEOMETRY_PARAMETERS)['ball_radius'])
+    numbers = build_report(args.output_dir, args.slope_max_deg, parameters)
+    print(f'validation report: {args.output_dir / "report.md"} '
+          f'(path reconstructed to {numbers["path_deviation_corrected"]:.1e} m, '
+          f'{len(numbers["errata"])} errata checked)')
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,109 @@
+"""`validate` reproduces §5 of the paper: every figure and the report, numbers checked
+against hand derivations."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+
+import pytest
+from support import VENV_BIN
+
+G = 9.80665
+R = 0.025
+M = 11.0
+FIGURES = ('fig8_path.png', 'fig9_displacement.png', 'fig12_slope_torque.png')
+
+
+def run_validate(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([str(VENV_BIN / 'validate'), *args], capture_output=True, text=True,
+                          timeout=300)
+
+
+@pytest.fixture(scope='module')
+def report(tmp_path_factory):
+    output = tmp_path_factory.mktemp('validation')
+    result = run_validate('--output-dir', str(output))
+    assert result.returncode == 0, result.stderr
+    return output, json.loads((output / 'validation.json').read_text())
+
+
+def test_validate_succeeds_writing_every_figure_and_the_report(report):
+    output, _ = report
+    for figure in FIGURES:
+        data = (output / figure).read_bytes()
+        assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 10_000, figure
+    markdown = (output / 'report.md').read_text()
+    for figure in FIGURES:
+        assert f']({figure})' in markdown
+    for where in ('Eq. 5–8', 'Eq. 7', 'Eq. 10', 'Eq. 17', 'Eq. 22', '§5.2 τ_i', 'Table 1'):
+        assert where in markdown
+
+
+def test_kinematic_numbers_succeed_against_hand_derivation(report):
+    _, numbers = report
+    # 2 m + 1 m + 1 m + √2 m.
+    assert numbers['path_length'] == pytest.approx(4.0 + math.sqrt(2.0))
+    assert numbers['path_deviation_corrected'] < 1e-9
+    # Printed Eq. 10: w1 + w2 = vx/(R cos α), so v = (vx, vx): y copies x; at the corner
+    # (2, 0) of the path the printed platform is at (2, 2), 2 m away.
+    assert numbers['path_deviation_printed'] == pytest.approx(2.0, abs=1e-9)
+
+
+def test_slope_numbers_succeed_against_hand_derivation(report):
+    _, numbers = report
+    # At 30°: (√2/2) R M g sin β = 0.70711 · 0.025 · 11 · 9.80665 · 0.5 = 0.95346 N·m,
+    # the printed gravity term without R: 38.139 N.
+    assert numbers['holding_torque_at_max_slope'] == pytest.approx(0.95346, abs=1e-5)
+    assert numbers['printed_gravity_term_at_max_slope'] == pytest.approx(38.139, abs=1e-3)
+    # The ball grips until tan β = μ_T λ = 0.4, β = 21.80°; the first 0.5° sample past it.
+    assert numbers['slip_from_deg'] == pytest.approx(22.0)
+
+
+def test_errata_succeed_against_hand_derivation(report):
+    _, numbers = report
+    errata = {e['key']: e for e in numbers['errata']}
+    # w = (-10, 10): corrected vy = R sin α (w2 - w1) = 0.025 · 0.70711 · 20 = 0.35355 m/s;
+    # printed vy = R sin α (w1 + w2) = 0.
+    assert errata['eq10']['printed_value'] == pytest.approx(0.0, abs=1e-12)
+    assert errata['eq10']['corrected_value'] == pytest.approx(0.35355, abs=1e-5)
+    assert errata['eq10_det']['printed_value'] == pytest.approx(0.0, abs=1e-15)
+    assert errata['eq10_det']['corrected_value'] == pytest.approx(R ** 2)
+    assert errata['eq7']['printed_value'] == pytest.approx(-1.0)
+    assert errata['eq7']['corrected_value'] == pytest.approx(1.0)
+    assert errata['eq5_8']['printed_value'] > 0.1
+    assert errata['eq5_8']['corrected_value'] < 1e-12
+    assert errata['eq17']['printed_value'] == pytest.approx(-1.0)
+    assert errata['eq17']['corrected_value'] == pytest.approx(1.0)
+    # β = 10°: (√2/2) M g sin β = 13.2455 N printed; × R = 0.331138 N·m.
+    sin10 = math.sin(math.radians(10.0))
+    assert errata['torque_units']['printed_value'] == pytest.approx(
+        math.sqrt(0.5) * M * G * sin10, rel=1e-9)
+    assert errata['torque_units']['corrected_value'] == pytest.approx(
+        math.sqrt(0.5) * R * M * G * sin10, rel=1e-9)
+    # μ_T F_n = 0.8 · 0.5 · 11 · g · cos 10° = 42.494 N.
+    assert errata['friction_term']['printed_value'] == pytest.approx(42.494, abs=1e-3)
+    # 15 kg instead of 11 kg scales the holding torque by 15/11.
+    assert errata['mass']['corrected_value'] == pytest.approx(
+        errata['mass']['printed_value'] * 15.0 / 11.0)
+    # H₁₁ = M R² + I_W = 0.019375; rolling: (M + I_M/r²) R² + I_W = 0.0207639 kg·m².
+    assert errata['eq22']['printed_value'] == pytest.approx(0.019375)
+    assert errata['eq22']['corrected_value'] == pytest.approx(
+        (M + 0.0125 / 0.075 ** 2) * R ** 2 + 0.0125)
+
+
+def test_validate_succeeds_with_table1_mass(tmp_path):
+    result = run_validate('--output-dir', str(tmp_path), '--mass-model', 'table1',
+                          '--slope-max-deg', '20')
+    assert result.returncode == 0, result.stderr
+    numbers = json.loads((tmp_path / 'validation.json').read_text())
+    assert numbers['total_mass'] == pytest.approx(15.0)
+    # 15 kg at 20°: 0.70711 · 0.025 · 15 · 9.80665 · 0.34202 = 0.88930 N·m.
+    assert numbers['holding_torque_at_max_slope'] == pytest.approx(0.88930, abs=1e-5)
+
+
+def test_validate_fails_clearly_on_an_impossible_slope(tmp_path):
+    result = run_validate('--output-dir', str(tmp_path), '--slope-max-deg', '95')
+    assert result.returncode == 2
+    assert 'slope-max-deg' in result.stderr
