@@ -53,9 +53,9 @@ def test_kinematic_numbers_succeed_against_hand_derivation(report):
 
 def test_slope_numbers_succeed_against_hand_derivation(report):
     _, numbers = report
-    # At 30°: (√2/2) R M g sin β = 0.70711 · 0.025 · 11 · 9.80665 · 0.5 = 0.95346 N·m,
+    # At 30°: (√2/2) R M g sin β = 0.70711 · 0.025 · 11 · 9.80665 · 0.5 = 0.95347 N·m,
     # the printed gravity term without R: 38.139 N.
-    assert numbers['holding_torque_at_max_slope'] == pytest.approx(0.95346, abs=1e-5)
+    assert numbers['holding_torque_at_max_slope'] == pytest.approx(0.95347, abs=1e-5)
     assert numbers['printed_gravity_term_at_max_slope'] == pytest.approx(38.139, abs=1e-3)
     # The ball grips until tan β = μ_T λ = 0.4, β = 21.80°; the first 0.5° sample past it.
     assert numbers['slip_from_deg'] == pytest.approx(22.0)
@@ -99,8 +99,8 @@ def test_validate_succeeds_with_table1_mass(tmp_path):
     assert result.returncode == 0, result.stderr
     numbers = json.loads((tmp_path / 'validation.json').read_text())
     assert numbers['total_mass'] == pytest.approx(15.0)
-    # 15 kg at 20°: 0.70711 · 0.025 · 15 · 9.80665 · 0.34202 = 0.88930 N·m.
-    assert numbers['holding_torque_at_max_slope'] == pytest.approx(0.88930, abs=1e-5)
+    # 15 kg at 20°: 0.70711 · 0.025 · 15 · 9.80665 · 0.34202 = 0.88938 N·m.
+    assert numbers['holding_torque_at_max_slope'] == pytest.approx(0.88938, abs=1e-5)
 
 
 def test_validate_fails_clearly_on_an_impossible_slope(tmp_path):
