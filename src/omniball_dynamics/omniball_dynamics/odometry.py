@@ -349,6 +349,15 @@ class RollerOdometry:
 
     # -- output --------------------------------------------------------------------------
     @property
+    def heading(self) -> float:
+        """The current heading θ in odom [rad]."""
+        return self._theta
+
+    @property
+    def heading_source(self) -> HeadingSource:
+        return self._source
+
+    @property
     def state(self) -> OdometryState:
         """The current pose, twist and covariances (copies)."""
         noise = self.noise

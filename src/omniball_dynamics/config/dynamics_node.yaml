@@ -1,0 +1,32 @@
+# dynamics_node: odometry, feedforward torque and traction margin (DESIGN §1-3).
+# `/**:` applies to the node under any name and namespace.
+/**:
+  ros__parameters:
+    # Geometry, shared by all nodes
+    roller_radius: 0.025        # m, R: roller radius at the ball contact
+    roller_angle: 0.7853981633974483  # rad, α = π/4
+    ball_radius: 0.075          # m, r
+    # Platform (paper §5.2; mass_platform 14.1 gives the 15 kg of Table 1)
+    mass_platform: 10.1         # kg, M_p
+    mass_active_wheel: 0.5      # kg, M_RA
+    mass_passive_wheels: 0.4    # kg, M_RP
+    inertia_robot: 0.6895       # kg·m², I_R (paper_eq22 form only)
+    inertia_ball: 0.0125        # kg·m², I_M (the paper's placeholder)
+    inertia_roller: 0.0125      # kg·m², I_W at the roller
+    slope_angle: 0.0            # rad, β
+    slope_direction: 0.0        # rad, uphill heading in odom
+    rolling_resistance: 0.02    # C_rr (assumption: rubber on concrete)
+    traction_coefficient: 0.8   # μ_T (assumption: dry rubber on concrete)
+    active_wheel_load_share: 0.5  # λ (assumption)
+    inertia_form: rolling       # rolling | paper_eq22
+    # Odometry
+    odom_frame: odom
+    base_frame: base_link
+    use_imu: false              # true: heading from imu (orientation, else yaw rate)
+    publish_tf: true            # needs tf2_ros (full Jazzy); logged once when absent
+    odom_rate: 50.0             # Hz
+    max_measured_roller_speed: 500.0  # rad/s: faster roller motion is a glitch
+    position_variance_per_metre: 0.0001  # m²/m
+    heading_variance_per_metre: 0.0001   # rad²/m while the heading is held
+    # Feedforward
+    feedforward_accel_time_constant: 0.02  # s, filter on the setpoint derivative; 0 = off

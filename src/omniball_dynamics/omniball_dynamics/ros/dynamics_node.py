@@ -1,0 +1,463 @@
+"""dynamics_node: roller motion → odometry; roller setpoints → feedforward torque.
+
+Subscribes ``joint_states`` (measured roller positions and velocities, matched by joint
+name), ``roller_setpoints`` (desired roller speeds) and, with ``use_imu``, ``imu``.
+Publishes ``odom`` (nav_msgs/Odometry, ``odom_frame`` → ``base_frame``) at ``odom_rate``,
+``feedforward_torque`` (sensor_msgs/JointState effort [N·m]) and ``traction_margin``
+(std_msgs/Float64) on every setpoint, the odom → base_link transform on /tf when tf2_ros
+is importable and ``publish_tf`` is set, and /diagnostics once a second. Service
+``~/reset_odometry`` (std_srvs/Trigger) and topic ``~/set_pose``
+(geometry_msgs/PoseWithCovarianceStamped) move the odometry. Names are relative, so
+``__ns`` and remapping apply.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.time import Time
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from omniball_dynamics.feedforward import SetpointFeedforward
+from omniball_dynamics.odometry import (HeadingSource, OdometryNoise, RollerOdometry,
+                                        SampleRejection, yaw_from_quaternion)
+from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformModel,
+                                              PlatformParameters, reason_invalid)
+from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, ParameterSpec, Value
+from omniball_kinematics.roller_kinematics import KinematicsError, RollerKinematics
+from omniball_kinematics.ros import diagnostics
+from omniball_kinematics.ros.parameters import DeclaredParameters
+from omniball_kinematics.ros.process import run_nodes
+
+try:   # Full Jazzy has tf2_ros; the PyPI rclpy used here does not.
+    from tf2_ros import TransformBroadcaster
+except ImportError:
+    TransformBroadcaster = None
+
+JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
+#: Variance reported for what this odometry does not observe (z, roll, pitch and their
+#: rates): large, so that a filter fusing /odom gives them no weight.
+UNOBSERVED_VARIANCE = 1e6
+#: An IMU silent for this long no longer steers the heading: it is held (and its variance
+#: grows with distance) until the IMU speaks again.
+IMU_TIMEOUT = 0.5
+#: joint_states silent for this long make the odometry stale in /diagnostics.
+JOINT_STATES_TIMEOUT = 1.0
+#: Diagnostics warn when the traction margin of the demanded motion drops below this.
+TRACTION_WARN_MARGIN = 0.2
+#: An orientation quaternion this far from unit norm is not an orientation (an IMU that
+#: leaves it zero without setting covariance[0] = -1).
+QUATERNION_NORM_TOLERANCE = 0.1
+#: What a setpoint can be refused for (the odometry's other reasons do not apply).
+SETPOINT_REJECTIONS = (SampleRejection.NON_FINITE, SampleRejection.OUT_OF_ORDER,
+                       SampleRejection.DUPLICATE)
+
+DYNAMICS_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + PLATFORM_PARAMETERS + (
+    ParameterSpec('odom_frame', 'odom', 'frame of the odometry pose (REP 105)'),
+    ParameterSpec('base_frame', 'base_link', 'frame of the platform (REP 105)'),
+    ParameterSpec('use_imu', False,
+                  'take the heading from imu: its orientation when given, else its yaw rate; '
+                  'without it the heading is held (the ball drive cannot turn)'),
+    ParameterSpec('publish_tf', True, 'broadcast odom_frame → base_frame on /tf '
+                  '(needs tf2_ros)'),
+    ParameterSpec('odom_rate', 50.0, 'rate of odom (and /tf)', 'Hz', 1.0, 1000.0),
+    ParameterSpec('max_measured_roller_speed', 500.0,
+                  'no roller turns faster: a larger measured speed, or a position step '
+                  'needing one, is refused as a glitch', 'rad/s', 1.0, 100000.0),
+    ParameterSpec('feedforward_accel_time_constant', 0.02,
+                  'first-order filter on the setpoint derivative ẇ (0 disables)', 's',
+                  0.0, 1.0),
+    ParameterSpec('position_variance_per_metre', 1e-4,
+                  'growth of the odometry position variance with distance travelled',
+                  'm^2/m', 0.0, 1.0),
+    ParameterSpec('heading_variance_per_metre', 1e-4,
+                  'growth of the heading variance with distance while the heading is held',
+                  'rad^2/m', 0.0, 1.0),
+)
+
+
+def cross_check(values: dict[str, Value]) -> str | None:
+    """Rules between parameters: distinct frames, and a model that can be built."""
+    if not values['odom_frame'] or not values['base_frame']:
+        return 'odom_frame and base_frame must not be empty'
+    if values['odom_frame'] == values['base_frame']:
+        return f'odom_frame and base_frame are both {values["odom_frame"]!r}'
+    try:
+        RollerKinematics(values['roller_radius'], values['roller_angle'])
+    except KinematicsError as error:
+        return str(error)
+    return reason_invalid(PlatformParameters.from_values(values))
+
+
+def stamp_nanoseconds(stamp: TimeMsg) -> int:
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def joint_indices(names: list[str]) -> tuple[int, int] | None:
+    """Where the two rollers are in a JointState, by name; None when one is missing."""
+    try:
+        return names.index(JOINT_NAMES[0]), names.index(JOINT_NAMES[1])
+    except ValueError:
+        return None
+
+
+def quaternion_yaw(q) -> float | None:
+    """Yaw of a quaternion message; NaN if it is not finite, None if it is no rotation."""
+    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    if not math.isfinite(norm):
+        return math.nan
+    if abs(norm - 1.0) > QUATERNION_NORM_TOLERANCE:
+        return None
+    return yaw_from_quaternion(q.x, q.y, q.z, q.w)
+
+
+class DynamicsNode(Node):
+    """Odometry, feedforward torque and traction margin of the spherical-wheel platform."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('dynamics_node', **kwargs)
+        self._params = DeclaredParameters(self, DYNAMICS_PARAMETERS, cross_check,
+                                          on_change=self._reconfigure)
+        kinematics, model, noise = self._build()
+        self._odometry = RollerOdometry(kinematics, self._params['max_measured_roller_speed'],
+                                        noise)
+        self._feedforward = SetpointFeedforward(model,
+                                                self._params['feedforward_accel_time_constant'])
+        self._malformed = {'joint_states': 0, 'roller_setpoints': 0, 'set_pose': 0}
+        self._setpoint_rejections = {reason: 0 for reason in SampleRejection}
+        self._clamped = 0
+        self._last_joint_time: float | None = None
+        self._last_imu_time: float | None = None
+        self._window = self._new_window()
+        self._margin = math.nan
+        self._torque = (0.0, 0.0)
+        self._last_tf_stamp = -1
+
+        self._odom_publisher = self.create_publisher(Odometry, 'odom', QoSProfile(depth=10))
+        self._torque_publisher = self.create_publisher(JointState, 'feedforward_torque',
+                                                       QoSProfile(depth=10))
+        self._margin_publisher = self.create_publisher(Float64, 'traction_margin',
+                                                       QoSProfile(depth=10))
+        self._diagnostics = diagnostics.DiagnosticsPublisher(self)
+        self._odom_msg = Odometry()
+        self._torque_msg = JointState(name=list(JOINT_NAMES))
+        self._broadcaster = None
+        self._tf_status = 'disabled'
+        self._tf_missing_logged = False
+        self._setup_tf()
+
+        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
+                                 QoSProfile(depth=10))
+        self.create_subscription(JointState, 'roller_setpoints', self._on_setpoints,
+                                 QoSProfile(depth=10))
+        self._imu_subscription = None
+        self._setup_imu()
+        self.create_subscription(PoseWithCovarianceStamped, '~/set_pose', self._on_set_pose,
+                                 QoSProfile(depth=10))
+        self.create_service(Trigger, '~/reset_odometry', self._on_reset)
+        self._odom_timer = self.create_timer(1.0 / self._params['odom_rate'], self._on_tick)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.get_logger().info(
+            f'odometry {self._params["odom_frame"]} → {self._params["base_frame"]} on '
+            f'{self.resolve_topic_name("odom")} at {self._params["odom_rate"]} Hz; heading '
+            f'{"from " + self.resolve_topic_name("imu") if self._params["use_imu"] else "held"}'
+            f'; feedforward on {self.resolve_topic_name("feedforward_torque")}')
+
+    # -- configuration -------------------------------------------------------------------
+    def _build(self) -> tuple[RollerKinematics, PlatformModel, OdometryNoise]:
+        p = self._params
+        kinematics = RollerKinematics(p['roller_radius'], p['roller_angle'])
+        model = PlatformModel(kinematics, PlatformParameters.from_values(p.values))
+        noise = OdometryNoise(position_variance_per_metre=p['position_variance_per_metre'],
+                              heading_variance_per_metre=p['heading_variance_per_metre'])
+        return kinematics, model, noise
+
+    def _reconfigure(self, changed: set[str]) -> None:
+        kinematics, model, noise = self._build()
+        self._odometry.configure(kinematics, self._params['max_measured_roller_speed'], noise)
+        self._feedforward.configure(model, self._params['feedforward_accel_time_constant'])
+        if 'odom_rate' in changed:
+            self.destroy_timer(self._odom_timer)
+            self._odom_timer = self.create_timer(1.0 / self._params['odom_rate'],
+                                                 self._on_tick)
+        if 'use_imu' in changed:
+            self._setup_imu()
+        if 'publish_tf' in changed:
+            self._setup_tf()
+
+    def _setup_imu(self) -> None:
+        if self._params['use_imu'] and self._imu_subscription is None:
+            self._imu_subscription = self.create_subscription(Imu, 'imu', self._on_imu,
+                                                              qos_profile_sensor_data)
+        elif not self._params['use_imu'] and self._imu_subscription is not None:
+            self.destroy_subscription(self._imu_subscription)
+            self._imu_subscription = None
+            self._odometry.hold_heading()
+
+    def _setup_tf(self) -> None:
+        if not self._params['publish_tf']:
+            self._tf_status = 'disabled'
+        elif TransformBroadcaster is None:
+            self._tf_status = 'tf2_ros not importable'
+            if not self._tf_missing_logged:
+                self._tf_missing_logged = True
+                self.get_logger().warn(
+                    'publish_tf is set but tf2_ros is not importable (rclpy from PyPI has no '
+                    f'tf2_ros): no {self._params["odom_frame"]} → {self._params["base_frame"]} '
+                    f'on /tf; the same pose is on {self.resolve_topic_name("odom")}')
+        else:
+            if self._broadcaster is None:
+                self._broadcaster = TransformBroadcaster(self)
+            self._tf_status = 'publishing'
+
+    def _stamp(self, stamp: TimeMsg) -> int:
+        """A message's stamp [ns]; an unset (zero) stamp means now."""
+        nanoseconds = stamp_nanoseconds(stamp)
+        return nanoseconds if nanoseconds else self.get_clock().now().nanoseconds
+
+    # -- measured motion -----------------------------------------------------------------
+    def _on_joint_states(self, msg: JointState) -> None:
+        indices = joint_indices(list(msg.name))
+        if indices is None or len(msg.position) != len(msg.name):
+            self._reject_malformed('joint_states', f'needs positions of {", ".join(JOINT_NAMES)}'
+                                   f', got names {list(msg.name)} and {len(msg.position)} '
+                                   'positions')
+            return
+        i, j = indices
+        velocities = ((msg.velocity[i], msg.velocity[j]) if len(msg.velocity) == len(msg.name)
+                      else None)
+        reason = self._odometry.update(self._stamp(msg.header.stamp),
+                                       (msg.position[i], msg.position[j]), velocities)
+        if reason is not None:
+            self._window['odometry rejections'] += 1
+            self.get_logger().warn(f'joint_states sample rejected ({reason.value})',
+                                   throttle_duration_sec=1.0)
+            return
+        self._last_joint_time = time.monotonic()
+        self._window['joints'] += 1
+
+    def _on_imu(self, msg: Imu) -> None:
+        yaw = (quaternion_yaw(msg.orientation) if msg.orientation_covariance[0] != -1.0
+               else None)
+        rate = msg.angular_velocity.z if msg.angular_velocity_covariance[0] != -1.0 else None
+        reason = self._odometry.update_imu(
+            self._stamp(msg.header.stamp), yaw,
+            None if yaw is None else msg.orientation_covariance[8], rate,
+            None if rate is None else msg.angular_velocity_covariance[8])
+        if reason is not None:
+            self._window['odometry rejections'] += 1
+            self.get_logger().warn(f'imu sample rejected ({reason.value})',
+                                   throttle_duration_sec=1.0)
+            return
+        self._last_imu_time = time.monotonic()
+
+    def _reject_malformed(self, source: str, detail: str) -> None:
+        self._malformed[source] += 1
+        counter = 'setpoint rejections' if source == 'roller_setpoints' else \
+            'odometry rejections'
+        self._window[counter] += 1
+        self.get_logger().warn(f'{source} rejected: {detail}', throttle_duration_sec=1.0)
+
+    # -- odometry output -----------------------------------------------------------------
+    def _on_tick(self) -> None:
+        if (self._params['use_imu'] and self._last_imu_time is not None and
+                self._odometry.heading_source is not HeadingSource.HELD and
+                time.monotonic() - self._last_imu_time > IMU_TIMEOUT):
+            self._odometry.hold_heading()
+            self.get_logger().warn(f'imu silent for {IMU_TIMEOUT} s: holding the heading')
+        self._publish_odometry()
+
+    def _publish_odometry(self) -> None:
+        state = self._odometry.state
+        stamp_ns = state.stamp_ns or self.get_clock().now().nanoseconds
+        stamp = Time(nanoseconds=stamp_ns).to_msg()
+        msg = self._odom_msg
+        msg.header.stamp = stamp
+        msg.header.frame_id = self._params['odom_frame']
+        msg.child_frame_id = self._params['base_frame']
+        pose = msg.pose.pose
+        pose.position.x, pose.position.y = state.x, state.y
+        pose.orientation.z = math.sin(0.5 * state.theta)
+        pose.orientation.w = math.cos(0.5 * state.theta)
+        msg.pose.covariance = planar_covariance(state.pose_covariance)
+        msg.twist.twist.linear.x, msg.twist.twist.linear.y = state.vx, state.vy
+        msg.twist.twist.angular.z = state.yaw_rate
+        msg.twist.covariance = planar_covariance(state.twist_covariance)
+        self._odom_publisher.publish(msg)
+        self._window['odom'] += 1
+        # One transform per new sample: tf2 warns about repeated stamps.
+        if (self._broadcaster is not None and self._params['publish_tf'] and
+                stamp_ns != self._last_tf_stamp):
+            self._last_tf_stamp = stamp_ns
+            transform = TransformStamped()
+            transform.header = msg.header
+            transform.child_frame_id = msg.child_frame_id
+            transform.transform.translation.x = state.x
+            transform.transform.translation.y = state.y
+            transform.transform.rotation = pose.orientation
+            self._broadcaster.sendTransform(transform)
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._odometry.reset()
+        response.success = True
+        response.message = f'odometry reset to the origin of {self._params["odom_frame"]}'
+        self.get_logger().info(response.message)
+        return response
+
+    def _on_set_pose(self, msg: PoseWithCovarianceStamped) -> None:
+        frame = msg.header.frame_id
+        if frame and frame != self._params['odom_frame']:
+            self._reject_malformed('set_pose', f'pose in {frame!r}, not in '
+                                   f'{self._params["odom_frame"]!r} (no tf lookup here)')
+            return
+        pose = msg.pose.pose
+        yaw = quaternion_yaw(pose.orientation)
+        if yaw is None:
+            self._reject_malformed('set_pose', 'orientation is not a unit quaternion')
+            return
+        full = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
+        planar = full[np.ix_((0, 1, 5), (0, 1, 5))]
+        try:
+            self._odometry.set_pose(pose.position.x, pose.position.y, yaw, planar)
+        except ValueError as error:
+            self._reject_malformed('set_pose', str(error))
+            return
+        self.get_logger().info(f'odometry set to x={pose.position.x:.3f} m, '
+                               f'y={pose.position.y:.3f} m, yaw={yaw:.3f} rad')
+
+    # -- feedforward ---------------------------------------------------------------------
+    def _on_setpoints(self, msg: JointState) -> None:
+        indices = joint_indices(list(msg.name))
+        if indices is None or len(msg.velocity) != len(msg.name):
+            self._reject_malformed('roller_setpoints', f'needs velocities of '
+                                   f'{", ".join(JOINT_NAMES)}, got names {list(msg.name)} '
+                                   f'and {len(msg.velocity)} velocities')
+            return
+        i, j = indices
+        stamp_ns = self._stamp(msg.header.stamp)
+        result = self._feedforward.update(stamp_ns, (msg.velocity[i], msg.velocity[j]),
+                                          self._odometry.heading)
+        if isinstance(result, SampleRejection):
+            self._setpoint_rejections[result] += 1
+            self._window['setpoint rejections'] += 1
+            self.get_logger().warn(f'roller_setpoints rejected ({result.value})',
+                                   throttle_duration_sec=1.0)
+            return
+        self._clamped += result.clamped
+        self._torque = (float(result.torque[0]), float(result.torque[1]))
+        self._margin = result.traction.margin
+        self._window['setpoints'] += 1
+        self._window['min_margin'] = min(self._window['min_margin'], self._margin)
+        self._publish_torque(Time(nanoseconds=stamp_ns).to_msg(), self._torque)
+        self._margin_publisher.publish(Float64(data=self._margin))
+
+    def _publish_torque(self, stamp: TimeMsg, torque: tuple[float, float]) -> None:
+        msg = self._torque_msg
+        msg.header.stamp = stamp
+        msg.effort = list(torque)
+        self._torque_publisher.publish(msg)
+
+    def stop_safely(self) -> None:
+        """Last word on shutdown: zero feedforward, so no drive keeps a stale torque offset."""
+        self._publish_torque(self.get_clock().now().to_msg(), (0.0, 0.0))
+
+    # -- diagnostics ---------------------------------------------------------------------
+    @staticmethod
+    def _new_window() -> dict[str, float]:
+        """Counters of one diagnostics period."""
+        return {'start': time.monotonic(), 'joints': 0, 'odom': 0, 'setpoints': 0,
+                'odometry rejections': 0, 'setpoint rejections': 0, 'min_margin': math.inf}
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        elapsed = max(now - self._window['start'], 1e-9)
+        name = self.get_fully_qualified_name()
+        self._diagnostics.publish([self._odometry_status(name, now, elapsed),
+                                   self._traction_status(name, elapsed)])
+        self._window = self._new_window()
+
+    def _odometry_status(self, name: str, now: float, elapsed: float) -> DiagnosticStatus:
+        window = self._window
+        state = self._odometry.state
+        if self._last_joint_time is None:
+            level, message = diagnostics.WARN, 'waiting for joint_states'
+        elif now - self._last_joint_time > JOINT_STATES_TIMEOUT:
+            level, message = diagnostics.WARN, 'joint_states silent: odometry stale'
+        elif window['odometry rejections']:
+            level, message = diagnostics.WARN, 'samples rejected'
+        elif self._params['use_imu'] and state.heading_source is HeadingSource.HELD:
+            level, message = diagnostics.WARN, 'no imu: heading held'
+        else:
+            level, message = diagnostics.OK, 'integrating roller positions'
+        values: dict[str, object] = {
+            'joint_states rate [Hz]': window['joints'] / elapsed,
+            'odometry rate [Hz]': window['odom'] / elapsed,
+            'samples accepted': self._odometry.accepted_samples,
+            'heading source': state.heading_source.value,
+            'tf': self._tf_status,
+            'x [m]': state.x, 'y [m]': state.y, 'yaw [rad]': state.theta,
+            'distance [m]': state.distance,
+        }
+        values.update({f'joint_states rejected {reason.value}': count
+                       for reason, count in self._odometry.joint_rejections.items()})
+        values['joint_states rejected malformed'] = self._malformed['joint_states']
+        if self._params['use_imu']:
+            values.update({f'imu rejected {reason.value}': count
+                           for reason, count in self._odometry.imu_rejections.items()})
+        values['set_pose rejected'] = self._malformed['set_pose']
+        return diagnostics.status(f'{name}: odometry', level, message, values)
+
+    def _traction_status(self, name: str, elapsed: float) -> DiagnosticStatus:
+        window = self._window
+        lowest = window['min_margin']
+        # lowest is +inf without setpoints, so the first two tests need none.
+        if lowest < 0.0:
+            level = diagnostics.ERROR
+            message = 'ball slips: the demanded floor force exceeds the grip'
+        elif lowest < TRACTION_WARN_MARGIN:
+            level, message = diagnostics.WARN, 'close to slipping'
+        elif window['setpoint rejections']:
+            level, message = diagnostics.WARN, 'setpoints rejected'
+        elif not window['setpoints']:
+            level, message = diagnostics.OK, 'no setpoints'
+        else:
+            level, message = diagnostics.OK, 'feedforward following the setpoints'
+        values: dict[str, object] = {
+            'traction margin': self._margin,
+            'lowest traction margin': lowest if window['setpoints'] else math.nan,
+            'setpoint rate [Hz]': window['setpoints'] / elapsed,
+            'roller_1 torque [N*m]': self._torque[0],
+            'roller_2 torque [N*m]': self._torque[1],
+            'accelerations clamped to grip': self._clamped,
+        }
+        values.update({f'roller_setpoints rejected {reason.value}':
+                       self._setpoint_rejections[reason] for reason in SETPOINT_REJECTIONS})
+        values['roller_setpoints rejected malformed'] = self._malformed['roller_setpoints']
+        return diagnostics.status(f'{name}: traction', level, message, values)
+
+
+def planar_covariance(covariance: np.ndarray) -> list[float]:
+    """A 3×3 covariance over (x, y, yaw) spread into ROS's 6×6 row-major list."""
+    full = np.zeros((6, 6))
+    np.fill_diagonal(full, UNOBSERVED_VARIANCE)
+    index = (0, 1, 5)
+    full[np.ix_(index, index)] = covariance
+    return full.reshape(-1).tolist()
+
+
+def main(args: list[str] | None = None) -> None:
+    run_nodes([DynamicsNode], args)
+
+
+if __name__ == '__main__':
+    main()
