@@ -1,0 +1,287 @@
+"""The robot as the driver sees it over CAN: two emulated CiA 402 drives over the physics.
+
+    bus = can.Bus(interface='virtual', channel='test-x', receive_own_messages=False)
+    robot = VirtualRobot(bus, node_ids=(1, 2))
+    robot.start()   # both drives boot: boot-up frame, PRE-OPERATIONAL, heartbeat
+    ...             # a master on another bus of the same channel talks to them
+    robot.stop()    # joins every thread it started; idempotent
+
+Threads: python-can's Notifier reads the bus; a service thread wakes every
+``service_period`` so that time passes (ramps, deadlines, event timers) when no frame
+arrives. Both take one lock, advance the physics to the present in fixed ``physics_step``
+steps, then act, so a frame always meets the drives in the state of its arrival time.
+
+Frame checking: NMT and SYNC are broadcast and checked here; everything else goes to the
+drive that listens to its id, which checks it. Ids no powered drive consumes, remote and
+error frames are counted here (:meth:`VirtualRobot.rejected_frames` adds both up).
+
+The bus belongs to the caller: :meth:`stop` leaves it open.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+from typing import Callable, Iterable, Sequence
+
+import can
+import canopen
+
+from omniball_sim import cia402
+from omniball_sim.cia402 import State
+from omniball_sim.drive_eds import eds_path
+from omniball_sim.emulated_drive import NMT_COMMANDS, SYNC_MAX_LENGTH, EmulatedDrive, FrameFault
+from omniball_sim.platform_simulator import PlatformSimulator, SimulatorConfig
+
+logger = logging.getLogger(__name__)
+
+NMT_FRAME_LENGTH = 2
+#: Longest stretch of physics one advance integrates [s]; a longer stall (a debugger, a
+#: suspended process) is skipped rather than replayed in one burst.
+MAX_CATCH_UP = 0.5
+#: Seconds the Notifier waits for a frame before checking whether it should stop.
+NOTIFIER_POLL = 0.1
+
+
+class _FrameListener(can.Listener):
+    """Hands every received frame to the robot; nothing it does may escape into python-can."""
+
+    def __init__(self, handler: Callable[[can.Message], None]) -> None:
+        self._handler = handler
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._handler(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        logger.error('CAN receive error: %s', exc)
+
+
+class VirtualRobot:
+    """Two emulated drives (rollers 1 and 2, in ``node_ids`` order) and their physics.
+
+    :param bus: an open python-can bus no other Notifier reads.
+    :param node_ids: CANopen node ids of the roller 1 and roller 2 drives.
+    :param config: drive train and physics; defaults match the driver's defaults.
+    :param physics_step: fixed integration step [s].
+    :param service_period: how often time advances without bus traffic [s].
+    """
+
+    def __init__(self, bus: can.BusABC, node_ids: Sequence[int] = (1, 2), *,
+                 config: SimulatorConfig | None = None, physics_step: float = 0.001,
+                 service_period: float = 0.01) -> None:
+        ids = tuple(int(node_id) for node_id in node_ids)
+        if len(ids) != 2 or len(set(ids)) != 2:
+            raise ValueError(f'node_ids must be two different node ids, got {node_ids!r}')
+        if not 0.0 < physics_step <= service_period:
+            raise ValueError('need 0 < physics_step <= service_period')
+        self.node_ids = ids
+        self.config = config or SimulatorConfig()
+        self.simulator = PlatformSimulator(self.config)
+        self._bus = bus
+        self._network = canopen.Network(bus)
+        self._drives = {node_id: EmulatedDrive(node_id, self._network, eds_path(),
+                                               self.config.encoder_increments_per_rev)
+                        for node_id in ids}
+        self._physics_step = physics_step
+        self._service_period = service_period
+        self._lock = threading.RLock()
+        self._rejected: Counter[str] = Counter()
+        self._physics_time = 0.0
+        self._running = False
+        self._stopping = threading.Event()
+        self._notifier: can.Notifier | None = None
+        self._service_thread: threading.Thread | None = None
+
+    # -- life cycle -----------------------------------------------------------------------
+    def start(self) -> None:
+        """Power both drives up and start listening; idempotent."""
+        with self._lock:
+            if self._running:
+                return
+            self._running = True
+            self._stopping.clear()
+            self._physics_time = time.monotonic()
+            now = self._physics_time
+            for drive in self._drives.values():
+                drive.power_on(now)
+        self._notifier = can.Notifier(self._bus, [_FrameListener(self._on_message)],
+                                      timeout=NOTIFIER_POLL)
+        self._service_thread = threading.Thread(target=self._service_loop, daemon=True,
+                                                name=f'virtual-robot-{self.node_ids}')
+        self._service_thread.start()
+
+    def stop(self) -> None:
+        """Power everything down and join every thread started; idempotent."""
+        with self._lock:
+            if not self._running:
+                return
+            self._running = False
+            self._stopping.set()
+            for drive in self._drives.values():
+                drive.power_off()
+        if self._notifier is not None:
+            self._notifier.stop(timeout=5.0)
+            self._notifier = None
+        if self._service_thread is not None:
+            self._service_thread.join()
+            self._service_thread = None
+        for drive in self._drives.values():
+            drive.join_threads()
+
+    def __enter__(self) -> VirtualRobot:
+        self.start()
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
+
+    # -- fault injection ------------------------------------------------------------------
+    def power_off(self, node_id: int) -> None:
+        """The drive loses power: it goes silent and its motor coasts."""
+        with self._lock:
+            self._advance(time.monotonic())
+            self._drive(node_id).power_off()
+
+    def power_on(self, node_id: int) -> None:
+        """Power returns: boot-up message, PRE-OPERATIONAL, default object dictionary."""
+        with self._lock:
+            now = time.monotonic()
+            self._advance(now)
+            if self._running:
+                self._drive(node_id).power_on(now)
+
+    def inject_fault(self, node_id: int, code: int = 0x5000, persistent: bool = False) -> None:
+        """A drive fault with EMCY ``code``: fault reaction, FAULT, EMCY frame, 0x603F.
+
+        :param persistent: the cause stays until :meth:`clear_fault`; a fault reset before
+            that leaves the drive in FAULT.
+        """
+        if not 0 < code <= 0xFFFF:
+            raise ValueError(f'EMCY code must be 0x0001..0xFFFF, got {code!r}')
+        with self._lock:
+            self._advance(time.monotonic())
+            self._drive(node_id).inject_fault(code, persistent)
+
+    def clear_fault(self, node_id: int) -> None:
+        """The cause of a persistent fault is gone: the next fault reset succeeds."""
+        with self._lock:
+            self._drive(node_id).clear_fault_condition()
+
+    def send_frames(self, frames: Iterable[can.Message]) -> None:
+        """Send frames from the robot's side of the bus (e.g. malformed ones at a master)."""
+        for frame in frames:
+            self._bus.send(frame)
+
+    def preset_position(self, node_id: int, increments: int) -> None:
+        """Make the drive's 0x6064 read ``increments`` now (e.g. just below the int32 wrap)."""
+        with self._lock:
+            self._advance(time.monotonic())
+            self._drive(node_id).preset_position(increments)
+
+    # -- inspection -----------------------------------------------------------------------
+    def drive(self, node_id: int) -> EmulatedDrive:
+        """The emulated drive (read its state under :meth:`locked` if it must be consistent)."""
+        return self._drive(node_id)
+
+    def locked(self) -> threading.RLock:
+        """The lock every frame and step takes: hold it to read several values at once."""
+        return self._lock
+
+    def nmt_state(self, node_id: int) -> str:
+        with self._lock:
+            return self._drive(node_id).nmt_state
+
+    def cia402_state(self, node_id: int) -> State:
+        with self._lock:
+            return self._drive(node_id).device.state
+
+    def rejected_frames(self) -> dict[str, int]:
+        """Ignored frames by reason (:class:`FrameFault` values), robot and drives together."""
+        with self._lock:
+            total = Counter(self._rejected)
+            for drive in self._drives.values():
+                total.update(drive.rejected)
+            return dict(total)
+
+    def _drive(self, node_id: int) -> EmulatedDrive:
+        try:
+            return self._drives[node_id]
+        except KeyError:
+            raise ValueError(f'no drive with node id {node_id}; have {self.node_ids}') from None
+
+    # -- time -----------------------------------------------------------------------------
+    def _advance(self, now: float) -> None:
+        """Integrate the physics up to ``now`` in fixed steps, then run the drives' checks."""
+        dt = self._physics_step
+        if now - self._physics_time > MAX_CATCH_UP:
+            logger.warning('simulation fell %.3f s behind; skipping ahead',
+                           now - self._physics_time)
+            self._physics_time = now - MAX_CATCH_UP
+        simulator = self.simulator
+        drives = [self._drives[node_id] for node_id in self.node_ids]
+        while self._physics_time + dt <= now:
+            for axis, drive in enumerate(drives):
+                simulator.set_drive_command(axis, *drive.power_stage(dt))
+            simulator.step(dt)
+            for axis, drive in enumerate(drives):
+                state = simulator.motor_state(axis)
+                drive.set_feedback(state.angle, state.velocity, state.torque,
+                                   state.current_limited)
+            self._physics_time += dt
+        for drive in drives:
+            drive.service(now)
+
+    def _service_loop(self) -> None:
+        while not self._stopping.wait(self._service_period):
+            with self._lock:
+                if self._running:
+                    self._advance(time.monotonic())
+
+    # -- frames ---------------------------------------------------------------------------
+    def _on_message(self, msg: can.Message) -> None:
+        with self._lock:
+            if not self._running:
+                return
+            try:
+                now = time.monotonic()
+                self._advance(now)
+                self._route(msg, now)
+            except Exception:  # noqa: BLE001 - the emulated drives must never stop listening
+                logger.exception('frame 0x%03X %s broke the simulation', msg.arbitration_id,
+                                 bytes(msg.data).hex())
+                self._rejected[FrameFault.INVALID_CONTENT.value] += 1
+
+    def _route(self, msg: can.Message, now: float) -> None:
+        if msg.is_error_frame:
+            self._rejected[FrameFault.ERROR_FRAME.value] += 1
+            return
+        if msg.is_remote_frame:
+            self._rejected[FrameFault.REMOTE_FRAME.value] += 1
+            return
+        if msg.is_extended_id:
+            self._rejected[FrameFault.EXTENDED_ID.value] += 1
+            return
+        can_id = msg.arbitration_id
+        data = bytes(msg.data)
+        if can_id == cia402.NMT_COB_ID:
+            if len(data) != NMT_FRAME_LENGTH:
+                self._rejected[FrameFault.WRONG_LENGTH.value] += 1
+            elif data[0] not in NMT_COMMANDS:
+                self._rejected[FrameFault.INVALID_CONTENT.value] += 1
+            else:
+                for drive in self._drives.values():
+                    drive.on_nmt(data[0], data[1], now)
+            return
+        if len(data) > SYNC_MAX_LENGTH and \
+                any(can_id == drive.sync_cob_id for drive in self._drives.values()):
+            self._rejected[FrameFault.WRONG_LENGTH.value] += 1
+            return
+        consumed = False
+        for drive in self._drives.values():
+            if can_id in drive.listen_ids:
+                consumed = True
+                drive.on_frame(can_id, data, now)
+        if not consumed:
+            self._rejected[FrameFault.UNKNOWN_ID.value] += 1
