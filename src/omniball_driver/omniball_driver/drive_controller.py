@@ -1,0 +1,744 @@
+"""Two CiA 402 drives in profile velocity mode on one CAN bus: boot, run, stop, recover.
+
+Threads:
+
+- the bus notifier (python-can) runs canopen's dispatch; the callbacks here only store
+  decoded values under ``_lock`` and return;
+- the control loop, at ``control_rate`` against monotonic deadlines: watches heartbeats and
+  setpoint age, steps each drive's CiA 402 state machine by one transition, sends RPDO1 /
+  RPDO2, then SYNC (and the master heartbeat at its own period); the TPDOs the drives send
+  on that SYNC make up one :class:`Feedback`;
+- the supervisor, for everything that blocks: SDO configuration of each drive (bounded
+  tries, retried with back-off while the drive is absent), and reopening a failed bus.
+
+Safety policy: a lost drive, a rebooted drive, an EMCY, a drive in FAULT or a bus failure
+stops both drives (zero velocity, quick stop, switch on disabled) and drops the enable
+request (kept only with ``auto_enable``); the drives run again only once every one is
+configured, fault-free, and enabling is requested.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import can
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
+
+from omniball_driver.bus_connection import Backoff
+from omniball_driver.bus_statistics import BusLoadMeter, PeriodJitterMeter, message_bits
+from omniball_driver.can_frame_log import CanFrameLog
+from omniball_driver.cia402_stepper import Cia402Stepper, Target
+from omniball_driver.controller_status import (BusStatus, ControllerStatus, DriveStatus,
+                                               Feedback, JointFeedback, LinkState)
+from omniball_driver.drive_link import (DriveLink, LinkSettings, PositionFeedback,
+                                        VelocityFeedback, nmt_state_name)
+from omniball_driver.errors import DriverError
+from omniball_driver.fault_codes import EmcyReport
+from omniball_driver.frame_check import FrameCheck, Problem
+from omniball_driver.observed_network import ObservedNetwork
+from omniball_driver.position_unwrapper import PositionUnwrapper
+from omniball_driver.units import DriveUnits
+from omniball_sim.cia402 import HEARTBEAT_BASE, State, state_from_statusword
+
+logger = logging.getLogger(__name__)
+
+NMT_OPERATIONAL = 0x05
+NMT_BOOT_UP = 0x00
+#: SocketCAN error class of a controller gone bus-off (linux/can/error.h CAN_ERR_BUSOFF).
+CAN_ERR_BUSOFF = 0x40
+FAULT_STATES = (State.FAULT, State.FAULT_REACTION_ACTIVE)
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Everything the controller needs besides the bus.
+
+    :param units: roller ↔ drive unit conversion.
+    :param node_ids: the drives, in joint order.
+    :param control_rate: SYNC and RPDO refresh rate [Hz].
+    :param bitrate: the bus bit rate, for the load figure [bit/s].
+    :param setpoint_timeout: a setpoint older than this is replaced by zero [s].
+    :param heartbeat_period: the drives' producer heartbeat and the master's [s].
+    :param heartbeat_timeout: a drive silent this long is lost [s].
+    :param master_node_id: node id of the master heartbeat.
+    :param master_timeout: the drives stop when the master is silent this long [s].
+    :param sdo_timeout: wait for each SDO answer [s].
+    :param sdo_tries: SDO request attempts before a drive counts as absent.
+    :param transition_timeout: a CiA 402 transition slower than this is reported [s].
+    :param mode_timeout: 0x6061 must show the mode within this [s].
+    :param retry_delay: first delay before configuring again / reopening the bus [s].
+    :param max_retry_delay: the delay doubles up to this [s].
+    :param standstill_speed: below this roller speed a quick stop has finished [rad/s].
+    :param shutdown_timeout: how long shutdown waits for the drives to disable [s].
+    :param auto_enable: enable whenever every drive is ready, also after recovering.
+    :param can_log_file: log every frame to this file ('' for none).
+    :param bus_description: how diagnostics name the bus.
+    """
+
+    units: DriveUnits
+    node_ids: tuple[int, ...] = (1, 2)
+    control_rate: float = 100.0
+    bitrate: int = 1_000_000
+    setpoint_timeout: float = 0.5
+    heartbeat_period: float = 0.1
+    heartbeat_timeout: float = 0.35
+    master_node_id: int = 0x7F
+    master_timeout: float = 0.3
+    sdo_timeout: float = 0.2
+    sdo_tries: int = 3
+    transition_timeout: float = 0.5
+    mode_timeout: float = 0.5
+    retry_delay: float = 0.2
+    max_retry_delay: float = 5.0
+    standstill_speed: float = 0.2
+    shutdown_timeout: float = 1.0
+    auto_enable: bool = False
+    can_log_file: str = ''
+    bus_description: str = ''
+
+    def link_settings(self) -> LinkSettings:
+        return LinkSettings(
+            sdo_timeout=self.sdo_timeout, sdo_tries=self.sdo_tries,
+            producer_heartbeat_ms=round(self.heartbeat_period * 1000),
+            master_node_id=self.master_node_id,
+            consumer_heartbeat_ms=round(self.master_timeout * 1000),
+            mode_timeout=self.mode_timeout,
+            rated_torque_mnm=round(self.units.rated_torque * 1000))
+
+
+class _Drive:
+    """The controller's record of one drive; every field is guarded by the controller lock."""
+
+    def __init__(self, index: int, link: DriveLink, settings: ControllerSettings) -> None:
+        self.index = index
+        self.link = link
+        self.node_id = link.node_id
+        self.stepper = Cia402Stepper(settings.transition_timeout)
+        self.unwrapper = PositionUnwrapper()
+        self.backoff = Backoff(settings.retry_delay, settings.max_retry_delay)
+        self.state = LinkState.UNCONFIGURED
+        self.next_attempt = 0.0
+        self.started_at = 0.0
+        self.problem: str | None = None
+        self.warnings: tuple[str, ...] = ()
+        self.configurations = 0
+        self.statusword: int | None = None
+        self.velocity = 0
+        self.position: int | None = None
+        self.torque = 0
+        self.velocity_sync = -1
+        self.position_sync = -1
+        self.nmt_state: int | None = None
+        self.last_heartbeat = 0.0
+        self.last_emcy: EmcyReport | None = None
+        self.emcy_latched = False
+        self.fault_reported = False
+        self.velocity_setpoint = 0.0
+        self.velocity_time = 0.0
+        self.torque_setpoint = 0.0
+        self.torque_time = 0.0
+        self.velocity_command = 0.0
+        self.torque_command = 0.0
+
+    @property
+    def cia402_state(self) -> State | None:
+        return None if self.statusword is None else state_from_statusword(self.statusword)
+
+    def forget_feedback(self) -> None:
+        self.statusword = None
+        self.velocity_sync = self.position_sync = -1
+        self.unwrapper.rebase()
+
+
+class DriveController:
+    """Owns a canopen Network on an injected bus and the drives on it (no ROS).
+
+    :param bus: the opened bus.
+    :param reopen: opens a new bus after the old one failed (raises when it cannot).
+    :param settings: see :class:`ControllerSettings`.
+    :param on_feedback: called once per SYNC with the TPDO set (from a bus thread: it must
+        return quickly, e.g. by triggering an executor guard condition).
+    """
+
+    def __init__(self, bus: can.BusABC, reopen: Callable[[], can.BusABC],
+                 settings: ControllerSettings,
+                 on_feedback: Callable[[Feedback], None] | None = None) -> None:
+        self.settings = settings
+        self._reopen = reopen
+        self._on_feedback = on_feedback
+        self._units = settings.units
+        self._lock = threading.Lock()
+        self._changed = threading.Condition(self._lock)
+        self._send_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stopping = threading.Event()
+        self._stop_control = threading.Event()
+        self._frame_log = CanFrameLog(settings.can_log_file) if settings.can_log_file else None
+        self._load = BusLoadMeter(settings.bitrate)
+        self._jitter = PeriodJitterMeter(1.0 / settings.control_rate)
+        self._frame_check = FrameCheck(settings.node_ids)
+        self._rejected = {problem.value: 0 for problem in Problem}
+        self._last_rejected: str | None = None
+        self._error_frames = 0
+        self._reconnects = 0
+        self._bus_backoff = Backoff(settings.retry_delay, settings.max_retry_delay)
+        self._last_bus_error: str | None = None
+        self._connected = False
+        self._enable_wanted = settings.auto_enable
+        self._shutting_down = False
+        self._stop_reason: str | None = None
+        self._setpoint_timeouts = 0
+        self._sync = 0
+        self._delivered_sync = 0
+        self._last_feedback = Feedback(0, (None,) * len(settings.node_ids))
+        self._next_master_heartbeat = 0.0
+        self._started = False
+        self._stopped = False
+        self._network = ObservedNetwork(bus, self._frame_seen, self._receive_failed)
+        link_settings = settings.link_settings()
+        self._drives = tuple(
+            _Drive(index, DriveLink(self._network, node_id, link_settings,
+                                    self._velocity_received, self._position_received,
+                                    self._emcy_received, self._heartbeat_received), settings)
+            for index, node_id in enumerate(settings.node_ids))
+        self._by_id = {drive.node_id: drive for drive in self._drives}
+        self._control_thread = threading.Thread(target=self._control_loop,
+                                                name='omniball-control', daemon=True)
+        self._supervisor_thread = threading.Thread(target=self._supervise,
+                                                   name='omniball-supervisor', daemon=True)
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start receiving, configuring the drives and the control loop; returns at once."""
+        self._network.connect()
+        with self._lock:
+            self._connected = True
+            self._started = True
+        self._control_thread.start()
+        self._supervisor_thread.start()
+
+    def stop(self) -> None:
+        """Zero, disable (quick stop first), NMT pre-operational, bus shutdown. Idempotent."""
+        with self._lock:
+            if self._stopped:
+                return
+            self._stopped = True
+            started = self._started
+            self._shutting_down = True
+            self._enable_wanted = False
+            for drive in self._drives:
+                drive.velocity_setpoint = drive.torque_setpoint = 0.0
+        self._stopping.set()
+        self._wake.set()
+        if started:
+            self._supervisor_thread.join()
+            with self._changed:
+                disabled = self._changed.wait_for(self._all_disabled,
+                                                  self.settings.shutdown_timeout)
+            if not disabled:
+                logger.warning('shutdown: drives not all disabled after %.1f s: %s',
+                               self.settings.shutdown_timeout, self._states_text())
+            self._stop_control.set()
+            self._control_thread.join()
+            self._leave_operational()
+        self._network.disconnect()
+        if self._frame_log is not None:
+            self._frame_log.close()
+
+    def _all_disabled(self) -> bool:
+        return not self._connected or all(
+            drive.state is not LinkState.OPERATIONAL
+            or drive.cia402_state in (State.SWITCH_ON_DISABLED, *FAULT_STATES)
+            for drive in self._drives)
+
+    def _states_text(self) -> str:
+        with self._lock:
+            return ', '.join(f'node 0x{d.node_id:02X} {d.cia402_state}' for d in self._drives)
+
+    def _leave_operational(self) -> None:
+        with self._lock:
+            links = [d.link for d in self._drives if d.state is LinkState.OPERATIONAL]
+            connected = self._connected
+        if not connected:
+            return
+        for link in links:
+            try:
+                link.enter_pre_operational()
+            except (can.CanError, OSError, RuntimeError) as error:
+                logger.warning('shutdown: NMT pre-operational to node 0x%02X failed: %s',
+                               link.node_id, error)
+                return
+
+    # -- commands (any thread; never waits for the bus) ------------------------------------
+    def set_velocity_setpoints(self, speeds: Sequence[float | None]) -> None:
+        """Roller speeds [rad/s] in joint order (None: unchanged); sent at once.
+
+        :raises ValueError: for a non-finite speed (nothing is changed then).
+        """
+        self._set_setpoints(speeds, torque=False)
+
+    def set_torque_offsets(self, torques: Sequence[float | None]) -> None:
+        """Feedforward roller torques [N·m] in joint order (None: unchanged); sent at once.
+
+        :raises ValueError: for a non-finite torque (nothing is changed then).
+        """
+        self._set_setpoints(torques, torque=True)
+
+    def _set_setpoints(self, values: Sequence[float | None], torque: bool) -> None:
+        if len(values) != len(self._drives):
+            raise ValueError(f'expected {len(self._drives)} values, got {len(values)}')
+        if any(value is not None and not math.isfinite(value) for value in values):
+            raise ValueError(f'non-finite setpoint in {list(values)}')
+        now = time.monotonic()
+        with self._send_lock:
+            with self._lock:
+                for drive, value in zip(self._drives, values):
+                    if value is None:
+                        continue
+                    if torque:
+                        drive.torque_setpoint, drive.torque_time = value, now
+                    else:
+                        drive.velocity_setpoint, drive.velocity_time = value, now
+                frames = self._frames(now, step=False)
+            self._transmit(frames)
+
+    def request_enable(self, enable: bool) -> tuple[bool, str]:
+        """Ask for OPERATION ENABLED (or to stop and disable); the steps follow cycle by cycle.
+
+        :return: (accepted, why): refused while a drive is missing or faulted.
+        """
+        with self._lock:
+            if not enable:
+                self._enable_wanted = False
+                return True, 'disabling: quick stop, then switch on disabled'
+            blockers = self._enable_blockers()
+            if blockers:
+                return False, 'cannot enable: ' + '; '.join(blockers)
+            self._enable_wanted = True
+            self._stop_reason = None
+            return True, 'enabling ' + ', '.join(f'node 0x{d.node_id:02X}'
+                                                 for d in self._drives)
+
+    def _enable_blockers(self) -> list[str]:
+        blockers = []
+        for drive in self._drives:
+            name = f'node 0x{drive.node_id:02X}'
+            if drive.state is not LinkState.OPERATIONAL:
+                detail = f': {drive.problem}' if drive.problem else ''
+                blockers.append(f'{name} {drive.state.value}{detail}')
+            elif drive.cia402_state in FAULT_STATES:
+                blockers.append(f'{name} in FAULT (call reset_faults)')
+            elif drive.emcy_latched:
+                blockers.append(f'{name} EMCY 0x{drive.last_emcy.code:04X} not reset '
+                                '(call reset_faults)')
+        return blockers
+
+    def reset_faults(self) -> tuple[bool, str]:
+        """Fault reset of every drive in FAULT and acknowledgement of every EMCY."""
+        with self._lock:
+            if not self._connected:
+                return False, 'bus not connected'
+            reset = []
+            for drive in self._drives:
+                if drive.emcy_latched or drive.cia402_state in FAULT_STATES:
+                    reset.append(f'node 0x{drive.node_id:02X}')
+                drive.emcy_latched = False
+                if drive.cia402_state in FAULT_STATES:
+                    drive.stepper.request_fault_reset()
+            if not reset:
+                return True, 'no drive in fault'
+            return True, 'fault reset: ' + ', '.join(reset)
+
+    # -- snapshots ------------------------------------------------------------------------
+    def feedback(self) -> Feedback:
+        """The last TPDO set delivered."""
+        with self._lock:
+            return self._last_feedback
+
+    def status(self) -> ControllerStatus:
+        """Everything diagnostics show, copied."""
+        now = time.monotonic()
+        with self._lock:
+            drives = tuple(self._drive_status(drive) for drive in self._drives)
+            bus = BusStatus(
+                description=self.settings.bus_description, connected=self._connected,
+                load_percent=self._load.load_percent(now), sync_jitter=self._jitter.summary(),
+                rejected_frames=dict(self._rejected), last_rejected=self._last_rejected,
+                error_frames=self._error_frames, reconnects=self._reconnects,
+                last_error=self._last_bus_error,
+                frames_logged=None if self._frame_log is None else self._frame_log.frames)
+            enabled = all(d.state is LinkState.OPERATIONAL
+                          and d.cia402_state is State.OPERATION_ENABLED for d in self._drives)
+            return ControllerStatus(drives, bus, self._enable_wanted, enabled,
+                                    self._stop_reason, self._setpoint_timeouts)
+
+    def _drive_status(self, drive: _Drive) -> DriveStatus:
+        fresh = drive.state is LinkState.OPERATIONAL and drive.statusword is not None
+        actual = self._units.roller_speed(drive.velocity) if fresh else None
+        state = drive.cia402_state
+        return DriveStatus(
+            node_id=drive.node_id, link=drive.state, nmt_state=nmt_state_name(drive.nmt_state),
+            cia402_state=state.value if state else 'unknown',
+            last_emcy=str(drive.last_emcy) if drive.last_emcy else 'none',
+            fault_latched=drive.emcy_latched, problem=drive.problem,
+            stalled=drive.stepper.stalled, warnings=drive.warnings,
+            velocity_command=drive.velocity_command, velocity_actual=actual,
+            velocity_error=None if actual is None else drive.velocity_command - actual,
+            torque_command=drive.torque_command, configurations=drive.configurations)
+
+    # -- control loop ---------------------------------------------------------------------
+    def _control_loop(self) -> None:
+        period = 1.0 / self.settings.control_rate
+        deadline = time.monotonic()
+        while not self._stop_control.is_set():
+            self._cycle(time.monotonic())
+            deadline += period
+            delay = deadline - time.monotonic()
+            if delay < -period:
+                deadline = time.monotonic()  # fell behind (stalled): do not burst to catch up
+            self._stop_control.wait(max(0.0, delay))
+
+    def _cycle(self, now: float) -> None:
+        with self._send_lock:
+            with self._lock:
+                if not self._connected:
+                    return
+                self._watch_heartbeats(now)
+                self._watch_setpoints(now)
+                frames = self._frames(now, step=True)
+                partial = self._take_undelivered()
+                self._sync += 1
+                heartbeat_due = now >= self._next_master_heartbeat
+                if heartbeat_due:
+                    self._next_master_heartbeat = now + self.settings.heartbeat_period
+            sent = self._transmit(frames)
+            if sent:
+                try:
+                    self._network.sync.transmit()
+                    self._jitter.record(time.monotonic())
+                    if heartbeat_due:
+                        self._network.send_message(
+                            HEARTBEAT_BASE + self.settings.master_node_id,
+                            bytes([NMT_OPERATIONAL]))
+                except (can.CanError, OSError, RuntimeError) as error:
+                    self._bus_failed(f'send failed: {error}')
+        if partial is not None:
+            self._deliver(partial)
+
+    def _frames(self, now: float, step: bool) -> list[tuple[DriveLink, int, int, int]]:
+        """RPDO contents per operational drive (lock held); ``step`` advances CiA 402."""
+        target = self._target()
+        frames = []
+        for drive in self._drives:
+            if drive.state is not LinkState.OPERATIONAL:
+                continue
+            state = drive.cia402_state
+            if step:
+                drive.stepper.target = target
+                standstill = (abs(self._units.roller_speed(drive.velocity))
+                              <= self.settings.standstill_speed)
+                controlword = drive.stepper.step(state, standstill, now)
+            else:
+                controlword = drive.stepper.controlword
+            running = target is Target.OPERATION_ENABLED and state is State.OPERATION_ENABLED
+            drive.velocity_command = drive.velocity_setpoint if running else 0.0
+            drive.torque_command = drive.torque_setpoint if running else 0.0
+            frames.append((drive.link, controlword,
+                           self._units.target_velocity(drive.velocity_command),
+                           self._units.torque_offset(drive.torque_command)))
+        return frames
+
+    def _transmit(self, frames: list[tuple[DriveLink, int, int, int]]) -> bool:
+        try:
+            for link, controlword, velocity, torque in frames:
+                link.transmit(controlword, velocity, torque)
+        except (can.CanError, OSError, RuntimeError) as error:
+            self._bus_failed(f'send failed: {error}')
+            return False
+        return True
+
+    def _target(self) -> Target:
+        if not self._enable_wanted or self._shutting_down:
+            return Target.SWITCH_ON_DISABLED
+        for drive in self._drives:
+            if (drive.state is not LinkState.OPERATIONAL or drive.emcy_latched
+                    or drive.cia402_state in FAULT_STATES):
+                return Target.SWITCH_ON_DISABLED
+        return Target.OPERATION_ENABLED
+
+    def _watch_heartbeats(self, now: float) -> None:
+        for drive in self._drives:
+            if drive.state is not LinkState.OPERATIONAL:
+                continue
+            silent = now - drive.last_heartbeat
+            if silent > self.settings.heartbeat_timeout:
+                drive.state = LinkState.LOST
+                drive.link.suspend()
+                drive.problem = f'no heartbeat for {silent:.2f} s'
+                drive.next_attempt = now + drive.backoff.next_delay()
+                drive.forget_feedback()
+                self._fault(f'node 0x{drive.node_id:02X} lost: {drive.problem}')
+                self._wake.set()
+
+    def _watch_setpoints(self, now: float) -> None:
+        timeout = self.settings.setpoint_timeout
+        for drive in self._drives:
+            stale = False
+            if drive.velocity_setpoint != 0.0 and now - drive.velocity_time > timeout:
+                drive.velocity_setpoint = 0.0
+                stale = True
+            if drive.torque_setpoint != 0.0 and now - drive.torque_time > timeout:
+                drive.torque_setpoint = 0.0
+                stale = True
+            if stale:
+                self._setpoint_timeouts += 1
+                logger.warning('node 0x%02X: no setpoint for %.2f s: commanding zero',
+                               drive.node_id, timeout)
+
+    def _fault(self, reason: str) -> None:
+        """Stop both drives (lock held): the next cycles quick-stop and disable them."""
+        if reason != self._stop_reason:
+            logger.error('stopping the drives: %s', reason)
+        self._stop_reason = reason
+        if not self.settings.auto_enable:
+            self._enable_wanted = False
+
+    # -- feedback (bus notifier thread) ---------------------------------------------------
+    def _velocity_received(self, node_id: int, frame: VelocityFeedback) -> None:
+        with self._lock:
+            drive = self._by_id[node_id]
+            if drive.state is not LinkState.OPERATIONAL:
+                return
+            drive.statusword = frame.statusword
+            drive.velocity = frame.velocity
+            drive.velocity_sync = self._sync
+            state = drive.cia402_state
+            if state in FAULT_STATES and not drive.fault_reported:
+                drive.fault_reported = True
+                self._fault(f'node 0x{node_id:02X} reports {state.value}')
+            elif state not in FAULT_STATES:
+                drive.fault_reported = False
+            complete = self._take_complete()
+            self._changed.notify_all()
+        if complete is not None:
+            self._deliver(complete)
+
+    def _position_received(self, node_id: int, frame: PositionFeedback) -> None:
+        with self._lock:
+            drive = self._by_id[node_id]
+            if drive.state is not LinkState.OPERATIONAL:
+                return
+            drive.position = drive.unwrapper.update(frame.position)
+            drive.torque = frame.torque
+            drive.position_sync = self._sync
+            complete = self._take_complete()
+        if complete is not None:
+            self._deliver(complete)
+
+    def _take_complete(self) -> Feedback | None:
+        """The current SYNC's set once every operational drive sent both TPDOs (lock held)."""
+        if self._delivered_sync == self._sync:
+            return None
+        running = [d for d in self._drives if d.state is LinkState.OPERATIONAL]
+        if not running or any(d.velocity_sync != self._sync or d.position_sync != self._sync
+                              for d in running):
+            return None
+        return self._snapshot()
+
+    def _take_undelivered(self) -> Feedback | None:
+        """What came of the SYNC ending now, if its set never completed (lock held)."""
+        if self._delivered_sync == self._sync:
+            return None
+        if not any(self._sync in (d.velocity_sync, d.position_sync) for d in self._drives):
+            return None
+        return self._snapshot()
+
+    def _snapshot(self) -> Feedback:
+        self._delivered_sync = self._sync
+        joints = []
+        for drive in self._drives:
+            fresh = self._sync in (drive.velocity_sync, drive.position_sync)
+            if drive.state is not LinkState.OPERATIONAL or not fresh or drive.position is None:
+                joints.append(None)
+                continue
+            joints.append(JointFeedback(
+                drive.node_id, self._units.roller_angle(drive.position),
+                self._units.roller_speed(drive.velocity), self._units.roller_torque(drive.torque)))
+        self._last_feedback = Feedback(self._sync, tuple(joints))
+        return self._last_feedback
+
+    def _deliver(self, feedback: Feedback) -> None:
+        if self._on_feedback is not None:
+            self._on_feedback(feedback)
+
+    def _emcy_received(self, report: EmcyReport) -> None:
+        with self._lock:
+            drive = self._by_id[report.node_id]
+            drive.last_emcy = report
+            if report.is_error_reset:
+                logger.info('%s', report)
+                return
+            drive.emcy_latched = True
+            self._fault(str(report))
+
+    def _heartbeat_received(self, node_id: int, nmt_state: int) -> None:
+        now = time.monotonic()
+        with self._lock:
+            drive = self._by_id[node_id]
+            drive.last_heartbeat = now
+            drive.nmt_state = nmt_state
+            if self._shutting_down:
+                return
+            if drive.state is LinkState.OPERATIONAL:
+                # A heartbeat sent just before our NMT start may still say PRE-OPERATIONAL.
+                settled = now - drive.started_at > 2 * self.settings.heartbeat_period
+                if nmt_state == NMT_BOOT_UP or (nmt_state != NMT_OPERATIONAL and settled):
+                    what = ('rebooted' if nmt_state == NMT_BOOT_UP
+                            else f'left OPERATIONAL for {nmt_state_name(nmt_state)}')
+                    self._needs_configuration(drive, what, now)
+                    self._fault(f'node 0x{node_id:02X} {what}')
+            elif drive.state is LinkState.LOST or (drive.state is LinkState.UNCONFIGURED
+                                                   and nmt_state == NMT_BOOT_UP):
+                self._needs_configuration(drive, 'is back' if drive.state is LinkState.LOST
+                                          else 'booted', now)
+
+    def _needs_configuration(self, drive: _Drive, why: str, now: float) -> None:
+        logger.warning('node 0x%02X %s: configuring it again', drive.node_id, why)
+        drive.state = LinkState.UNCONFIGURED
+        drive.link.suspend()
+        drive.forget_feedback()
+        drive.problem = why
+        drive.backoff.reset()
+        drive.next_attempt = now
+        self._wake.set()
+
+    # -- frames and bus errors (any thread) -----------------------------------------------
+    def _frame_seen(self, msg: can.Message) -> None:
+        if self._frame_log is not None:
+            self._frame_log.record(msg)
+        self._load.record(message_bits(msg), time.monotonic())
+        if not msg.is_rx:
+            return
+        if msg.is_error_frame:
+            with self._lock:
+                self._error_frames += 1
+            if msg.arbitration_id & CAN_ERR_BUSOFF:
+                self._bus_failed('bus-off (error frame)')
+            return
+        rejection = self._frame_check.rejection(msg)
+        if rejection is not None:
+            with self._lock:
+                self._rejected[rejection.problem.value] += 1
+                self._last_rejected = rejection.detail
+            logger.debug('ignored frame: %s', rejection.detail)
+
+    def _receive_failed(self, error: Exception) -> None:
+        self._bus_failed(f'receive failed: {error}')
+
+    def _bus_failed(self, reason: str) -> None:
+        with self._lock:
+            if not self._connected or self._stopped:
+                return
+            self._connected = False
+            self._last_bus_error = reason
+            for drive in self._drives:
+                if drive.state in (LinkState.OPERATIONAL, LinkState.CONFIGURING):
+                    drive.state = LinkState.UNCONFIGURED
+                    drive.problem = 'bus failed'
+                drive.link.suspend()
+                drive.forget_feedback()
+            self._fault(f'CAN bus failed: {reason}')
+            self._changed.notify_all()
+        self._wake.set()
+
+    # -- supervisor -----------------------------------------------------------------------
+    def _supervise(self) -> None:
+        while not self._stopping.is_set():
+            self._wake.clear()
+            with self._lock:
+                connected = self._connected
+            if not connected:
+                self._reconnect()
+                continue
+            now = time.monotonic()
+            drive, wait = self._next_to_configure(now)
+            if drive is not None:
+                self._configure(drive)
+                continue
+            self._wake.wait(wait)
+
+    def _next_to_configure(self, now: float) -> tuple[_Drive | None, float]:
+        with self._lock:
+            waiting = [d for d in self._drives
+                       if d.state in (LinkState.UNCONFIGURED, LinkState.LOST)]
+            due = [d for d in waiting if d.next_attempt <= now]
+            if due:
+                drive = min(due, key=lambda d: d.next_attempt)
+                drive.state = LinkState.CONFIGURING
+                return drive, 0.0
+            if waiting:
+                return None, min(d.next_attempt for d in waiting) - now
+            return None, 1.0
+
+    def _configure(self, drive: _Drive) -> None:
+        warnings: list[str] = []
+        error: str | None = None
+        try:
+            warnings = drive.link.configure()
+            drive.link.start()
+        except (DriverError, SdoAbortedError, SdoCommunicationError) as failure:
+            error = str(failure)
+        except (can.CanError, OSError, RuntimeError) as failure:
+            error = f'node 0x{drive.node_id:02X}: bus failed while configuring: {failure}'
+            self._bus_failed(str(failure))
+        except Exception as failure:  # noqa: BLE001 - a garbled answer must not end the thread
+            error = f'node 0x{drive.node_id:02X}: configuration failed: {failure!r}'
+        now = time.monotonic()
+        with self._lock:
+            if drive.state is not LinkState.CONFIGURING:
+                return  # the bus failed meanwhile; it is configured again after reconnecting
+            if error is None:
+                drive.state = LinkState.OPERATIONAL
+                drive.problem = None
+                drive.warnings = tuple(warnings)
+                drive.stepper.reset()
+                drive.forget_feedback()
+                drive.fault_reported = False
+                drive.started_at = drive.last_heartbeat = now
+                drive.configurations += 1
+                drive.backoff.reset()
+                logger.info('node 0x%02X configured and started', drive.node_id)
+                return
+            drive.link.suspend()
+            drive.state = LinkState.UNCONFIGURED
+            if error != drive.problem:
+                logger.error('%s', error)
+            drive.problem = error
+            drive.next_attempt = now + drive.backoff.next_delay()
+
+    def _reconnect(self) -> None:
+        self._network.disconnect()
+        self._jitter.restart()
+        while not self._stopping.is_set():
+            try:
+                bus = self._reopen()
+            except (DriverError, can.CanError, OSError, ValueError) as error:
+                with self._lock:
+                    self._last_bus_error = str(error)
+                self._stopping.wait(self._bus_backoff.next_delay())
+                continue
+            self._network.reconnect(bus)
+            now = time.monotonic()
+            with self._lock:
+                self._connected = True
+                self._reconnects += 1
+                for drive in self._drives:
+                    drive.next_attempt = now
+            self._bus_backoff.reset()
+            logger.warning('CAN bus reopened (reconnect %d)', self._reconnects)
+            return
