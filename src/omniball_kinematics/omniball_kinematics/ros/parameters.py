@@ -68,6 +68,9 @@ class DeclaredParameters:
         self._cross_check = cross_check
         self._on_change = on_change
         self.values: dict[str, Value] = {}
+        # Cross-field rules apply to runtime sets only: while declaring, the table is
+        # incomplete, and while falling back to the defaults, the rest is still the refused set.
+        self._cross_checking = False
         node.add_on_set_parameters_callback(self._validate)
         for spec in specs:
             self.values[spec.name] = self._declare(spec)
@@ -78,6 +81,7 @@ class DeclaredParameters:
                 f'{", ".join(self._specs)}')
             node.set_parameters([Parameter(spec.name, value=spec.default) for spec in specs])
             self.values = {spec.name: spec.default for spec in specs}
+        self._cross_checking = True
         node.add_post_set_parameters_callback(self._apply)
 
     def __getitem__(self, name: str) -> Value:
@@ -107,8 +111,7 @@ class DeclaredParameters:
                 return SetParametersResult(successful=False,
                                            reason=f'{parameter.name}: {reason}')
             proposed[parameter.name] = value
-        # Cross-field rules only once the whole table exists (not while declaring it).
-        if self._cross_check and len(proposed) == len(self._specs):
+        if self._cross_check and self._cross_checking:
             reason = self._cross_check(proposed)
             if reason:
                 return SetParametersResult(successful=False, reason=reason)
