@@ -1,0 +1,384 @@
+"""dynamics_node over real DDS: odometry, feedforward torque, IMU heading, reset/set_pose,
+rejections, parameters, and the executable without tf2_ros.
+
+R = 25 mm, α = π/4: Δφ = (1, 1) rad moves K·2 = 0.0353553 m ahead and (−1, 1) rad as far
+left, K = (√2/2) R = 0.0176777 m/rad. Paper masses: M = 11 kg, M g = 107.87315 N,
+H = 0.0207639 I₂ kg·m², C_rr M g = 2.157463 N, grip μ_T λ M g = 43.14926 N.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterType, ParameterValue
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+from rclpy.time import Time
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+from support import REPO, Inbox, start_executable, stop_process, wait_for
+
+from omniball_dynamics.ros.dynamics_node import DynamicsNode
+
+K = math.sqrt(2.0) / 2.0 * 0.025
+JOINTS = ['roller_1_joint', 'roller_2_joint']
+MS = 1_000_000
+T0 = 1_000 * 1_000_000_000   # an arbitrary, non-zero stamp origin [ns]
+
+
+def stamp(ns: int):
+    return Time(nanoseconds=ns).to_msg()
+
+
+def joint_state(ns: int, positions, velocities=(), names=JOINTS) -> JointState:
+    msg = JointState(name=list(names), position=[float(p) for p in positions],
+                     velocity=[float(v) for v in velocities])
+    msg.header.stamp = stamp(ns)
+    return msg
+
+
+def setpoint(ns: int, w1: float, w2: float) -> JointState:
+    msg = JointState(name=list(JOINTS), velocity=[w1, w2])
+    msg.header.stamp = stamp(ns)
+    return msg
+
+
+def imu(ns: int, yaw: float | None, rate: float | None = None) -> Imu:
+    msg = Imu()
+    msg.header.stamp = stamp(ns)
+    if yaw is None:
+        msg.orientation_covariance[0] = -1.0
+    else:
+        msg.orientation.z, msg.orientation.w = math.sin(yaw / 2), math.cos(yaw / 2)
+        msg.orientation_covariance[8] = 1e-4
+    if rate is None:
+        msg.angular_velocity_covariance[0] = -1.0
+    else:
+        msg.angular_velocity.z = rate
+    return msg
+
+
+class Rig:
+    """The test's own node: publishers into dynamics_node and inboxes for what it says."""
+
+    def __init__(self, ros, prefix: str = '') -> None:
+        self.probe = ros.node('probe')
+        p = self.probe
+        self.joints = p.create_publisher(JointState, f'{prefix}joint_states', 50)
+        self.setpoints = p.create_publisher(JointState, f'{prefix}roller_setpoints', 50)
+        self.imu = p.create_publisher(Imu, f'{prefix}imu', 50)
+        self.set_pose = p.create_publisher(PoseWithCovarianceStamped,
+                                           f'{prefix}dynamics_node/set_pose', 10)
+        self.odom = Inbox(p, Odometry, f'{prefix}odom')
+        self.torque = Inbox(p, JointState, f'{prefix}feedforward_torque')
+        self.margin = Inbox(p, Float64, f'{prefix}traction_margin')
+        self.diagnostics = Inbox(p, DiagnosticArray, '/diagnostics')
+        for publisher in (self.joints, self.setpoints, self.set_pose):
+            ros.wait_for_subscribers(publisher)
+        ros.wait_for_publishers(self.odom.subscription)
+        ros.wait_for_publishers(self.torque.subscription)
+
+    def anchor(self, ns: int, positions) -> None:
+        """Send the first roller sample and wait until the odometry stands on it.
+
+        Motion before the first sample the node receives is unknowable, so the bursts below
+        start only once it is taken; samples lost inside a burst cost nothing (positions).
+        """
+        self.joints.publish(joint_state(ns, positions))
+        self.odom.wait_for(lambda m: m and Time.from_msg(m[-1].header.stamp).nanoseconds == ns,
+                           10.0, 'odometry anchored on the first sample')
+
+    def drive(self, start_ns: int, phi_start, phi_end, steps: int, dt_ns: int = 10 * MS) -> int:
+        for i in range(1, steps + 1):
+            f = i / steps
+            self.joints.publish(joint_state(start_ns + i * dt_ns, [
+                a + f * (b - a) for a, b in zip(phi_start, phi_end)]))
+        return start_ns + steps * dt_ns
+
+    def wait_for_pose(self, x: float, y: float, yaw: float = 0.0, what: str = 'pose',
+                      tolerance: float = 1e-6) -> Odometry:
+        def there(messages: list) -> bool:
+            if not messages:
+                return False
+            pose = messages[-1].pose.pose
+            heading = 2 * math.atan2(pose.orientation.z, pose.orientation.w)
+            return (abs(pose.position.x - x) <= tolerance and
+                    abs(pose.position.y - y) <= tolerance and
+                    abs(math.remainder(heading - yaw, 2 * math.pi)) <= tolerance)
+        self.odom.wait_for(there, 10.0, f'{what}: ({x}, {y}, {yaw})')
+        return self.odom.last()
+
+    def diagnostic_values(self, suffix: str, condition, what: str) -> dict[str, str]:
+        """Wait for a status ending in ``suffix`` whose values satisfy ``condition``."""
+        def values(array) -> dict[str, str] | None:
+            for status in array.status:
+                if status.name.endswith(suffix):
+                    return {kv.key: kv.value for kv in status.values}
+            return None
+
+        def check(messages: list) -> bool:
+            found = [values(m) for m in messages]
+            return any(v is not None and condition(v) for v in found)
+        self.diagnostics.wait_for(check, 10.0, what)
+        return next(v for v in (values(m) for m in reversed(self.diagnostics.messages))
+                    if v is not None and condition(v))
+
+
+def start_node(ros, **overrides) -> DynamicsNode:
+    parameters = [Parameter(name, value=value) for name, value in overrides.items()]
+    return ros.add(DynamicsNode(context=ros.context, parameter_overrides=parameters))
+
+
+def test_odometry_succeeds_integrating_scripted_roller_positions(ros):
+    start_node(ros)
+    rig = Rig(ros)
+    rig.anchor(T0, [0.0, 0.0])
+    # Straight ahead: Δφ = (2, 2) → x = K·4 = 0.0707107 m; then sideways Δφ = (−1, 1)
+    # → y = K·2 = 0.0353553 m. The last sample carries measured speeds (−5, 5): a pure
+    # sideways twist vy = K·10 = 0.176777 m/s in base_link.
+    t = rig.drive(T0, (0.0, 0.0), (2.0, 2.0), 20)
+    t = rig.drive(t, (2.0, 2.0), (1.0, 3.0), 9)
+    rig.joints.publish(joint_state(t + 10 * MS, [1.0, 3.0], [-5.0, 5.0]))
+    odom = rig.wait_for_pose(0.0707107, 0.0353553, 0.0, 'scripted path')
+    assert odom.header.frame_id == 'odom' and odom.child_frame_id == 'base_link'
+    assert odom.twist.twist.linear.x == pytest.approx(0.0, abs=1e-9)
+    assert odom.twist.twist.linear.y == pytest.approx(0.176777, abs=1e-6)
+    # The stamp is that of the last sample: T0 + 30 samples × 10 ms.
+    assert Time.from_msg(odom.header.stamp).nanoseconds == T0 + 300 * MS
+    # Covariance: never zero, and the position variance grew with the 0.106 m travelled
+    # (1e-4 m²/m → about 1.06e-5 m², far above the 1e-9 floor).
+    diagonal = [odom.pose.covariance[i * 7] for i in range(6)]
+    assert all(v > 0 for v in diagonal)
+    assert diagonal[0] > 1e-5 and diagonal[1] > 1e-5
+    assert all(odom.twist.covariance[i * 7] > 0 for i in range(6))
+
+
+def test_joint_states_succeed_matched_by_name_under_a_namespace(ros):
+    ros.add(DynamicsNode(context=ros.context, cli_args=['--ros-args', '-r', '__ns:=/robot1']))
+    rig = Rig(ros, '/robot1/')
+    # Reordered names and an extra joint: roller_1 is at index 2, roller_2 at index 0.
+    names = ['roller_2_joint', 'pan_joint', 'roller_1_joint']
+    rig.joints.publish(joint_state(T0, [0.0, 7.0, 0.0], names=names))
+    rig.odom.wait_for(lambda m: m and Time.from_msg(m[-1].header.stamp).nanoseconds == T0,
+                      10.0, 'first named sample')
+    # φ1 = 1, φ2 = 3: x = K·4 = 0.0707107, y = K·2 = 0.0353553.
+    rig.joints.publish(joint_state(T0 + 10 * MS, [3.0, -7.0, 1.0], names=names))
+    rig.wait_for_pose(0.0707107, 0.0353553, 0.0, 'pose from named joints')
+
+
+def test_feedforward_succeeds_leading_from_the_setpoint_derivative(ros):
+    start_node(ros, feedforward_accel_time_constant=0.0)
+    rig = Rig(ros)
+    rig.setpoints.publish(setpoint(T0, 0.0, 0.0))
+    rig.torque.wait_for(lambda m: len(m) >= 1, 10.0, 'torque of the first setpoint')
+    # At rest and steady on a flat floor: no torque.
+    assert list(rig.torque.last().effort) == pytest.approx([0.0, 0.0])
+    assert list(rig.torque.last().name) == JOINTS
+    # (0, 0) → (5, 5) in 100 ms: ẇ = 50 rad/s² each; τ = H ẇ + Jᵀ F_res
+    # = 0.0207639 · 50 + (√2/2) R · 2.157463 = 1.038194 + 0.038139 = 1.076333 N·m.
+    rig.setpoints.publish(setpoint(T0 + 100 * MS, 5.0, 5.0))
+    rig.torque.wait_for(lambda m: len(m) >= 2, 10.0, 'torque of the second setpoint')
+    assert list(rig.torque.last().effort) == pytest.approx([1.076333, 1.076333], abs=1e-6)
+    assert Time.from_msg(rig.torque.last().header.stamp).nanoseconds == T0 + 100 * MS
+    # Traction: a = √2 R · 50 = 1.767767 m/s², F_f = 11 · 1.767767 + 2.157463 = 21.602899 N,
+    # margin = 1 − 21.602899/43.14926 = 0.499345.
+    rig.margin.wait_for(lambda m: len(m) >= 2, 10.0, 'traction margins')
+    assert rig.margin.last().data == pytest.approx(0.499345, abs=1e-6)
+    values = rig.diagnostic_values(': traction', lambda v: v['traction margin'] == '0.4993',
+                                   'traction margin in diagnostics')
+    assert values['accelerations clamped to grip'] == '0'
+
+
+def test_feedforward_succeeds_holding_on_a_slope_and_flagging_slip(ros):
+    start_node(ros, slope_angle=0.2, feedforward_accel_time_constant=0.0)
+    rig = Rig(ros)
+    # Holding still straight uphill: τ1 = τ2 = (√2/2) R M g sin 0.2 = 0.378852 N·m.
+    rig.setpoints.publish(setpoint(T0, 0.0, 0.0))
+    rig.torque.wait_for(lambda m: len(m) >= 1, 10.0, 'holding torque')
+    assert list(rig.torque.last().effort) == pytest.approx([0.378852, 0.378852], abs=1e-6)
+    # A 20 rad/s step in 1 ms cannot be transmitted: the torque is clamped, the margin of
+    # the demand is negative and /diagnostics reports ERROR.
+    rig.setpoints.publish(setpoint(T0 + 1 * MS, 20.0, 20.0))
+    rig.margin.wait_for(lambda m: len(m) >= 2, 10.0, 'margin of the step')
+    assert rig.margin.last().data < 0.0
+    rig.diagnostics.wait_for(
+        lambda m: any(s.level == DiagnosticStatus.ERROR and 'slips' in s.message
+                      for a in m for s in a.status),
+        10.0, 'an ERROR about slipping')
+    assert all(math.isfinite(e) for m in rig.torque.messages for e in m.effort)
+
+
+def test_imu_heading_succeeds_rotating_the_path(ros):
+    start_node(ros, use_imu=True)
+    rig = Rig(ros)
+    ros.wait_for_subscribers(rig.imu)
+    # The first orientation anchors heading 0; turning the IMU by π/2 turns the odometry.
+    # The IMU then keeps reporting at 20 Hz, as a real one does (a silent IMU is dropped).
+    rig.imu.publish(imu(T0, 0.3))
+    ticks = iter(range(1, 1_000_000))
+    rig.probe.create_timer(0.05, lambda: rig.imu.publish(
+        imu(T0 + next(ticks) * 10 * MS, 0.3 + math.pi / 2)))
+    rig.wait_for_pose(0.0, 0.0, math.pi / 2, 'heading from the IMU')
+    rig.anchor(T0 + 20 * MS, [0.0, 0.0])
+    rig.drive(T0 + 20 * MS, (0.0, 0.0), (1.0, 1.0), 5)
+    # Straight ahead in base_link is odom +y: (0, 0.0353553).
+    rig.wait_for_pose(0.0, 0.0353553, math.pi / 2, 'path rotated by the IMU')
+    values = rig.diagnostic_values(': odometry',
+                                   lambda v: v['heading source'] == 'imu_orientation',
+                                   'heading source in diagnostics')
+    assert values['imu rejected non_finite'] == '0'
+
+
+def test_reset_and_set_pose_succeed(ros):
+    start_node(ros)
+    rig = Rig(ros)
+    rig.anchor(T0, [0.0, 0.0])
+    t = rig.drive(T0, (0.0, 0.0), (2.0, 2.0), 4)
+    rig.wait_for_pose(0.0707107, 0.0, 0.0, 'moved')
+    client = rig.probe.create_client(Trigger, '/dynamics_node/reset_odometry')
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(Trigger.Request())
+    wait_for(future.done, 10.0, 'reset_odometry')
+    assert future.result().success
+    rig.wait_for_pose(0.0, 0.0, 0.0, 'reset')
+    # Set (1, 2, π/2) with σ² = (0.01, 0.02, 0.03); the next 1 rad on both rollers goes
+    # along odom +y: (1, 2.0353553).
+    pose = PoseWithCovarianceStamped()
+    pose.header.frame_id = 'odom'
+    pose.pose.pose.position.x, pose.pose.pose.position.y = 1.0, 2.0
+    pose.pose.pose.orientation.z = math.sin(math.pi / 4)
+    pose.pose.pose.orientation.w = math.cos(math.pi / 4)
+    pose.pose.covariance[0], pose.pose.covariance[7], pose.pose.covariance[35] = \
+        0.01, 0.02, 0.03
+    rig.set_pose.publish(pose)
+    odom = rig.wait_for_pose(1.0, 2.0, math.pi / 2, 'set pose')
+    assert [odom.pose.covariance[i] for i in (0, 7, 35)] == pytest.approx([0.01, 0.02, 0.03])
+    rig.drive(t, (2.0, 2.0), (3.0, 3.0), 2)
+    rig.wait_for_pose(1.0, 2.0353553, math.pi / 2, 'moving on from the set pose')
+    # A pose in another frame is refused: it would need a tf lookup.
+    pose.header.frame_id = 'map'
+    rig.set_pose.publish(pose)
+    rig.diagnostic_values(': odometry', lambda v: v['set_pose rejected'] == '1',
+                          'set_pose in map refused')
+    rig.wait_for_pose(1.0, 2.0353553, math.pi / 2, 'pose unchanged')
+
+
+def test_bad_samples_fail_moving_the_odometry(ros):
+    start_node(ros, use_imu=True, max_measured_roller_speed=500.0)
+    rig = Rig(ros)
+    ros.wait_for_subscribers(rig.imu)
+    rig.anchor(T0 + 100 * MS, [0.0, 0.0])
+    rig.joints.publish(joint_state(T0 + 110 * MS, [math.nan, 0.0]))          # non_finite
+    rig.joints.publish(joint_state(T0 + 50 * MS, [1.0, 1.0]))                # out_of_order
+    rig.joints.publish(joint_state(T0 + 100 * MS, [1.0, 1.0]))               # duplicate
+    # 500 rad/s allow 5 rad in 10 ms: 100 rad is a glitch (the odometry re-anchors there).
+    rig.joints.publish(joint_state(T0 + 110 * MS, [100.0, 100.0]))           # impossible
+    rig.joints.publish(joint_state(T0 + 120 * MS, [100.0, 100.0], [0.0, 900.0]))  # speed
+    rig.joints.publish(joint_state(T0 + 130 * MS, [1.0], names=['roller_1_joint']))  # malformed
+    rig.imu.publish(imu(T0, math.nan))                                       # imu non_finite
+    rig.setpoints.publish(setpoint(T0, math.inf, 0.0))                       # setpoint
+
+    def counted(v: dict[str, str]) -> bool:
+        return all(v[f'joint_states rejected {r}'] == '1' for r in (
+            'non_finite', 'out_of_order', 'duplicate', 'impossible_jump', 'impossible_speed',
+            'malformed')) and v['imu rejected non_finite'] == '1'
+    rig.diagnostic_values(': odometry', counted, 'every rejection counted')
+    rig.diagnostic_values(': traction',
+                          lambda v: v['roller_setpoints rejected non_finite'] == '1',
+                          'the infinite setpoint counted')
+    assert rig.torque.messages == []
+    # Nothing moved; the next good sample moves on from the re-anchored 100 rad:
+    # Δφ = (1, 1) → x = 0.0353553.
+    rig.wait_for_pose(0.0, 0.0, 0.0, 'pose after the bad samples')
+    rig.joints.publish(joint_state(T0 + 140 * MS, [101.0, 101.0]))
+    rig.wait_for_pose(0.0353553, 0.0, 0.0, 'motion after re-anchoring')
+
+
+def set_parameter(probe, name: str, value: ParameterValue):
+    client = probe.create_client(SetParameters, '/dynamics_node/set_parameters')
+    assert client.wait_for_service(timeout_sec=10.0)
+    future = client.call_async(SetParameters.Request(
+        parameters=[ParameterMsg(name=name, value=value)]))
+    wait_for(future.done, 10.0, f'set_parameters {name}')
+    return future.result().results[0]
+
+
+def test_parameters_fail_out_of_range_and_succeed_in_range(ros):
+    node = start_node(ros, mass_platform=-1.0, inertia_form='lumped',
+                      feedforward_accel_time_constant=0.0)
+    # Refused at start: the defaults stay.
+    assert node.get_parameter('mass_platform').value == 10.1
+    assert node.get_parameter('inertia_form').value == 'rolling'
+    rig = Rig(ros)
+    double = ParameterType.PARAMETER_DOUBLE
+    string = ParameterType.PARAMETER_STRING
+    for name, value in (('roller_radius', ParameterValue(type=double, double_value=0.0)),
+                        ('slope_angle', ParameterValue(type=double, double_value=math.nan)),
+                        ('odom_rate', ParameterValue(type=double, double_value=-5.0)),
+                        ('inertia_form', ParameterValue(type=string, string_value='lumped'))):
+        result = set_parameter(rig.probe, name, value)
+        assert not result.successful and name in result.reason
+    # The cross-field rule gives its reason too.
+    result = set_parameter(rig.probe, 'base_frame', ParameterValue(type=string,
+                                                                   string_value='odom'))
+    assert not result.successful and 'base_frame' in result.reason
+    # A valid change takes effect: on a 0.2 rad slope a held setpoint needs 0.378852 N·m.
+    result = set_parameter(rig.probe, 'slope_angle', ParameterValue(type=double,
+                                                                    double_value=0.2))
+    assert result.successful
+    rig.setpoints.publish(setpoint(T0, 0.0, 0.0))
+    rig.torque.wait_for(lambda m: len(m) >= 1, 10.0, 'torque on the new slope')
+    assert list(rig.torque.last().effort) == pytest.approx([0.378852, 0.378852], abs=1e-6)
+    # A new frame name is used from the next message on.
+    result = set_parameter(rig.probe, 'odom_frame', ParameterValue(type=string,
+                                                                   string_value='odom_b'))
+    assert result.successful
+    rig.odom.wait_for(lambda m: m and m[-1].header.frame_id == 'odom_b', 10.0, 'new frame')
+
+
+def test_parameters_fail_at_start_on_equal_frames(ros):
+    node = start_node(ros, odom_frame='base_link', mass_platform=12.0)
+    # The cross-check refuses the set and keeps every default.
+    assert node.get_parameter('odom_frame').value == 'odom'
+    assert node.get_parameter('mass_platform').value == 10.1
+
+
+def test_tf_succeeds_reporting_its_state(ros):
+    start_node(ros, publish_tf=True)
+    rig = Rig(ros)
+    rig.diagnostic_values(': odometry', lambda v: v['tf'] == 'tf2_ros not importable',
+                          'tf status without tf2_ros')
+    result = set_parameter(rig.probe, 'publish_tf', ParameterValue(
+        type=ParameterType.PARAMETER_BOOL, bool_value=False))
+    assert result.successful
+    rig.diagnostic_values(': odometry', lambda v: v['tf'] == 'disabled', 'tf disabled')
+
+
+def test_executable_succeeds_without_tf2_ros_and_stops_with_zero_torque(ros):
+    config = REPO / 'src/omniball_dynamics/config/dynamics_node.yaml'
+    process = start_executable('dynamics_node', ['--ros-args', '--params-file', str(config),
+                                                 '-p', 'slope_angle:=0.2'], ros.env())
+    try:
+        rig_node = ros.node('probe')
+        odom = Inbox(rig_node, Odometry, 'odom')
+        torque = Inbox(rig_node, JointState, 'feedforward_torque')
+        setpoints = rig_node.create_publisher(JointState, 'roller_setpoints', 10)
+        ros.wait_for_subscribers(setpoints, timeout=20.0)
+        odom.wait_for(lambda m: len(m) >= 2, 20.0, 'odom from the executable')
+        setpoints.publish(setpoint(T0, 0.0, 0.0))
+        torque.wait_for(lambda m: len(m) >= 1, 10.0, 'holding torque from the executable')
+        assert list(torque.last().effort) == pytest.approx([0.378852, 0.378852], abs=1e-6)
+    finally:
+        output = stop_process(process)
+    assert process.returncode == 0, output
+    # tf2_ros is not installed here: one clear line says so.
+    assert output.count('tf2_ros is not importable') == 1, output
+    # Its last word on SIGINT is zero feedforward.
+    torque.wait_for(lambda m: len(m) >= 2 and list(m[-1].effort) == [0.0, 0.0], 5.0,
+                    'zero torque at shutdown')
