@@ -158,14 +158,15 @@ class _Drive:
 class DriveController:
     """Owns a canopen Network on an injected bus and the drives on it (no ROS).
 
-    :param bus: the opened bus.
+    :param bus: the opened bus, or None if it could not be opened yet (the supervisor then
+        keeps trying ``reopen`` with back-off).
     :param reopen: opens a new bus after the old one failed (raises when it cannot).
     :param settings: see :class:`ControllerSettings`.
     :param on_feedback: called once per SYNC with the TPDO set (from a bus thread: it must
         return quickly, e.g. by triggering an executor guard condition).
     """
 
-    def __init__(self, bus: can.BusABC, reopen: Callable[[], can.BusABC],
+    def __init__(self, bus: can.BusABC | None, reopen: Callable[[], can.BusABC],
                  settings: ControllerSettings,
                  on_feedback: Callable[[Feedback], None] | None = None) -> None:
         self.settings = settings
@@ -189,6 +190,7 @@ class DriveController:
         self._bus_backoff = Backoff(settings.retry_delay, settings.max_retry_delay)
         self._last_bus_error: str | None = None
         self._connected = False
+        self._ever_connected = False
         self._enable_wanted = settings.auto_enable
         self._shutting_down = False
         self._stop_reason: str | None = None
@@ -215,9 +217,10 @@ class DriveController:
     # -- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
         """Start receiving, configuring the drives and the control loop; returns at once."""
-        self._network.connect()
+        if self._network.bus is not None:
+            self._network.connect()
         with self._lock:
-            self._connected = True
+            self._connected = self._ever_connected = self._network.bus is not None
             self._started = True
         self._control_thread.start()
         self._supervisor_thread.start()
@@ -729,6 +732,8 @@ class DriveController:
                 bus = self._reopen()
             except (DriverError, can.CanError, OSError, ValueError) as error:
                 with self._lock:
+                    if str(error) != self._last_bus_error:
+                        logger.error('%s; retrying with back-off', error)
                     self._last_bus_error = str(error)
                 self._stopping.wait(self._bus_backoff.next_delay())
                 continue
@@ -736,9 +741,11 @@ class DriveController:
             now = time.monotonic()
             with self._lock:
                 self._connected = True
-                self._reconnects += 1
+                if self._ever_connected:
+                    self._reconnects += 1
+                    logger.warning('CAN bus reopened (reconnect %d)', self._reconnects)
+                self._ever_connected = True
                 for drive in self._drives:
                     drive.next_attempt = now
             self._bus_backoff.reset()
-            logger.warning('CAN bus reopened (reconnect %d)', self._reconnects)
             return

@@ -1,0 +1,39 @@
+# driver_node: two CANopen CiA 402 drives in profile velocity mode (DESIGN §1, §4).
+# `/**:` applies to the node under any name and namespace.
+/**:
+  ros__parameters:
+    roller_radius: 0.025        # m, R
+    roller_angle: 0.7853981633974483  # rad, α = π/4
+    ball_radius: 0.075          # m, r
+    can_interface: socketcan    # python-can interface; "virtual" runs the embedded simulator
+    can_channel: can0
+    can_bitrate: 1000000        # bit/s
+    node_ids: [1, 2]            # roller_1_joint, roller_2_joint drives
+    control_rate: 100.0         # Hz: SYNC, RPDO refresh, joint_states
+    encoder_increments_per_rev: 4096  # per motor revolution
+    gear_ratio: 4.0             # motor : roller turns
+    rated_torque: 0.12          # N·m at the motor shaft (0x6076); torques are ‰ of it
+    can_log_file: ""            # e.g. /tmp/omniball.asc (.log .asc .blf .csv); empty: off
+    fallback_to_sim: true       # no bus → embedded simulator (one WARN line)
+    setpoint_timeout: 0.5       # s: older setpoints → zero
+    auto_enable: false          # true: enable whenever ready, also after recovery
+    max_roller_speed: 150.0     # rad/s: faster setpoints are refused
+    boot_timeout: 0.2           # s per SDO answer while configuring a drive
+    boot_tries: 3               # SDO attempts per object
+    heartbeat_period: 0.1       # s, drives (0x1017) and master
+    heartbeat_timeout: 0.35     # s: a drive silent this long is lost
+    master_node_id: 127         # node id of the master heartbeat
+    master_timeout: 0.3         # s: drives quick-stop without the master heartbeat (0x1016)
+    # Embedded simulator: the platform (as dynamics_node)
+    mass_platform: 10.1
+    mass_active_wheel: 0.5
+    mass_passive_wheels: 0.4
+    inertia_robot: 0.6895
+    inertia_ball: 0.0125
+    inertia_roller: 0.0125
+    slope_angle: 0.0
+    slope_direction: 0.0
+    rolling_resistance: 0.02
+    traction_coefficient: 0.8
+    active_wheel_load_share: 0.5
+    inertia_form: rolling

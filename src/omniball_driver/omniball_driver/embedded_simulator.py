@@ -1,0 +1,58 @@
+"""The emulated robot on an in-process virtual CAN channel: the driver's fallback bus.
+
+python-can's ``virtual`` interface connects every bus opened on one channel name within one
+process; the emulated drives (``omniball_sim.virtual_robot``) sit on one such bus and the
+driver opens its own on the same channel, exactly as it would open SocketCAN. Each instance
+takes a channel name of its own, so several drivers in one process never hear each other.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import os
+from typing import Mapping, Sequence
+
+import can
+
+from omniball_sim.platform_simulator import SimulatorConfig
+from omniball_sim.virtual_robot import VirtualRobot
+
+_instances = itertools.count(1)
+
+
+def simulator_config(values: Mapping[str, object]) -> SimulatorConfig:
+    """The simulator's configuration from parameters of the same (DESIGN §1) names."""
+    names = {field.name for field in dataclasses.fields(SimulatorConfig)}
+    return SimulatorConfig(**{name: value for name, value in values.items() if name in names})
+
+
+class EmbeddedSimulator:
+    """Two emulated drives and their physics on a private virtual channel.
+
+    :param node_ids: the drives' node ids, in joint order.
+    :param config: drive train and physics of the simulator.
+    """
+
+    def __init__(self, node_ids: Sequence[int], config: SimulatorConfig) -> None:
+        self.channel = f'omniball-sim-{os.getpid()}-{next(_instances)}'
+        self._bus = can.Bus(interface='virtual', channel=self.channel,
+                            receive_own_messages=False)
+        self.robot = VirtualRobot(self._bus, tuple(node_ids), config=config)
+        self._stopped = False
+
+    def start(self) -> None:
+        """Power the drives up (they send their boot-up frames)."""
+        self.robot.start()
+
+    def open_bus(self) -> can.BusABC:
+        """A bus on the simulator's channel, for the driver (opened anew on reconnect)."""
+        return can.Bus(interface='virtual', channel=self.channel, receive_own_messages=False)
+
+    def stop(self) -> None:
+        """Stop the emulated robot and close its bus; idempotent."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self.robot.stop()
+        self._bus.shutdown()

@@ -1,0 +1,400 @@
+"""driver_node: roller setpoints → two CiA 402 drives over CAN → joint states.
+
+Opens ``can_interface`` / ``can_channel`` (default SocketCAN can0). When that bus cannot be
+opened and ``fallback_to_sim`` is set, one WARN line gives the reason and the node drives
+the embedded simulator on an in-process virtual CAN channel instead (``can_interface:
+virtual`` selects it directly); the driver code is the same either way.
+
+Subscribes ``roller_setpoints`` (velocity) and ``feedforward_torque`` (effort), JointState
+matched by joint name; publishes ``joint_states`` once per SYNC (position, velocity, effort
+at the roller) and /diagnostics once a second; services ``~/enable`` (std_srvs/SetBool) and
+``~/reset_faults`` (std_srvs/Trigger). Names are relative, so namespaces and remapping apply.
+CAN work runs on the controller's threads: no callback here waits for the bus.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import deque
+from pathlib import PurePath
+from enum import Enum
+
+from can.io.logger import MESSAGE_WRITERS
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
+from rclpy.time import Time
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+
+from omniball_driver.bus_connection import BusSettings, open_bus
+from omniball_driver.controller_status import (ControllerStatus, DriveStatus, Feedback,
+                                               LinkState)
+from omniball_driver.drive_controller import ControllerSettings, DriveController
+from omniball_driver.embedded_simulator import EmbeddedSimulator, simulator_config
+from omniball_driver.errors import BusUnavailable, DriverError
+from omniball_driver.units import DriveUnits
+from omniball_dynamics.platform_model import PLATFORM_PARAMETERS
+from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, ParameterSpec, Value
+from omniball_kinematics.ros import diagnostics
+from omniball_kinematics.ros.parameters import DeclaredParameters
+from omniball_kinematics.ros.process import run_nodes
+
+JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
+VIRTUAL_INTERFACE = 'virtual'
+#: Feedback sets kept for the executor when it falls behind the SYNC rate.
+FEEDBACK_BACKLOG = 50
+
+DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + (
+    ParameterSpec('can_interface', 'socketcan',
+                  f'python-can interface; {VIRTUAL_INTERFACE} runs the embedded simulator'),
+    ParameterSpec('can_channel', 'can0', 'python-can channel (SocketCAN interface name)'),
+    ParameterSpec('can_bitrate', 1000000, 'bus bit rate (also the base of the bus load)',
+                  'bit/s', 10000, 1000000),
+    ParameterSpec('node_ids', [1, 2], 'CANopen node ids of the roller 1 and roller 2 drives',
+                  '', 1, 127, length=2),
+    ParameterSpec('control_rate', 100.0, 'SYNC rate, RPDO refresh and joint_states rate',
+                  'Hz', 1.0, 1000.0),
+    ParameterSpec('encoder_increments_per_rev', 4096, 'encoder increments per motor revolution',
+                  '', 1, 2 ** 24),
+    ParameterSpec('gear_ratio', 4.0, 'motor revolutions per roller revolution', '',
+                  0.01, 1000.0),
+    ParameterSpec('rated_torque', 0.12, 'rated motor torque 0x6076, base of the per-mille '
+                  'torques, at the motor shaft', 'N*m', 1e-4, 1000.0),
+    ParameterSpec('can_log_file', '', 'log every CAN frame, both directions, to this file; '
+                  'the extension names the format (.log .asc .blf .csv); empty: no log'),
+    ParameterSpec('fallback_to_sim', True,
+                  'run the embedded simulator when the CAN bus cannot be opened'),
+    ParameterSpec('setpoint_timeout', 0.5, 'a roller setpoint or torque older than this is '
+                  'replaced by zero', 's', 0.01, 10.0),
+    ParameterSpec('auto_enable', False, 'enable the drives whenever all are ready, also after '
+                  'a fault is cleared or a drive comes back (otherwise ~/enable is needed)'),
+    ParameterSpec('max_roller_speed', 150.0, 'setpoints faster than this are refused',
+                  'rad/s', 0.1, 5000.0),
+    ParameterSpec('boot_timeout', 0.2, 'wait for each SDO answer while configuring a drive',
+                  's', 0.01, 5.0),
+    ParameterSpec('boot_tries', 3, 'SDO attempts per object before a drive counts as absent',
+                  '', 1, 20),
+    ParameterSpec('heartbeat_period', 0.1, 'producer heartbeat of the drives and of the master',
+                  's', 0.01, 5.0),
+    ParameterSpec('heartbeat_timeout', 0.35, 'a drive silent this long is lost', 's',
+                  0.02, 30.0),
+    ParameterSpec('master_node_id', 127, 'node id of the master heartbeat', '', 1, 127),
+    ParameterSpec('master_timeout', 0.3, 'the drives quick-stop when the master heartbeat is '
+                  'silent this long (0x1016); 0 leaves it to their RPDO deadline', 's',
+                  0.0, 30.0),
+) + PLATFORM_PARAMETERS
+
+#: Parameters the node reads while running; the others configure the bus and drives once.
+LIVE_PARAMETERS = frozenset({'max_roller_speed'})
+
+
+def cross_check(values: dict[str, Value]) -> str | None:
+    """Rules between parameters; the reason when they are broken."""
+    node_ids = list(values['node_ids'])
+    if len(set(node_ids)) != len(node_ids):
+        return f'node_ids must differ, got {node_ids}'
+    if values['master_node_id'] in node_ids:
+        return f'master_node_id {values["master_node_id"]} is also a drive in node_ids'
+    if values['heartbeat_timeout'] <= values['heartbeat_period']:
+        return (f'heartbeat_timeout {values["heartbeat_timeout"]} s must exceed '
+                f'heartbeat_period {values["heartbeat_period"]} s')
+    master_timeout = values['master_timeout']
+    if master_timeout and master_timeout <= values['heartbeat_period']:
+        return (f'master_timeout {master_timeout} s must exceed heartbeat_period '
+                f'{values["heartbeat_period"]} s (or be 0)')
+    log_file = values['can_log_file']
+    if log_file and PurePath(log_file).suffix.lower() not in MESSAGE_WRITERS:
+        return (f'can_log_file {log_file!r}: the extension names no CAN log format '
+                f'({", ".join(sorted(MESSAGE_WRITERS))})')
+    if values['setpoint_timeout'] <= 1.0 / values['control_rate']:
+        return (f'setpoint_timeout {values["setpoint_timeout"]} s must exceed one control '
+                f'period (1/{values["control_rate"]} Hz)')
+    return None
+
+
+class Rejected(Enum):
+    """Why a setpoint or torque message is refused (each one zeroes the command)."""
+
+    NON_FINITE = 'non-finite'
+    TOO_FAST = 'above max_roller_speed'
+    MALFORMED = 'malformed'
+
+
+class DriverNode(Node):
+    """The two roller drives on CAN (or the embedded simulator) as a ROS 2 node."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('driver_node', **kwargs)
+        self._params = DeclaredParameters(self, DRIVER_PARAMETERS, cross_check)
+        self.add_on_set_parameters_callback(self._refuse_restart_parameters)
+        p = self._params
+        self._units = DriveUnits(p['encoder_increments_per_rev'], p['gear_ratio'],
+                                 p['rated_torque'])
+        self._rejected = {reason: 0 for reason in Rejected}
+        self._torque_clamped = 0
+        self._feedback: deque[tuple[Feedback, Time]] = deque(maxlen=FEEDBACK_BACKLOG)
+        self._closed = False
+
+        self._joint_states = self.create_publisher(JointState, 'joint_states',
+                                                   QoSProfile(depth=10))
+        self._diagnostics = diagnostics.DiagnosticsPublisher(self)
+        self._feedback_ready = self.create_guard_condition(self._publish_joint_states)
+        self.simulator: EmbeddedSimulator | None = None
+        self.controller = self._build_controller()
+        self.create_subscription(JointState, 'roller_setpoints', self._on_setpoints,
+                                 QoSProfile(depth=10))
+        self.create_subscription(JointState, 'feedforward_torque', self._on_torques,
+                                 QoSProfile(depth=10))
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.controller.start()
+
+    # -- bus and controller ---------------------------------------------------------------
+    def _build_controller(self) -> DriveController:
+        p = self._params
+        requested = BusSettings(p['can_interface'], p['can_channel'], p['can_bitrate'])
+        bus = None
+        if requested.interface == VIRTUAL_INTERFACE:
+            self.get_logger().info('can_interface is virtual: running the embedded simulator')
+            description = self._start_simulator()
+        else:
+            description = str(requested)
+            try:
+                bus = open_bus(requested)
+            except BusUnavailable as error:
+                if not p['fallback_to_sim']:
+                    self.get_logger().error(f'{error}; retrying with back-off '
+                                            '(fallback_to_sim is false)')
+                else:
+                    description = self._start_simulator()
+                    self.get_logger().warn(f'{error}; running the embedded simulator on '
+                                           f'virtual CAN channel {self.simulator.channel}')
+        if self.simulator is not None:
+            reopen = self.simulator.open_bus
+            bus = reopen()
+        else:
+            def reopen():
+                return open_bus(requested)
+        settings = self._controller_settings(description)
+        try:
+            return DriveController(bus, reopen, settings, self._on_feedback)
+        except DriverError as error:
+            # Only the CAN log can fail here: drive without it rather than not at all.
+            self.get_logger().error(f'{error}; running without a CAN log')
+            return DriveController(bus, reopen, dataclasses.replace(settings, can_log_file=''),
+                                   self._on_feedback)
+
+    def _start_simulator(self) -> str:
+        p = self._params
+        self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config(p.values))
+        self.simulator.start()
+        return f'embedded simulator (virtual channel {self.simulator.channel})'
+
+    def _controller_settings(self, description: str) -> ControllerSettings:
+        p = self._params
+        return ControllerSettings(
+            units=self._units, node_ids=tuple(p['node_ids']), control_rate=p['control_rate'],
+            bitrate=p['can_bitrate'], setpoint_timeout=p['setpoint_timeout'],
+            heartbeat_period=p['heartbeat_period'], heartbeat_timeout=p['heartbeat_timeout'],
+            master_node_id=p['master_node_id'], master_timeout=p['master_timeout'],
+            sdo_timeout=p['boot_timeout'], sdo_tries=p['boot_tries'],
+            auto_enable=p['auto_enable'], can_log_file=p['can_log_file'],
+            bus_description=description)
+
+    def _refuse_restart_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        fixed = [parameter.name for parameter in parameters
+                 if parameter.name in self._params.values and parameter.name not in
+                 LIVE_PARAMETERS]
+        if fixed:
+            return SetParametersResult(
+                successful=False, reason=f'{", ".join(fixed)}: read once at start (bus and '
+                'drive configuration); restart the node to change')
+        return SetParametersResult(successful=True)
+
+    # -- commands -------------------------------------------------------------------------
+    def _matched(self, msg: JointState, values: list[float], what: str
+                 ) -> list[float | None] | None:
+        """Values per joint in joint order (None: joint absent); None if the message is bad."""
+        if len(values) != len(msg.name):
+            self._reject(Rejected.MALFORMED, f'{what}: {len(msg.name)} names but '
+                         f'{len(values)} values')
+            return None
+        by_name = dict(zip(msg.name, values))
+        matched = [by_name.get(name) for name in JOINT_NAMES]
+        if all(value is None for value in matched):
+            self._reject(Rejected.MALFORMED, f'{what}: none of {", ".join(JOINT_NAMES)} '
+                         f'in {list(msg.name)}')
+            return None
+        if any(value is not None and not math.isfinite(value) for value in matched):
+            self._reject(Rejected.NON_FINITE, f'{what}: {matched}')
+            return None
+        return matched
+
+    def _reject(self, reason: Rejected, detail: str) -> None:
+        self._rejected[reason] += 1
+        self.get_logger().warn(f'refused ({reason.value}): {detail}; commanding zero',
+                               throttle_duration_sec=1.0)
+        zero = [0.0] * len(JOINT_NAMES)
+        self.controller.set_velocity_setpoints(zero)
+        self.controller.set_torque_offsets(zero)
+
+    def _on_setpoints(self, msg: JointState) -> None:
+        speeds = self._matched(msg, list(msg.velocity), 'roller_setpoints')
+        if speeds is None:
+            return
+        limit = self._params['max_roller_speed']
+        if any(speed is not None and abs(speed) > limit for speed in speeds):
+            self._reject(Rejected.TOO_FAST, f'roller_setpoints {speeds} rad/s, limit {limit}')
+            return
+        self.controller.set_velocity_setpoints(speeds)
+
+    def _on_torques(self, msg: JointState) -> None:
+        torques = self._matched(msg, list(msg.effort), 'feedforward_torque')
+        if torques is None:
+            return
+        limit = self._units.max_roller_torque()
+        if any(torque is not None and abs(torque) > limit for torque in torques):
+            # Clamped in the conversion: a feedforward beyond the drives' peak is a model
+            # error, not a reason to stop.
+            self._torque_clamped += 1
+        self.controller.set_torque_offsets(torques)
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response
+                   ) -> SetBool.Response:
+        response.success, response.message = self.controller.request_enable(request.data)
+        log = self.get_logger().info if response.success else self.get_logger().warn
+        log(f'~/enable {request.data}: {response.message}')
+        return response
+
+    def _on_reset_faults(self, request: Trigger.Request, response: Trigger.Response
+                         ) -> Trigger.Response:
+        response.success, response.message = self.controller.reset_faults()
+        self.get_logger().info(f'~/reset_faults: {response.message}')
+        return response
+
+    # -- feedback -------------------------------------------------------------------------
+    def _on_feedback(self, feedback: Feedback) -> None:
+        """Controller thread: queue the set and wake the executor; nothing more."""
+        self._feedback.append((feedback, self.get_clock().now()))
+        self._feedback_ready.trigger()
+
+    def _publish_joint_states(self) -> None:
+        while self._feedback:
+            feedback, stamp = self._feedback.popleft()
+            msg = JointState()
+            msg.header.stamp = stamp.to_msg()
+            for name, joint in zip(JOINT_NAMES, feedback.joints):
+                if joint is None:
+                    continue
+                msg.name.append(name)
+                msg.position.append(joint.position)
+                msg.velocity.append(joint.velocity)
+                msg.effort.append(joint.effort)
+            if msg.name:
+                self._joint_states.publish(msg)
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        status = self.controller.status()
+        prefix = self.get_fully_qualified_name()
+        statuses = [self._drive_diagnostics(prefix, name, drive, status)
+                    for name, drive in zip(JOINT_NAMES, status.drives)]
+        statuses.append(self._bus_diagnostics(prefix, status))
+        self._diagnostics.publish(statuses)
+
+    @staticmethod
+    def _drive_diagnostics(prefix: str, joint: str, drive: DriveStatus,
+                           status: ControllerStatus):
+        if drive.link is not LinkState.OPERATIONAL:
+            level = diagnostics.ERROR
+            message = drive.link.value + (f': {drive.problem}' if drive.problem else '')
+        elif drive.cia402_state in ('FAULT', 'FAULT REACTION ACTIVE') or drive.fault_latched:
+            level, message = diagnostics.ERROR, f'{drive.cia402_state}: {drive.last_emcy}'
+        elif drive.stalled or drive.warnings:
+            level, message = diagnostics.WARN, drive.stalled or '; '.join(drive.warnings)
+        elif not status.enable_requested and status.stop_reason:
+            level, message = diagnostics.WARN, f'stopped: {status.stop_reason}'
+        else:
+            level, message = diagnostics.OK, drive.cia402_state.lower()
+
+        def number(value: float | None) -> object:
+            return 'n/a' if value is None else value
+
+        values = {
+            'node id': f'0x{drive.node_id:02X}',
+            'link': drive.link.value,
+            'NMT state': drive.nmt_state,
+            'CiA 402 state': drive.cia402_state,
+            'last EMCY': drive.last_emcy,
+            'velocity command [rad/s]': drive.velocity_command,
+            'velocity actual [rad/s]': number(drive.velocity_actual),
+            'velocity error [rad/s]': number(drive.velocity_error),
+            'torque offset [N*m]': drive.torque_command,
+            'configurations': drive.configurations,
+            'problem': drive.problem or 'none',
+            'stalled transition': drive.stalled or 'none',
+            'warnings': '; '.join(drive.warnings) or 'none',
+        }
+        return diagnostics.status(f'{prefix}: {joint} drive', level, message, values)
+
+    def _bus_diagnostics(self, prefix: str, status: ControllerStatus):
+        bus = status.bus
+        rejected_frames = sum(bus.rejected_frames.values())
+        if not bus.connected:
+            level, message = diagnostics.ERROR, f'disconnected: {bus.last_error}'
+        elif rejected_frames or bus.error_frames:
+            level = diagnostics.WARN
+            message = f'{rejected_frames} frames ignored, {bus.error_frames} error frames'
+        else:
+            level, message = diagnostics.OK, 'connected'
+        jitter = bus.sync_jitter
+        values: dict[str, object] = {
+            'bus': bus.description,
+            'simulated': self.simulator is not None,
+            'bus load [%]': bus.load_percent,
+            'SYNC period mean [ms]': jitter.mean_period * 1e3,
+            'SYNC jitter std [ms]': jitter.std * 1e3,
+            'SYNC max deviation [ms]': jitter.max_deviation * 1e3,
+            'reconnects': bus.reconnects,
+            'last bus error': bus.last_error or 'none',
+            'error frames': bus.error_frames,
+            'malformed frames': rejected_frames,
+            'last malformed frame': bus.last_rejected or 'none',
+            'frames logged': 'off' if bus.frames_logged is None else bus.frames_logged,
+            'enable requested': status.enable_requested,
+            'enabled': status.enabled,
+            'stop reason': status.stop_reason or 'none',
+            'setpoint timeouts': status.setpoint_timeouts,
+            'torques clamped': self._torque_clamped,
+        }
+        values.update({f'frames ignored: {problem}': count
+                       for problem, count in bus.rejected_frames.items()})
+        values.update({f'setpoints refused: {reason.value}': count
+                       for reason, count in self._rejected.items()})
+        return diagnostics.status(f'{prefix}: CAN bus', level, message, values)
+
+    # -- shutdown -------------------------------------------------------------------------
+    def stop_safely(self) -> None:
+        """Zero, disable, NMT pre-operational, bus shut down; then the simulator. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self.controller.stop()
+        if self.simulator is not None:
+            self.simulator.stop()
+
+    def destroy_node(self) -> None:
+        self.stop_safely()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    run_nodes([DriverNode], args)
+
+
+if __name__ == '__main__':
+    main()
