@@ -12,7 +12,9 @@ This module adds what a drive does around them:
   type 1–240 go out on every n-th SYNC, type 0 on SYNC when their data changed, 254/255
   on their event timer;
 - the CiA 402 state machine (:mod:`omniball_sim.drive_state_machine`) driven by 0x6040;
-- master monitoring: RPDO deadlines (0x1400:05) and the heartbeat consumer (0x1016). A lost
+- master monitoring: RPDO deadlines (0x1400:05; armed by the RPDO's first arrival in
+  OPERATIONAL, restarted by the RPDO or by SYNC, so a master that sends setpoints only when
+  they change stays alive through its SYNC) and the heartbeat consumer (0x1016). A lost
   master raises EMCY 0x8250 / 0x8130 and the reaction of 0x6007 (default quick stop);
 - faults with EMCY, 0x603F and 0x1001; power loss and return (boot-up, default OD).
 
@@ -138,7 +140,9 @@ class RpdoState:
 
     channel: PdoChannel
     pending: bytes | None = None
-    last_applied: float | None = None
+    #: When the master was last heard for this RPDO (the RPDO itself or a SYNC); None
+    #: until the RPDO first arrives in OPERATIONAL, which arms the deadline (CiA 301).
+    last_heard: float | None = None
     timed_out: bool = False
 
 
@@ -362,6 +366,8 @@ class EmulatedDrive:
         for state in self._tpdos:
             self._on_sync_tpdo(state)
         for state in self._rpdos.values():
+            if state.last_heard is not None and not state.timed_out:
+                state.last_heard = now
             if state.pending is not None:
                 data, state.pending = state.pending, None
                 self._apply_rpdo(state, data, now)
@@ -426,6 +432,10 @@ class EmulatedDrive:
             return
         if self._node.nmt.state != OPERATIONAL:
             return
+        state.last_heard = now
+        if state.timed_out:
+            state.timed_out = False
+            self._clear_error(EMCY_RPDO_TIMEOUT)
         if state.channel.synchronous:
             state.pending = bytes(data)
         else:
@@ -443,10 +453,6 @@ class EmulatedDrive:
             logger.debug('drive 0x%02X: RPDO%d value refused (%s)', self.node_id,
                          state.channel.number, error)
             self.rejected[FrameFault.INVALID_CONTENT.value] += 1
-        state.last_applied = now
-        if state.timed_out:
-            state.timed_out = False
-            self._clear_error(EMCY_RPDO_TIMEOUT)
         self._apply_written()
 
     def _on_sync_tpdo(self, state: TpdoState) -> None:
@@ -488,8 +494,8 @@ class EmulatedDrive:
             return
         for state in self._rpdos.values():
             timer = state.channel.event_timer
-            if timer > 0.0 and state.last_applied is not None and not state.timed_out and \
-                    now - state.last_applied > timer:
+            if timer > 0.0 and state.last_heard is not None and not state.timed_out and \
+                    now - state.last_heard > timer:
                 state.timed_out = True
                 logger.warning('drive 0x%02X: RPDO%d deadline of %.0f ms missed', self.node_id,
                                state.channel.number, timer * 1000.0)
@@ -504,7 +510,7 @@ class EmulatedDrive:
     def _disarm_pdo_monitoring(self) -> None:
         for state in self._rpdos.values():
             state.pending = None
-            state.last_applied = None
+            state.last_heard = None
 
     # -- errors ---------------------------------------------------------------------------
     def _communication_lost(self, code: int) -> None:

@@ -1,0 +1,106 @@
+"""A CANopen master beside the emulated drives, for the test_sim_* tests.
+
+The master is canopen's own RemoteNode on a second python-can ``virtual`` bus of the same
+channel (in-process), with the drive's shipped EDS; a recorder keeps every frame the
+drives send so that tests can wait for the one they expect.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from typing import Callable
+
+import can
+import canopen
+
+from omniball_sim.drive_eds import eds_path
+from omniball_sim.virtual_robot import VirtualRobot
+
+
+class FrameRecorder(can.Listener):
+    """Every frame received, with its monotonic arrival time; waits are event-driven."""
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[float, can.Message]] = []
+        self._changed = threading.Condition()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._changed:
+            self.frames.append((time.monotonic(), msg))
+            self._changed.notify_all()
+
+    def matching(self, can_id: int, since: float = 0.0) -> list[can.Message]:
+        with self._changed:
+            return [m for t, m in self.frames if m.arbitration_id == can_id and t >= since]
+
+    def wait_for(self, can_id: int, predicate: Callable[[can.Message], bool] = lambda m: True,
+                 since: float = 0.0, timeout: float = 2.0, what: str = '') -> can.Message:
+        """The first frame with ``can_id`` arrived at or after ``since`` matching ``predicate``."""
+        deadline = time.monotonic() + timeout
+        with self._changed:
+            while True:
+                for arrival, msg in self.frames:
+                    if arrival >= since and msg.arbitration_id == can_id and predicate(msg):
+                        return msg
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise AssertionError(f'no frame 0x{can_id:03X} {what} within {timeout} s')
+                self._changed.wait(remaining)
+
+    def stop(self) -> None:
+        pass
+
+
+@dataclass
+class Rig:
+    """Robot under test, master network and node handles, the frame recorder."""
+
+    robot: VirtualRobot
+    network: canopen.Network
+    nodes: dict[int, canopen.RemoteNode]
+    frames: FrameRecorder
+    channel: str
+    robot_bus: can.BusABC
+
+    def master_bus(self) -> can.BusABC:
+        return self.network.bus
+
+    def close(self) -> None:
+        self.robot.stop()
+        self.network.sync.stop()
+        self.network.disconnect()
+        self.robot_bus.shutdown()
+
+
+def make_rig(name: str, node_ids: tuple[int, int] = (1, 2), start: bool = True,
+             **robot_options: object) -> Rig:
+    """A robot and a master on a fresh virtual channel (unique per call)."""
+    channel = f'sim-{name}-{uuid.uuid4().hex[:8]}'
+    robot_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
+    master_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
+    frames = FrameRecorder()
+    network = canopen.Network(master_bus)
+    network.NOTIFIER_CYCLE = 0.1  # stop() joins the reader within one cycle
+    network.listeners.append(frames)
+    network.connect()
+    nodes = {node_id: network.add_node(node_id, eds_path()) for node_id in node_ids}
+    robot = VirtualRobot(robot_bus, node_ids=node_ids, **robot_options)
+    rig = Rig(robot, network, nodes, frames, channel, robot_bus)
+    if start:
+        robot.start()
+        for node_id in node_ids:
+            frames.wait_for(0x700 + node_id, lambda m: m.data[0] == 0x7F, what='heartbeat')
+    return rig
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str,
+               poll: float = 0.005) -> None:
+    """Poll a condition on the simulator's state (it changes on its own threads)."""
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+        time.sleep(poll)
