@@ -21,7 +21,6 @@ from omniball_kinematics.roller_kinematics import RollerKinematics
 
 R = 0.025
 QUARTER = math.pi / 4
-HALF_SQRT2 = math.sqrt(2.0) / 2.0
 G = 9.80665
 KINEMATICS = RollerKinematics(R, QUARTER)
 

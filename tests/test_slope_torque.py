@@ -17,8 +17,6 @@ from omniball_kinematics.roller_kinematics import RollerKinematics
 
 R = 0.025
 KINEMATICS = RollerKinematics(R, math.pi / 4)
-MG = 11.0 * 9.80665
-HALF_SQRT2 = math.sqrt(2.0) / 2.0
 
 
 def test_printed_gravity_term_succeeds_reducing_to_a_force():

@@ -19,7 +19,7 @@ import time
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticStatus
-from geometry_msgs.msg import PoseWithCovarianceStamped, TransformStamped
+from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion, TransformStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
@@ -58,9 +58,13 @@ TRACTION_WARN_MARGIN = 0.2
 #: An orientation quaternion this far from unit norm is not an orientation (an IMU that
 #: leaves it zero without setting covariance[0] = -1).
 QUATERNION_NORM_TOLERANCE = 0.1
-#: What a setpoint can be refused for (the odometry's other reasons do not apply).
-SETPOINT_REJECTIONS = (SampleRejection.NON_FINITE, SampleRejection.OUT_OF_ORDER,
-                       SampleRejection.DUPLICATE)
+#: What each input can be refused for, as /diagnostics lists them.
+TIMING_REJECTIONS = (SampleRejection.NON_FINITE, SampleRejection.OUT_OF_ORDER,
+                     SampleRejection.DUPLICATE)
+JOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_JUMP,
+                                        SampleRejection.IMPOSSIBLE_SPEED)
+IMU_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.NO_HEADING,)
+SETPOINT_REJECTIONS = TIMING_REJECTIONS
 
 DYNAMICS_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + PLATFORM_PARAMETERS + (
     ParameterSpec('odom_frame', 'odom', 'frame of the odometry pose (REP 105)'),
@@ -111,7 +115,7 @@ def joint_indices(names: list[str]) -> tuple[int, int] | None:
         return None
 
 
-def quaternion_yaw(q) -> float | None:
+def quaternion_yaw(q: Quaternion) -> float | None:
     """Yaw of a quaternion message; NaN if it is not finite, None if it is no rotation."""
     norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
     if not math.isfinite(norm):
@@ -408,12 +412,12 @@ class DynamicsNode(Node):
             'x [m]': state.x, 'y [m]': state.y, 'yaw [rad]': state.theta,
             'distance [m]': state.distance,
         }
-        values.update({f'joint_states rejected {reason.value}': count
-                       for reason, count in self._odometry.joint_rejections.items()})
+        values.update({f'joint_states rejected {reason.value}':
+                       self._odometry.joint_rejections[reason] for reason in JOINT_REJECTIONS})
         values['joint_states rejected malformed'] = self._malformed['joint_states']
         if self._params['use_imu']:
-            values.update({f'imu rejected {reason.value}': count
-                           for reason, count in self._odometry.imu_rejections.items()})
+            values.update({f'imu rejected {reason.value}': self._odometry.imu_rejections[reason]
+                           for reason in IMU_REJECTIONS})
         values['set_pose rejected'] = self._malformed['set_pose']
         return diagnostics.status(f'{name}: odometry', level, message, values)
 
