@@ -1,0 +1,54 @@
+"""The omniball suite, one process per node, as a full ROS 2 Jazzy install runs it.
+
+    ros2 launch omniball_driver omniball.launch.py                       # CAN bus can0
+    ros2 launch omniball_driver omniball.launch.py sim:=true             # the simulator
+    ros2 launch omniball_driver omniball.launch.py can_channel:=can1 namespace:=robot1
+    ros2 launch omniball_driver omniball.launch.py config:=/path/to/my_robot.yaml
+"""
+
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+#: (package, executable) of every node the suite runs; the tests read this table.
+SUITE_NODES = (
+    ('omniball_kinematics', 'cmd_vel_node'),
+    ('omniball_driver', 'driver_node'),
+    ('omniball_dynamics', 'dynamics_node'),
+)
+
+
+def _nodes(context):
+    def argument(name):
+        return LaunchConfiguration(name).perform(context)
+
+    overrides = {'can_channel': argument('can_channel')}
+    if argument('sim').lower() in ('true', '1', 'yes'):
+        overrides['can_interface'] = 'virtual'
+    return [
+        Node(package=package, executable=executable, name=executable,
+             namespace=argument('namespace'), output='screen', emulate_tty=True,
+             parameters=[argument('config'), overrides])
+        for package, executable in SUITE_NODES
+    ]
+
+
+def generate_launch_description():
+    shared_config = os.path.join(get_package_share_directory('omniball_driver'), 'config',
+                                 'omniball.yaml')
+    return LaunchDescription([
+        DeclareLaunchArgument('config', default_value=shared_config,
+                              description='parameter file shared by every node'),
+        DeclareLaunchArgument('can_channel', default_value='can0',
+                              description='SocketCAN channel of the two drives'),
+        DeclareLaunchArgument('sim', default_value='false',
+                              description='true: drive the embedded simulator instead of CAN '
+                              '(the driver also falls back to it when no bus opens)'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace for every node and topic'),
+        OpaqueFunction(function=_nodes),
+    ])

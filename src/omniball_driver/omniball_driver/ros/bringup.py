@@ -1,0 +1,27 @@
+"""bringup: the whole suite in one process — cmd_vel_node, driver_node and dynamics_node on
+one multi-threaded executor, with the shared parameter file. On a machine without a CAN bus
+the driver falls back to its embedded simulator, so this runs anywhere.
+
+    ros2 run omniball_driver bringup
+    ros2 run omniball_driver bringup --ros-args -p can_channel:=can1 -r __ns:=/robot1
+"""
+
+from __future__ import annotations
+
+import sys
+
+from omniball_driver.ros.driver_node import DriverNode
+from omniball_driver.shared_config import with_shared_config
+from omniball_dynamics.ros.dynamics_node import DynamicsNode
+from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
+from omniball_kinematics.ros.process import run_nodes
+
+SUITE = (CmdVelNode, DriverNode, DynamicsNode)
+
+
+def main(args: list[str] | None = None) -> None:
+    run_nodes(SUITE, with_shared_config(sys.argv if args is None else args))
+
+
+if __name__ == '__main__':
+    main()
