@@ -302,7 +302,9 @@ def test_rpdo_remap_succeeds_and_is_honoured(rig):
 
 def test_quick_stop_succeeds_with_quick_stop_deceleration_then_disables(rig):
     node = rig.nodes[1]
-    deceleration = 400000                 # increments/s² (0x6085)
+    # 150000 increments/s² = 57.5 rad/s² at the roller: 1.2 N·m with the default H =
+    # 0.0210 kg·m², within the drive's 1.8 N·m, so the ramp, not the current, sets it.
+    deceleration = 150000                 # increments/s² (0x6085)
     node.sdo[0x6085].raw = deceleration
     node = enable(rig, 1)
     start = time.monotonic()

@@ -194,15 +194,18 @@ class EmulatedDrive:
     :param eds: path of the drive's EDS (:func:`omniball_sim.drive_eds.eds_path`); every
         boot starts from its defaults.
     :param encoder_increments_per_rev: encoder increments per motor revolution.
+    :param rated_torque: the motor's rated torque [N·m]: the default of 0x6076 (mN·m).
     """
 
     def __init__(self, node_id: int, network: canopen.Network, eds: str,
-                 encoder_increments_per_rev: int) -> None:
+                 encoder_increments_per_rev: int, rated_torque: float) -> None:
         if not 1 <= node_id <= 127:
             raise ValueError(f'node id must be 1..127, got {node_id}')
         self.node_id = node_id
         self._network = network
         self._od = canopen.import_od(eds, node_id)
+        # The drive is commissioned for its motor: 0x6076 powers up with the motor's value.
+        self._od[cia402.RATED_TORQUE].default = round(rated_torque * 1000.0)
         self._increments_per_radian = encoder_increments_per_rev / (2.0 * math.pi)
         self.rejected: Counter[str] = Counter()
         self.powered = False

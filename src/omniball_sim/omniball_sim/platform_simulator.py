@@ -1,71 +1,348 @@
-"""Physics under the emulated drives, stepped without CAN (placeholder motor for step 1).
+"""Physics under the emulated drives: two DC motors, their velocity loops, gears, the ball
+and the platform, stepped without CAN (``step(dt)``), as fast as the caller likes.
 
-:class:`PlatformSimulator` is what the CAN-attached robot advances in real time and what
-the validation report and benchmarks step as fast as they can. This first version moves
-each motor with a first-order velocity response; the DC motor, velocity loop and platform
-coupling replace it without changing this interface.
+Per step, for each drive: the velocity loop (or a commanded voltage) sets the terminal
+voltage, the armature current advances exactly over the step (:mod:`omniball_sim.dc_motor`),
+and k_t × gear × (mean current) is the torque at the roller. The rollers and the platform
+then move by DESIGN §3's forward dynamics (:class:`PlatformModel`), with the rotor
+inertia reflected to the roller (gear² J_rotor added to I_W):
+
+- **rolling** (the ball grips): ẇ = H⁻¹ (τ − Jᵀ F_res), v = J w. The floor must pass
+  F_f = M J ẇ + F_res through the ball; while |F_f| ≤ μ_T λ M g cos β it does.
+- **slipping** (it does not): the ball spins against kinetic friction of magnitude
+  μ_T λ M g cos β opposing the contact's slip velocity s = v − J w, and the platform moves
+  on its own: H_s ẇ = τ − Jᵀ F_f with H_s = H − M JᵀJ (rollers, rotors and the ball's
+  spin), M v̇ = F_f − F_res. When s reverses the ball grips again: the step ends with the
+  generalised momentum H_s w + M Jᵀ v conserved on the rolling manifold v = J w.
+- **stuck** (rollers blocked, an injected fault): w = 0; the platform, if moving, slides on
+  the blocked ball until friction stops it.
+
+The ball drive produces no yaw torque, so the heading stays where it starts; the pose
+(x, y, yaw) in odom integrates Rot(yaw) v.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
+from enum import Enum
 
-#: Velocity time constant of the placeholder motor [s].
-PLACEHOLDER_TIME_CONSTANT = 0.02
+import numpy as np
+
+from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
+from omniball_kinematics.parameter_spec import ParameterSpec
+from omniball_kinematics.roller_kinematics import RollerKinematics
+
+from omniball_sim.dc_motor import DCMotor, MotorParameters
+from omniball_sim.velocity_loop import VelocityLoop, VelocityLoopParameters
+
+#: |slip velocity| [m/s] below which a slipping ball is taken to grip again.
+SLIP_VELOCITY_EPSILON = 1e-4
+
+#: The drive train as the drives see it (DESIGN §1 names, shared with driver_node).
+DRIVE_TRAIN_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec('gear_ratio', 4.0, 'motor turns per roller turn', '', 0.01, 1000.0),
+    ParameterSpec('encoder_increments_per_rev', 4096,
+                  'encoder increments per motor revolution (after quadrature)', '', 1,
+                  2 ** 24),
+    ParameterSpec('rated_torque', 0.12, 'motor rated torque at the motor shaft (0x6076)',
+                  'N*m', 1e-3, 100.0),
+)
 
 
 @dataclass(frozen=True)
 class SimulatorConfig:
-    """Drive train seen by the drives (DESIGN §4 names; defaults match the driver's).
+    """Everything the simulator needs; defaults match the driver's and DESIGN's.
 
     :param gear_ratio: motor turns per roller turn.
     :param encoder_increments_per_rev: encoder increments per motor revolution.
-    :param rated_torque: motor rated torque at the motor shaft [N·m] (0x6076 default).
+    :param rated_torque: motor rated torque at the motor shaft [N·m] (0x6076).
+    :param roller_radius: R [m]; :param roller_angle: α [rad] (GEOMETRY_PARAMETERS).
+    :param platform: masses, inertias, slope, friction (PLATFORM_PARAMETERS).
+    :param motor: DC motor constants, the same for both drives.
+    :param velocity_loop: the drives' velocity loop.
+    :param initial_pose: (x, y, yaw) of base_link in odom at start [m, m, rad].
     """
 
     gear_ratio: float = 4.0
     encoder_increments_per_rev: int = 4096
     rated_torque: float = 0.12
+    roller_radius: float = 0.025
+    roller_angle: float = math.pi / 4
+    platform: PlatformParameters = field(default_factory=PlatformParameters)
+    motor: MotorParameters = field(default_factory=MotorParameters)
+    velocity_loop: VelocityLoopParameters = field(default_factory=VelocityLoopParameters)
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.gear_ratio) and self.gear_ratio > 0.0):
+            raise ValueError(f'gear_ratio must be positive, got {self.gear_ratio!r}')
+        if self.encoder_increments_per_rev < 1:
+            raise ValueError('encoder_increments_per_rev must be at least 1')
+        if not (math.isfinite(self.rated_torque) and self.rated_torque > 0.0):
+            raise ValueError(f'rated_torque must be positive, got {self.rated_torque!r}')
+
+
+class ContactMode(Enum):
+    """How the ball meets the floor."""
+
+    ROLLING = 'rolling'
+    SLIPPING = 'slipping'
 
 
 @dataclass(frozen=True)
 class MotorState:
-    """One motor after a step: shaft angle [rad], speed [rad/s], torque [N·m]."""
+    """One motor after a step: shaft angle [rad], speed [rad/s], torque k_t ī [N·m],
+    current at the end of the step and mean current over it [A], terminal voltage [V], and
+    whether the drive's output hit a limit."""
 
     angle: float
     velocity: float
     torque: float
+    current: float
+    mean_current: float
+    voltage: float
     current_limited: bool
 
 
+@dataclass(frozen=True)
+class GroundTruth:
+    """The true state: pose in odom, twist in base_link (REP 103/105), roller speeds."""
+
+    time: float
+    x: float
+    y: float
+    yaw: float
+    vx: float
+    vy: float
+    yaw_rate: float
+    roller_speeds: tuple[float, float]
+    slipping: bool
+    ball_stuck: bool
+    traction_margin: float
+
+
+class _Axis:
+    """One drive + motor: what commands it and what it last did."""
+
+    def __init__(self, config: SimulatorConfig) -> None:
+        self.motor = DCMotor(config.motor)
+        self.loop = VelocityLoop(config.velocity_loop, config.motor)
+        self.powered = False
+        self.velocity_demand = 0.0
+        self.feedforward_torque = 0.0
+        #: A commanded terminal voltage bypasses the velocity loop (None: drive mode).
+        self.voltage_command: float | None = None
+        self.voltage = 0.0
+        self.mean_current = 0.0
+
+
 class PlatformSimulator:
-    """Two motors under drive commands; stepping is explicit (``step(dt)``)."""
+    """Two motor drives on the two rollers of one platform; ``step(dt)`` advances it."""
 
     def __init__(self, config: SimulatorConfig | None = None) -> None:
-        self.config = config or SimulatorConfig()
+        self.config = config = config or SimulatorConfig()
+        self.kinematics = RollerKinematics(config.roller_radius, config.roller_angle)
+        reflected = config.gear_ratio ** 2 * config.motor.rotor_inertia
+        platform = replace(config.platform,
+                           inertia_roller=config.platform.inertia_roller + reflected)
+        self.model = PlatformModel(self.kinematics, platform)
+        self._jacobian = self.kinematics.jacobian
+        mass = self.model.total_mass
+        self._mass = mass
+        self._spin_inertia = self.model.inertia_matrix - mass * self._jacobian.T @ self._jacobian
+        self._inverse_spin_inertia = np.linalg.inv(self._spin_inertia)
+        self._traction_coefficient = config.platform.traction_coefficient
+        self._axes = (_Axis(config), _Axis(config))
         self.time = 0.0
-        self._commands = [(False, 0.0, 0.0), (False, 0.0, 0.0)]
-        self._angles = [0.0, 0.0]
-        self._velocities = [0.0, 0.0]
-        self._torques = [0.0, 0.0]
+        self.roller_speeds = np.zeros(2)
+        self.roller_angles = np.zeros(2)
+        #: Platform velocity in base_link [m/s]; equals J w while rolling.
+        self.platform_velocity = np.zeros(2)
+        self.x, self.y, self.yaw = (float(v) for v in config.initial_pose)
+        self.mode = ContactMode.ROLLING
+        self.ball_stuck = False
+        self.traction_margin = 1.0
 
+    # -- inputs ---------------------------------------------------------------------------
     def set_drive_command(self, axis: int, powered: bool, velocity: float,
                           feedforward_torque: float) -> None:
-        """What drive ``axis`` (0 or 1) makes its motor do: speed [rad/s], torque [N·m]."""
-        self._commands[axis] = (powered, velocity, feedforward_torque)
+        """What drive ``axis`` (0: roller 1, 1: roller 2) does: its velocity loop tracks
+        ``velocity`` [rad/s at the motor] with ``feedforward_torque`` [N·m at the motor]
+        added; unpowered, the bridge is off and the motor coasts."""
+        state = self._axes[axis]
+        state.voltage_command = None
+        if not powered and state.powered:
+            state.loop.reset()
+        state.powered = powered
+        state.velocity_demand = velocity
+        state.feedforward_torque = feedforward_torque
 
+    def set_roller_speed_targets(self, w1: float, w2: float,
+                                 feedforward: tuple[float, float] = (0.0, 0.0)) -> None:
+        """Both drives enabled, tracking roller speeds [rad/s] with roller torques [N·m]."""
+        gear = self.config.gear_ratio
+        for axis, (speed, torque) in enumerate(zip((w1, w2), feedforward)):
+            self.set_drive_command(axis, True, speed * gear, torque / gear)
+
+    def set_motor_voltage(self, axis: int, voltage: float) -> None:
+        """Apply ``voltage`` [V] (clamped to the supply) to a motor, bypassing its drive loop."""
+        state = self._axes[axis]
+        state.voltage_command = float(voltage)
+        state.powered = True
+        state.loop.reset()
+
+    def set_ball_stuck(self, stuck: bool) -> None:
+        """Block the rollers (a jammed ball) or free them."""
+        if stuck and not self.ball_stuck:
+            self.roller_speeds = np.zeros(2)
+            if float(np.hypot(*self.platform_velocity)) > SLIP_VELOCITY_EPSILON:
+                self.mode = ContactMode.SLIPPING
+        self.ball_stuck = stuck
+
+    def set_traction_coefficient(self, coefficient: float | None) -> None:
+        """Override μ_T (a wet or dusty floor; 0 = no grip at all); None restores it."""
+        if coefficient is None:
+            coefficient = self.config.platform.traction_coefficient
+        if not (math.isfinite(coefficient) and coefficient >= 0.0):
+            raise ValueError(f'traction coefficient must be >= 0, got {coefficient!r}')
+        self._traction_coefficient = coefficient
+
+    @property
+    def grip_limit(self) -> float:
+        """μ_T λ M g cos β [N]: the most force the ball passes to the floor."""
+        p = self.model.parameters
+        return self._traction_coefficient * p.active_wheel_load_share * self.model.normal_force
+
+    # -- outputs --------------------------------------------------------------------------
+    def motor_state(self, axis: int) -> MotorState:
+        state = self._axes[axis]
+        gear = self.config.gear_ratio
+        motor = state.motor.parameters
+        return MotorState(angle=float(self.roller_angles[axis]) * gear,
+                          velocity=float(self.roller_speeds[axis]) * gear,
+                          torque=motor.torque_constant * state.mean_current,
+                          current=state.motor.current, mean_current=state.mean_current,
+                          voltage=state.voltage,
+                          current_limited=state.loop.limited)
+
+    def ground_truth(self) -> GroundTruth:
+        return GroundTruth(time=self.time, x=self.x, y=self.y, yaw=self.yaw,
+                           vx=float(self.platform_velocity[0]),
+                           vy=float(self.platform_velocity[1]), yaw_rate=0.0,
+                           roller_speeds=(float(self.roller_speeds[0]),
+                                          float(self.roller_speeds[1])),
+                           slipping=self.mode is ContactMode.SLIPPING,
+                           ball_stuck=self.ball_stuck, traction_margin=self.traction_margin)
+
+    def kinetic_energy(self) -> float:
+        """Kinetic energy of rollers, rotors, ball and platform [J]."""
+        w = self.roller_speeds
+        v = self.platform_velocity
+        return float(0.5 * w @ self._spin_inertia @ w + 0.5 * self._mass * v @ v)
+
+    # -- stepping -------------------------------------------------------------------------
     def step(self, dt: float) -> None:
-        """Advance by ``dt`` seconds."""
-        decay = math.exp(-dt / PLACEHOLDER_TIME_CONSTANT)
-        for axis, (powered, demand, feedforward) in enumerate(self._commands):
-            old = self._velocities[axis]
-            new = demand + (old - demand) * decay if powered else old * decay
-            self._velocities[axis] = new
-            self._angles[axis] += 0.5 * (old + new) * dt
-            self._torques[axis] = feedforward if powered else 0.0
+        """Advance everything by ``dt`` seconds."""
+        gear = self.config.gear_ratio
+        roller_torques = np.zeros(2)
+        for axis, state in enumerate(self._axes):
+            speed = float(self.roller_speeds[axis]) * gear
+            if not state.powered:
+                state.motor.open_circuit()
+                state.voltage = state.mean_current = 0.0
+                continue
+            if state.voltage_command is not None:
+                supply = state.motor.parameters.supply_voltage
+                state.voltage = max(-supply, min(supply, state.voltage_command))
+            else:
+                state.voltage = state.loop.voltage(state.velocity_demand, speed,
+                                                   state.feedforward_torque, dt)
+            state.mean_current = state.motor.electrical_step(state.voltage, speed, dt)
+            roller_torques[axis] = gear * state.motor.parameters.torque_constant * \
+                state.mean_current
+        old_speeds = self.roller_speeds
+        old_velocity = self.platform_velocity
+        if self.ball_stuck:
+            self._step_blocked(dt)
+        else:
+            self._step_free(roller_torques, dt)
+        self.roller_angles = self.roller_angles + 0.5 * (old_speeds + self.roller_speeds) * dt
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        # Trapezoidal in position, as for the roller angles.
+        vx, vy = (float(value) for value in 0.5 * (old_velocity + self.platform_velocity))
+        self.x += (c * vx - s * vy) * dt
+        self.y += (s * vx + c * vy) * dt
         self.time += dt
 
-    def motor_state(self, axis: int) -> MotorState:
-        return MotorState(self._angles[axis], self._velocities[axis], self._torques[axis],
-                          False)
+    def _rolling_floor_force(self, torques: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ẇ, F_f) if the ball grips: forward dynamics and the floor force they need."""
+        accelerations = self.model.forward_dynamics(torques, self.roller_speeds, self.yaw)
+        traction = self.model.traction(self.roller_speeds, accelerations, self.yaw)
+        return accelerations, traction.floor_force
+
+    def _margin(self, floor_force: np.ndarray) -> float:
+        grip = self.grip_limit
+        needed = float(np.hypot(*floor_force))
+        if grip <= 0.0:
+            return 1.0 if needed == 0.0 else -math.inf
+        return 1.0 - needed / grip
+
+    def _step_free(self, torques: np.ndarray, dt: float) -> None:
+        accelerations, needed = self._rolling_floor_force(torques)
+        self.traction_margin = self._margin(needed)
+        if self.mode is ContactMode.SLIPPING:
+            # Sliding, the ball passes all the friction it can: no margin left.
+            self.traction_margin = min(self.traction_margin, 0.0)
+        if self.mode is ContactMode.ROLLING:
+            if self.traction_margin >= 0.0:
+                self.roller_speeds = self.roller_speeds + accelerations * dt
+                self.platform_velocity = self._jacobian @ self.roller_speeds
+                return
+            self.mode = ContactMode.SLIPPING
+            # The slip starts now: it will grow opposite to the force the floor passes.
+            slip_direction = -needed / float(np.hypot(*needed))
+        else:
+            slip = self.platform_velocity - self._jacobian @ self.roller_speeds
+            speed = float(np.hypot(*slip))
+            slip_direction = slip / speed if speed > 0.0 else -needed / max(
+                float(np.hypot(*needed)), 1e-12)
+        friction = -self.grip_limit * slip_direction
+        spin_accelerations = self._inverse_spin_inertia @ (torques - self._jacobian.T @ friction)
+        resisting = self.model.resisting_force(self.platform_velocity, self.yaw)
+        self.roller_speeds = self.roller_speeds + spin_accelerations * dt
+        self.platform_velocity = self.platform_velocity + (friction - resisting) / self._mass * dt
+        slip_after = self.platform_velocity - self._jacobian @ self.roller_speeds
+        if float(slip_after @ slip_direction) <= 0.0:
+            self._grip_again()
+
+    def _grip_again(self) -> None:
+        """The slip reversed within the step: stick, conserving generalised momentum."""
+        momentum = self._spin_inertia @ self.roller_speeds + \
+            self._mass * self._jacobian.T @ self.platform_velocity
+        self.roller_speeds = self.model.inverse_inertia_matrix @ momentum
+        self.platform_velocity = self._jacobian @ self.roller_speeds
+        self.mode = ContactMode.ROLLING
+
+    def _step_blocked(self, dt: float) -> None:
+        """Rollers blocked: the platform holds on the ball's grip or slides on it."""
+        self.roller_speeds = np.zeros(2)
+        resisting = self.model.resisting_force(self.platform_velocity, self.yaw)
+        grip = self.grip_limit
+        if self.mode is ContactMode.ROLLING:
+            self.traction_margin = self._margin(resisting)
+            if self.traction_margin >= 0.0:
+                self.platform_velocity = np.zeros(2)
+                return
+            self.mode = ContactMode.SLIPPING
+            slip_direction = -resisting / float(np.hypot(*resisting))
+        else:
+            speed = float(np.hypot(*self.platform_velocity))
+            slip_direction = self.platform_velocity / speed if speed > 0.0 else \
+                -resisting / max(float(np.hypot(*resisting)), 1e-12)
+            self.traction_margin = self._margin(resisting)
+        friction = -grip * slip_direction
+        self.platform_velocity = self.platform_velocity + (friction - resisting) / self._mass * dt
+        if float(self.platform_velocity @ slip_direction) <= SLIP_VELOCITY_EPSILON:
+            self.platform_velocity = np.zeros(2)
+            self.mode = ContactMode.ROLLING

@@ -33,7 +33,7 @@ from omniball_sim import cia402
 from omniball_sim.cia402 import State
 from omniball_sim.drive_eds import eds_path
 from omniball_sim.emulated_drive import NMT_COMMANDS, SYNC_MAX_LENGTH, EmulatedDrive, FrameFault
-from omniball_sim.platform_simulator import PlatformSimulator, SimulatorConfig
+from omniball_sim.platform_simulator import GroundTruth, PlatformSimulator, SimulatorConfig
 
 logger = logging.getLogger(__name__)
 
@@ -82,7 +82,8 @@ class VirtualRobot:
         self._bus = bus
         self._network = canopen.Network(bus)
         self._drives = {node_id: EmulatedDrive(node_id, self._network, eds_path(),
-                                               self.config.encoder_increments_per_rev)
+                                               self.config.encoder_increments_per_rev,
+                                               self.config.rated_torque)
                         for node_id in ids}
         self._physics_step = physics_step
         self._service_period = service_period
@@ -169,6 +170,19 @@ class VirtualRobot:
         with self._lock:
             self._drive(node_id).clear_fault_condition()
 
+    def set_ball_stuck(self, stuck: bool) -> None:
+        """Block the rollers (a jammed ball) or free them again."""
+        with self._lock:
+            self._advance(time.monotonic())
+            self.simulator.set_ball_stuck(stuck)
+
+    def set_floor_traction(self, traction_coefficient: float | None) -> None:
+        """Override the floor's μ_T (e.g. 0.05: the ball slips under normal accelerations;
+        0: no grip at all); None restores the configured value."""
+        with self._lock:
+            self._advance(time.monotonic())
+            self.simulator.set_traction_coefficient(traction_coefficient)
+
     def send_frames(self, frames: Iterable[can.Message]) -> None:
         """Send frames from the robot's side of the bus (e.g. malformed ones at a master)."""
         for frame in frames:
@@ -188,6 +202,13 @@ class VirtualRobot:
     def locked(self) -> threading.RLock:
         """The lock every frame and step takes: hold it to read several values at once."""
         return self._lock
+
+    def ground_truth(self) -> GroundTruth:
+        """Pose in odom, twist in base_link, roller speeds, contact state, brought up to now."""
+        with self._lock:
+            if self._running:
+                self._advance(time.monotonic())
+            return self.simulator.ground_truth()
 
     def nmt_state(self, node_id: int) -> str:
         with self._lock:
