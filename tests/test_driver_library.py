@@ -189,6 +189,16 @@ def test_stepper_fails_a_fault_reset_that_does_not_clear_and_needs_a_new_request
     assert stepper.step(State.FAULT, True, 0.8) == 0x80
 
 
+def test_stepper_succeeds_making_a_new_edge_for_a_reset_requested_right_after_a_stall():
+    stepper = Cia402Stepper(transition_timeout=0.5)
+    stepper.request_fault_reset()
+    stepper.step(State.FAULT, True, 0.0)
+    assert stepper.step(State.FAULT, True, 0.6) == 0x80    # stalled, bit 7 still high
+    stepper.request_fault_reset()
+    # One cycle with bit 7 low, then high again: the drive sees a new rising edge.
+    assert steps(stepper, [State.FAULT, State.FAULT], start=0.61) == [0x00, 0x80]
+
+
 def test_stepper_succeeds_asking_nothing_of_an_unknown_or_self_moving_drive():
     stepper = Cia402Stepper(transition_timeout=0.5)
     stepper.target = Target.OPERATION_ENABLED

@@ -36,9 +36,11 @@ class Cia402Stepper:
         self.target = Target.SWITCH_ON_DISABLED
         self._command = Command.DISABLE_VOLTAGE
         self._fault_reset_requested = False
+        self._reset_edge_needed = False
         self._pending: tuple[State, Command] | None = None
         self._deadline = 0.0
-        #: Why the last transition did not happen in time, or None.
+        self._last_state: State | None = None
+        #: Why the last transition did not happen in time; kept until the state changes.
         self.stalled: str | None = None
 
     @property
@@ -52,11 +54,14 @@ class Cia402Stepper:
         self._command = Command.DISABLE_VOLTAGE
         self._fault_reset_requested = False
         self._pending = None
+        self._last_state = None
         self.stalled = None
 
     def request_fault_reset(self) -> None:
         """Reset a fault on the next steps (a rising edge of controlword bit 7)."""
         self._fault_reset_requested = True
+        # Still holding bit 7 from a reset that did not take: it must fall before it rises.
+        self._reset_edge_needed = self._command is Command.FAULT_RESET
 
     @property
     def fault_reset_pending(self) -> bool:
@@ -71,6 +76,9 @@ class Cia402Stepper:
         :param now: monotonic time [s].
         """
         command = self._choose(state, at_standstill)
+        if state is not self._last_state:
+            self._last_state = state
+            self.stalled = None
         if state is not None and (state, command) in TRANSITIONS:
             if self._pending != (state, command):
                 self._pending = (state, command)
@@ -84,7 +92,6 @@ class Cia402Stepper:
                     self._fault_reset_requested = False
         else:
             self._pending = None
-            self.stalled = None
         self._command = command
         return CONTROLWORDS[command]
 
@@ -94,8 +101,9 @@ class Cia402Stepper:
             # Unknown, or the drive moves on by itself: ask for nothing that powers it.
             return Command.DISABLE_VOLTAGE
         if state is State.FAULT:
-            if self._fault_reset_requested:
+            if self._fault_reset_requested and not self._reset_edge_needed:
                 return Command.FAULT_RESET
+            self._reset_edge_needed = False
             return Command.DISABLE_VOLTAGE
         # Out of FAULT: a reset request has been served.
         self._fault_reset_requested = False

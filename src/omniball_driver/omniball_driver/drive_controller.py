@@ -77,6 +77,8 @@ class ControllerSettings:
     :param shutdown_timeout: how long shutdown waits for the drives to disable [s].
     :param auto_enable: enable whenever every drive is ready, also after recovering.
     :param can_log_file: log every frame to this file ('' for none).
+    :param can_channel: the channel name logged with transmitted frames (received ones
+        carry the interface's own).
     :param bus_description: how diagnostics name the bus.
     """
 
@@ -99,6 +101,7 @@ class ControllerSettings:
     shutdown_timeout: float = 1.0
     auto_enable: bool = False
     can_log_file: str = ''
+    can_channel: str = ''
     bus_description: str = ''
 
     def link_settings(self) -> LinkSettings:
@@ -201,7 +204,8 @@ class DriveController:
         self._next_master_heartbeat = 0.0
         self._started = False
         self._stopped = False
-        self._network = ObservedNetwork(bus, self._frame_seen, self._receive_failed)
+        self._network = ObservedNetwork(bus, self._frame_seen, self._receive_failed,
+                                        settings.can_channel or None)
         link_settings = settings.link_settings()
         self._drives = tuple(
             _Drive(index, DriveLink(self._network, node_id, link_settings,
@@ -414,6 +418,9 @@ class DriveController:
                 self._watch_heartbeats(now)
                 self._watch_setpoints(now)
                 frames = self._frames(now, step=True)
+                if self._target() is Target.OPERATION_ENABLED and all(
+                        d.cia402_state is State.OPERATION_ENABLED for d in self._drives):
+                    self._stop_reason = None   # running again
                 partial = self._take_undelivered()
                 self._sync += 1
                 heartbeat_due = now >= self._next_master_heartbeat
@@ -504,10 +511,14 @@ class DriveController:
                                drive.node_id, timeout)
 
     def _fault(self, reason: str) -> None:
-        """Stop both drives (lock held): the next cycles quick-stop and disable them."""
-        if reason != self._stop_reason:
-            logger.error('stopping the drives: %s', reason)
-        self._stop_reason = reason
+        """Stop both drives (lock held): the next cycles quick-stop and disable them.
+
+        The first cause is kept as the stop reason until the drives run again, so that its
+        consequences (the other drive stopping, FAULT in a statusword) do not hide it.
+        """
+        logger.error('stopping the drives: %s', reason)
+        if self._stop_reason is None:
+            self._stop_reason = reason
         if not self.settings.auto_enable:
             self._enable_wanted = False
 
@@ -609,13 +620,17 @@ class DriveController:
                                                    and nmt_state == NMT_BOOT_UP):
                 self._needs_configuration(drive, 'is back' if drive.state is LinkState.LOST
                                           else 'booted', now)
+            elif drive.state is LinkState.CONFIGURING and nmt_state == NMT_BOOT_UP:
+                # It booted during an attempt that may fail for it: retry without delay.
+                drive.backoff.reset()
 
     def _needs_configuration(self, drive: _Drive, why: str, now: float) -> None:
-        logger.warning('node 0x%02X %s: configuring it again', drive.node_id, why)
+        log = logger.warning if drive.configurations else logger.info
+        log('node 0x%02X %s: configuring it', drive.node_id, why)
         drive.state = LinkState.UNCONFIGURED
         drive.link.suspend()
         drive.forget_feedback()
-        drive.problem = why
+        drive.problem = f'{why}; configuring it'
         drive.backoff.reset()
         drive.next_attempt = now
         self._wake.set()

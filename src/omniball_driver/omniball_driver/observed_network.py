@@ -49,14 +49,16 @@ class ObservedNetwork(Network):
     :param bus: the python-can bus (injected; replace it with :meth:`reconnect`).
     :param on_frame: called with each frame sent or received.
     :param on_error: called when receiving fails (the interface vanished, …).
+    :param channel: the channel name recorded with transmitted frames.
     """
 
     #: The notifier's receive timeout bounds how long a disconnect waits for its thread.
     NOTIFIER_CYCLE = 0.1
 
-    def __init__(self, bus: can.BusABC, on_frame: FrameObserver,
-                 on_error: ErrorObserver) -> None:
+    def __init__(self, bus: can.BusABC | None, on_frame: FrameObserver,
+                 on_error: ErrorObserver, channel: str | None = None) -> None:
         super().__init__(bus)
+        self.channel = channel
         self.on_frame = on_frame
         self.on_error = on_error
         #: Set while disconnecting, so a failing receive thread ends without delay.
@@ -76,11 +78,11 @@ class ObservedNetwork(Network):
             if self.bus is None:
                 raise RuntimeError('Not connected to CAN bus')
             self.bus.send(msg)
-            msg.channel = self.bus.channel_info
         self.check()
         # The bus has its copy; this one becomes the record of the transmission.
         msg.timestamp = time.time()
         msg.is_rx = False
+        msg.channel = self.channel
         self.on_frame(msg)
 
     def connect(self) -> ObservedNetwork:  # type: ignore[override]

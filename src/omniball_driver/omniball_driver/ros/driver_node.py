@@ -203,6 +203,7 @@ class DriverNode(Node):
             master_node_id=p['master_node_id'], master_timeout=p['master_timeout'],
             sdo_timeout=p['boot_timeout'], sdo_tries=p['boot_tries'],
             auto_enable=p['auto_enable'], can_log_file=p['can_log_file'],
+            can_channel=self.simulator.channel if self.simulator else p['can_channel'],
             bus_description=description)
 
     def _refuse_restart_parameters(self, parameters: list[Parameter]) -> SetParametersResult:

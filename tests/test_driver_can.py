@@ -1,0 +1,502 @@
+"""The real DriveController against the emulated drives on a python-can virtual bus.
+
+Each test gets a fresh in-process virtual channel: the VirtualRobot (two emulated CiA 402
+drives) on one bus, the controller on its own bus of the same channel (opened through a
+factory the test controls, so it can make the interface vanish), and where a test needs to
+see the wire, a recording bus. Expected values are derived by hand in the comments: with
+4096 increments per motor turn and gear ratio 4, one roller radian is 16384/2π =
+2607.5946 increments; the roller's rated torque is 4 × 0.12 = 0.48 N·m.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import threading
+import time
+import uuid
+
+import can
+import pytest
+from support import wait_for
+
+from omniball_driver.controller_status import Feedback, LinkState
+from omniball_driver.drive_controller import ControllerSettings, DriveController
+from omniball_driver.errors import BusUnavailable
+from omniball_driver.units import DriveUnits
+from omniball_sim.cia402 import State, state_from_statusword
+from omniball_sim.virtual_robot import VirtualRobot
+
+UNITS = DriveUnits(encoder_increments_per_rev=4096, gear_ratio=4.0, rated_torque=0.12)
+INCREMENTS_PER_RADIAN = 16384 / (2 * math.pi)
+BOOT_TIMEOUT = 5.0
+MOTION_TIMEOUT = 5.0
+
+
+class Recorder(can.Listener):
+    """Every frame seen on a bus of the channel, with its monotonic arrival time."""
+
+    def __init__(self) -> None:
+        self.frames: list[tuple[float, can.Message]] = []
+        self._lock = threading.Lock()
+
+    def on_message_received(self, msg: can.Message) -> None:
+        with self._lock:
+            self.frames.append((time.monotonic(), msg))
+
+    def ids(self, can_id: int, since: float = 0.0) -> list[can.Message]:
+        with self._lock:
+            return [m for t, m in self.frames if m.arbitration_id == can_id and t >= since]
+
+
+class Rig:
+    """Robot, controller and the buses between them on one fresh virtual channel."""
+
+    def __init__(self, name: str, node_ids: tuple[int, int] = (1, 2), record: bool = False,
+                 powered_off: tuple[int, ...] = (), **settings: object) -> None:
+        self.powered_off = powered_off
+        self.channel = f'driver-{name}-{uuid.uuid4().hex[:8]}'
+        self.robot_bus = can.Bus(interface='virtual', channel=self.channel)
+        self.robot = VirtualRobot(self.robot_bus, (1, 2))
+        self.reopen_allowed = True
+        self.driver_buses: list[can.BusABC] = []
+        self.feedback: list[Feedback] = []
+        self.arrived = threading.Event()
+        self.recorder: Recorder | None = None
+        self._record_bus = None
+        self._notifier = None
+        if record:
+            self.recorder = Recorder()
+            self._record_bus = can.Bus(interface='virtual', channel=self.channel)
+            self._notifier = can.Notifier(self._record_bus, [self.recorder], timeout=0.1)
+        self.controller = DriveController(
+            self.open_bus(), self.open_bus,
+            ControllerSettings(UNITS, node_ids=node_ids, can_channel=self.channel, **settings),
+            self._on_feedback)
+
+    def open_bus(self) -> can.BusABC:
+        if not self.reopen_allowed:
+            raise BusUnavailable(f'virtual {self.channel}: interface gone (test)')
+        bus = can.Bus(interface='virtual', channel=self.channel)
+        self.driver_buses.append(bus)
+        return bus
+
+    def _on_feedback(self, feedback: Feedback) -> None:
+        self.feedback.append(feedback)
+        self.arrived.set()
+
+    def start(self) -> None:
+        self.robot.start()
+        for node_id in self.powered_off:
+            self.robot.power_off(node_id)
+        self.controller.start()
+
+    def close(self) -> None:
+        self.controller.stop()
+        self.robot.stop()
+        self.robot_bus.shutdown()
+        for bus in self.driver_buses:
+            bus.shutdown()
+        if self._notifier is not None:
+            self._notifier.stop()
+            self._record_bus.shutdown()
+
+    # -- waits ------------------------------------------------------------------------------
+    def wait(self, condition, what: str, timeout: float = MOTION_TIMEOUT) -> None:
+        wait_for(condition, timeout, what, self.arrived)
+
+    def drive_status(self, index: int):
+        return self.controller.status().drives[index]
+
+    def wait_operational(self, indices=(0, 1)) -> None:
+        self.wait(lambda: all(self.drive_status(i).link is LinkState.OPERATIONAL
+                              for i in indices), 'drives configured', BOOT_TIMEOUT)
+
+    def enable(self) -> None:
+        self.wait_operational()
+        accepted, message = self.controller.request_enable(True)
+        assert accepted, message
+        self.wait(lambda: self.controller.status().enabled, 'both drives enabled')
+
+    def joint(self, index: int):
+        joints = self.feedback[-1].joints if self.feedback else ()
+        return joints[index] if joints else None
+
+    def speed_near(self, index: int, speed: float, tolerance: float) -> bool:
+        joint = self.joint(index)
+        return joint is not None and abs(joint.velocity - speed) <= tolerance
+
+    def drive_value(self, node_id: int, index: int, subindex: int = 0):
+        with self.robot.locked():
+            return self.robot.drive(node_id).value(index, subindex)
+
+    def motor_speed(self, axis: int) -> float:
+        """Ground truth: the simulated motor's speed [rad/s at the motor shaft]."""
+        with self.robot.locked():
+            return self.robot.simulator.motor_state(axis).velocity
+
+    def run(self, speeds: tuple[float, float], tolerance: float = 0.05) -> None:
+        """Command roller speeds and keep them fresh until the feedback shows them."""
+        def reached() -> bool:
+            self.controller.set_velocity_setpoints(list(speeds))
+            return all(self.speed_near(i, s, tolerance) for i, s in enumerate(speeds))
+        self.wait(reached, f'roller speeds {speeds}')
+
+
+@pytest.fixture
+def rig(request):
+    rigs: list[Rig] = []
+
+    def make(**options) -> Rig:
+        made = Rig(request.node.name[:40], **options)
+        rigs.append(made)
+        made.start()
+        return made
+    yield make
+    for made in rigs:
+        made.close()
+
+
+# -- boot and configuration ---------------------------------------------------------------
+def test_boot_succeeds_with_design_configuration_read_back_from_the_drives(rig):
+    r = rig()
+    r.wait_operational()
+    for node_id in (1, 2):
+        value = lambda index, sub=0: r.drive_value(node_id, index, sub)  # noqa: E731
+        assert value(0x6060) == 3 and value(0x6061) == 3       # profile velocity, verified
+        # RPDO1: 0x6040 (16 bit) + 0x60FF (32 bit), asynchronous (255), COB-ID 0x200 + id.
+        assert [value(0x1600, s) for s in range(3)] == [2, 0x60400010, 0x60FF0020]
+        assert value(0x1400, 1) == 0x200 + node_id and value(0x1400, 2) == 255
+        # RPDO2: 0x60B2 (16 bit), asynchronous, 0x300 + id.
+        assert [value(0x1601, s) for s in range(2)] == [1, 0x60B20010]
+        assert value(0x1401, 1) == 0x300 + node_id and value(0x1401, 2) == 255
+        # TPDO1: 0x6041 + 0x606C on every SYNC (type 1), 0x180 + id.
+        assert [value(0x1A00, s) for s in range(3)] == [2, 0x60410010, 0x606C0020]
+        assert value(0x1800, 1) == 0x180 + node_id and value(0x1800, 2) == 1
+        # TPDO2: 0x6064 + 0x6077 on every SYNC, 0x280 + id.
+        assert [value(0x1A01, s) for s in range(3)] == [2, 0x60640020, 0x60770010]
+        assert value(0x1801, 1) == 0x280 + node_id and value(0x1801, 2) == 1
+        assert value(0x1017) == 100                        # heartbeat every 100 ms
+        assert value(0x1016, 1) == (127 << 16) | 300       # watches node 127 for 300 ms
+        assert value(0x6076) == 120                        # 0.12 N·m in mN·m
+        assert r.robot.nmt_state(node_id) == 'OPERATIONAL'
+        # Configured is not enabled: the power stage stays off until asked.
+        assert r.robot.cia402_state(node_id) is State.SWITCH_ON_DISABLED
+    status = r.controller.status()
+    assert not status.enabled and not status.enable_requested
+    assert all(d.problem is None and d.warnings == () for d in status.drives)
+
+
+def test_boot_fails_naming_node_and_object_then_succeeds_when_the_drive_appears(rig):
+    r = rig(record=True, powered_off=(2,), sdo_timeout=0.05, sdo_tries=3)
+    r.wait(lambda: r.drive_status(1).problem is not None and 'SDO' in r.drive_status(1).problem,
+           'boot error of node 2', BOOT_TIMEOUT)
+    assert r.drive_status(1).problem == 'node 0x02: SDO read 0x1000:00 timed out after 3 tries'
+    assert r.drive_status(0).link is LinkState.OPERATIONAL     # node 1 is not held up
+    accepted, message = r.controller.request_enable(True)
+    assert not accepted and 'node 0x02' in message
+    # It keeps trying: a second attempt (three upload requests, 0x40, each) reaches the bus.
+    r.wait(lambda: sum(m.data[0] == 0x40 for m in r.recorder.ids(0x602)) > 3,
+           'a second boot attempt')
+    r.robot.power_on(2)                                        # boot-up → configured at once
+    r.wait_operational()
+    assert r.drive_status(1).problem is None and r.drive_status(1).configurations == 1
+
+
+def test_enable_succeeds_only_on_request_one_transition_per_cycle(rig):
+    r = rig(record=True)
+    r.wait_operational()
+    seen = len(r.feedback)
+    r.wait(lambda: len(r.feedback) >= seen + 20, '20 SYNC cycles')
+    assert r.robot.cia402_state(1) is State.SWITCH_ON_DISABLED     # nothing asked yet
+    start = time.monotonic()
+    r.enable()
+    assert r.robot.cia402_state(1) is State.OPERATION_ENABLED
+    # Waiting, node 1 got disable voltage (0x00) on every cycle; once asked, deduplicated:
+    # shutdown, switch on, enable operation (CiA 402 transitions 2, 3, 4).
+    before = r.recorder.ids(0x201)[:-len(r.recorder.ids(0x201, since=start)) or None]
+    assert len(before) >= 20 and {struct.unpack_from('<H', m.data)[0] for m in before} == {0}
+    words = [struct.unpack_from('<H', m.data)[0] for m in r.recorder.ids(0x201, since=start)]
+    changes = [w for i, w in enumerate(words) if i == 0 or w != words[i - 1]]
+    assert [w for w in changes if w][:3] == [0x06, 0x07, 0x0F]
+
+
+# -- motion -------------------------------------------------------------------------------
+def test_velocity_succeeds_tracking_setpoints_in_hand_computed_increments(rig):
+    r = rig()
+    r.enable()
+    r.run((10.0, -5.0), tolerance=0.01)
+    # 10 rad/s × 2607.5946 = 26075.95 → 26076; −5 rad/s → −13037.97 → −13038.
+    assert r.drive_value(1, 0x60FF) == 26076
+    assert r.drive_value(2, 0x60FF) == -13038
+    # Feedback back in rad/s: 26076 / 2607.5946 = 10.00002 rad/s.
+    assert r.joint(0).velocity == pytest.approx(10.0, abs=0.01)
+    assert r.joint(1).velocity == pytest.approx(-5.0, abs=0.01)
+    # Ground truth at the motor shaft: × gear ratio 4 → 40 and −20 rad/s.
+    assert r.motor_speed(0) == pytest.approx(40.0, rel=0.01)
+    assert r.motor_speed(1) == pytest.approx(-20.0, rel=0.01)
+    status = r.controller.status().drives[0]
+    assert status.velocity_command == 10.0
+    assert status.velocity_error == pytest.approx(0.0, abs=0.01)
+
+
+def test_torque_offset_succeeds_in_per_mille_of_rated_torque(rig):
+    r = rig()
+    r.enable()
+    r.run((2.0, 2.0))
+
+    def offsets_arrived() -> bool:
+        r.controller.set_velocity_setpoints([2.0, 2.0])
+        r.controller.set_torque_offsets([0.12, -0.048])
+        return r.drive_value(1, 0x60B2) == 250 and r.drive_value(2, 0x60B2) == -100
+    # 0x60B2 = 1000 τ / 0.48 N·m: 0.12 → 250 ‰, −0.048 → −100 ‰.
+    r.wait(offsets_arrived, 'torque offsets at the drives')
+    # Effort is 0x6077 ‰ × 0.48 N·m / 1000: compare with the drive's own 0x6077 and with the
+    # simulated motor torque × gear ratio 4 (the velocity loop decides the torque itself).
+    seen = len(r.feedback)
+    r.wait(lambda: len(r.feedback) > seen + 2, 'fresh feedback')
+    with r.robot.locked():
+        permille = r.robot.drive(1).value(0x6077)
+        motor_torque = r.robot.simulator.motor_state(0).torque
+    assert r.joint(0).effort == pytest.approx(permille * 0.48 / 1000, abs=0.005)
+    assert r.joint(0).effort == pytest.approx(4 * motor_torque, abs=0.005)
+
+
+def test_position_succeeds_continuous_across_the_int32_wrap(rig):
+    r = rig()
+    r.enable()
+    r.run((20.0, 0.0))
+    # 0x6064 30 000 increments below the wrap: at 20 rad/s (52 152 inc/s) it wraps in 0.58 s.
+    r.robot.preset_position(1, 2 ** 31 - 30_000)
+    r.wait(lambda: r.drive_value(1, 0x6064) > 2 ** 31 - 30_000 - 1, 'preset applied')
+    first = len(r.feedback)
+    r.wait(lambda: r.drive_value(1, 0x6064) < 0 and len(r.feedback) > first + 20,
+           'the drive counter wrapped', timeout=MOTION_TIMEOUT)
+    r.wait(lambda: len(r.feedback) > first + 60, 'feedback after the wrap')
+    positions = [f.joints[0].position for f in r.feedback[first + 2:] if f.joints[0]]
+    steps = [b - a for a, b in zip(positions, positions[1:])]
+    # 20 rad/s × 10 ms = 0.2 rad per SYNC: every step forward, none a jump of 2³² increments
+    # (1.6 million rad); a late SYNC may double one.
+    assert all(0.0 < step < 0.6 for step in steps), max(steps)
+    assert positions[-1] > 2 ** 31 / INCREMENTS_PER_RADIAN   # beyond the int32 range
+
+
+def test_setpoint_timeout_succeeds_commanding_zero(rig):
+    r = rig(setpoint_timeout=0.3)
+    r.enable()
+    r.run((5.0, 5.0))
+    # No further setpoints: after 0.3 s the controller itself sends zero.
+    r.wait(lambda: r.speed_near(0, 0.0, 0.05) and r.speed_near(1, 0.0, 0.05),
+           'rollers stopped by the setpoint timeout')
+    assert r.drive_value(1, 0x60FF) == 0 and r.drive_value(2, 0x60FF) == 0
+    assert r.controller.status().setpoint_timeouts == 2       # one per drive
+    assert r.controller.status().enabled                       # stopped, still enabled
+
+
+def test_setpoints_fail_when_not_finite_changing_nothing(rig):
+    r = rig()
+    r.enable()
+    r.run((3.0, 3.0))
+    with pytest.raises(ValueError, match='non-finite'):
+        r.controller.set_velocity_setpoints([math.nan, 1.0])
+    with pytest.raises(ValueError, match='non-finite'):
+        r.controller.set_torque_offsets([0.0, math.inf])
+    assert r.drive_value(1, 0x60FF) == 7823      # 3 × 2607.5946 = 7822.78, unchanged
+    assert r.drive_value(2, 0x60B2) == 0
+
+
+# -- faults and recovery --------------------------------------------------------------------
+def test_drive_power_loss_succeeds_stopping_the_other_and_recovering_disabled(rig):
+    r = rig()
+    r.enable()
+    r.run((5.0, 5.0))
+    r.robot.power_off(2)
+    r.wait(lambda: r.drive_status(1).link is LinkState.LOST, 'node 2 lost')
+    assert r.drive_status(1).problem.startswith('no heartbeat for')
+    assert 'node 0x02 lost' in r.controller.status().stop_reason
+    # The other one is quick-stopped and disabled, although setpoints keep coming.
+    r.wait(lambda: (r.controller.set_velocity_setpoints([5.0, 5.0]) or
+                    r.robot.cia402_state(1) is State.SWITCH_ON_DISABLED),
+           'node 1 quick-stopped to SWITCH ON DISABLED')
+    r.wait(lambda: abs(r.motor_speed(0)) < 0.2, 'node 1 motor at rest')
+    accepted, message = r.controller.request_enable(True)
+    assert not accepted and 'node 0x02 lost' in message
+    r.robot.power_on(2)          # boot-up with the default dictionary
+    r.wait(lambda: r.drive_status(1).configurations == 2, 'node 2 configured again')
+    assert r.drive_value(2, 0x6060) == 3 and r.drive_value(2, 0x1A01, 1) == 0x60640020
+    assert r.robot.cia402_state(2) is State.SWITCH_ON_DISABLED   # back, but not enabled
+    assert not r.controller.status().enable_requested
+    r.enable()
+    r.run((5.0, 5.0))
+
+
+def test_drive_power_loss_succeeds_re_enabling_by_itself_with_auto_enable(rig):
+    r = rig(auto_enable=True)
+    r.wait(lambda: r.controller.status().enabled, 'enabled without a request')
+    r.robot.power_off(1)
+    r.wait(lambda: r.drive_status(0).link is LinkState.LOST, 'node 1 lost')
+    r.robot.power_on(1)
+    r.wait(lambda: r.drive_status(0).configurations == 2 and r.controller.status().enabled,
+           'node 1 back and both enabled again')
+    r.run((4.0, -4.0))
+
+
+def test_emcy_succeeds_stopping_both_and_reset_faults_recovers(rig):
+    r = rig()
+    r.enable()
+    r.run((5.0, 5.0))
+    r.robot.inject_fault(1, 0x2310)
+    r.wait(lambda: r.drive_status(0).cia402_state == 'FAULT', 'node 1 in FAULT')
+    status = r.controller.status()
+    assert status.stop_reason == ('node 0x01: EMCY 0x2310 continuous over-current '
+                                  '(error register 0x03)')   # generic | current bits
+    assert status.drives[0].fault_latched
+    r.wait(lambda: r.robot.cia402_state(2) is State.SWITCH_ON_DISABLED, 'node 2 stopped')
+    accepted, message = r.controller.request_enable(True)
+    assert not accepted and 'node 0x01 in FAULT' in message
+    assert r.controller.reset_faults() == (True, 'fault reset: node 0x01')
+    r.wait(lambda: r.robot.cia402_state(1) is State.SWITCH_ON_DISABLED, 'node 1 reset')
+    assert not r.controller.status().drives[0].fault_latched
+    r.enable()
+    r.run((5.0, 5.0))
+
+
+def test_emcy_fails_to_reset_while_the_fault_persists(rig):
+    r = rig(transition_timeout=0.3)
+    r.enable()
+    r.robot.inject_fault(2, 0x4210, persistent=True)
+    r.wait(lambda: r.drive_status(1).cia402_state == 'FAULT', 'node 2 in FAULT')
+    r.controller.reset_faults()
+    r.wait(lambda: r.drive_status(1).stalled is not None, 'the reset reported as stalled')
+    assert r.drive_status(1).stalled == ('fault reset (controlword 0x80) not acknowledged in '
+                                         'FAULT within 0.3 s')
+    assert r.robot.cia402_state(2) is State.FAULT
+    r.robot.clear_fault(2)
+    r.controller.reset_faults()
+    r.wait(lambda: r.robot.cia402_state(2) is State.SWITCH_ON_DISABLED, 'reset succeeds now')
+
+
+def test_master_loss_succeeds_drives_stop_by_themselves(rig):
+    r = rig()
+    r.enable()
+    r.run((8.0, -8.0))
+    # The driver dies: its interface goes away and never comes back.
+    r.reopen_allowed = False
+    r.driver_buses[-1].shutdown()
+    # No SYNC, RPDO or master heartbeat: each drive quick-stops on its own (0x6007 = 3).
+    r.wait(lambda: all(r.robot.cia402_state(n) is State.SWITCH_ON_DISABLED for n in (1, 2)),
+           'both drives quick-stopped by themselves')
+    r.wait(lambda: abs(r.motor_speed(0)) < 0.2 and abs(r.motor_speed(1)) < 0.2,
+           'both motors at rest')
+    status = r.controller.status()
+    assert not status.bus.connected
+    assert 'interface gone (test)' in status.bus.last_error
+
+
+@pytest.mark.parametrize('failure', ['interface vanishes', 'bus-off error frame'])
+def test_bus_failure_succeeds_reconnecting_and_resuming(rig, failure):
+    r = rig()
+    r.enable()
+    r.run((5.0, 5.0))
+    if failure == 'interface vanishes':
+        r.driver_buses[-1].shutdown()
+    else:
+        # SocketCAN reports bus-off as an error frame with class CAN_ERR_BUSOFF (0x40).
+        r.robot.send_frames([can.Message(is_error_frame=True, arbitration_id=0x40)])
+    r.wait(lambda: r.controller.status().bus.reconnects == 1, 'one reconnect')
+    assert 'CAN bus failed' in r.controller.status().stop_reason
+    r.wait_operational()
+    assert all(d.configurations == 2 for d in r.controller.status().drives)
+    r.controller.reset_faults()           # the drives may have reported losing the master
+    r.enable()
+    r.run((5.0, 5.0))
+
+
+def test_malformed_frames_succeed_ignored_and_counted(rig):
+    r = rig()
+    r.enable()
+    r.run((5.0, 5.0))
+    std = {'is_extended_id': False}
+    r.robot.send_frames([
+        can.Message(arbitration_id=0x181, data=bytes(3), **std),      # TPDO1, 3 of 6 bytes
+        can.Message(arbitration_id=0x282, data=bytes(8), **std),      # TPDO2, 8 of 6 bytes
+        can.Message(arbitration_id=0x701, data=b'', **std),           # empty heartbeat
+        can.Message(arbitration_id=0x082, data=bytes(4), **std),      # EMCY, 4 of 8 bytes
+        can.Message(arbitration_id=0x123, data=bytes(8), **std),      # nobody's id
+        can.Message(arbitration_id=0x7FF, data=b'\xff' * 8, **std),   # garbage
+        can.Message(arbitration_id=0x181, is_remote_frame=True, dlc=6, **std),
+        can.Message(arbitration_id=0x1ABCDE, data=bytes(8), is_extended_id=True),
+    ])
+    expected = {'wrong length': 4, 'unknown id': 2, 'remote frame': 1, 'extended id': 1}
+    r.wait(lambda: r.controller.status().bus.rejected_frames == expected, f'counts {expected}')
+    status = r.controller.status()
+    assert status.enabled and status.stop_reason is None
+    assert all(d.link is LinkState.OPERATIONAL and not d.fault_latched for d in status.drives)
+    r.run((5.0, 5.0))                     # still tracking, no jump from the short TPDO
+
+
+def test_shutdown_succeeds_zeroing_disabling_and_leaving_operational(rig):
+    r = rig()
+    r.enable()
+    r.run((6.0, 6.0))
+    r.controller.stop()
+    # stop() returns once both drives reported SWITCH ON DISABLED after their quick stop.
+    for node_id, axis in ((1, 0), (2, 1)):
+        assert r.robot.cia402_state(node_id) is State.SWITCH_ON_DISABLED
+        assert r.robot.nmt_state(node_id) == 'PRE-OPERATIONAL'
+        assert r.drive_value(node_id, 0x60FF) == 0
+        assert abs(r.motor_speed(axis)) < 0.5
+    r.controller.stop()                   # idempotent
+
+
+# -- bus statistics and the CAN log -----------------------------------------------------------
+def test_bus_load_succeeds_matching_the_frames_of_a_control_cycle(rig):
+    r = rig()
+    r.enable()
+    r.run((5.0, 5.0))
+    seen = len(r.feedback)
+    r.wait(lambda: len(r.feedback) > seen + 120, 'over a second of steady traffic')
+    # Per 10 ms: SYNC 55 + 2 RPDO1 115 + 2 RPDO2 75 + 2 TPDO1 115 + 2 TPDO2 115 = 895 bits;
+    # per second also 10 × (2 drive + 1 master) heartbeats of 65 bits: 91 450 bit/s, 9.15 %.
+    assert r.controller.status().bus.load_percent == pytest.approx(9.145, abs=0.5)
+    jitter = r.controller.status().bus.sync_jitter
+    assert jitter.count > 100 and math.isfinite(jitter.std)
+
+
+@pytest.mark.parametrize('extension', ['.log', '.asc', '.blf'])
+def test_can_log_succeeds_decoding_every_frame_both_directions(rig, tmp_path, extension):
+    path = tmp_path / f'bus{extension}'
+    r = rig(can_log_file=str(path))
+    r.enable()
+    r.run((10.0, -5.0))
+    logged = r.controller.status().bus.frames_logged
+    r.controller.stop()
+    frames = list(can.LogReader(str(path)))
+    assert len(frames) >= logged > 100
+    tx_ids = {0x000, 0x080, 0x601, 0x602, 0x201, 0x202, 0x301, 0x302, 0x77F}
+    rx_ids = {0x581, 0x582, 0x181, 0x182, 0x281, 0x282, 0x701, 0x702}
+    for msg in frames:
+        assert msg.arbitration_id in tx_ids | rx_ids, hex(msg.arbitration_id)
+        assert msg.is_rx == (msg.arbitration_id in rx_ids), hex(msg.arbitration_id)
+    # Decoded in order for node 1: the expedited SDO write of 0x6060 = 3 (2F 60 60 00 03),
+    # its confirmation (60 60 60 00), then NMT start (01 01); SYNC goes out meanwhile.
+    def first(predicate, after: int = -1) -> int:
+        return next(i for i, m in enumerate(frames) if i > after and predicate(m))
+    write = first(lambda m: m.arbitration_id == 0x601
+                  and bytes(m.data[:5]) == bytes([0x2F, 0x60, 0x60, 0x00, 0x03]))
+    confirm = first(lambda m: m.arbitration_id == 0x581
+                    and bytes(m.data[:4]) == bytes([0x60, 0x60, 0x60, 0x00]), write)
+    start = first(lambda m: m.arbitration_id == 0x000 and bytes(m.data) == b'\x01\x01',
+                  confirm)
+    first(lambda m: m.arbitration_id == 0x080 and len(m.data) == 0, start)
+    # RPDO1 of node 1 while running: controlword 0x000F, 0x60FF = 26076 (10 rad/s).
+    rpdo1 = [struct.unpack('<Hi', bytes(m.data)) for m in frames if m.arbitration_id == 0x201]
+    assert (0x0F, 26076) in rpdo1
+    # TPDO1 of node 2: OPERATION ENABLED and about −13038 increments/s (−5 rad/s).
+    tpdo1 = [struct.unpack('<Hi', bytes(m.data)) for m in frames if m.arbitration_id == 0x182]
+    assert any(state_from_statusword(word) is State.OPERATION_ENABLED
+               and abs(velocity + 13038) < 150 for word, velocity in tpdo1)
+    # Heartbeats: the drives' OPERATIONAL (0x05) received, the master's sent.
+    assert any(bytes(m.data) == b'\x05' for m in frames if m.arbitration_id == 0x701)
+    assert any(bytes(m.data) == b'\x05' and not m.is_rx for m in frames
+               if m.arbitration_id == 0x77F)
