@@ -256,6 +256,7 @@ class DriveController:
         self._network.disconnect()
         if self._frame_log is not None:
             self._frame_log.close()
+        logger.info('stopped: %s; bus closed', self._states_text())
 
     def _all_disabled(self) -> bool:
         return not self._connected or all(
@@ -265,7 +266,9 @@ class DriveController:
 
     def _states_text(self) -> str:
         with self._lock:
-            return ', '.join(f'node 0x{d.node_id:02X} {d.cia402_state}' for d in self._drives)
+            return ', '.join(f'node 0x{d.node_id:02X} '
+                             f'{d.cia402_state.value if d.cia402_state else "state unknown"}'
+                             for d in self._drives)
 
     def _leave_operational(self) -> None:
         with self._lock:

@@ -15,6 +15,7 @@ CAN work runs on the controller's threads: no callback here waits for the bus.
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 from collections import deque
 from pathlib import PurePath
@@ -115,6 +116,41 @@ def cross_check(values: dict[str, Value]) -> str | None:
     return None
 
 
+class _ToNodeLogger(logging.Handler):
+    """Forwards the libraries' Python logging to the node's rclpy logger.
+
+    rclpy fixes one severity per call site, so each level has its own call; canopen's
+    complaints about malformed frames (already counted here) are throttled.
+    """
+
+    LOGGERS = ('omniball_driver', 'omniball_sim', 'canopen')
+
+    def __init__(self, node: Node) -> None:
+        super().__init__(logging.INFO)
+        self._logger = node.get_logger()
+        for name in self.LOGGERS:
+            library = logging.getLogger(name)
+            library.addHandler(self)
+            library.propagate = False
+            library.setLevel(logging.WARNING if name == 'canopen' else logging.INFO)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = f'{record.name}: {record.getMessage()}'
+        if record.name.startswith('canopen'):
+            self._logger.warn(text, throttle_duration_sec=5.0)
+        elif record.levelno >= logging.ERROR:
+            self._logger.error(text)
+        elif record.levelno >= logging.WARNING:
+            self._logger.warn(text)
+        else:
+            self._logger.info(text)
+
+    def close(self) -> None:
+        for name in self.LOGGERS:
+            logging.getLogger(name).removeHandler(self)
+        super().close()
+
+
 class Rejected(Enum):
     """Why a setpoint or torque message is refused (each one zeroes the command)."""
 
@@ -128,6 +164,7 @@ class DriverNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('driver_node', **kwargs)
+        self._log_forwarder = _ToNodeLogger(self)
         self._params = DeclaredParameters(self, DRIVER_PARAMETERS, cross_check)
         self.add_on_set_parameters_callback(self._refuse_restart_parameters)
         p = self._params
@@ -267,8 +304,11 @@ class DriverNode(Node):
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response
                    ) -> SetBool.Response:
         response.success, response.message = self.controller.request_enable(request.data)
-        log = self.get_logger().info if response.success else self.get_logger().warn
-        log(f'~/enable {request.data}: {response.message}')
+        # rclpy ties one severity to each logging call site: two calls, not one.
+        if response.success:
+            self.get_logger().info(f'~/enable {request.data}: {response.message}')
+        else:
+            self.get_logger().warn(f'~/enable {request.data}: {response.message}')
         return response
 
     def _on_reset_faults(self, request: Trigger.Request, response: Trigger.Response
@@ -387,6 +427,7 @@ class DriverNode(Node):
         self.controller.stop()
         if self.simulator is not None:
             self.simulator.stop()
+        self._log_forwarder.close()
 
     def destroy_node(self) -> None:
         self.stop_safely()

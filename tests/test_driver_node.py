@@ -1,0 +1,244 @@
+"""driver_node over real DDS, driving its embedded simulator (and the process it runs in).
+
+Hand numbers: 4096 increments per motor turn × gear ratio 4 = 2607.5946 increments per
+roller radian; 0x60B2 = 1000 τ / (4 × 0.12 N·m).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+from support import REPO, Inbox, start_executable, stop_process, wait_for
+
+from omniball_driver.ros.driver_node import DriverNode
+from omniball_kinematics.ros import diagnostics
+from omniball_sim.cia402 import State
+
+JOINTS = ['roller_1_joint', 'roller_2_joint']
+CONFIG = REPO / 'src' / 'omniball_driver' / 'config' / 'driver_node.yaml'
+TIMEOUT = 10.0
+
+
+def start_node(ros, **overrides) -> DriverNode:
+    overrides.setdefault('can_interface', 'virtual')
+    parameters = [Parameter(name, value=value) for name, value in overrides.items()]
+    return ros.add(DriverNode(context=ros.context, parameter_overrides=parameters))
+
+
+class Probe:
+    """The test's side of the topics and services of one driver node."""
+
+    def __init__(self, ros) -> None:
+        self.node = ros.node('probe')
+        self.setpoints = self.node.create_publisher(JointState, 'roller_setpoints', 10)
+        self.torques = self.node.create_publisher(JointState, 'feedforward_torque', 10)
+        self.joint_states = Inbox(self.node, JointState, 'joint_states')
+        self.diagnostics = Inbox(self.node, DiagnosticArray, '/diagnostics')
+        self.enable_client = self.node.create_client(SetBool, 'driver_node/enable')
+        self.reset_client = self.node.create_client(Trigger, 'driver_node/reset_faults')
+        ros.wait_for_subscribers(self.setpoints)
+        ros.wait_for_subscribers(self.torques)
+        ros.wait_for_publishers(self.joint_states.subscription)
+        assert self.enable_client.wait_for_service(timeout_sec=TIMEOUT)
+        assert self.reset_client.wait_for_service(timeout_sec=TIMEOUT)
+
+    def call(self, client, request):
+        future = client.call_async(request)
+        wait_for(future.done, TIMEOUT, f'{client.srv_name} answer')
+        return future.result()
+
+    def enable(self, on: bool = True):
+        return self.call(self.enable_client, SetBool.Request(data=on))
+
+    def send(self, velocity=None, effort=None, names=JOINTS) -> None:
+        msg = JointState(name=list(names))
+        if velocity is not None:
+            msg.velocity = list(velocity)
+            self.setpoints.publish(msg)
+        if effort is not None:
+            msg.effort = list(effort)
+            self.torques.publish(msg)
+
+    def latest_status(self, suffix: str) -> dict[str, str]:
+        for array in reversed(self.diagnostics.messages):
+            for status in array.status:
+                if status.name.endswith(suffix):
+                    return {kv.key: kv.value for kv in status.values} | {
+                        '_level': status.level, '_message': status.message}
+        return {}
+
+
+def velocities_near(expected, tolerance=0.05):
+    def check(messages) -> bool:
+        if not messages:
+            return False
+        last = messages[-1]
+        return list(last.name) == JOINTS and all(
+            abs(v - e) <= tolerance for v, e in zip(last.velocity, expected))
+    return check
+
+
+def wait_enabled(node: DriverNode, probe: Probe) -> None:
+    wait_for(lambda: all(d.link.value == 'operational' for d in node.controller.status().drives),
+             TIMEOUT, 'drives configured')
+    response = probe.enable()
+    assert response.success, response.message
+    wait_for(lambda: node.controller.status().enabled, TIMEOUT, 'drives enabled')
+
+
+def test_node_succeeds_tracking_setpoints_and_publishing_joint_states(ros):
+    node = start_node(ros)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+
+    def keep_sending(messages) -> bool:
+        probe.send(velocity=[6.0, -3.0])
+        return velocities_near([6.0, -3.0])(messages)
+    probe.joint_states.wait_for(keep_sending, TIMEOUT, 'joint_states at (6, -3) rad/s')
+    last = probe.joint_states.last()
+    assert len(last.position) == 2 and len(last.effort) == 2
+    # 6 rad/s → round(15645.57) = 15646 increments/s at drive 1; −3 → −7822.78 → −7823.
+    with node.simulator.robot.locked():
+        assert node.simulator.robot.drive(1).value(0x60FF) == 15646
+        assert node.simulator.robot.drive(2).value(0x60FF) == -7823
+    # Positions advance with the speeds: roller 1 forward, roller 2 backward.
+    earlier = probe.joint_states.messages[-20]
+    assert last.position[0] > earlier.position[0] and last.position[1] < earlier.position[1]
+
+
+def test_node_succeeds_forwarding_feedforward_torque_in_per_mille(ros):
+    node = start_node(ros)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+
+    def offsets() -> bool:
+        probe.send(velocity=[1.0, 1.0], effort=[0.24, -0.12])
+        with node.simulator.robot.locked():
+            robot = node.simulator.robot
+            return robot.drive(1).value(0x60B2) == 500 and robot.drive(2).value(0x60B2) == -250
+    # 1000 × 0.24 / 0.48 = 500 ‰; 1000 × −0.12 / 0.48 = −250 ‰.
+    wait_for(offsets, TIMEOUT, 'torque offsets at the drives')
+
+
+def test_node_fails_refusing_non_finite_and_too_fast_setpoints_with_counts(ros):
+    node = start_node(ros, max_roller_speed=50.0)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+
+    def running(messages) -> bool:
+        probe.send(velocity=[4.0, 4.0])
+        return velocities_near([4.0, 4.0])(messages)
+    probe.joint_states.wait_for(running, TIMEOUT, 'running at 4 rad/s')
+    probe.send(velocity=[math.nan, 4.0])
+    probe.joint_states.wait_for(velocities_near([0.0, 0.0]), TIMEOUT, 'stopped after NaN')
+    probe.send(velocity=[60.0, 0.0])                  # above max_roller_speed = 50 rad/s
+    probe.send(velocity=[1.0], names=JOINTS)          # two names, one value
+    probe.send(effort=[math.inf, 0.0])
+
+    def counted(messages) -> bool:
+        values = probe.latest_status('CAN bus')
+        return (values.get('setpoints refused: non-finite') == '2'
+                and values.get('setpoints refused: above max_roller_speed') == '1'
+                and values.get('setpoints refused: malformed') == '1')
+    probe.diagnostics.wait_for(counted, TIMEOUT, 'refusals counted in /diagnostics')
+    with node.simulator.robot.locked():
+        assert node.simulator.robot.drive(1).value(0x60FF) == 0
+
+
+def test_enable_service_fails_with_the_reason_and_reset_faults_recovers(ros):
+    node = start_node(ros)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+    node.simulator.robot.inject_fault(2, 0x7121)
+    wait_for(lambda: node.controller.status().drives[1].cia402_state == 'FAULT', TIMEOUT,
+             'drive 2 in FAULT')
+
+    def drive_error(messages) -> bool:
+        values = probe.latest_status('roller_2_joint drive')
+        return (values.get('_level') == diagnostics.ERROR
+                and 'motor blocked' in values.get('last EMCY', ''))
+    probe.diagnostics.wait_for(drive_error, TIMEOUT, 'ERROR naming EMCY 0x7121 motor blocked')
+    response = probe.enable()
+    assert not response.success and 'node 0x02 in FAULT' in response.message
+    response = probe.call(probe.reset_client, Trigger.Request())
+    assert response.success and response.message == 'fault reset: node 0x02'
+    wait_for(lambda: node.simulator.robot.cia402_state(2) is State.SWITCH_ON_DISABLED,
+             TIMEOUT, 'drive 2 reset')
+    assert probe.enable().success
+    wait_for(lambda: node.controller.status().enabled, TIMEOUT, 'enabled again')
+
+
+def test_diagnostics_succeed_per_drive_and_for_the_bus(ros):
+    node = start_node(ros)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+
+    def complete(messages) -> bool:
+        return bool(probe.latest_status('roller_1_joint drive').get('CiA 402 state')
+                    == 'OPERATION ENABLED' and probe.latest_status('CAN bus'))
+    probe.diagnostics.wait_for(complete, TIMEOUT, 'drive and bus statuses')
+    drive = probe.latest_status('roller_1_joint drive')
+    assert drive['NMT state'] == 'OPERATIONAL' and drive['node id'] == '0x01'
+    assert drive['last EMCY'] == 'none' and drive['_level'] == diagnostics.OK
+    bus = probe.latest_status('CAN bus')
+    assert bus['simulated'] == 'True' and 'embedded simulator' in bus['bus']
+    assert float(bus['bus load [%]']) > 0.0
+    for key in ('SYNC period mean [ms]', 'SYNC jitter std [ms]', 'malformed frames',
+                'reconnects'):
+        assert key in bus
+
+
+def test_parameters_fail_refused_with_the_reason(ros):
+    node = start_node(ros, control_rate=5000.0, can_log_file='/tmp/bus.xyz')
+    # Out of range / unknown format at start: refused, defaults kept.
+    assert node.get_parameter('control_rate').value == 100.0
+    assert node.get_parameter('can_log_file').value == ''
+    result = node.set_parameters([Parameter('can_channel', value='can1')])[0]
+    assert not result.successful and 'read once at start' in result.reason
+    result = node.set_parameters([Parameter('max_roller_speed', value=-1.0)])[0]
+    assert not result.successful
+    assert node.set_parameters([Parameter('max_roller_speed', value=80.0)])[0].successful
+
+
+def test_stop_safely_succeeds_leaving_the_drives_disabled(ros):
+    node = start_node(ros)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+    probe.joint_states.wait_for(lambda m: probe.send(velocity=[5.0, 5.0]) or
+                                velocities_near([5.0, 5.0])(m), TIMEOUT, 'running')
+    robot = node.simulator.robot
+    with robot.locked():
+        drives = [robot.drive(1), robot.drive(2)]
+    node.controller.stop()          # what stop_safely does first, while the robot still runs
+    assert all(drive.device.state is State.SWITCH_ON_DISABLED for drive in drives)
+    assert all(drive.nmt_state == 'PRE-OPERATIONAL' for drive in drives)
+    node.stop_safely()
+    node.stop_safely()
+
+
+@pytest.mark.skipif(Path('/sys/class/net/can0').exists(), reason='this machine has can0')
+def test_executable_succeeds_falling_back_to_the_simulator_without_socketcan(ros, tmp_path):
+    log = tmp_path / 'bus.log'
+    process = start_executable('driver_node', [
+        '--ros-args', '--params-file', str(CONFIG), '-p', f'can_log_file:={log}',
+        '-p', 'auto_enable:=true'], ros.env())
+    try:
+        probe = Probe(ros)
+        probe.joint_states.wait_for(lambda m: probe.send(velocity=[3.0, 3.0]) or
+                                    velocities_near([3.0, 3.0])(m), 30.0,
+                                    'the executable driving its simulator')
+    finally:
+        output = stop_process(process)
+    assert process.returncode == 0, output
+    warnings = [line for line in output.splitlines() if '[WARN]' in line]
+    fallback = [line for line in warnings if 'cannot open socketcan can0' in line]
+    assert len(fallback) == 1, output
+    assert 'running the embedded simulator' in fallback[0]
+    assert os.path.getsize(log) > 0
