@@ -277,3 +277,20 @@ def test_unpowered_platform_succeeds_conserving_energy_without_resistance():
     assert sim.kinetic_energy() == pytest.approx(energy, rel=1e-12)
     # ½ wᵀ H w with H = diag(0.0209882): 0.5 × 0.0209882 × (30² + 50²) = 35.680 J.
     assert energy == pytest.approx(0.5 * 0.0209882 * (30 ** 2 + 50 ** 2), rel=1e-3)
+
+
+def test_rolling_step_succeeds_matching_the_platform_model_forward_dynamics():
+    platform = PlatformParameters(slope_angle=0.2, slope_direction=0.7)
+    sim = PlatformSimulator(SimulatorConfig(platform=platform,
+                                            initial_pose=(0.0, 0.0, -0.4)))
+    sim.set_roller_speed_targets(20.0, -35.0)
+    run(sim, 0.5)
+    speeds = np.array(sim.ground_truth().roller_speeds)
+    sim.step(STEP)
+    # The step's roller acceleration is the model's ẇ = H⁻¹ (τ − Jᵀ F_res) for the torques
+    # the motors produced in it (their mean current), rotor inertia included in H.
+    applied = np.array([sim.motor_state(a).torque * 4.0 for a in (0, 1)])
+    expected = sim.model.forward_dynamics(applied, speeds, -0.4)
+    measured = (np.array(sim.ground_truth().roller_speeds) - speeds) / STEP
+    assert measured == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    assert not np.allclose(applied, 0.0)  # the slope loads both motors

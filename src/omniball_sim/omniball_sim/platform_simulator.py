@@ -143,16 +143,8 @@ class PlatformSimulator:
     def __init__(self, config: SimulatorConfig | None = None) -> None:
         self.config = config = config or SimulatorConfig()
         self.kinematics = RollerKinematics(config.roller_radius, config.roller_angle)
-        reflected = config.gear_ratio ** 2 * config.motor.rotor_inertia
-        platform = replace(config.platform,
-                           inertia_roller=config.platform.inertia_roller + reflected)
-        self.model = PlatformModel(self.kinematics, platform)
         self._jacobian = self.kinematics.jacobian
-        mass = self.model.total_mass
-        self._mass = mass
-        self._spin_inertia = self.model.inertia_matrix - mass * self._jacobian.T @ self._jacobian
-        self._inverse_spin_inertia = np.linalg.inv(self._spin_inertia)
-        self._traction_coefficient = config.platform.traction_coefficient
+        self.set_platform(config.platform)
         self._axes = (_Axis(config), _Axis(config))
         self.time = 0.0
         self.roller_speeds = np.zeros(2)
@@ -163,6 +155,19 @@ class PlatformSimulator:
         self.mode = ContactMode.ROLLING
         self.ball_stuck = False
         self.traction_margin = 1.0
+
+    def set_platform(self, platform: PlatformParameters) -> None:
+        """(Re)build the platform model, e.g. a new slope, keeping the motion as it is."""
+        config = self.config
+        reflected = config.gear_ratio ** 2 * config.motor.rotor_inertia
+        self.config = replace(config, platform=platform)
+        self.model = PlatformModel(self.kinematics, replace(
+            platform, inertia_roller=platform.inertia_roller + reflected))
+        self._mass = self.model.total_mass
+        self._spin_inertia = self.model.inertia_matrix - \
+            self._mass * self._jacobian.T @ self._jacobian
+        self._inverse_spin_inertia = np.linalg.inv(self._spin_inertia)
+        self._traction_coefficient = platform.traction_coefficient
 
     # -- inputs ---------------------------------------------------------------------------
     def set_drive_command(self, axis: int, powered: bool, velocity: float,
@@ -276,10 +281,16 @@ class PlatformSimulator:
         self.time += dt
 
     def _rolling_floor_force(self, torques: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(ẇ, F_f) if the ball grips: forward dynamics and the floor force they need."""
-        accelerations = self.model.forward_dynamics(torques, self.roller_speeds, self.yaw)
-        traction = self.model.traction(self.roller_speeds, accelerations, self.yaw)
-        return accelerations, traction.floor_force
+        """(ẇ, F_f) if the ball grips: forward dynamics and the floor force they need.
+
+        The same as ``model.forward_dynamics`` and ``model.traction(...).floor_force``,
+        computing F_res once for both (this runs a thousand times a second per robot).
+        """
+        model = self.model
+        jacobian = self._jacobian
+        resisting = model.resisting_force(jacobian @ self.roller_speeds, self.yaw)
+        accelerations = model.inverse_inertia_matrix @ (torques - jacobian.T @ resisting)
+        return accelerations, self._mass * (jacobian @ accelerations) + resisting
 
     def _margin(self, floor_force: np.ndarray) -> float:
         grip = self.grip_limit

@@ -29,10 +29,13 @@ from typing import Callable, Iterable, Sequence
 import can
 import canopen
 
+from omniball_dynamics.platform_model import PlatformParameters
 from omniball_sim import cia402
 from omniball_sim.cia402 import State
 from omniball_sim.drive_eds import eds_path
-from omniball_sim.emulated_drive import NMT_COMMANDS, SYNC_MAX_LENGTH, EmulatedDrive, FrameFault
+from omniball_sim.emulated_drive import (NMT_COMMANDS, SYNC_MAX_LENGTH, EmulatedDrive,
+                                         FrameFault)
+from omniball_sim.malformed_frames import MalformedFrame, frames_towards_master
 from omniball_sim.platform_simulator import GroundTruth, PlatformSimulator, SimulatorConfig
 
 logger = logging.getLogger(__name__)
@@ -183,10 +186,22 @@ class VirtualRobot:
             self._advance(time.monotonic())
             self.simulator.set_traction_coefficient(traction_coefficient)
 
+    def set_platform(self, platform: PlatformParameters) -> None:
+        """New physical parameters (slope, masses, friction) from now on; motion kept."""
+        with self._lock:
+            self._advance(time.monotonic())
+            self.simulator.set_platform(platform)
+
     def send_frames(self, frames: Iterable[can.Message]) -> None:
         """Send frames from the robot's side of the bus (e.g. malformed ones at a master)."""
         for frame in frames:
             self._bus.send(frame)
+
+    def send_malformed_frames(self) -> list[MalformedFrame]:
+        """Send :func:`frames_towards_master` for these drives; returns what was sent."""
+        frames = frames_towards_master(self.node_ids)
+        self.send_frames(frame.message for frame in frames)
+        return frames
 
     def preset_position(self, node_id: int, increments: int) -> None:
         """Make the drive's 0x6064 read ``increments`` now (e.g. just below the int32 wrap)."""

@@ -1,0 +1,43 @@
+# sim_node: two emulated CiA 402 drives, their DC motors and the platform on a CAN bus
+# (DESIGN §3-4). `/**:` applies to the node under any name and namespace.
+# Physics is read at start; slope_angle, slope_direction, rolling_resistance,
+# traction_coefficient, publish_rate and the frames may also change at run time.
+/**:
+  ros__parameters:
+    can_interface: socketcan    # any python-can interface (virtual: in-process only)
+    can_channel: vcan0
+    can_bitrate: 1000000        # bit/s
+    node_ids: [1, 2]            # roller 1, roller 2
+    publish_rate: 50.0          # Hz, sim/ground_truth
+    odom_frame: odom
+    base_frame: base_link
+    # Geometry (shared with every node).
+    roller_radius: 0.025        # m, R
+    roller_angle: 0.7853981633974483  # rad, α = π/4
+    ball_radius: 0.075          # m, r
+    # Platform (shared with dynamics_node).
+    mass_platform: 10.1         # kg (14.1 for the 15 kg of Table 1)
+    mass_active_wheel: 0.5      # kg
+    mass_passive_wheels: 0.4    # kg
+    inertia_robot: 0.6895       # kg·m², paper Eq. 22 form only
+    inertia_ball: 0.0125        # kg·m², I_M (paper placeholder)
+    inertia_roller: 0.0125      # kg·m², I_W (paper placeholder); the rotor is added to it
+    slope_angle: 0.0            # rad, β
+    slope_direction: 0.0        # rad, uphill heading in odom
+    rolling_resistance: 0.02    # C_rr
+    traction_coefficient: 0.8   # μ_T
+    active_wheel_load_share: 0.5  # λ
+    inertia_form: rolling       # rolling | paper_eq22
+    # Drive train (shared with driver_node).
+    gear_ratio: 4.0             # motor turns per roller turn
+    encoder_increments_per_rev: 4096  # per motor revolution
+    rated_torque: 0.12          # N·m at the motor shaft (0x6076 = 120 mN·m)
+    # DC motors (24 V, maxon RE 40 class) and the drives' velocity loop.
+    motor_resistance: 0.3       # Ω
+    motor_inductance: 0.00008   # H (0.08 mH: τ_e = 0.27 ms)
+    motor_torque_constant: 0.03  # N·m/A = V·s/rad (no-load 800 rad/s at 24 V)
+    motor_rotor_inertia: 0.000014  # kg·m² (140 g·cm²)
+    supply_voltage: 24.0        # V
+    velocity_loop_kp: 3.5       # A·s/rad at the motor
+    velocity_loop_ki: 56.0      # A/rad at the motor
+    max_current: 15.0           # A, peak

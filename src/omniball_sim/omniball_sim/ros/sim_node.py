@@ -1,0 +1,155 @@
+"""sim_node: the two emulated CiA 402 drives and the platform physics on a real CAN bus.
+
+Opens ``can_interface``/``can_channel`` (e.g. socketcan vcan0) and puts the emulated drives
+on it, so that driver_node can run against them in another process as against hardware.
+Publishes ``sim/ground_truth`` (nav_msgs/Odometry, ``odom_frame`` → ``base_frame``) at
+``publish_rate`` and /diagnostics once a second. If the bus cannot be opened the node
+stays up, reports why, and retries every :data:`BUS_RETRY_PERIOD` seconds.
+
+The physics parameters are read at start; the floor (slope, rolling resistance, traction)
+may change at run time, the rest is refused with the reason.
+"""
+
+from __future__ import annotations
+
+import can
+from rclpy.node import Node
+
+from omniball_kinematics.parameter_spec import Value
+from omniball_kinematics.ros import diagnostics
+from omniball_kinematics.ros.parameters import DeclaredParameters
+from omniball_kinematics.ros.process import run_nodes
+
+from omniball_sim.platform_simulator import GroundTruth
+from omniball_sim.ros.ground_truth import GroundTruthPublisher
+from omniball_sim.sim_parameters import (RUNTIME_PLATFORM_PARAMETERS, SIM_NODE_PARAMETERS,
+                                         simulator_config_from)
+from omniball_sim.virtual_robot import VirtualRobot
+
+#: Seconds between attempts to open a bus that would not open.
+BUS_RETRY_PERIOD = 2.0
+#: Parameters that may change while running, besides the floor's.
+RUNTIME_OUTPUT_PARAMETERS = frozenset({'publish_rate', 'odom_frame', 'base_frame'})
+
+
+class SimNode(Node):
+    """Hosts a VirtualRobot on a python-can bus given by parameters."""
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('sim_node', **kwargs)
+        self._robot: VirtualRobot | None = None
+        self._bus: can.BusABC | None = None
+        self._bus_error = 'not opened yet'
+        self._params = DeclaredParameters(self, SIM_NODE_PARAMETERS,
+                                          cross_check=self._refuse_start_only_changes,
+                                          on_change=self._reconfigure)
+        self._started_with = dict(self._params.values)
+        p = self._params
+        self._ground_truth = GroundTruthPublisher(self, self._truth, p['publish_rate'],
+                                                  p['odom_frame'], p['base_frame'])
+        self._diagnostics = diagnostics.DiagnosticsPublisher(self)
+        self._retry_timer = self.create_timer(BUS_RETRY_PERIOD, self._open_bus)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self._open_bus()
+
+    # -- bus ------------------------------------------------------------------------------
+    def _open_bus(self) -> None:
+        if self._robot is not None:
+            return
+        p = self._params
+        try:
+            bus = can.Bus(interface=p['can_interface'], channel=p['can_channel'],
+                          bitrate=p['can_bitrate'])
+        except (can.CanError, OSError, ValueError, ImportError) as error:
+            reason = f'{type(error).__name__}: {error}'
+            if reason != self._bus_error:
+                self.get_logger().error(
+                    f'cannot open {p["can_interface"]} {p["can_channel"]} ({reason}); '
+                    f'retrying every {BUS_RETRY_PERIOD} s')
+            self._bus_error = reason
+            return
+        robot = VirtualRobot(bus, tuple(p['node_ids']),
+                             config=simulator_config_from(self._params.values))
+        robot.start()
+        self._bus, self._robot = bus, robot
+        self._bus_error = ''
+        self.destroy_timer(self._retry_timer)
+        self.get_logger().info(
+            f'emulated drives {tuple(p["node_ids"])} on {p["can_interface"]} '
+            f'{p["can_channel"]}; ground truth on {self._ground_truth.topic}')
+
+    def _truth(self) -> GroundTruth | None:
+        robot = self._robot
+        return robot.ground_truth() if robot is not None else None
+
+    @property
+    def robot(self) -> VirtualRobot | None:
+        """The emulated robot once the bus is open (for tests and fault injection)."""
+        return self._robot
+
+    # -- parameters -----------------------------------------------------------------------
+    def _refuse_start_only_changes(self, proposed: dict[str, Value]) -> str | None:
+        started = getattr(self, '_started_with', None)
+        if started is None:
+            return None
+        for name, value in proposed.items():
+            if value != started[name] and name not in RUNTIME_PLATFORM_PARAMETERS and \
+                    name not in RUNTIME_OUTPUT_PARAMETERS:
+                return f'{name} is read at start; restart sim_node to change it'
+        return None
+
+    def _reconfigure(self, changed: set[str]) -> None:
+        p = self._params
+        if changed & RUNTIME_PLATFORM_PARAMETERS and self._robot is not None:
+            self._robot.set_platform(simulator_config_from(p.values).platform)
+        if 'publish_rate' in changed:
+            self._ground_truth.set_rate(p['publish_rate'])
+        if changed & {'odom_frame', 'base_frame'}:
+            self._ground_truth.set_frames(p['odom_frame'], p['base_frame'])
+
+    # -- diagnostics ----------------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        robot = self._robot
+        name = f'{self.get_fully_qualified_name()}: emulated drives'
+        if robot is None:
+            status = diagnostics.status(name, diagnostics.ERROR,
+                                        f'bus not open: {self._bus_error}', {})
+            self._diagnostics.publish([status])
+            return
+        values: dict[str, object] = {}
+        with robot.locked():
+            for node_id in robot.node_ids:
+                drive = robot.drive(node_id)
+                values[f'node {node_id} NMT'] = drive.nmt_state
+                values[f'node {node_id} CiA 402'] = drive.device.state.value
+            truth = robot.simulator.ground_truth()
+        for reason, count in robot.rejected_frames().items():
+            values[f'frames ignored: {reason}'] = count
+        values['slipping'] = truth.slipping
+        values['ball stuck'] = truth.ball_stuck
+        values['traction margin'] = truth.traction_margin
+        level, message = diagnostics.OK, 'running'
+        if truth.slipping or truth.ball_stuck:
+            level, message = diagnostics.WARN, 'ball stuck' if truth.ball_stuck else 'slipping'
+        self._diagnostics.publish([diagnostics.status(name, level, message, values)])
+
+    def stop_safely(self) -> None:
+        """Power the emulated drives down and close the bus."""
+        robot, bus = self._robot, self._bus
+        self._robot = self._bus = None
+        if robot is not None:
+            robot.stop()
+        if bus is not None:
+            bus.shutdown()
+
+    def destroy_node(self) -> None:
+        self.stop_safely()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> None:
+    run_nodes([SimNode], args)
+
+
+if __name__ == '__main__':
+    main()
