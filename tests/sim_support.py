@@ -7,6 +7,7 @@ drives send so that tests can wait for the one they expect.
 
 from __future__ import annotations
 
+import struct
 import threading
 import time
 import uuid
@@ -16,8 +17,12 @@ from typing import Callable
 import can
 import canopen
 
+from omniball_sim.cia402 import State, state_from_statusword
 from omniball_sim.drive_eds import eds_path
 from omniball_sim.virtual_robot import VirtualRobot
+
+SYNC_PERIOD = 0.01
+ENABLE_SEQUENCE = (0x06, 0x07, 0x0F)
 
 
 class FrameRecorder(can.Listener):
@@ -64,13 +69,21 @@ class Rig:
     frames: FrameRecorder
     channel: str
     robot_bus: can.BusABC
+    sync_running: bool = False
 
     def master_bus(self) -> can.BusABC:
         return self.network.bus
 
+    def start_sync(self, period: float = SYNC_PERIOD) -> None:
+        """The master's SYNC producer, started once."""
+        if not self.sync_running:
+            self.network.sync.start(period)
+            self.sync_running = True
+
     def close(self) -> None:
         self.robot.stop()
-        self.network.sync.stop()
+        if self.sync_running:
+            self.network.sync.stop()
         self.network.disconnect()
         self.robot_bus.shutdown()
 
@@ -104,3 +117,50 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str,
         if time.monotonic() > deadline:
             raise AssertionError(f'timed out after {timeout} s waiting for {what}')
         time.sleep(poll)
+
+
+def statusword(msg: can.Message) -> int:
+    return struct.unpack_from('<H', msg.data)[0]
+
+
+def tpdo1(msg: can.Message) -> tuple[int, int]:
+    """(statusword, velocity actual) of a default-mapped TPDO1."""
+    return struct.unpack('<Hi', bytes(msg.data))
+
+
+def operational(rig: Rig, node_id: int = 1) -> canopen.RemoteNode:
+    """Profile velocity mode, PDO configuration read back, NMT OPERATIONAL, SYNC running."""
+    node = rig.nodes[node_id]
+    node.sdo[0x6060].raw = 3
+    node.rpdo.read()
+    node.tpdo.read()
+    node.nmt.state = 'OPERATIONAL'
+    rig.frames.wait_for(0x700 + node_id, lambda m: m.data[0] == 0x05, what='OPERATIONAL')
+    rig.start_sync()
+    return node
+
+
+def send_rpdo1(node: canopen.RemoteNode, controlword: int, velocity: int = 0) -> None:
+    node.rpdo[1]['Controlword'].raw = controlword
+    node.rpdo[1]['Target velocity'].raw = velocity
+    node.rpdo[1].transmit()
+
+
+def wait_state(rig: Rig, node_id: int, state: State, since: float = 0.0,
+               timeout: float = 2.0) -> can.Message:
+    """The first TPDO1 at or after ``since`` whose statusword reports ``state``."""
+    return rig.frames.wait_for(0x180 + node_id,
+                               lambda m: state_from_statusword(statusword(m)) is state,
+                               since=since, timeout=timeout, what=f'reporting {state.value}')
+
+
+def enable(rig: Rig, node_id: int = 1, velocity: int = 0) -> canopen.RemoteNode:
+    """Walk the drive to OPERATION ENABLED by RPDO1, one confirmed transition at a time."""
+    node = operational(rig, node_id)
+    for controlword, state in zip(ENABLE_SEQUENCE, (State.READY_TO_SWITCH_ON,
+                                                    State.SWITCHED_ON,
+                                                    State.OPERATION_ENABLED)):
+        start = time.monotonic()
+        send_rpdo1(node, controlword, velocity)
+        wait_state(rig, node_id, state, since=start)
+    return node

@@ -16,63 +16,14 @@ import pytest
 from canopen.sdo import SdoAbortedError
 
 from omniball_sim.cia402 import State, state_from_statusword
-from sim_support import Rig, make_rig, wait_until
-
-SYNC_PERIOD = 0.01
-ENABLE_SEQUENCE = (0x06, 0x07, 0x0F)
-
+from sim_support import (ENABLE_SEQUENCE, enable, make_rig, operational, send_rpdo1, tpdo1,
+                         wait_state, wait_until)
 
 @pytest.fixture
 def rig(request):
     rig = make_rig(request.node.name)
     yield rig
     rig.close()
-
-
-def statusword(msg: can.Message) -> int:
-    return struct.unpack_from('<H', msg.data)[0]
-
-
-def tpdo1(msg: can.Message) -> tuple[int, int]:
-    """(statusword, velocity actual) of a default-mapped TPDO1."""
-    return struct.unpack('<Hi', bytes(msg.data))
-
-
-def operational(rig: Rig, node_id: int = 1) -> canopen.RemoteNode:
-    """Profile velocity mode, PDO configuration read back, NMT OPERATIONAL, SYNC running."""
-    node = rig.nodes[node_id]
-    node.sdo[0x6060].raw = 3
-    node.rpdo.read()
-    node.tpdo.read()
-    node.nmt.state = 'OPERATIONAL'
-    rig.frames.wait_for(0x700 + node_id, lambda m: m.data[0] == 0x05, what='OPERATIONAL')
-    if rig.network.sync._task is None:
-        rig.network.sync.start(SYNC_PERIOD)
-    return node
-
-
-def send_rpdo1(node: canopen.RemoteNode, controlword: int, velocity: int = 0) -> None:
-    node.rpdo[1]['Controlword'].raw = controlword
-    node.rpdo[1]['Target velocity'].raw = velocity
-    node.rpdo[1].transmit()
-
-
-def wait_state(rig: Rig, node_id: int, state: State, since: float = 0.0,
-               timeout: float = 2.0) -> can.Message:
-    return rig.frames.wait_for(0x180 + node_id,
-                               lambda m: state_from_statusword(statusword(m)) is state,
-                               since=since, timeout=timeout, what=f'reporting {state.value}')
-
-
-def enable(rig: Rig, node_id: int = 1, velocity: int = 0) -> canopen.RemoteNode:
-    node = operational(rig, node_id)
-    for controlword, state in zip(ENABLE_SEQUENCE, (State.READY_TO_SWITCH_ON,
-                                                    State.SWITCHED_ON,
-                                                    State.OPERATION_ENABLED)):
-        start = time.monotonic()
-        send_rpdo1(node, controlword, velocity)
-        wait_state(rig, node_id, state, since=start)
-    return node
 
 
 def sdo_abort_code(action) -> int:
@@ -221,7 +172,7 @@ def test_tpdos_succeed_on_sync_only_in_operational(rig):
     node.sdo[0x1000].raw  # the answer comes after the drive handled the five SYNCs
     assert rig.frames.matching(0x181) == []  # PRE-OPERATIONAL: no TPDO
     node.nmt.state = 'OPERATIONAL'
-    rig.network.sync.start(SYNC_PERIOD)
+    rig.start_sync()
     msg = rig.frames.wait_for(0x181, what='TPDO1')
     tpdo2 = rig.frames.wait_for(0x281, what='TPDO2')
     assert len(msg.data) == 6 and len(tpdo2.data) == 6  # 16+32 and 32+16 bits
@@ -284,7 +235,7 @@ def test_rpdo_remap_succeeds_and_is_honoured(rig):
     assert node.sdo[0x1600][0].raw == 1 and node.sdo[0x1600][1].raw == 0x60FF0020
     node.sdo[0x6060].raw = 3
     node.nmt.state = 'OPERATIONAL'
-    rig.network.sync.start(SYNC_PERIOD)
+    rig.start_sync()
     for controlword in ENABLE_SEQUENCE:
         node.sdo[0x6040].raw = controlword
     assert state_from_statusword(node.sdo[0x6041].raw) is State.OPERATION_ENABLED
@@ -385,6 +336,7 @@ def test_master_loss_succeeds_quick_stopping_on_rpdo_and_sync_silence(rig):
     rig.frames.wait_for(0x181, lambda m: tpdo1(m)[1] > 99000, since=start, what='running')
     lost = time.monotonic()
     rig.network.sync.stop()               # the master dies: no SYNC, no RPDO
+    rig.sync_running = False
     emcy = rig.frames.wait_for(0x81, since=lost, timeout=2.0, what='EMCY RPDO timeout')
     assert struct.unpack_from('<H', emcy.data)[0] == 0x8250
     assert emcy.data[2] & 0x10            # communication error bit
@@ -402,6 +354,7 @@ def test_master_loss_succeeds_quick_stopping_on_heartbeat_loss(rig):
     try:
         node = enable(rig, 2)
         rig.network.sync.stop()
+        rig.sync_running = False
         time.sleep(0.3)                   # well past 100 ms: the heartbeat keeps it enabled
         assert rig.robot.cia402_state(2) is State.OPERATION_ENABLED
         lost = time.monotonic()

@@ -287,8 +287,8 @@ def test_rolling_step_succeeds_matching_the_platform_model_forward_dynamics():
     run(sim, 0.5)
     speeds = np.array(sim.ground_truth().roller_speeds)
     sim.step(STEP)
-    # The step's roller acceleration is the model's ẇ = H⁻¹ (τ − Jᵀ F_res) for the torques
-    # the motors produced in it (their mean current), rotor inertia included in H.
+    # The step's roller acceleration is the model's ẇ = H⁻¹ (τ − Jᵀ F_res) for the
+    # torques the motors produced in it (their mean current), rotor inertia in H.
     applied = np.array([sim.motor_state(a).torque * 4.0 for a in (0, 1)])
     expected = sim.model.forward_dynamics(applied, speeds, -0.4)
     measured = (np.array(sim.ground_truth().roller_speeds) - speeds) / STEP

@@ -339,7 +339,7 @@ class EmulatedDrive:
 
     # -- frames ---------------------------------------------------------------------------
     def on_nmt(self, command: int, target: int, now: float) -> None:
-        """An NMT frame (checked by the owner, it is broadcast) addressed to all or to ``target``."""
+        """An NMT frame for all nodes (``target`` 0) or one; checked by the owner (broadcast)."""
         if not self.powered or target not in (0, self.node_id) or command not in NMT_COMMANDS:
             return
         node = self._node
@@ -361,7 +361,8 @@ class EmulatedDrive:
             self._disarm_pdo_monitoring()
 
     def on_sync_frame(self, data: bytes, now: float) -> None:
-        """SYNC (length checked by the owner, it is broadcast): sample and send synchronous TPDOs, then apply synchronous RPDOs."""
+        """SYNC (length checked by the owner, it is broadcast): sample and send the
+        synchronous TPDOs, then apply the synchronous RPDOs received since the last one."""
         if not self.powered or len(data) > SYNC_MAX_LENGTH:
             return
         if self._node.nmt.state != OPERATIONAL:

@@ -1,0 +1,179 @@
+"""The VirtualRobot as a whole: PDOs over the coupled physics, fault injection, the EDS.
+
+Expected values follow DESIGN §4's unit conversions, worked by hand beside each assert.
+"""
+
+from __future__ import annotations
+
+import configparser
+import math
+import struct
+import time
+
+import can
+import pytest
+
+from omniball_sim.cia402 import State
+from omniball_sim.drive_eds import eds_path
+from omniball_sim.emulated_drive import wrap_int32
+from omniball_sim.malformed_frames import frames_towards_drives
+from sim_support import FrameRecorder, enable, make_rig, send_rpdo1, tpdo1, wait_until
+
+#: 1 rad/s at the roller in increments/s at the motor: 4 × 4096 / 2π.
+INCREMENTS_PER_ROLLER_RADIAN = 4.0 * 4096 / (2 * math.pi)
+
+
+@pytest.fixture
+def rig(request):
+    rig = make_rig(request.node.name)
+    yield rig
+    rig.close()
+
+
+def test_eds_succeeds_listing_exactly_the_objects_it_defines():
+    eds = configparser.RawConfigParser()
+    eds.optionxform = str
+    eds.read(eds_path())
+    defined = {int(section, 16) for section in eds.sections()
+               if len(section) == 4 and all(c in '0123456789ABCDEFabcdef' for c in section)}
+    listed = set()
+    for group in ('MandatoryObjects', 'OptionalObjects', 'ManufacturerObjects'):
+        count = int(eds.get(group, 'SupportedObjects'))
+        listed |= {int(eds.get(group, str(n)), 16) for n in range(1, count + 1)}
+    assert listed == defined
+    required = {0x1000, 0x1001, 0x1016, 0x1017, 0x1018, 0x1400, 0x1401, 0x1600, 0x1601,
+                0x1800, 0x1801, 0x1A00, 0x1A01, 0x603F, 0x6040, 0x6041, 0x605A, 0x6060,
+                0x6061, 0x6064, 0x606C, 0x6076, 0x6077, 0x6084, 0x6085, 0x60B2, 0x60FF}
+    assert required <= defined
+
+
+def test_pdo_velocity_succeeds_moving_the_platform_as_kinematics_says(rig):
+    # Sideways left at 0.5 m/s: w1 = −w2 = −0.5 / (√2 × 0.025) = −14.1421 rad/s
+    # → ∓14.1421 × 2607.59 = ∓36877 increments/s.
+    w = 0.5 / (math.sqrt(2) * 0.025)
+    increments = round(w * INCREMENTS_PER_ROLLER_RADIAN)
+    assert increments == 36877
+    nodes = [enable(rig, node_id) for node_id in (1, 2)]
+    send_rpdo1(nodes[0], 0x0F, -increments)
+    send_rpdo1(nodes[1], 0x0F, increments)
+    wait_until(lambda: abs(rig.robot.ground_truth().vy - 0.5) < 1e-4, 5.0, 'vy = 0.5 m/s')
+    truth = rig.robot.ground_truth()
+    assert abs(truth.vx) < 1e-4 and not truth.slipping
+    # The PI loop leaves no steady error: velocity actual settles on the target.
+    rig.frames.wait_for(0x181, lambda m: abs(tpdo1(m)[1] + increments) <= 1, timeout=5.0,
+                        what='velocity actual −36877')
+
+
+def test_torque_offset_succeeds_in_the_torque_actual_of_tpdo2(rig):
+    # Ball stuck, target 0: the velocity loop sees no error, so the motor current is the
+    # feedforward alone: 250 ‰ of 0.12 N·m = 0.03 N·m (1 A), reported as 250 ‰ in 0x6077.
+    rig.robot.set_ball_stuck(True)
+    node = enable(rig, 1)
+    node.rpdo[2]['Torque offset'].raw = 250
+    start = time.monotonic()
+    node.rpdo[2].transmit()
+    msg = rig.frames.wait_for(0x281, lambda m: struct.unpack('<ih', bytes(m.data))[1] == 250,
+                              since=start, what='torque actual 250 per mille')
+    assert struct.unpack('<ih', bytes(msg.data))[0] == 0   # nothing turned
+    with rig.robot.locked():
+        assert rig.robot.simulator.motor_state(0).current == pytest.approx(1.0, rel=1e-3)
+
+
+def test_position_succeeds_wrapping_at_int32_like_a_real_counter(rig):
+    node = enable(rig, 1)
+    rig.robot.preset_position(1, 2 ** 31 - 1000)
+    start = time.monotonic()
+    send_rpdo1(node, 0x0F, 100000)        # 100000 increments/s: 1000 increments in 10 ms
+    msg = rig.frames.wait_for(0x281, lambda m: struct.unpack('<ih', bytes(m.data))[0] < 0,
+                              since=start, timeout=3.0, what='position past +2³¹')
+    position = struct.unpack('<ih', bytes(msg.data))[0]
+    assert -2 ** 31 <= position < -2 ** 31 + 200000
+    assert wrap_int32(2 ** 31) == -2 ** 31 and wrap_int32(-2 ** 31 - 1) == 2 ** 31 - 1
+
+
+def test_power_loss_succeeds_with_the_motor_coasting_and_the_other_drive_running(rig):
+    nodes = [enable(rig, node_id) for node_id in (1, 2)]
+    for node in nodes:
+        send_rpdo1(node, 0x0F, 100000)
+    wait_until(lambda: rig.robot.ground_truth().roller_speeds[0] > 38.0, 5.0, 'running')
+    rig.robot.power_off(1)
+
+    def bridge_off() -> bool:
+        with rig.robot.locked():
+            state = rig.robot.simulator.motor_state(0)
+        return state.mean_current == 0.0 and state.voltage == 0.0
+    wait_until(bridge_off, 1.0, 'no current, no voltage on motor 1')
+    # Coasting, roller 1 slows only through the platform coupling and rolling resistance.
+    wait_until(lambda: rig.robot.ground_truth().roller_speeds[0] < 38.0, 5.0, 'coasting')
+    assert rig.robot.cia402_state(2) is State.OPERATION_ENABLED
+
+
+def test_master_loss_succeeds_bringing_the_platform_to_rest(rig):
+    nodes = [enable(rig, node_id) for node_id in (1, 2)]
+    for node in nodes:
+        send_rpdo1(node, 0x0F, 100000)
+    wait_until(lambda: rig.robot.ground_truth().vx > 1.3, 5.0, 'moving')
+    rig.network.sync.stop()               # the master goes silent
+    rig.sync_running = False
+    wait_until(lambda: abs(rig.robot.ground_truth().vx) < 1e-3, 5.0, 'at rest')
+    for node_id in (1, 2):
+        assert rig.robot.cia402_state(node_id) is State.SWITCH_ON_DISABLED
+
+
+def test_slipping_floor_succeeds_diverging_from_kinematics(rig):
+    rig.robot.set_floor_traction(0.05)
+    nodes = [enable(rig, node_id) for node_id in (1, 2)]
+    for node in nodes:
+        send_rpdo1(node, 0x0F, 100000)    # 38.35 rad/s: 1.356 m/s by kinematics
+    wait_until(lambda: rig.robot.ground_truth().slipping, 5.0, 'slipping')
+    wait_until(lambda: rig.robot.ground_truth().roller_speeds[0] > 38.0, 5.0, 'rollers up')
+    truth = rig.robot.ground_truth()
+    assert truth.vx < 0.5 and truth.traction_margin <= 0.0
+
+
+def test_stuck_ball_succeeds_holding_the_rollers_at_zero(rig):
+    rig.robot.set_ball_stuck(True)
+    node = enable(rig, 2)
+    start = time.monotonic()
+    send_rpdo1(node, 0x0F, 100000)
+    msg = rig.frames.wait_for(0x182, lambda m: tpdo1(m)[0] & 0x0800, since=start,
+                              what='internal limit active (bit 11)')
+    assert tpdo1(msg)[1] == 0
+    assert rig.robot.ground_truth().roller_speeds == (0.0, 0.0)
+
+
+def test_malformed_frame_catalogue_succeeds_counted_by_reason(rig):
+    enable(rig, 1)
+    catalogue = frames_towards_drives(rig.robot.node_ids)
+    for frame in catalogue:
+        rig.master_bus().send(frame.message)
+    expected: dict[str, int] = {}
+    for frame in catalogue:
+        expected[frame.expected.value] = expected.get(frame.expected.value, 0) + 1
+    wait_until(lambda: rig.robot.rejected_frames() == expected, 2.0, f'counts {expected}')
+    assert rig.robot.cia402_state(1) is State.OPERATION_ENABLED
+
+
+def test_malformed_frames_towards_the_master_succeed_reaching_it(rig):
+    recorder = FrameRecorder()
+    notifier = can.Notifier(can.Bus(interface='virtual', channel=rig.channel,
+                                    receive_own_messages=False), [recorder], timeout=0.1)
+    try:
+        sent = rig.robot.send_malformed_frames()
+        wait_until(lambda: len(recorder.frames) >= len(sent), 2.0, 'all frames received')
+    finally:
+        notifier.stop()
+        notifier.bus.shutdown()
+    received = {(m.arbitration_id, bytes(m.data), m.is_remote_frame, m.is_error_frame)
+                for _, m in recorder.frames}
+    for frame in sent:
+        m = frame.message
+        assert (m.arbitration_id, bytes(m.data), m.is_remote_frame, m.is_error_frame) in received
+    assert rig.robot.rejected_frames() == {}   # the drives' own bus does not hear them
+
+
+def test_fault_injection_fails_for_unknown_drives_and_codes(rig):
+    with pytest.raises(ValueError, match='no drive with node id 9'):
+        rig.robot.inject_fault(9, 0x2310)
+    with pytest.raises(ValueError, match='EMCY code'):
+        rig.robot.inject_fault(1, 0)
