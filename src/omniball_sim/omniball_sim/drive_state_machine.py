@@ -26,8 +26,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 from omniball_sim.cia402 import (PROFILE_VELOCITY_MODE, STATUSWORD_REMOTE,
-                                 STATUSWORD_TARGET_REACHED, Command, State,
-                                 command_from_controlword, statusword_for, TRANSITIONS)
+                                 STATUSWORD_TARGET_REACHED, TRANSITIONS, Command, State,
+                                 command_from_controlword, statusword_for)
 
 #: |velocity| [increments/s] at or below which the motor counts as stopped (statusword
 #: bit 12 in profile velocity mode; end of a stop ramp): 0.15 rad/s at 4096 increments/rev.

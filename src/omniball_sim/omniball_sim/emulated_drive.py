@@ -275,15 +275,19 @@ class EmulatedDrive:
         if node is None:
             return
         self._node = None
-        self._retired_threads.extend(_heartbeat_threads(node))
+        self._retire_heartbeat(node)
         node.nmt.stop_heartbeat()
         if self.node_id in self._network:
             del self._network[self.node_id]
 
+    def _retire_heartbeat(self, node: canopen.LocalNode) -> None:
+        alive = [thread for thread in self._retired_threads if thread.is_alive()]
+        self._retired_threads = alive + _heartbeat_threads(node)
+
     def join_threads(self) -> None:
         """Wait for the heartbeat threads of earlier boots (each ends within one period)."""
         threads, self._retired_threads = self._retired_threads, []
-        for thread in threads:
+        for thread in set(threads):
             thread.join()
 
     # -- state seen from outside ----------------------------------------------------------
@@ -404,6 +408,9 @@ class EmulatedDrive:
             self.rejected[FrameFault.INVALID_CONTENT.value] += 1
             self._send_sdo_abort(data, ABORT_UNKNOWN_COMMAND)
             return
+        if int.from_bytes(data[1:3], 'little') == cia402.PRODUCER_HEARTBEAT_TIME:
+            # canopen replaces the heartbeat task on this write: keep its thread to join.
+            self._retire_heartbeat(node)
         self._written.clear()
         try:
             node.sdo.on_request(self._sdo_rx_cob_id, bytearray(data), 0.0)
