@@ -161,6 +161,9 @@ def rig(request):
 def test_boot_succeeds_with_design_configuration_read_back_from_the_drives(rig):
     r = rig()
     r.wait_operational()
+    # The NMT start went out last; the drives act on it on their own thread.
+    r.wait(lambda: all(r.robot.nmt_state(n) == 'OPERATIONAL' for n in (1, 2)),
+           'both drives OPERATIONAL')
     for node_id in (1, 2):
         value = lambda index, sub=0: r.drive_value(node_id, index, sub)  # noqa: E731
         assert value(0x6060) == 3 and value(0x6061) == 3       # profile velocity, verified
@@ -179,7 +182,6 @@ def test_boot_succeeds_with_design_configuration_read_back_from_the_drives(rig):
         assert value(0x1017) == 100                        # heartbeat every 100 ms
         assert value(0x1016, 1) == (127 << 16) | 300       # watches node 127 for 300 ms
         assert value(0x6076) == 120                        # 0.12 N·m in mN·m
-        assert r.robot.nmt_state(node_id) == 'OPERATIONAL'
         # Configured is not enabled: the power stage stays off until asked.
         assert r.robot.cia402_state(node_id) is State.SWITCH_ON_DISABLED
     status = r.controller.status()
@@ -216,7 +218,11 @@ def test_enable_succeeds_only_on_request_one_transition_per_cycle(rig):
     # shutdown, switch on, enable operation (CiA 402 transitions 2, 3, 4).
     before = r.recorder.ids(0x201)[:-len(r.recorder.ids(0x201, since=start)) or None]
     assert len(before) >= 20 and {struct.unpack_from('<H', m.data)[0] for m in before} == {0}
-    words = [struct.unpack_from('<H', m.data)[0] for m in r.recorder.ids(0x201, since=start)]
+    def words() -> list[int]:
+        return [struct.unpack_from('<H', m.data)[0]
+                for m in r.recorder.ids(0x201, since=start)]
+    r.wait(lambda: 0x0F in words(), 'the recorder saw enable operation')
+    words = words()
     changes = [w for i, w in enumerate(words) if i == 0 or w != words[i - 1]]
     assert [w for w in changes if w][:3] == [0x06, 0x07, 0x0F]
 
@@ -266,18 +272,26 @@ def test_position_succeeds_continuous_across_the_int32_wrap(rig):
     r = rig()
     r.enable()
     r.run((20.0, 0.0))
+
+    def keep_running(condition):
+        def check() -> bool:
+            r.controller.set_velocity_setpoints([20.0, 0.0])
+            return condition()
+        return check
     # 0x6064 30 000 increments below the wrap: at 20 rad/s (52 152 inc/s) it wraps in 0.58 s.
     r.robot.preset_position(1, 2 ** 31 - 30_000)
-    r.wait(lambda: r.drive_value(1, 0x6064) > 2 ** 31 - 30_000 - 1, 'preset applied')
+    r.wait(keep_running(lambda: r.drive_value(1, 0x6064) > 2 ** 31 - 30_000 - 1),
+           'preset applied')
     first = len(r.feedback)
-    r.wait(lambda: r.drive_value(1, 0x6064) < 0 and len(r.feedback) > first + 20,
-           'the drive counter wrapped', timeout=MOTION_TIMEOUT)
-    r.wait(lambda: len(r.feedback) > first + 60, 'feedback after the wrap')
+    r.wait(keep_running(lambda: r.drive_value(1, 0x6064) < 0 and len(r.feedback) > first + 20),
+           'the drive counter wrapped')
+    r.wait(keep_running(lambda: len(r.feedback) > first + 60), 'feedback after the wrap')
     positions = [f.joints[0].position for f in r.feedback[first + 2:] if f.joints[0]]
     steps = [b - a for a, b in zip(positions, positions[1:])]
-    # 20 rad/s × 10 ms = 0.2 rad per SYNC: every step forward, none a jump of 2³² increments
-    # (1.6 million rad); a late SYNC may double one.
-    assert all(0.0 < step < 0.6 for step in steps), max(steps)
+    # 20 rad/s × 10 ms = 0.2 rad per SYNC. A wrong unwrap would jump by 2³² increments
+    # (1 647 099 rad); a stalled test machine only lengthens a step (20 rad = a 1 s stall).
+    assert all(0.0 <= step < 20.0 for step in steps), (min(steps), max(steps))
+    assert positions[-1] - positions[0] > 0.2 * 50          # it kept moving forward
     assert positions[-1] > 2 ** 31 / INCREMENTS_PER_RADIAN   # beyond the int32 range
 
 
@@ -355,7 +369,8 @@ def test_emcy_succeeds_stopping_both_and_reset_faults_recovers(rig):
     accepted, message = r.controller.request_enable(True)
     assert not accepted and 'node 0x01 in FAULT' in message
     assert r.controller.reset_faults() == (True, 'fault reset: node 0x01')
-    r.wait(lambda: r.robot.cia402_state(1) is State.SWITCH_ON_DISABLED, 'node 1 reset')
+    r.wait(lambda: r.drive_status(0).cia402_state == 'SWITCH ON DISABLED', 'node 1 reset')
+    assert r.robot.cia402_state(1) is State.SWITCH_ON_DISABLED
     assert not r.controller.status().drives[0].fault_latched
     r.enable()
     r.run((5.0, 5.0))
@@ -399,7 +414,13 @@ def test_bus_failure_succeeds_reconnecting_and_resuming(rig, failure):
     r.enable()
     r.run((5.0, 5.0))
     if failure == 'interface vanishes':
+        # Gone long enough for the drives to stop by themselves (and report it, unheard).
+        r.reopen_allowed = False
         r.driver_buses[-1].shutdown()
+        r.wait(lambda: all(r.robot.cia402_state(n) is State.SWITCH_ON_DISABLED
+                           for n in (1, 2)), 'drives stopped without their master')
+        assert not r.controller.status().bus.connected
+        r.reopen_allowed = True            # the interface is back: the next attempt opens it
     else:
         # SocketCAN reports bus-off as an error frame with class CAN_ERR_BUSOFF (0x40).
         r.robot.send_frames([can.Message(is_error_frame=True, arbitration_id=0x40)])
@@ -407,7 +428,7 @@ def test_bus_failure_succeeds_reconnecting_and_resuming(rig, failure):
     assert 'CAN bus failed' in r.controller.status().stop_reason
     r.wait_operational()
     assert all(d.configurations == 2 for d in r.controller.status().drives)
-    r.controller.reset_faults()           # the drives may have reported losing the master
+    assert not r.controller.status().enable_requested   # a bus failure dropped the request
     r.enable()
     r.run((5.0, 5.0))
 

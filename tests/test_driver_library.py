@@ -351,6 +351,16 @@ def test_frame_log_succeeds_round_trip_in_each_format(tmp_path, extension):
         assert [m.is_rx for m in read] == [False, False, True]
 
 
+def test_frame_log_succeeds_with_a_channel_name_blf_cannot_number(tmp_path):
+    # The trailing 123456 would overflow the 16-bit BLF channel: logged on the default.
+    path = tmp_path / 'frames.blf'
+    log = CanFrameLog(str(path), channel='test-123456')
+    log.record(can.Message(arbitration_id=0x701, data=b'\x05', is_extended_id=False,
+                           channel='test-123456'))
+    log.close()
+    assert [bytes(m.data) for m in can.LogReader(str(path))] == [b'\x05']
+
+
 def test_frame_log_fails_for_an_unknown_extension(tmp_path):
     with pytest.raises(DriverError, match='cannot log CAN frames'):
         CanFrameLog(str(tmp_path / 'frames.xyz'))

@@ -169,8 +169,10 @@ def test_enable_service_fails_with_the_reason_and_reset_faults_recovers(ros):
     assert not response.success and 'node 0x02 in FAULT' in response.message
     response = probe.call(probe.reset_client, Trigger.Request())
     assert response.success and response.message == 'fault reset: node 0x02'
-    wait_for(lambda: node.simulator.robot.cia402_state(2) is State.SWITCH_ON_DISABLED,
+    # The driver sees the reset in the next TPDO: enabling is accepted from then on.
+    wait_for(lambda: node.controller.status().drives[1].cia402_state == 'SWITCH ON DISABLED',
              TIMEOUT, 'drive 2 reset')
+    assert node.simulator.robot.cia402_state(2) is State.SWITCH_ON_DISABLED
     assert probe.enable().success
     wait_for(lambda: node.controller.status().enabled, TIMEOUT, 'enabled again')
 

@@ -73,6 +73,8 @@ class BusStatus:
     """The CAN bus as diagnostics show it.
 
     :param rejected_frames: ignored received frames per :class:`frame_check.Problem` value.
+    :param frames_logged: frames written to the CAN log (None: no log).
+    :param log_error: why the CAN log stopped early, or None.
     """
 
     description: str
@@ -85,6 +87,7 @@ class BusStatus:
     reconnects: int
     last_error: str | None
     frames_logged: int | None
+    log_error: str | None
 
 
 @dataclass(frozen=True)

@@ -182,7 +182,8 @@ class DriveController:
         self._wake = threading.Event()
         self._stopping = threading.Event()
         self._stop_control = threading.Event()
-        self._frame_log = CanFrameLog(settings.can_log_file) if settings.can_log_file else None
+        self._frame_log = (CanFrameLog(settings.can_log_file, settings.can_channel or None)
+                           if settings.can_log_file else None)
         self._load = BusLoadMeter(settings.bitrate)
         self._jitter = PeriodJitterMeter(1.0 / settings.control_rate)
         self._frame_check = FrameCheck(settings.node_ids)
@@ -204,6 +205,7 @@ class DriveController:
         self._next_master_heartbeat = 0.0
         self._started = False
         self._stopped = False
+        self._unexpected: set[str] = set()
         self._network = ObservedNetwork(bus, self._frame_seen, self._receive_failed,
                                         settings.can_channel or None)
         link_settings = settings.link_settings()
@@ -381,7 +383,8 @@ class DriveController:
                 rejected_frames=dict(self._rejected), last_rejected=self._last_rejected,
                 error_frames=self._error_frames, reconnects=self._reconnects,
                 last_error=self._last_bus_error,
-                frames_logged=None if self._frame_log is None else self._frame_log.frames)
+                frames_logged=None if self._frame_log is None else self._frame_log.frames,
+                log_error=None if self._frame_log is None else self._frame_log.error)
             enabled = all(d.state is LinkState.OPERATIONAL
                           and d.cia402_state is State.OPERATION_ENABLED for d in self._drives)
             return ControllerStatus(drives, bus, self._enable_wanted, enabled,
@@ -406,7 +409,10 @@ class DriveController:
         period = 1.0 / self.settings.control_rate
         deadline = time.monotonic()
         while not self._stop_control.is_set():
-            self._cycle(time.monotonic())
+            try:
+                self._cycle(time.monotonic())
+            except Exception as error:  # noqa: BLE001 - SYNC must go on; the drives watch it
+                self._report_unexpected('control loop', error)
             deadline += period
             delay = deadline - time.monotonic()
             if delay < -period:
@@ -680,17 +686,31 @@ class DriveController:
     # -- supervisor -----------------------------------------------------------------------
     def _supervise(self) -> None:
         while not self._stopping.is_set():
-            self._wake.clear()
-            with self._lock:
-                connected = self._connected
-            if not connected:
-                self._reconnect()
-                continue
-            now = time.monotonic()
-            drive, wait = self._next_to_configure(now)
-            if drive is not None:
-                self._configure(drive)
-                continue
+            try:
+                self._supervise_once()
+            except Exception as error:  # noqa: BLE001 - keep recovering whatever happened
+                self._report_unexpected('supervisor', error)
+                self._stopping.wait(self.settings.max_retry_delay)
+
+    def _report_unexpected(self, where: str, error: Exception) -> None:
+        """Log an error no branch expected, once per distinct text (it may repeat)."""
+        text = f'{where}: {type(error).__name__}: {error}'
+        if text not in self._unexpected:
+            self._unexpected.add(text)
+            logger.error('%s', text, exc_info=error)
+
+    def _supervise_once(self) -> None:
+        """Reopen the bus, or configure the drive that is due, or wait for a reason to."""
+        self._wake.clear()
+        with self._lock:
+            connected = self._connected
+        if not connected:
+            self._reconnect()
+            return
+        drive, wait = self._next_to_configure(time.monotonic())
+        if drive is not None:
+            self._configure(drive)
+        else:
             self._wake.wait(wait)
 
     def _next_to_configure(self, now: float) -> tuple[_Drive | None, float]:
@@ -709,6 +729,7 @@ class DriveController:
     def _configure(self, drive: _Drive) -> None:
         warnings: list[str] = []
         error: str | None = None
+        unexpected: Exception | None = None
         try:
             warnings = drive.link.configure()
             drive.link.start()
@@ -719,6 +740,7 @@ class DriveController:
             self._bus_failed(str(failure))
         except Exception as failure:  # noqa: BLE001 - a garbled answer must not end the thread
             error = f'node 0x{drive.node_id:02X}: configuration failed: {failure!r}'
+            unexpected = failure
         now = time.monotonic()
         with self._lock:
             if drive.state is not LinkState.CONFIGURING:
@@ -738,7 +760,7 @@ class DriveController:
             drive.link.suspend()
             drive.state = LinkState.UNCONFIGURED
             if error != drive.problem:
-                logger.error('%s', error)
+                logger.error('%s', error, exc_info=unexpected)
             drive.problem = error
             drive.next_attempt = now + drive.backoff.next_delay()
 

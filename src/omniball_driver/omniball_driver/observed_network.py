@@ -99,8 +99,8 @@ class ObservedNetwork(Network):
         with self.send_lock:
             try:
                 super().disconnect()
-            except (can.CanError, OSError):
-                # The exception that killed the receive thread, re-raised by check().
+            except Exception:  # noqa: BLE001 - whatever broke the bus, it is being closed
+                # The exception the receive thread met, re-raised by check().
                 pass
             finally:
                 self.bus = None

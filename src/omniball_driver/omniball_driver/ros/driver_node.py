@@ -406,6 +406,7 @@ class DriverNode(Node):
             'malformed frames': rejected_frames,
             'last malformed frame': bus.last_rejected or 'none',
             'frames logged': 'off' if bus.frames_logged is None else bus.frames_logged,
+            'CAN log error': bus.log_error or 'none',
             'enable requested': status.enable_requested,
             'enabled': status.enabled,
             'stop reason': status.stop_reason or 'none',
