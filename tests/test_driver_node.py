@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
+from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -111,6 +112,23 @@ def test_node_succeeds_tracking_setpoints_and_publishing_joint_states(ros):
     # Positions advance with the speeds: roller 1 forward, roller 2 backward.
     earlier = probe.joint_states.messages[-20]
     assert last.position[0] > earlier.position[0] and last.position[1] < earlier.position[1]
+
+
+def test_node_succeeds_publishing_the_simulator_ground_truth(ros):
+    node = start_node(ros)
+    probe = Probe(ros)
+    truth = Inbox(probe.node, Odometry, 'sim/ground_truth')
+    ros.wait_for_publishers(truth.subscription)
+    wait_enabled(node, probe)
+    # w1 = w2 = 4 rad/s: vx = R cos α (w1 + w2) = 0.025 × 0.70711 × 8 = 0.14142 m/s, vy = 0.
+    def moving(messages) -> bool:
+        probe.send(velocity=[4.0, 4.0])
+        return bool(messages) and abs(messages[-1].twist.twist.linear.x - 0.14142) < 0.005
+    truth.wait_for(moving, TIMEOUT, 'ground truth moving forward at 0.1414 m/s')
+    last = truth.last()
+    assert last.header.frame_id == 'odom' and last.child_frame_id == 'base_link'
+    assert abs(last.twist.twist.linear.y) < 0.005
+    assert last.pose.pose.position.x > 0.0
 
 
 def test_node_succeeds_forwarding_feedforward_torque_in_per_mille(ros):

@@ -24,6 +24,8 @@
     heartbeat_timeout: 0.35     # s: a drive silent this long is lost
     master_node_id: 127         # node id of the master heartbeat
     master_timeout: 0.3         # s: drives quick-stop without the master heartbeat (0x1016)
+    odom_frame: odom            # frames of sim/ground_truth (embedded simulator only)
+    base_frame: base_link
     # Embedded simulator: the platform (as dynamics_node)
     mass_platform: 10.1
     mass_active_wheel: 0.5
@@ -37,3 +39,12 @@
     traction_coefficient: 0.8
     active_wheel_load_share: 0.5
     inertia_form: rolling
+    # Embedded simulator: DC motors and the drives' velocity loop
+    motor_resistance: 0.3       # ohm
+    motor_inductance: 8.0e-05   # H
+    motor_torque_constant: 0.03 # N·m/A
+    motor_rotor_inertia: 1.4e-05  # kg·m²
+    supply_voltage: 24.0        # V
+    velocity_loop_kp: 3.5       # A·s/rad
+    velocity_loop_ki: 56.0      # A/rad
+    max_current: 15.0           # A

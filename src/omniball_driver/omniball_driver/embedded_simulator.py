@@ -8,10 +8,9 @@ takes a channel name of its own, so several drivers in one process never hear ea
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
 import os
-from typing import Mapping, Sequence
+from typing import Sequence
 
 import can
 
@@ -19,12 +18,6 @@ from omniball_sim.platform_simulator import SimulatorConfig
 from omniball_sim.virtual_robot import VirtualRobot
 
 _instances = itertools.count(1)
-
-
-def simulator_config(values: Mapping[str, object]) -> SimulatorConfig:
-    """The simulator's configuration from parameters of the same (DESIGN §1) names."""
-    names = {field.name for field in dataclasses.fields(SimulatorConfig)}
-    return SimulatorConfig(**{name: value for name, value in values.items() if name in names})
 
 
 class EmbeddedSimulator:

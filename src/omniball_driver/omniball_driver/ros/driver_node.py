@@ -18,8 +18,8 @@ import dataclasses
 import logging
 import math
 from collections import deque
-from pathlib import PurePath
 from enum import Enum
+from pathlib import PurePath
 
 from can.io.logger import MESSAGE_WRITERS
 from rcl_interfaces.msg import SetParametersResult
@@ -34,7 +34,7 @@ from omniball_driver.bus_connection import BusSettings, open_bus
 from omniball_driver.controller_status import (ControllerStatus, DriveStatus, Feedback,
                                                LinkState)
 from omniball_driver.drive_controller import ControllerSettings, DriveController
-from omniball_driver.embedded_simulator import EmbeddedSimulator, simulator_config
+from omniball_driver.embedded_simulator import EmbeddedSimulator
 from omniball_driver.errors import BusUnavailable, DriverError
 from omniball_driver.units import DriveUnits
 from omniball_dynamics.platform_model import PLATFORM_PARAMETERS
@@ -42,6 +42,8 @@ from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, ParameterSpe
 from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
+from omniball_sim.ros.ground_truth import GroundTruthPublisher
+from omniball_sim.sim_parameters import SIMULATOR_ONLY_PARAMETERS, simulator_config_from
 
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 VIRTUAL_INTERFACE = 'virtual'
@@ -86,7 +88,9 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + (
     ParameterSpec('master_timeout', 0.3, 'the drives quick-stop when the master heartbeat is '
                   'silent this long (0x1016); 0 leaves it to their RPDO deadline', 's',
                   0.0, 30.0),
-) + PLATFORM_PARAMETERS
+    ParameterSpec('odom_frame', 'odom', 'frame of sim/ground_truth (embedded simulator)'),
+    ParameterSpec('base_frame', 'base_link', 'child frame of sim/ground_truth'),
+) + PLATFORM_PARAMETERS + SIMULATOR_ONLY_PARAMETERS
 
 #: Parameters the node reads while running; the others configure the bus and drives once.
 LIVE_PARAMETERS = frozenset({'max_roller_speed'})
@@ -227,8 +231,12 @@ class DriverNode(Node):
 
     def _start_simulator(self) -> str:
         p = self._params
-        self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config(p.values))
+        self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config_from(p.values))
         self.simulator.start()
+        # Ground truth at the control rate: as often as the measurements to compare it with.
+        self._ground_truth = GroundTruthPublisher(
+            self, self.simulator.robot.ground_truth, p['control_rate'], p['odom_frame'],
+            p['base_frame'])
         return f'embedded simulator (virtual channel {self.simulator.channel})'
 
     def _controller_settings(self, description: str) -> ControllerSettings:
