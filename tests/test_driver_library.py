@@ -6,6 +6,7 @@ import math
 
 import can
 import pytest
+from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from omniball_driver.bus_connection import Backoff, BusSettings, open_bus
 from omniball_driver.bus_statistics import (BusLoadMeter, PeriodJitterMeter, frame_bits,
@@ -18,7 +19,6 @@ from omniball_driver.frame_check import FrameCheck, Problem
 from omniball_driver.position_unwrapper import PositionUnwrapper
 from omniball_driver.units import DriveUnits
 from omniball_sim.cia402 import State
-from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 UNITS = DriveUnits(encoder_increments_per_rev=4096, gear_ratio=4.0, rated_torque=0.12)
 

@@ -117,8 +117,7 @@ class ControllerSettings:
 class _Drive:
     """The controller's record of one drive; every field is guarded by the controller lock."""
 
-    def __init__(self, index: int, link: DriveLink, settings: ControllerSettings) -> None:
-        self.index = index
+    def __init__(self, link: DriveLink, settings: ControllerSettings) -> None:
         self.link = link
         self.node_id = link.node_id
         self.stepper = Cia402Stepper(settings.transition_timeout)
@@ -152,10 +151,12 @@ class _Drive:
     def cia402_state(self) -> State | None:
         return None if self.statusword is None else state_from_statusword(self.statusword)
 
-    def forget_feedback(self) -> None:
+    def forget_link(self) -> None:
+        """The drive is (about to be) out of contact: nothing measured, nothing sent."""
         self.statusword = None
         self.velocity_sync = self.position_sync = -1
         self.unwrapper.rebase()
+        self.velocity_command = self.torque_command = 0.0
 
 
 class DriveController:
@@ -210,10 +211,10 @@ class DriveController:
                                         settings.can_channel or None)
         link_settings = settings.link_settings()
         self._drives = tuple(
-            _Drive(index, DriveLink(self._network, node_id, link_settings,
-                                    self._velocity_received, self._position_received,
-                                    self._emcy_received, self._heartbeat_received), settings)
-            for index, node_id in enumerate(settings.node_ids))
+            _Drive(DriveLink(self._network, node_id, link_settings, self._velocity_received,
+                             self._position_received, self._emcy_received,
+                             self._heartbeat_received), settings)
+            for node_id in settings.node_ids)
         self._by_id = {drive.node_id: drive for drive in self._drives}
         self._control_thread = threading.Thread(target=self._control_loop,
                                                 name='omniball-control', daemon=True)
@@ -500,7 +501,7 @@ class DriveController:
                 drive.link.suspend()
                 drive.problem = f'no heartbeat for {silent:.2f} s'
                 drive.next_attempt = now + drive.backoff.next_delay()
-                drive.forget_feedback()
+                drive.forget_link()
                 self._fault(f'node 0x{drive.node_id:02X} lost: {drive.problem}')
                 self._wake.set()
 
@@ -638,7 +639,7 @@ class DriveController:
         log('node 0x%02X %s: configuring it', drive.node_id, why)
         drive.state = LinkState.UNCONFIGURED
         drive.link.suspend()
-        drive.forget_feedback()
+        drive.forget_link()
         drive.problem = f'{why}; configuring it'
         drive.backoff.reset()
         drive.next_attempt = now
@@ -678,7 +679,7 @@ class DriveController:
                     drive.state = LinkState.UNCONFIGURED
                     drive.problem = 'bus failed'
                 drive.link.suspend()
-                drive.forget_feedback()
+                drive.forget_link()
             self._fault(f'CAN bus failed: {reason}')
             self._changed.notify_all()
         self._wake.set()
@@ -750,7 +751,7 @@ class DriveController:
                 drive.problem = None
                 drive.warnings = tuple(warnings)
                 drive.stepper.reset()
-                drive.forget_feedback()
+                drive.forget_link()
                 drive.fault_reported = False
                 drive.started_at = drive.last_heartbeat = now
                 drive.configurations += 1
