@@ -295,6 +295,34 @@ def test_position_succeeds_continuous_across_the_int32_wrap(rig):
     assert positions[-1] > 2 ** 31 / INCREMENTS_PER_RADIAN   # beyond the int32 range
 
 
+def test_setpoint_succeeds_going_out_at_once_within_the_inhibit_time(rig):
+    r = rig(control_rate=20.0, rpdo_inhibit_time=0.2)      # cycles 50 ms apart
+    r.enable()
+    r.run((1.0, 1.0))
+    tap = can.Bus(interface='virtual', channel=r.channel)   # read synchronously, no thread
+    try:
+        def queued() -> list[tuple[int, int]]:
+            frames = []
+            while (msg := tap.recv(timeout=0)) is not None:
+                if msg.arbitration_id == 0x201:
+                    frames.append(struct.unpack('<Hi', bytes(msg.data)))
+            return frames
+        # Five cycles (0.25 s) without new setpoints: the inhibit time of run()'s has passed.
+        seen = len(r.feedback)
+        r.wait(lambda: len(r.feedback) >= seen + 5, 'five quiet cycles')
+        queued()
+        r.controller.set_velocity_setpoints([3.0, 3.0])
+        r.controller.set_velocity_setpoints([4.0, 4.0])
+        # Already on the bus when the call returned: 3 rad/s → 7823 increments/s. The second
+        # setpoint, within the 0.2 s inhibit time, waits for the next cycle: 4 → 10430.
+        sent = queued()
+        assert (0x0F, 7823) in sent
+        assert (0x0F, 10430) not in sent or len(sent) > 1   # unless a cycle ran meanwhile
+        r.wait(lambda: (0x0F, 10430) in queued(), 'the next cycle sends 4 rad/s')
+    finally:
+        tap.shutdown()
+
+
 def test_setpoint_timeout_succeeds_commanding_zero(rig):
     r = rig(setpoint_timeout=0.3)
     r.enable()

@@ -38,6 +38,8 @@ def test_target_velocity_succeeds_clamping_to_int32():
     # 1e7 rad/s would be 2.6e10 increments/s: the int32 field holds 2³¹ − 1 at most.
     assert UNITS.target_velocity(1e7) == 2 ** 31 - 1
     assert UNITS.target_velocity(-1e7) == -2 ** 31
+    # 1e306 × 2607.59 overflows to inf in floating point: still the bound, no error.
+    assert UNITS.target_velocity(1e306) == 2 ** 31 - 1
 
 
 def test_target_velocity_fails_for_non_finite_speeds():

@@ -243,7 +243,38 @@ def test_stop_safely_succeeds_leaving_the_drives_disabled(ros):
     node.stop_safely()
 
 
-@pytest.mark.skipif(Path('/sys/class/net/can0').exists(), reason='this machine has can0')
+NO_CAN0 = pytest.mark.skipif(Path('/sys/class/net/can0').exists(), reason='this machine has can0')
+
+
+@NO_CAN0
+def test_node_succeeds_falling_back_to_the_simulator_without_socketcan(ros):
+    node = start_node(ros, can_interface='socketcan', can_channel='can0')
+    assert node.simulator is not None
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+    assert 'embedded simulator' in node.controller.status().bus.description
+
+
+@NO_CAN0
+def test_node_fails_without_socketcan_and_fallback_staying_up_and_retrying(ros):
+    node = start_node(ros, can_interface='socketcan', can_channel='can0',
+                      fallback_to_sim=False)
+    assert node.simulator is None
+    probe = Probe(ros)
+
+    def bus_error(messages) -> bool:
+        values = probe.latest_status('CAN bus')
+        return (values.get('_level') == diagnostics.ERROR
+                and 'cannot open socketcan can0' in values.get('_message', ''))
+    probe.diagnostics.wait_for(bus_error, TIMEOUT, 'bus ERROR with the reason')
+    drive = probe.latest_status('roller_1_joint drive')
+    assert drive['_level'] == diagnostics.ERROR and drive['link'] == 'waiting for configuration'
+    response = probe.enable()
+    assert not response.success and 'node 0x01 waiting for configuration' in response.message
+    probe.send(velocity=[2.0, 2.0])       # accepted, held, sent nowhere: no crash
+
+
+@NO_CAN0
 def test_executable_succeeds_falling_back_to_the_simulator_without_socketcan(ros, tmp_path):
     log = tmp_path / 'bus.log'
     process = start_executable('driver_node', [

@@ -52,6 +52,8 @@ NMT_BOOT_UP = 0x00
 #: SocketCAN error class of a controller gone bus-off (linux/can/error.h CAN_ERR_BUSOFF).
 CAN_ERR_BUSOFF = 0x40
 FAULT_STATES = (State.FAULT, State.FAULT_REACTION_ACTIVE)
+#: What goes out to one drive: RPDO1 (controlword, 0x60FF) and RPDO2 (0x60B2), None to skip.
+Frames = tuple[DriveLink, tuple[int, int] | None, int | None]
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,9 @@ class ControllerSettings:
     :param retry_delay: first delay before configuring again / reopening the bus [s].
     :param max_retry_delay: the delay doubles up to this [s].
     :param standstill_speed: below this roller speed a quick stop has finished [rad/s].
+    :param rpdo_inhibit_time: a new setpoint goes out at once unless the previous one sent
+        at once went out less than this ago (CiA 301 inhibit time: a fast setpoint stream
+        cannot flood the bus); the next cycle carries it then [s].
     :param shutdown_timeout: how long shutdown waits for the drives to disable [s].
     :param auto_enable: enable whenever every drive is ready, also after recovering.
     :param can_log_file: log every frame to this file ('' for none).
@@ -98,6 +103,7 @@ class ControllerSettings:
     retry_delay: float = 0.2
     max_retry_delay: float = 5.0
     standstill_speed: float = 0.2
+    rpdo_inhibit_time: float = 0.005
     shutdown_timeout: float = 1.0
     auto_enable: bool = False
     can_log_file: str = ''
@@ -146,6 +152,8 @@ class _Drive:
         self.torque_time = 0.0
         self.velocity_command = 0.0
         self.torque_command = 0.0
+        self.velocity_sent = -math.inf
+        self.torque_sent = -math.inf
 
     @property
     def cia402_state(self) -> State | None:
@@ -308,6 +316,7 @@ class DriveController:
         if any(value is not None and not math.isfinite(value) for value in values):
             raise ValueError(f'non-finite setpoint in {list(values)}')
         now = time.monotonic()
+        inhibit = self.settings.rpdo_inhibit_time
         with self._send_lock:
             with self._lock:
                 for drive, value in zip(self._drives, values):
@@ -317,7 +326,18 @@ class DriveController:
                         drive.torque_setpoint, drive.torque_time = value, now
                     else:
                         drive.velocity_setpoint, drive.velocity_time = value, now
-                frames = self._frames(now, step=False)
+                frames = []
+                for link, velocity, torque_offset in self._frames(now, step=False):
+                    drive = self._by_id[link.node_id]
+                    last = drive.torque_sent if torque else drive.velocity_sent
+                    if now - last < inhibit:
+                        continue    # sent very recently: the next cycle carries this one
+                    if torque:
+                        drive.torque_sent = now
+                        frames.append((link, None, torque_offset))
+                    else:
+                        drive.velocity_sent = now
+                        frames.append((link, velocity, None))
             self._transmit(frames)
 
     def request_enable(self, enable: bool) -> tuple[bool, str]:
@@ -450,7 +470,7 @@ class DriveController:
         if partial is not None:
             self._deliver(partial)
 
-    def _frames(self, now: float, step: bool) -> list[tuple[DriveLink, int, int, int]]:
+    def _frames(self, now: float, step: bool) -> list[Frames]:
         """RPDO contents per operational drive (lock held); ``step`` advances CiA 402."""
         target = self._target()
         frames = []
@@ -468,15 +488,15 @@ class DriveController:
             running = target is Target.OPERATION_ENABLED and state is State.OPERATION_ENABLED
             drive.velocity_command = drive.velocity_setpoint if running else 0.0
             drive.torque_command = drive.torque_setpoint if running else 0.0
-            frames.append((drive.link, controlword,
-                           self._units.target_velocity(drive.velocity_command),
+            frames.append((drive.link,
+                           (controlword, self._units.target_velocity(drive.velocity_command)),
                            self._units.torque_offset(drive.torque_command)))
         return frames
 
-    def _transmit(self, frames: list[tuple[DriveLink, int, int, int]]) -> bool:
+    def _transmit(self, frames: list[Frames]) -> bool:
         try:
-            for link, controlword, velocity, torque in frames:
-                link.transmit(controlword, velocity, torque)
+            for link, velocity, torque in frames:
+                link.transmit(velocity, torque)
         except (can.CanError, OSError, RuntimeError) as error:
             self._bus_failed(f'send failed: {error}')
             return False

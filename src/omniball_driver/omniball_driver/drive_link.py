@@ -284,21 +284,24 @@ class DriveLink:
         self.node.nmt.state = 'PRE-OPERATIONAL'
 
     # -- transmit --------------------------------------------------------------------------
-    def transmit(self, controlword: int, target_velocity: int, torque_offset: int) -> bool:
-        """Send RPDO1 (controlword, 0x60FF) and RPDO2 (0x60B2); False if not started.
+    def transmit(self, velocity: tuple[int, int] | None, torque_offset: int | None) -> bool:
+        """Send RPDO1 (controlword, 0x60FF) and/or RPDO2 (0x60B2); False if not started.
 
+        :param velocity: (controlword, target velocity) for RPDO1, or None to skip it.
+        :param torque_offset: 0x60B2 for RPDO2, or None to skip it.
         :raises can.CanError: if the bus refuses the frames.
         """
         with self._tx_lock:
             if not self._configured:
                 return False
-            rpdo1 = self.node.rpdo[RPDO1.number]
-            rpdo1[0].raw = controlword
-            rpdo1[1].raw = target_velocity
-            rpdo1.transmit()
-            rpdo2 = self.node.rpdo[RPDO2.number]
-            rpdo2[0].raw = torque_offset
-            rpdo2.transmit()
+            if velocity is not None:
+                rpdo1 = self.node.rpdo[RPDO1.number]
+                rpdo1[0].raw, rpdo1[1].raw = velocity
+                rpdo1.transmit()
+            if torque_offset is not None:
+                rpdo2 = self.node.rpdo[RPDO2.number]
+                rpdo2[0].raw = torque_offset
+                rpdo2.transmit()
         return True
 
     # -- receive (bus notifier thread) -----------------------------------------------------

@@ -19,8 +19,14 @@ INT32_MIN, INT32_MAX = -2 ** 31, 2 ** 31 - 1
 DEFAULT_TORQUE_OFFSET_LIMIT = 2000
 
 
-def _clamp(value: int, low: int, high: int) -> int:
-    return max(low, min(high, value))
+def _round_clamped(value: float, low: int, high: int) -> int:
+    """``round(value)`` within [low, high]; compared first, so a product that overflowed
+    to ±inf still lands on the bound."""
+    if value >= high:
+        return high
+    if value <= low:
+        return low
+    return round(value)
 
 
 @dataclass(frozen=True)
@@ -65,7 +71,7 @@ class DriveUnits:
         """
         if not math.isfinite(roller_speed):
             raise ValueError(f'roller speed {roller_speed} is not finite')
-        return _clamp(round(roller_speed * self.increments_per_radian), INT32_MIN, INT32_MAX)
+        return _round_clamped(roller_speed * self.increments_per_radian, INT32_MIN, INT32_MAX)
 
     def roller_speed(self, increments_per_second: int) -> float:
         """Roller speed [rad/s] for 0x606C (or 0x60FF) [increments/s]."""
@@ -82,8 +88,8 @@ class DriveUnits:
         """
         if not math.isfinite(roller_torque):
             raise ValueError(f'roller torque {roller_torque} is not finite')
-        permille = round(1000.0 * roller_torque / self.roller_rated_torque)
-        return _clamp(permille, -self.torque_offset_limit, self.torque_offset_limit)
+        return _round_clamped(1000.0 * roller_torque / self.roller_rated_torque,
+                              -self.torque_offset_limit, self.torque_offset_limit)
 
     def max_roller_torque(self) -> float:
         """The largest roller torque [N·m] the torque offset can carry unclamped."""
