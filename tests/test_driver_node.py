@@ -195,6 +195,27 @@ def test_enable_service_fails_with_the_reason_and_reset_faults_recovers(ros):
     wait_for(lambda: node.controller.status().enabled, TIMEOUT, 'enabled again')
 
 
+def test_drive_loss_succeeds_with_error_naming_it_and_the_other_joint_published(ros):
+    node = start_node(ros)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+    node.simulator.robot.power_off(2)
+
+    def lost(messages) -> bool:
+        values = probe.latest_status('roller_2_joint drive')
+        return (values.get('_level') == diagnostics.ERROR
+                and values.get('_message', '').startswith('lost: no heartbeat'))
+    probe.diagnostics.wait_for(lost, TIMEOUT, 'ERROR: roller_2_joint drive lost')
+    assert probe.latest_status('roller_2_joint drive')['node id'] == '0x02'
+    # Only the joint still measured is published; nothing stale for the lost one.
+    probe.joint_states.wait_for(lambda m: bool(m) and list(m[-1].name) == ['roller_1_joint'],
+                                TIMEOUT, 'joint_states of roller 1 alone')
+    node.simulator.robot.power_on(2)
+    probe.joint_states.wait_for(lambda m: list(m[-1].name) == JOINTS, TIMEOUT,
+                                'both joints again')
+    assert not node.controller.status().enable_requested     # back, but disabled
+
+
 def test_diagnostics_succeed_per_drive_and_for_the_bus(ros):
     node = start_node(ros)
     probe = Probe(ros)

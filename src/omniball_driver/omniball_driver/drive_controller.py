@@ -133,6 +133,8 @@ class _Drive:
         self.next_attempt = 0.0
         self.started_at = 0.0
         self.problem: str | None = None
+        #: Why the drive was lost (None unless it is): kept while recovery attempts fail.
+        self.lost_reason: str | None = None
         self.warnings: tuple[str, ...] = ()
         self.configurations = 0
         self.statusword: int | None = None
@@ -519,7 +521,7 @@ class DriveController:
             if silent > self.settings.heartbeat_timeout:
                 drive.state = LinkState.LOST
                 drive.link.suspend()
-                drive.problem = f'no heartbeat for {silent:.2f} s'
+                drive.problem = drive.lost_reason = f'no heartbeat for {silent:.2f} s'
                 drive.next_attempt = now + drive.backoff.next_delay()
                 drive.forget_link()
                 self._fault(f'node 0x{drive.node_id:02X} lost: {drive.problem}')
@@ -661,6 +663,7 @@ class DriveController:
         drive.link.suspend()
         drive.forget_link()
         drive.problem = f'{why}; configuring it'
+        drive.lost_reason = None
         drive.backoff.reset()
         drive.next_attempt = now
         self._wake.set()
@@ -768,7 +771,7 @@ class DriveController:
                 return  # the bus failed meanwhile; it is configured again after reconnecting
             if error is None:
                 drive.state = LinkState.OPERATIONAL
-                drive.problem = None
+                drive.problem = drive.lost_reason = None
                 drive.warnings = tuple(warnings)
                 drive.stepper.reset()
                 drive.forget_link()
@@ -779,7 +782,12 @@ class DriveController:
                 logger.info('node 0x%02X configured and started', drive.node_id)
                 return
             drive.link.suspend()
-            drive.state = LinkState.UNCONFIGURED
+            if drive.lost_reason is not None:
+                # Still gone: it stays lost, with what the last attempt met.
+                drive.state = LinkState.LOST
+                error = f'{drive.lost_reason}; {error}'
+            else:
+                drive.state = LinkState.UNCONFIGURED
             if error != drive.problem:
                 logger.error('%s', error, exc_info=unexpected)
             drive.problem = error

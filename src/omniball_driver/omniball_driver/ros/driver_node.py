@@ -181,6 +181,8 @@ class DriverNode(Node):
 
         self._joint_states = self.create_publisher(JointState, 'joint_states',
                                                    QoSProfile(depth=10))
+        self._joint_msg = JointState(name=list(JOINT_NAMES))   # reused for full sets
+        self._ground_truth: GroundTruthPublisher | None = None
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self._feedback_ready = self.create_guard_condition(self._publish_joint_states)
         self.simulator: EmbeddedSimulator | None = None
@@ -334,17 +336,18 @@ class DriverNode(Node):
     def _publish_joint_states(self) -> None:
         while self._feedback:
             feedback, stamp = self._feedback.popleft()
-            msg = JointState()
+            present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
+                       if joint is not None]
+            if not present:
+                continue
+            # A lost drive leaves its joint out rather than reporting a stale value.
+            msg = self._joint_msg if len(present) == len(JOINT_NAMES) else JointState(
+                name=[name for name, _ in present])
             msg.header.stamp = stamp.to_msg()
-            for name, joint in zip(JOINT_NAMES, feedback.joints):
-                if joint is None:
-                    continue
-                msg.name.append(name)
-                msg.position.append(joint.position)
-                msg.velocity.append(joint.velocity)
-                msg.effort.append(joint.effort)
-            if msg.name:
-                self._joint_states.publish(msg)
+            msg.position = [joint.position for _, joint in present]
+            msg.velocity = [joint.velocity for _, joint in present]
+            msg.effort = [joint.effort for _, joint in present]
+            self._joint_states.publish(msg)
 
     # -- diagnostics ----------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
