@@ -162,9 +162,10 @@ def test_node_fails_refusing_non_finite_and_too_fast_setpoints_with_counts(ros):
 
     def counted(messages) -> bool:
         values = probe.latest_status('CAN bus')
-        return (values.get('setpoints refused: non-finite') == '2'
+        return (values.get('setpoints refused: non-finite') == '1'
                 and values.get('setpoints refused: above max_roller_speed') == '1'
-                and values.get('setpoints refused: malformed') == '1')
+                and values.get('setpoints refused: malformed') == '1'
+                and values.get('torques refused: non-finite') == '1')
     probe.diagnostics.wait_for(counted, TIMEOUT, 'refusals counted in /diagnostics')
     with node.simulator.robot.locked():
         assert node.simulator.robot.drive(1).value(0x60FF) == 0

@@ -184,7 +184,8 @@ class DriveLink:
         if device_type & 0xFFFF != CIA402_PROFILE:
             raise BootError(f'node 0x{self.node_id:02X}: device type 0x{device_type:08X} is '
                             f'not a CiA {CIA402_PROFILE} drive')
-        sdo[cia402.CONTROLWORD].raw = 0x00
+        # Powered down before anything changes (a drive left by an earlier master may not be).
+        sdo[cia402.CONTROLWORD].raw = cia402.CONTROLWORDS[cia402.Command.DISABLE_VOLTAGE]
         sdo[cia402.MODES_OF_OPERATION].raw = cia402.PROFILE_VELOCITY_MODE
         self._verify_mode()
         warnings += self._set_rated_torque()
@@ -195,11 +196,12 @@ class DriveLink:
                 # A drive without PDOs 3 and 4 has nothing to switch off: no warning.
                 self._optional('', lambda m=maps[number]: self._disable(m))
         sdo[cia402.PRODUCER_HEARTBEAT_TIME].raw = self._settings.producer_heartbeat_ms
-        if self._settings.consumer_heartbeat_ms:
-            entry = self._settings.master_node_id << 16 | self._settings.consumer_heartbeat_ms
-            warnings += self._optional(
-                'watch the master heartbeat (0x1016)',
-                lambda: setattr(sdo[cia402.CONSUMER_HEARTBEAT_TIME][1], 'raw', entry))
+        # Written also when off (0), so that a watch set by an earlier run does not stay.
+        consumer_ms = self._settings.consumer_heartbeat_ms
+        entry = self._settings.master_node_id << 16 | consumer_ms if consumer_ms else 0
+        warnings += self._optional(
+            'watch the master heartbeat (0x1016)',
+            lambda: setattr(sdo[cia402.CONSUMER_HEARTBEAT_TIME][1], 'raw', entry))
         warnings += self._optional(
             'quick stop on loss of the master (0x6007)',
             lambda: setattr(sdo[cia402.ABORT_CONNECTION_OPTION], 'raw',

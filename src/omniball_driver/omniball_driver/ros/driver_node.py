@@ -156,7 +156,11 @@ class _ToNodeLogger(logging.Handler):
 
 
 class Rejected(Enum):
-    """Why a setpoint or torque message is refused (each one zeroes the command)."""
+    """Why a setpoint or torque message is refused.
+
+    A refused setpoint zeroes the velocity and torque commands; a refused torque zeroes the
+    torque offsets only (a bad feedforward need not stop the robot).
+    """
 
     NON_FINITE = 'non-finite'
     TOO_FAST = 'above max_roller_speed'
@@ -174,7 +178,8 @@ class DriverNode(Node):
         p = self._params
         self._units = DriveUnits(p['encoder_increments_per_rev'], p['gear_ratio'],
                                  p['rated_torque'])
-        self._rejected = {reason: 0 for reason in Rejected}
+        self._rejected = {(topic, reason): 0 for topic in ('setpoints', 'torques')
+                          for reason in Rejected}
         self._torque_clamped = 0
         self._feedback: deque[tuple[Feedback, Time]] = deque(maxlen=FEEDBACK_BACKLOG)
         self._closed = False
@@ -264,45 +269,46 @@ class DriverNode(Node):
         return SetParametersResult(successful=True)
 
     # -- commands -------------------------------------------------------------------------
-    def _matched(self, msg: JointState, values: list[float], what: str
-                 ) -> list[float | None] | None:
-        """Values per joint in joint order (None: joint absent); None if the message is bad."""
+    @staticmethod
+    def _matched(msg: JointState, values: list[float]) -> list[float | None] | Rejected:
+        """Values per joint in joint order (None: joint absent), or why the message is bad."""
         if len(values) != len(msg.name):
-            self._reject(Rejected.MALFORMED, f'{what}: {len(msg.name)} names but '
-                         f'{len(values)} values')
-            return None
+            return Rejected.MALFORMED
         by_name = dict(zip(msg.name, values))
         matched = [by_name.get(name) for name in JOINT_NAMES]
         if all(value is None for value in matched):
-            self._reject(Rejected.MALFORMED, f'{what}: none of {", ".join(JOINT_NAMES)} '
-                         f'in {list(msg.name)}')
-            return None
+            return Rejected.MALFORMED
         if any(value is not None and not math.isfinite(value) for value in matched):
-            self._reject(Rejected.NON_FINITE, f'{what}: {matched}')
-            return None
+            return Rejected.NON_FINITE
         return matched
 
-    def _reject(self, reason: Rejected, detail: str) -> None:
-        self._rejected[reason] += 1
-        self.get_logger().warn(f'refused ({reason.value}): {detail}; commanding zero',
-                               throttle_duration_sec=1.0)
+    def _refuse(self, topic: str, reason: Rejected, msg: JointState, values: list) -> None:
+        self._rejected[(topic, reason)] += 1
+        self.get_logger().warn(
+            f'{topic} refused ({reason.value}): names {list(msg.name)}, values {values}; '
+            'commanding zero', throttle_duration_sec=1.0)
         zero = [0.0] * len(JOINT_NAMES)
-        self.controller.set_velocity_setpoints(zero)
+        if topic == 'setpoints':
+            self.controller.set_velocity_setpoints(zero)
         self.controller.set_torque_offsets(zero)
 
     def _on_setpoints(self, msg: JointState) -> None:
-        speeds = self._matched(msg, list(msg.velocity), 'roller_setpoints')
-        if speeds is None:
-            return
+        values = list(msg.velocity)
+        speeds = self._matched(msg, values)
         limit = self._params['max_roller_speed']
-        if any(speed is not None and abs(speed) > limit for speed in speeds):
-            self._reject(Rejected.TOO_FAST, f'roller_setpoints {speeds} rad/s, limit {limit}')
+        if not isinstance(speeds, Rejected) and any(
+                speed is not None and abs(speed) > limit for speed in speeds):
+            speeds = Rejected.TOO_FAST
+        if isinstance(speeds, Rejected):
+            self._refuse('setpoints', speeds, msg, values)
             return
         self.controller.set_velocity_setpoints(speeds)
 
     def _on_torques(self, msg: JointState) -> None:
-        torques = self._matched(msg, list(msg.effort), 'feedforward_torque')
-        if torques is None:
+        values = list(msg.effort)
+        torques = self._matched(msg, values)
+        if isinstance(torques, Rejected):
+            self._refuse('torques', torques, msg, values)
             return
         limit = self._units.max_roller_torque()
         if any(torque is not None and abs(torque) > limit for torque in torques):
@@ -426,8 +432,8 @@ class DriverNode(Node):
         }
         values.update({f'frames ignored: {problem}': count
                        for problem, count in bus.rejected_frames.items()})
-        values.update({f'setpoints refused: {reason.value}': count
-                       for reason, count in self._rejected.items()})
+        values.update({f'{topic} refused: {reason.value}': count
+                       for (topic, reason), count in self._rejected.items()})
         return diagnostics.status(f'{prefix}: CAN bus', level, message, values)
 
     # -- shutdown -------------------------------------------------------------------------
