@@ -7,7 +7,9 @@ Threads:
 - the control loop, at ``control_rate`` against monotonic deadlines: watches heartbeats and
   setpoint age, steps each drive's CiA 402 state machine by one transition, sends RPDO1 /
   RPDO2, then SYNC (and the master heartbeat at its own period); the TPDOs the drives send
-  on that SYNC make up one :class:`Feedback`;
+  on that SYNC make up one :class:`Feedback`. Between cycles it wakes for each new
+  setpoint and sends it at once. It is the only thread that sends PDOs, so a caller (an
+  executor callback) only stores a value and sets an event, never waiting for the bus;
 - the supervisor, for everything that blocks: SDO configuration of each drive (bounded
   tries, retried with back-off while the drive is absent), and reopening a failed bus.
 
@@ -156,6 +158,8 @@ class _Drive:
         self.torque_command = 0.0
         self.velocity_sent = -math.inf
         self.torque_sent = -math.inf
+        self.velocity_pending = False
+        self.torque_pending = False
 
     @property
     def cia402_state(self) -> State | None:
@@ -189,10 +193,11 @@ class DriveController:
         self._units = settings.units
         self._lock = threading.Lock()
         self._changed = threading.Condition(self._lock)
-        self._send_lock = threading.Lock()
         self._wake = threading.Event()
         self._stopping = threading.Event()
         self._stop_control = threading.Event()
+        #: Set by a new setpoint (and by stop): wakes the control loop between cycles.
+        self._urgent = threading.Event()
         self._frame_log = (CanFrameLog(settings.can_log_file, settings.can_channel or None)
                            if settings.can_log_file else None)
         self._load = BusLoadMeter(settings.bitrate)
@@ -264,6 +269,7 @@ class DriveController:
                 logger.warning('shutdown: drives not all disabled after %.1f s: %s',
                                self.settings.shutdown_timeout, self._states_text())
             self._stop_control.set()
+            self._urgent.set()
             self._control_thread.join()
             self._leave_operational()
         self._network.disconnect()
@@ -318,29 +324,17 @@ class DriveController:
         if any(value is not None and not math.isfinite(value) for value in values):
             raise ValueError(f'non-finite setpoint in {list(values)}')
         now = time.monotonic()
-        inhibit = self.settings.rpdo_inhibit_time
-        with self._send_lock:
-            with self._lock:
-                for drive, value in zip(self._drives, values):
-                    if value is None:
-                        continue
-                    if torque:
-                        drive.torque_setpoint, drive.torque_time = value, now
-                    else:
-                        drive.velocity_setpoint, drive.velocity_time = value, now
-                frames = []
-                for link, velocity, torque_offset in self._frames(now, step=False):
-                    drive = self._by_id[link.node_id]
-                    last = drive.torque_sent if torque else drive.velocity_sent
-                    if now - last < inhibit:
-                        continue    # sent very recently: the next cycle carries this one
-                    if torque:
-                        drive.torque_sent = now
-                        frames.append((link, None, torque_offset))
-                    else:
-                        drive.velocity_sent = now
-                        frames.append((link, velocity, None))
-            self._transmit(frames)
+        with self._lock:
+            for drive, value in zip(self._drives, values):
+                if value is None:
+                    continue
+                if torque:
+                    drive.torque_setpoint, drive.torque_time = value, now
+                    drive.torque_pending = True
+                else:
+                    drive.velocity_setpoint, drive.velocity_time = value, now
+                    drive.velocity_pending = True
+        self._urgent.set()
 
     def request_enable(self, enable: bool) -> tuple[bool, str]:
         """Ask for OPERATION ENABLED (or to stop and disable); the steps follow cycle by cycle.
@@ -432,45 +426,69 @@ class DriveController:
         period = 1.0 / self.settings.control_rate
         deadline = time.monotonic()
         while not self._stop_control.is_set():
+            self._urgent.clear()
+            now = time.monotonic()
             try:
-                self._cycle(time.monotonic())
+                if now >= deadline:
+                    self._cycle(now)
+                    deadline += period
+                    if deadline < now - period:
+                        deadline = now + period  # fell behind (stalled): do not burst
+                else:
+                    self._send_new_setpoints(now)
             except Exception as error:  # noqa: BLE001 - SYNC must go on; the drives watch it
                 self._report_unexpected('control loop', error)
-            deadline += period
-            delay = deadline - time.monotonic()
-            if delay < -period:
-                deadline = time.monotonic()  # fell behind (stalled): do not burst to catch up
-            self._stop_control.wait(max(0.0, delay))
+            self._urgent.wait(max(0.0, deadline - time.monotonic()))
 
     def _cycle(self, now: float) -> None:
-        with self._send_lock:
-            with self._lock:
-                if not self._connected:
-                    return
-                self._watch_heartbeats(now)
-                self._watch_setpoints(now)
-                frames = self._frames(now, step=True)
-                if self._target() is Target.OPERATION_ENABLED and all(
-                        d.cia402_state is State.OPERATION_ENABLED for d in self._drives):
-                    self._stop_reason = None   # running again
-                partial = self._take_undelivered()
-                self._sync += 1
-                heartbeat_due = now >= self._next_master_heartbeat
+        with self._lock:
+            if not self._connected:
+                return
+            self._watch_heartbeats(now)
+            self._watch_setpoints(now)
+            frames = self._frames(now, step=True)
+            for drive in self._drives:
+                drive.velocity_pending = drive.torque_pending = False
+            if self._target() is Target.OPERATION_ENABLED and all(
+                    d.cia402_state is State.OPERATION_ENABLED for d in self._drives):
+                self._stop_reason = None   # running again
+            partial = self._take_undelivered()
+            self._sync += 1
+            heartbeat_due = now >= self._next_master_heartbeat
+            if heartbeat_due:
+                self._next_master_heartbeat = now + self.settings.heartbeat_period
+        if self._transmit(frames):
+            try:
+                self._network.sync.transmit()
+                self._jitter.record(time.monotonic())
                 if heartbeat_due:
-                    self._next_master_heartbeat = now + self.settings.heartbeat_period
-            sent = self._transmit(frames)
-            if sent:
-                try:
-                    self._network.sync.transmit()
-                    self._jitter.record(time.monotonic())
-                    if heartbeat_due:
-                        self._network.send_message(
-                            HEARTBEAT_BASE + self.settings.master_node_id,
-                            bytes([NMT_OPERATIONAL]))
-                except (can.CanError, OSError, RuntimeError) as error:
-                    self._bus_failed(f'send failed: {error}')
+                    self._network.send_message(HEARTBEAT_BASE + self.settings.master_node_id,
+                                               bytes([NMT_OPERATIONAL]))
+            except (can.CanError, OSError, RuntimeError) as error:
+                self._bus_failed(f'send failed: {error}')
         if partial is not None:
             self._deliver(partial)
+
+    def _send_new_setpoints(self, now: float) -> None:
+        """Between cycles: the setpoints that changed, unless sent at once very recently
+        (then the next cycle carries them)."""
+        inhibit = self.settings.rpdo_inhibit_time
+        with self._lock:
+            if not self._connected:
+                return
+            frames = []
+            for link, velocity, torque_offset in self._frames(now, step=False):
+                drive = self._by_id[link.node_id]
+                send_velocity = drive.velocity_pending and now - drive.velocity_sent >= inhibit
+                send_torque = drive.torque_pending and now - drive.torque_sent >= inhibit
+                if send_velocity:
+                    drive.velocity_pending, drive.velocity_sent = False, now
+                if send_torque:
+                    drive.torque_pending, drive.torque_sent = False, now
+                if send_velocity or send_torque:
+                    frames.append((link, velocity if send_velocity else None,
+                                   torque_offset if send_torque else None))
+        self._transmit(frames)
 
     def _frames(self, now: float, step: bool) -> list[Frames]:
         """RPDO contents per operational drive (lock held); ``step`` advances CiA 402."""

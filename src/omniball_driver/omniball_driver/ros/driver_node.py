@@ -23,10 +23,13 @@ from pathlib import PurePath
 
 from can.io.logger import MESSAGE_WRITERS
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
+from rclpy.publisher import Publisher
 from rclpy.time import Time
+from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
@@ -42,7 +45,8 @@ from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, ParameterSpe
 from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
-from omniball_sim.ros.ground_truth import GroundTruthPublisher
+from omniball_sim.ros.ground_truth import TOPIC as GROUND_TRUTH_TOPIC
+from omniball_sim.ros.ground_truth import fill_odometry
 from omniball_sim.sim_parameters import SIMULATOR_ONLY_PARAMETERS, simulator_config_from
 
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
@@ -187,18 +191,26 @@ class DriverNode(Node):
         self._joint_states = self.create_publisher(JointState, 'joint_states',
                                                    QoSProfile(depth=10))
         self._joint_msg = JointState(name=list(JOINT_NAMES))   # reused for full sets
-        self._ground_truth: GroundTruthPublisher | None = None
+        self._ground_truth: Publisher | None = None
+        self._ground_truth_msg = Odometry()
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
-        self._feedback_ready = self.create_guard_condition(self._publish_joint_states)
+        # One group per kind of callback: under a multi-threaded executor none waits for
+        # another (rclpy's executor spins while a ready callback's group is busy).
+        self._feedback_ready = self.create_guard_condition(
+            self._publish_joint_states, callback_group=MutuallyExclusiveCallbackGroup())
         self.simulator: EmbeddedSimulator | None = None
         self.controller = self._build_controller()
+        commands = MutuallyExclusiveCallbackGroup()
         self.create_subscription(JointState, 'roller_setpoints', self._on_setpoints,
-                                 QoSProfile(depth=10))
+                                 QoSProfile(depth=10), callback_group=commands)
         self.create_subscription(JointState, 'feedforward_torque', self._on_torques,
-                                 QoSProfile(depth=10))
-        self.create_service(SetBool, '~/enable', self._on_enable)
-        self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
-        self.create_timer(1.0, self._publish_diagnostics)
+                                 QoSProfile(depth=10), callback_group=commands)
+        services = MutuallyExclusiveCallbackGroup()
+        self.create_service(SetBool, '~/enable', self._on_enable, callback_group=services)
+        self.create_service(Trigger, '~/reset_faults', self._on_reset_faults,
+                            callback_group=services)
+        self.create_timer(1.0, self._publish_diagnostics,
+                          callback_group=MutuallyExclusiveCallbackGroup())
         self.controller.start()
 
     # -- bus and controller ---------------------------------------------------------------
@@ -240,10 +252,12 @@ class DriverNode(Node):
         p = self._params
         self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config_from(p.values))
         self.simulator.start()
-        # Ground truth at the control rate: as often as the measurements to compare it with.
-        self._ground_truth = GroundTruthPublisher(
-            self, self.simulator.robot.ground_truth, p['control_rate'], p['odom_frame'],
-            p['base_frame'])
+        # Published with each joint_states set (no timer of its own: one executor task per
+        # SYNC, and truth and measurement share their instants).
+        self._ground_truth = self.create_publisher(Odometry, GROUND_TRUTH_TOPIC,
+                                                   QoSProfile(depth=10))
+        self._ground_truth_msg.header.frame_id = p['odom_frame']
+        self._ground_truth_msg.child_frame_id = p['base_frame']
         return f'embedded simulator (virtual channel {self.simulator.channel})'
 
     def _controller_settings(self, description: str) -> ControllerSettings:
@@ -340,6 +354,7 @@ class DriverNode(Node):
         self._feedback_ready.trigger()
 
     def _publish_joint_states(self) -> None:
+        """Executor: every queued TPDO set as joint_states, then the simulator's truth."""
         while self._feedback:
             feedback, stamp = self._feedback.popleft()
             present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
@@ -354,6 +369,11 @@ class DriverNode(Node):
             msg.velocity = [joint.velocity for _, joint in present]
             msg.effort = [joint.effort for _, joint in present]
             self._joint_states.publish(msg)
+        if self._ground_truth is not None:
+            truth = self._ground_truth_msg
+            fill_odometry(truth, self.simulator.robot.ground_truth())
+            truth.header.stamp = self.get_clock().now().to_msg()
+            self._ground_truth.publish(truth)
 
     # -- diagnostics ----------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
