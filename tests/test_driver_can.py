@@ -295,32 +295,46 @@ def test_position_succeeds_continuous_across_the_int32_wrap(rig):
     assert positions[-1] > 2 ** 31 / INCREMENTS_PER_RADIAN   # beyond the int32 range
 
 
-def test_setpoint_succeeds_going_out_at_once_within_the_inhibit_time(rig):
-    r = rig(control_rate=20.0, rpdo_inhibit_time=0.2)      # cycles 50 ms apart
+def sync_intervals(recorder: Recorder, since: float, can_id: int) -> list[list[tuple]]:
+    """Frames ``can_id`` per SYNC period from ``since``, in bus order: [(time, data), …]
+    each, opened by (since, None) or its SYNC (time, None); the last, still open, is left out.
+    """
+    with recorder._lock:
+        frames = [(t, m) for t, m in recorder.frames if t >= since]
+    intervals: list[list[tuple]] = [[(since, None)]]
+    for t, msg in frames:
+        if msg.arbitration_id == 0x080:
+            intervals.append([(t, None)])
+        elif msg.arbitration_id == can_id:
+            intervals[-1].append((t, struct.unpack('<Hi', bytes(msg.data))))
+    return intervals[:-1]
+
+
+def test_setpoint_succeeds_going_out_between_cycles_within_the_inhibit_time(rig):
+    r = rig(control_rate=20.0, rpdo_inhibit_time=0.02, record=True)   # cycles 50 ms apart
     r.enable()
     r.run((1.0, 1.0))
-    tap = can.Bus(interface='virtual', channel=r.channel)   # read synchronously, no thread
-    try:
-        def queued() -> list[tuple[int, int]]:
-            frames = []
-            while (msg := tap.recv(timeout=0)) is not None:
-                if msg.arbitration_id == 0x201:
-                    frames.append(struct.unpack('<Hi', bytes(msg.data)))
-            return frames
-        # Five cycles (0.25 s) without new setpoints: the inhibit time of run()'s has passed.
-        seen = len(r.feedback)
-        r.wait(lambda: len(r.feedback) >= seen + 5, 'five quiet cycles')
-        queued()
-        r.controller.set_velocity_setpoints([3.0, 3.0])
-        r.controller.set_velocity_setpoints([4.0, 4.0])
-        # Already on the bus when the call returned: 3 rad/s → 7823 increments/s. The second
-        # setpoint, within the 0.2 s inhibit time, waits for the next cycle: 4 → 10430.
-        sent = queued()
-        assert (0x0F, 7823) in sent
-        assert (0x0F, 10430) not in sent or len(sent) > 1   # unless a cycle ran meanwhile
-        r.wait(lambda: (0x0F, 10430) in queued(), 'the next cycle sends 4 rad/s')
-    finally:
-        tap.shutdown()
+    seen = len(r.feedback)
+    r.wait(lambda: len(r.feedback) >= seen + 5, 'five quiet cycles')
+    start = time.monotonic()
+    r.controller.set_velocity_setpoints([3.0, 3.0])          # 3 rad/s → 7823 increments/s
+    r.wait(lambda: len(sync_intervals(r.recorder, start, 0x201)) >= 2, 'the next SYNC')
+    # The period the setpoint arrived in carries it twice: at once, and in the cycle's RPDO1
+    # refresh just before the next SYNC. A cycle-only driver would send it once.
+    first = next(i for i in sync_intervals(r.recorder, start, 0x201)
+                 if any(entry[1] == (0x0F, 7823) for entry in i[1:]))
+    assert [entry[1] for entry in first[1:]] == [(0x0F, 7823), (0x0F, 7823)]
+    # A stream far faster than the inhibit time: per SYNC period, the cycle's frame plus at
+    # most one immediate frame per 20 ms of the period (and one more at its start).
+    burst = time.monotonic()
+    value = 3.0
+    while len(sync_intervals(r.recorder, burst, 0x201)) < 5:
+        value = 7.0 - value                                   # 3, 4, 3, 4 …
+        r.controller.set_velocity_setpoints([value, value])
+    for interval in sync_intervals(r.recorder, burst, 0x201)[1:]:
+        frames = len(interval) - 1
+        duration = interval[-1][0] - interval[0][0]
+        assert 2 <= frames <= 1 + int(duration / 0.02) + 1, (frames, duration)
 
 
 def test_setpoint_timeout_succeeds_commanding_zero(rig):
