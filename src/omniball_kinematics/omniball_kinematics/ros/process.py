@@ -12,7 +12,8 @@ import signal
 from typing import Callable, Sequence
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -24,30 +25,32 @@ def _interrupt(signum: int, frame: object) -> None:
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> None:
     """Create the nodes, spin them until interrupted, then stop each one safely.
 
-    One node spins on the default single-threaded executor; several share a
-    multi-threaded one (each node's callbacks stay mutually exclusive within the node).
+    One node spins on a single-threaded executor; several share a multi-threaded one (each
+    node's callbacks stay mutually exclusive within the node). A node with a ``finished``
+    future (a demo, a scripted run) ends the spin when that future completes.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, _interrupt)
     nodes: list[Node] = []
-    executor = MultiThreadedExecutor() if len(factories) > 1 else None
+    executor = MultiThreadedExecutor() if len(factories) > 1 else SingleThreadedExecutor()
     try:
         for factory in factories:
             nodes.append(factory())
-        if executor is None:
-            rclpy.spin(nodes[0])
+        for node in nodes:
+            executor.add_node(node)
+        finished = [node.finished for node in nodes if hasattr(node, 'finished')]
+        if finished:
+            executor.spin_until_future_complete(finished[0])
         else:
-            for node in nodes:
-                executor.add_node(node)
             executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # Callbacks still in flight finish first; the stops below need no executor.
+        executor.shutdown()
         for node in reversed(nodes):
             stop = getattr(node, 'stop_safely', None)
             if stop is not None and rclpy.ok():
                 stop()
             node.destroy_node()
-        if executor is not None:
-            executor.shutdown()
         rclpy.try_shutdown()

@@ -1,0 +1,82 @@
+"""What the demo records while it drives a reference path, and what it reports after: the
+commanded path, odometry and (on the simulator) ground truth, compared point by point.
+
+Odometry and ground truth are compared at their header stamps (the time of the
+measurement), not at their arrival, so queueing between the nodes does not count as error.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from omniball_sim.reference_path import Segment, commanded_positions, path_length
+
+
+@dataclass
+class DemoTrack:
+    """Samples (t, x, y) taken during one run, t in seconds from the start of the path."""
+
+    segments: tuple[Segment, ...]
+    odometry: list[tuple[float, float, float]] = field(default_factory=list)
+    ground_truth: list[tuple[float, float, float]] = field(default_factory=list)
+
+    def commanded(self) -> np.ndarray:
+        """The ideal path (t, x, y): the commanded velocities integrated exactly."""
+        times, positions = commanded_positions(self.segments, rate=100.0)
+        return np.column_stack((times, positions))
+
+    def paired_error(self) -> np.ndarray:
+        """Distance [m] between odometry and ground truth at each odometry sample,
+        ground truth interpolated to the odometry times (empty without ground truth)."""
+        if len(self.ground_truth) < 2 or not self.odometry:
+            return np.zeros(0)
+        truth = np.array(self.ground_truth)
+        odom = np.array(self.odometry)
+        inside = (odom[:, 0] >= truth[0, 0]) & (odom[:, 0] <= truth[-1, 0])
+        odom = odom[inside]
+        x = np.interp(odom[:, 0], truth[:, 0], truth[:, 1])
+        y = np.interp(odom[:, 0], truth[:, 0], truth[:, 2])
+        return np.hypot(odom[:, 1] - x, odom[:, 2] - y)
+
+    def summary(self) -> dict[str, float | None]:
+        errors = self.paired_error()
+        length = path_length(self.segments)
+        final_command = tuple(self.commanded()[-1, 1:])
+        final_odom = self.odometry[-1][1:] if self.odometry else (math.nan, math.nan)
+        return {
+            'path_length': length,
+            'final_odometry_to_command': math.dist(final_odom, final_command),
+            'max_odometry_error': float(errors.max()) if errors.size else None,
+            'final_odometry_error': float(errors[-1]) if errors.size else None,
+            'max_error_percent_of_path': (100.0 * float(errors.max()) / length
+                                          if errors.size else None),
+        }
+
+    def plot(self, path: Path) -> None:
+        """PNG of commanded path, odometry and ground truth in the odom frame."""
+        import matplotlib
+        matplotlib.use('Agg')
+        import matplotlib.pyplot as plt
+
+        figure, axes = plt.subplots(figsize=(7, 6))
+        for samples, style, label in ((self.commanded(), 'k-', 'commanded'),
+                                      (self.ground_truth, 'g-', 'ground truth (simulator)'),
+                                      (self.odometry, 'b--', 'odometry (/odom)')):
+            if len(samples):
+                data = np.asarray(samples)
+                axes.plot(data[:, 1], data[:, 2], style, label=label,
+                          linewidth=3 if style == 'k-' else 1.5,
+                          alpha=0.35 if style == 'k-' else 1.0)
+        axes.set(xlabel='x [m] (odom)', ylabel='y [m] (odom)',
+                 title='omniball demo: commanded path, odometry and ground truth')
+        axes.axis('equal')
+        axes.grid(True)
+        axes.legend()
+        figure.tight_layout()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        figure.savefig(path, dpi=120)
+        plt.close(figure)
