@@ -80,7 +80,8 @@ def test_ament_index_succeeds_resolving_packages_as_ros2_run_does(install_tree):
 def test_installed_executable_succeeds_publishing(install_tree, ros):
     env = sourced_env(install_tree, ros.env())
     executable = install_tree / 'omniball_kinematics/lib/omniball_kinematics/cmd_vel_node'
-    config = install_tree / 'omniball_kinematics/share/omniball_kinematics/config/cmd_vel_node.yaml'
+    share = install_tree / 'omniball_kinematics/share/omniball_kinematics'
+    config = share / 'config/cmd_vel_node.yaml'
     # The installed copy of the package, not the editable source tree, must be the one run.
     where = subprocess.run([sys.executable, '-c',
                             'import omniball_kinematics; print(omniball_kinematics.__file__)'],

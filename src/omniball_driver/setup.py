@@ -18,7 +18,9 @@ setup(
     zip_safe=True,
     maintainer='omniball developers',
     maintainer_email='omniball@example.com',
-    description='Driver for two CANopen CiA 402 DC motor drives (profile velocity mode) with a simulator fallback.',
+    description=(
+        'Driver for two CANopen CiA 402 DC motor drives (profile velocity mode) with a '
+        'simulator fallback.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -18,7 +18,9 @@ setup(
     zip_safe=True,
     maintainer='omniball developers',
     maintainer_email='omniball@example.com',
-    description='Lagrange model of the spherical-wheel platform: feedforward torque, traction margin and odometry.',
+    description=(
+        'Lagrange model of the spherical-wheel platform: feedforward torque, traction '
+        'margin and odometry.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

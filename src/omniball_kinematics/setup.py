@@ -18,7 +18,9 @@ setup(
     zip_safe=True,
     maintainer='omniball developers',
     maintainer_email='omniball@example.com',
-    description='Inverse kinematics of the two-roller spherical-wheel drive, command limits and the cmd_vel node.',
+    description=(
+        'Inverse kinematics of the two-roller spherical-wheel drive, command limits and '
+        'the cmd_vel node.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

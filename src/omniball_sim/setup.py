@@ -20,7 +20,9 @@ setup(
     zip_safe=True,
     maintainer='omniball developers',
     maintainer_email='omniball@example.com',
-    description='Virtual CAN simulator: two emulated CiA 402 drives, DC motors and platform physics; validation of the paper.',
+    description=(
+        'Virtual CAN simulator: two emulated CiA 402 drives, DC motors and platform '
+        'physics; validation of the paper.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

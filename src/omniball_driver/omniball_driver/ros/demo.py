@@ -204,8 +204,9 @@ class DemoCommander(Node):
         lines = [f'demo: done. path {summary["path_length"]:.2f} m; odometry ends '
                  f'{summary["final_odometry_to_command"]:.3f} m from the commanded end point']
         if summary['max_odometry_error'] is not None:
-            lines.append(f'      odometry vs ground truth: max {summary["max_odometry_error"]:.4f} m'
-                         f' ({summary["max_error_percent_of_path"]:.2f} % of the path), final '
+            lines.append(f'      odometry vs ground truth: max '
+                         f'{summary["max_odometry_error"]:.4f} m '
+                         f'({summary["max_error_percent_of_path"]:.2f} % of the path), final '
                          f'{summary["final_odometry_error"]:.4f} m')
         lines.append(f'      plot: {output}')
         self._print('\n'.join(lines), end='\n')

@@ -17,18 +17,15 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections import deque
 from enum import Enum
 from pathlib import PurePath
 
 from can.io.logger import MESSAGE_WRITERS
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile
 from rclpy.publisher import Publisher
-from rclpy.time import Time
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -52,7 +49,6 @@ from omniball_sim.sim_parameters import SIMULATOR_ONLY_PARAMETERS, simulator_con
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 VIRTUAL_INTERFACE = 'virtual'
 #: Feedback sets kept for the executor when it falls behind the SYNC rate.
-FEEDBACK_BACKLOG = 50
 
 DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + (
     ParameterSpec('can_interface', 'socketcan',
@@ -185,7 +181,6 @@ class DriverNode(Node):
         self._rejected = {(topic, reason): 0 for topic in ('setpoints', 'torques')
                           for reason in Rejected}
         self._torque_clamped = 0
-        self._feedback: deque[tuple[Feedback, Time]] = deque(maxlen=FEEDBACK_BACKLOG)
         self._closed = False
 
         self._joint_states = self.create_publisher(JointState, 'joint_states',
@@ -194,23 +189,15 @@ class DriverNode(Node):
         self._ground_truth: Publisher | None = None
         self._ground_truth_msg = Odometry()
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
-        # One group per kind of callback: under a multi-threaded executor none waits for
-        # another (rclpy's executor spins while a ready callback's group is busy).
-        self._feedback_ready = self.create_guard_condition(
-            self._publish_joint_states, callback_group=MutuallyExclusiveCallbackGroup())
         self.simulator: EmbeddedSimulator | None = None
         self.controller = self._build_controller()
-        commands = MutuallyExclusiveCallbackGroup()
         self.create_subscription(JointState, 'roller_setpoints', self._on_setpoints,
-                                 QoSProfile(depth=10), callback_group=commands)
+                                 QoSProfile(depth=10))
         self.create_subscription(JointState, 'feedforward_torque', self._on_torques,
-                                 QoSProfile(depth=10), callback_group=commands)
-        services = MutuallyExclusiveCallbackGroup()
-        self.create_service(SetBool, '~/enable', self._on_enable, callback_group=services)
-        self.create_service(Trigger, '~/reset_faults', self._on_reset_faults,
-                            callback_group=services)
-        self.create_timer(1.0, self._publish_diagnostics,
-                          callback_group=MutuallyExclusiveCallbackGroup())
+                                 QoSProfile(depth=10))
+        self.create_service(SetBool, '~/enable', self._on_enable)
+        self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
+        self.create_timer(1.0, self._publish_diagnostics)
         self.controller.start()
 
     # -- bus and controller ---------------------------------------------------------------
@@ -349,18 +336,18 @@ class DriverNode(Node):
 
     # -- feedback -------------------------------------------------------------------------
     def _on_feedback(self, feedback: Feedback) -> None:
-        """Controller thread: queue the set and wake the executor; nothing more."""
-        self._feedback.append((feedback, self.get_clock().now()))
-        self._feedback_ready.trigger()
+        """Controller thread, once per TPDO set: joint_states, then the simulator's truth.
 
-    def _publish_joint_states(self) -> None:
-        """Executor: every queued TPDO set as joint_states, then the simulator's truth."""
-        while self._feedback:
-            feedback, stamp = self._feedback.popleft()
-            present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
-                       if joint is not None]
-            if not present:
-                continue
+        Published from the controller thread itself (rclpy publishers are thread-safe):
+        the measurement goes out the moment it is complete, without an executor hop, and
+        the node runs on rclpy's EventsExecutor, which has no guard conditions.
+        """
+        if self._closed:
+            return
+        stamp = self.get_clock().now()
+        present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
+                   if joint is not None]
+        if present:
             # A lost drive leaves its joint out rather than reporting a stale value.
             msg = self._joint_msg if len(present) == len(JOINT_NAMES) else JointState(
                 name=[name for name, _ in present])

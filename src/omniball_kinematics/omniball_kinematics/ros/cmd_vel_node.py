@@ -7,7 +7,6 @@ once a second. All names are relative, so ``__ns`` and remapping apply.
 
 from __future__ import annotations
 
-import math
 import time
 
 from geometry_msgs.msg import Twist, TwistStamped
@@ -240,7 +239,8 @@ class CmdVelNode(Node):
             'roller_1 setpoint [rad/s]': self._output[0],
             'roller_2 setpoint [rad/s]': self._output[1],
         }
-        values.update({f'rejected {reason.value}': count for reason, count in self._counts.items()})
+        values.update({f'rejected {reason.value}': count
+                       for reason, count in self._counts.items()})
         self._diagnostics.publish([diagnostics.status(
             f'{self.get_fully_qualified_name()}: cmd_vel', level, message, values)])
         self._report = {'accepted': 0, 'time': now, 'events': set()}

@@ -2,8 +2,9 @@
 
 rclpy's own SIGINT handler shuts the context down before ``finally`` runs, which would make
 the last "zero command, drives disabled" messages impossible to send. So the handlers are
-not installed: SIGINT arrives as KeyboardInterrupt, SIGTERM is turned into one, and each
-node's ``stop_safely()`` runs while the context is still alive.
+not installed: SIGINT and SIGTERM both arrive as KeyboardInterrupt (installed explicitly:
+a process started in the background by a shell inherits SIGINT ignored), and each node's
+``stop_safely()`` runs while the context is still alive.
 """
 
 from __future__ import annotations
@@ -12,8 +13,7 @@ import signal
 from typing import Callable, Sequence
 
 import rclpy
-from rclpy.executors import (ExternalShutdownException, MultiThreadedExecutor,
-                             SingleThreadedExecutor)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -25,14 +25,21 @@ def _interrupt(signum: int, frame: object) -> None:
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> None:
     """Create the nodes, spin them until interrupted, then stop each one safely.
 
-    One node spins on a single-threaded executor; several share a multi-threaded one (each
-    node's callbacks stay mutually exclusive within the node). A node with a ``finished``
-    future (a demo, a scripted run) ends the spin when that future completes.
+    All nodes share one SingleThreadedExecutor. Every callback in omniball is short and
+    never waits for the bus (CAN work has its own threads), so one executor thread is
+    enough, and it is the cheapest choice measured here: the whole suite in one process on
+    the simulator takes 53 % of a core on it, 64 % on the MultiThreadedExecutor (whose
+    spinning also starved the CAN control thread into missed SYNC deadlines), and rclpy's
+    experimental EventsExecutor busy-loops at 100 % even for one idle node.
+
+    A node with a ``finished`` future (a demo, a scripted run) ends the run when that
+    future completes.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGINT, _interrupt)
     signal.signal(signal.SIGTERM, _interrupt)
     nodes: list[Node] = []
-    executor = MultiThreadedExecutor() if len(factories) > 1 else SingleThreadedExecutor()
+    executor = SingleThreadedExecutor()
     try:
         for factory in factories:
             nodes.append(factory())
@@ -46,11 +53,11 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        # Callbacks still in flight finish first; the stops below need no executor.
-        executor.shutdown()
         for node in reversed(nodes):
             stop = getattr(node, 'stop_safely', None)
             if stop is not None and rclpy.ok():
                 stop()
+        executor.shutdown()
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
