@@ -55,6 +55,8 @@ class Rig:
     def __init__(self, name: str, node_ids: tuple[int, int] = (1, 2), record: bool = False,
                  powered_off: tuple[int, ...] = (), **settings: object) -> None:
         self.powered_off = powered_off
+        # These tests drive the enable requests themselves; start-up enabling has its own.
+        settings.setdefault('enable_on_start', False)
         self.channel = f'driver-{name}-{uuid.uuid4().hex[:8]}'
         self.robot_bus = can.Bus(interface='virtual', channel=self.channel)
         self.robot = VirtualRobot(self.robot_bus, (1, 2))
@@ -228,6 +230,23 @@ def test_enable_succeeds_only_on_request_one_transition_per_cycle(rig):
 
 
 # -- motion -------------------------------------------------------------------------------
+def test_enable_on_start_succeeds_once_then_waits_for_a_request_after_a_fault(rig):
+    r = rig(enable_on_start=True)
+    # No request: both drives come up and are enabled once they are ready.
+    r.wait(lambda: all(r.robot.cia402_state(n) is State.OPERATION_ENABLED for n in (1, 2)),
+           'both drives enabled at start-up')
+    r.run((5.0, 5.0))
+    r.robot.inject_fault(1, 0x2310)
+    r.wait(lambda: r.robot.cia402_state(2) is State.SWITCH_ON_DISABLED, 'node 2 stopped')
+    assert r.controller.reset_faults() == (True, 'fault reset: node 0x01')
+    r.wait(lambda: r.drive_status(0).cia402_state == 'SWITCH ON DISABLED', 'node 1 reset')
+    # The start-up wish is spent: after the fault the drives stay off until asked.
+    assert not r.controller.status().enable_requested
+    assert r.robot.cia402_state(1) is State.SWITCH_ON_DISABLED
+    r.enable()
+    r.run((5.0, 5.0))
+
+
 def test_velocity_succeeds_tracking_setpoints_in_hand_computed_increments(rig):
     r = rig()
     r.enable()

@@ -26,6 +26,7 @@ setup(
         'console_scripts': [
             'driver_node = omniball_driver.ros.driver_node:main',
             'bringup = omniball_driver.ros.bringup:main',
+            'demo = omniball_driver.ros.demo:main',
         ],
     },
 )

@@ -16,6 +16,7 @@
     can_log_file: ""            # e.g. /tmp/omniball.asc (.log .asc .blf .csv); empty: off
     fallback_to_sim: true       # no bus → embedded simulator (one WARN line)
     setpoint_timeout: 0.5       # s: older setpoints → zero
+    enable_on_start: true       # enable once both drives are up after start-up
     auto_enable: false          # true: enable whenever ready, also after recovery
     max_roller_speed: 150.0     # rad/s: faster setpoints are refused
     boot_timeout: 0.2           # s per SDO answer while configuring a drive

@@ -14,3 +14,46 @@
     publish_rate: 50.0
     cmd_vel_type: auto
     yaw_joint: ""
+    # driver_node (DESIGN §1, §4)
+    can_interface: socketcan    # python-can interface; "virtual" runs the embedded simulator
+    can_channel: can0
+    can_bitrate: 1000000        # bit/s
+    node_ids: [1, 2]            # drives of roller_1_joint, roller_2_joint
+    control_rate: 100.0         # Hz: SYNC, RPDO refresh, joint_states
+    encoder_increments_per_rev: 4096
+    gear_ratio: 4.0             # motor : roller turns
+    rated_torque: 0.12          # N·m at the motor shaft (0x6076)
+    can_log_file: ""            # .log .asc .blf .csv; empty: off
+    fallback_to_sim: true       # no bus → embedded simulator (one WARN line)
+    setpoint_timeout: 0.5       # s
+    enable_on_start: true       # enable once both drives are up after start-up
+    auto_enable: false          # after a fault or lost drive: wait for ~/enable
+    boot_timeout: 0.2           # s per SDO answer
+    boot_tries: 3
+    heartbeat_period: 0.1       # s
+    heartbeat_timeout: 0.35     # s
+    master_node_id: 127
+    master_timeout: 0.3         # s
+    # Platform (dynamics_node and the simulator; paper §5.2; mass_platform 14.1 → 15 kg)
+    mass_platform: 10.1
+    mass_active_wheel: 0.5
+    mass_passive_wheels: 0.4
+    inertia_robot: 0.6895
+    inertia_ball: 0.0125
+    inertia_roller: 0.0125
+    slope_angle: 0.0
+    slope_direction: 0.0
+    rolling_resistance: 0.02
+    traction_coefficient: 0.8
+    active_wheel_load_share: 0.5
+    inertia_form: rolling
+    # dynamics_node
+    odom_frame: odom
+    base_frame: base_link
+    use_imu: false
+    publish_tf: true
+    odom_rate: 50.0
+    max_measured_roller_speed: 500.0
+    position_variance_per_metre: 0.0001
+    heading_variance_per_metre: 0.0001
+    feedforward_accel_time_constant: 0.02

@@ -82,6 +82,8 @@ class ControllerSettings:
         at once went out less than this ago (CiA 301 inhibit time: a fast setpoint stream
         cannot flood the bus); the next cycle carries it then [s].
     :param shutdown_timeout: how long shutdown waits for the drives to disable [s].
+    :param enable_on_start: enable once every drive is ready after start-up; a later stop
+        (fault, lost drive) still waits for a new enable request.
     :param auto_enable: enable whenever every drive is ready, also after recovering.
     :param can_log_file: log every frame to this file ('' for none).
     :param can_channel: the channel name logged with transmitted frames (received ones
@@ -107,6 +109,7 @@ class ControllerSettings:
     standstill_speed: float = 0.2
     rpdo_inhibit_time: float = 0.005
     shutdown_timeout: float = 1.0
+    enable_on_start: bool = True
     auto_enable: bool = False
     can_log_file: str = ''
     can_channel: str = ''
@@ -211,7 +214,7 @@ class DriveController:
         self._last_bus_error: str | None = None
         self._connected = False
         self._ever_connected = False
-        self._enable_wanted = settings.auto_enable
+        self._enable_wanted = settings.auto_enable or settings.enable_on_start
         self._shutting_down = False
         self._stop_reason: str | None = None
         self._setpoint_timeouts = 0

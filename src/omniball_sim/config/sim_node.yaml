@@ -1,14 +1,14 @@
 # sim_node: two emulated CiA 402 drives, their DC motors and the platform on a CAN bus
 # (DESIGN §3-4). `/**:` applies to the node under any name and namespace.
 # Physics is read at start; slope_angle, slope_direction, rolling_resistance,
-# traction_coefficient, publish_rate and the frames may also change at run time.
+# traction_coefficient, ground_truth_rate and the frames may also change at run time.
 /**:
   ros__parameters:
     can_interface: socketcan    # any python-can interface (virtual: in-process only)
     can_channel: vcan0
     can_bitrate: 1000000        # bit/s
     node_ids: [1, 2]            # roller 1, roller 2
-    publish_rate: 50.0          # Hz, sim/ground_truth
+    ground_truth_rate: 50.0     # Hz, sim/ground_truth
     odom_frame: odom
     base_frame: base_link
     # Geometry (shared with every node).

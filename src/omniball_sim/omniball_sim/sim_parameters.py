@@ -33,7 +33,7 @@ SIM_NODE_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'bit/s', 10000, 1000000),
     ParameterSpec('node_ids', [1, 2], 'CANopen node ids of the roller 1 and roller 2 drives',
                   '', 1, 127, length=2),
-    ParameterSpec('publish_rate', 50.0, 'rate of sim/ground_truth', 'Hz', 1.0, 1000.0),
+    ParameterSpec('ground_truth_rate', 50.0, 'rate of sim/ground_truth', 'Hz', 1.0, 1000.0),
     ParameterSpec('odom_frame', 'odom', 'frame of the ground-truth pose'),
     ParameterSpec('base_frame', 'base_link', 'child frame of the ground-truth twist'),
 ) + PHYSICS_PARAMETERS

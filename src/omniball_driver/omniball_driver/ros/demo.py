@@ -3,7 +3,8 @@
 `make run` starts this. It brings up cmd_vel_node, driver_node and dynamics_node in one
 process (as `bringup` does), plus the ``demo`` node, which
 
-1. waits for the drives (joint_states flowing) and asks ``driver_node/enable`` for power,
+1. waits for the drives (joint_states flowing, both enabled; if the driver does not enable
+   them by itself, it asks ``driver_node/enable``),
 2. publishes Twist on ``cmd_vel`` along the path (like the paper's Fig. 8),
 3. prints a live status line: odometry against ground truth, roller speeds and torques,
    drive states,
@@ -14,7 +15,6 @@ Ctrl-C at any point stops everything: zero command, drives disabled.
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from enum import Enum
@@ -41,7 +41,7 @@ COMMAND_RATE = 20.0
 STATUS_PERIOD = 0.5
 #: After the path: time for the rollers to come to rest before the summary.
 SETTLE_TIME = 1.5
-ENABLE_RETRY_PERIOD = 1.0
+ENABLE_RETRY_PERIOD = 2.0
 
 DEMO_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('demo_path_length', 0.0, 'stretch the reference path to this length; '
@@ -87,7 +87,8 @@ class DemoCommander(Node):
         self._joints: JointState | None = None
         self._torques: JointState | None = None
         self._drive_states: dict[str, str] = {}
-        self._enable_asked = -math.inf
+        # The driver enables on start-up by itself; ask only if it has not after a while.
+        self._enable_asked = time.monotonic()
         self._tty = sys.stdout.isatty()
 
         qos = QoSProfile(depth=10)

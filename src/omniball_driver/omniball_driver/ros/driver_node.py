@@ -72,6 +72,8 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + (
                   'run the embedded simulator when the CAN bus cannot be opened'),
     ParameterSpec('setpoint_timeout', 0.5, 'a roller setpoint or torque older than this is '
                   'replaced by zero', 's', 0.01, 10.0),
+    ParameterSpec('enable_on_start', True, 'enable the drives once all are ready after '
+                  'start-up (a later stop still waits for ~/enable unless auto_enable)'),
     ParameterSpec('auto_enable', False, 'enable the drives whenever all are ready, also after '
                   'a fault is cleared or a drive comes back (otherwise ~/enable is needed)'),
     ParameterSpec('max_roller_speed', 150.0, 'setpoints faster than this are refused',
@@ -255,6 +257,7 @@ class DriverNode(Node):
             heartbeat_period=p['heartbeat_period'], heartbeat_timeout=p['heartbeat_timeout'],
             master_node_id=p['master_node_id'], master_timeout=p['master_timeout'],
             sdo_timeout=p['boot_timeout'], sdo_tries=p['boot_tries'],
+            enable_on_start=p['enable_on_start'],
             auto_enable=p['auto_enable'], can_log_file=p['can_log_file'],
             can_channel=self.simulator.channel if self.simulator else p['can_channel'],
             bus_description=description)

@@ -3,8 +3,8 @@
 Opens ``can_interface``/``can_channel`` (e.g. socketcan vcan0) and puts the emulated drives
 on it, so that driver_node can run against them in another process as against hardware.
 Publishes ``sim/ground_truth`` (nav_msgs/Odometry, ``odom_frame`` → ``base_frame``) at
-``publish_rate`` and /diagnostics once a second. If the bus cannot be opened the node
-stays up, reports why, and retries every :data:`BUS_RETRY_PERIOD` seconds.
+``ground_truth_rate`` and /diagnostics once a second. If the bus cannot be opened the
+node stays up, reports why, and retries every :data:`BUS_RETRY_PERIOD` seconds.
 
 The physics parameters are read at start; the floor (slope, rolling resistance, traction)
 may change at run time, the rest is refused with the reason.
@@ -29,7 +29,7 @@ from omniball_sim.virtual_robot import VirtualRobot
 #: Seconds between attempts to open a bus that would not open.
 BUS_RETRY_PERIOD = 2.0
 #: Parameters that may change while running, besides the floor's.
-RUNTIME_OUTPUT_PARAMETERS = frozenset({'publish_rate', 'odom_frame', 'base_frame'})
+RUNTIME_OUTPUT_PARAMETERS = frozenset({'ground_truth_rate', 'odom_frame', 'base_frame'})
 
 
 class SimNode(Node):
@@ -45,7 +45,7 @@ class SimNode(Node):
                                           on_change=self._reconfigure)
         self._started_with = dict(self._params.values)
         p = self._params
-        self._ground_truth = GroundTruthPublisher(self, self._truth, p['publish_rate'],
+        self._ground_truth = GroundTruthPublisher(self, self._truth, p['ground_truth_rate'],
                                                   p['odom_frame'], p['base_frame'])
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self._retry_timer = self.create_timer(BUS_RETRY_PERIOD, self._open_bus)
@@ -102,8 +102,8 @@ class SimNode(Node):
         p = self._params
         if changed & RUNTIME_PLATFORM_PARAMETERS and self._robot is not None:
             self._robot.set_platform(simulator_config_from(p.values).platform)
-        if 'publish_rate' in changed:
-            self._ground_truth.set_rate(p['publish_rate'])
+        if 'ground_truth_rate' in changed:
+            self._ground_truth.set_rate(p['ground_truth_rate'])
         if changed & {'odom_frame', 'base_frame'}:
             self._ground_truth.set_frames(p['odom_frame'], p['base_frame'])
 
