@@ -178,6 +178,16 @@ class RosHarness:
         wait_for(lambda: publisher.get_subscription_count() >= count, timeout,
                  f'{count} subscriber(s) on {publisher.topic_name}')
 
+    def wait_for_delivery(self, topic: str, timeout: float = 10.0) -> None:
+        """Wait until every publisher the nodes under test have on ``topic`` has matched a
+        reader. Seeing a node's publisher from the probe is not enough: discovery runs
+        both ways independently, and a message sent before the writer matched is lost."""
+        def matched() -> bool:
+            writers = [publisher for node in self._system.nodes for publisher in node.publishers
+                       if publisher.topic_name == topic]
+            return bool(writers) and all(w.get_subscription_count() > 0 for w in writers)
+        wait_for(matched, timeout, f'the nodes\' publishers on {topic} to match a reader')
+
     def wait_for_publishers(self, subscription, count: int = 1, timeout: float = 10.0) -> None:
         wait_for(lambda: subscription.get_publisher_count() >= count, timeout,
                  f'{count} publisher(s) on {subscription.topic_name}')

@@ -81,8 +81,8 @@ class Rig:
         self.diagnostics = Inbox(p, DiagnosticArray, '/diagnostics')
         for publisher in (self.joints, self.setpoints, self.set_pose):
             ros.wait_for_subscribers(publisher)
-        ros.wait_for_publishers(self.odom.subscription)
-        ros.wait_for_publishers(self.torque.subscription)
+        for inbox in (self.odom, self.torque, self.margin):
+            ros.wait_for_delivery(inbox.subscription.topic_name)
 
     def anchor(self, ns: int, positions) -> None:
         """Send the first roller sample and wait until the odometry stands on it.

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 
 from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.time import Time
@@ -29,6 +30,8 @@ TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
 MESSAGE_CLASSES = {TWIST_TYPE: Twist, TWIST_STAMPED_TYPE: TwistStamped}
 #: |angular.z| below this is numerical noise from a planner, not a request to turn.
 YAW_RATE_DEADBAND = 1e-6
+#: How long shutdown waits for subscribers to acknowledge the final zero setpoint [s].
+SHUTDOWN_ACK_TIMEOUT = 0.5
 
 CMD_VEL_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + (
     ParameterSpec('max_linear_speed', 3.0, 'platform speed limit (Table 1: 3 m/s)', 'm/s',
@@ -212,10 +215,11 @@ class CmdVelNode(Node):
         self._setpoint_publisher.publish(msg)
 
     def stop_safely(self) -> None:
-        """Last word on shutdown: zero roller speeds."""
+        """Last word on shutdown: zero roller speeds, delivered before the node goes."""
         self._target = (0.0, 0.0, 0.0)
         self._limiter.reset()
         self._publish(0.0, 0.0, 0.0)
+        self._setpoint_publisher.wait_for_all_acked(Duration(seconds=SHUTDOWN_ACK_TIMEOUT))
 
     # -- diagnostics ---------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
