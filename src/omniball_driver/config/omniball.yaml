@@ -57,3 +57,12 @@
     position_variance_per_metre: 0.0001
     heading_variance_per_metre: 0.0001
     feedforward_accel_time_constant: 0.02
+    # Embedded simulator: DC motors and the drives' velocity loop
+    motor_resistance: 0.3       # ohm
+    motor_inductance: 8.0e-05   # H
+    motor_torque_constant: 0.03 # N·m/A
+    motor_rotor_inertia: 1.4e-05  # kg·m²
+    supply_voltage: 24.0        # V
+    velocity_loop_kp: 3.5       # A·s/rad
+    velocity_loop_ki: 56.0      # A/rad
+    max_current: 15.0           # A

@@ -1,0 +1,86 @@
+"""Configuration files agree with the parameter tables the nodes declare, the README lists
+every parameter, and the demo that `make run` starts drives its path and reports."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+
+import pytest
+import yaml
+from support import REPO, VENV_BIN
+
+from omniball_driver.ros.demo import DEMO_PARAMETERS
+from omniball_driver.ros.driver_node import DRIVER_PARAMETERS
+from omniball_driver.shared_config import shared_config_path, with_shared_config
+from omniball_dynamics.ros.dynamics_node import DYNAMICS_PARAMETERS
+from omniball_kinematics.ros.cmd_vel_node import CMD_VEL_PARAMETERS
+from omniball_sim.ros.sim_node import SIM_NODE_PARAMETERS
+
+TABLES = {
+    'src/omniball_kinematics/config/cmd_vel_node.yaml': CMD_VEL_PARAMETERS,
+    'src/omniball_driver/config/driver_node.yaml': DRIVER_PARAMETERS,
+    'src/omniball_dynamics/config/dynamics_node.yaml': DYNAMICS_PARAMETERS,
+    'src/omniball_sim/config/sim_node.yaml': SIM_NODE_PARAMETERS,
+}
+SUITE_TABLES = (CMD_VEL_PARAMETERS, DRIVER_PARAMETERS, DYNAMICS_PARAMETERS)
+
+
+def parameters_of(path) -> dict:
+    document = yaml.safe_load(path.read_text())
+    assert list(document) == ['/**'], f'{path}: one `/**:` section'
+    return document['/**']['ros__parameters']
+
+
+@pytest.mark.parametrize('config', sorted(TABLES))
+def test_package_config_succeeds_matching_its_node_table(config):
+    values = parameters_of(REPO / config)
+    specs = {spec.name: spec for spec in TABLES[config]}
+    assert set(values) == set(specs), f'{config}: keys differ from the node table'
+    for name, value in values.items():
+        assert specs[name].reason_invalid(value) is None, f'{config}: {name}={value!r}'
+        assert type(value) is type(specs[name].default), f'{config}: {name} type'
+
+
+def test_shared_config_succeeds_covering_every_suite_parameter():
+    values = parameters_of(shared_config_path())
+    declared = {spec.name: spec for table in SUITE_TABLES for spec in table}
+    assert set(values) == set(declared)
+    for name, value in values.items():
+        assert declared[name].reason_invalid(value) is None, f'{name}={value!r}'
+
+
+def test_shared_config_succeeds_loading_first_and_staying_overridable():
+    args = with_shared_config(['bringup', '--ros-args', '-p', 'control_rate:=200.0'])
+    assert args[1:4] == ['--ros-args', '--params-file', str(shared_config_path())]
+    assert args[-2:] == ['-p', 'control_rate:=200.0']   # later overrides win in rclpy
+    assert with_shared_config(['bringup', '--ros-args', '--params-file', 'mine.yaml']) == \
+        ['bringup', '--ros-args', '--params-file', 'mine.yaml']
+
+
+def test_readme_succeeds_listing_every_parameter():
+    readme = (REPO / 'README.md').read_text()
+    listed = set(re.findall(r'^\| `(\w+)` \|', readme, flags=re.MULTILINE))
+    declared = {spec.name for table in (*TABLES.values(),) for spec in table}
+    assert declared - listed == set(), 'parameters missing from the README table'
+    assert listed - declared - {spec.name for spec in DEMO_PARAMETERS} <= {
+        'cmd_vel', 'roller_setpoints', 'joint_states', 'feedforward_torque', 'odom',
+        'traction_margin', 'sim', 'imu', 'cmd_vel_node', 'driver_node', 'bringup', 'demo',
+        'dynamics_node', 'sim_node', 'validate'}
+
+
+def test_demo_succeeds_driving_its_path_and_writing_the_plot(ros, tmp_path):
+    plot = tmp_path / 'demo.png'
+    # The reference path shrunk to 1.5 m keeps the run short; every leg is still driven.
+    result = subprocess.run(
+        [str(VENV_BIN / 'demo'), '--ros-args', '-p', f'demo_output:={plot}',
+         '-p', 'demo_path_length:=1.5'],
+        env=ros.env(), capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'demo: done. path 1.50 m' in result.stdout
+    match = re.search(r'odometry vs ground truth: max (\S+) m \((\S+) % of the path\)',
+                      result.stdout)
+    assert match and float(match.group(2)) < 2.0, result.stdout
+    assert plot.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    # Shut down as Ctrl-C would: drives disabled before the bus closed.
+    assert 'SWITCH ON DISABLED, node 0x02 SWITCH ON DISABLED; bus closed' in result.stderr
