@@ -518,6 +518,16 @@ class EmulatedDrive:
                 state.last_sent = now
                 self._send_tpdo(state, self._tpdo_data(state.channel))
 
+    def skip_unobserved(self, seconds: float, now: float) -> None:
+        """The drive did not run for ``seconds`` up to ``now`` (its process stalled): that
+        time does not count towards the RPDO deadlines and the heartbeat consumers."""
+        for state in self._rpdos.values():
+            if state.last_heard is not None:
+                state.last_heard = min(now, state.last_heard + seconds)
+        for consumer in self._heartbeat_consumers.values():
+            if consumer.last_seen is not None:
+                consumer.last_seen = min(now, consumer.last_seen + seconds)
+
     def _disarm_pdo_monitoring(self) -> None:
         for state in self._rpdos.values():
             state.pending = None

@@ -46,6 +46,9 @@ NMT_FRAME_LENGTH = 2
 MAX_CATCH_UP = 0.5
 #: Seconds the Notifier waits for a frame before checking whether it should stop.
 NOTIFIER_POLL = 0.1
+#: A gap longer than this between two runs of the drives is a stall of their process: the
+#: drives were not running, so their master-loss deadlines do not count it (beyond this).
+STALL_TOLERANCE = 0.05
 
 
 class _FrameListener(can.Listener):
@@ -93,6 +96,8 @@ class VirtualRobot:
         self._lock = threading.RLock()
         self._rejected: Counter[str] = Counter()
         self._physics_time = 0.0
+        #: When the drives last ran (any frame, service tick or injected fault).
+        self._last_run = 0.0
         self._running = False
         self._stopping = threading.Event()
         self._notifier: can.Notifier | None = None
@@ -106,7 +111,7 @@ class VirtualRobot:
                 return
             self._running = True
             self._stopping.clear()
-            self._physics_time = time.monotonic()
+            self._physics_time = self._last_run = time.monotonic()
             now = self._physics_time
             for drive in self._drives.values():
                 drive.power_on(now)
@@ -249,14 +254,26 @@ class VirtualRobot:
 
     # -- time -----------------------------------------------------------------------------
     def _advance(self, now: float) -> None:
-        """Integrate the physics up to ``now`` in fixed steps, then run the drives' checks."""
+        """Integrate the physics up to ``now`` in fixed steps, then run the drives' checks.
+
+        When the drives have not run for a while (their process stalled: a long garbage
+        collection, a loaded machine), they could not have heard the master meanwhile, and
+        a master in the same process was stalled as well: the unobserved time is taken off
+        their master-loss deadlines, which a real drive, never stalled, would not need.
+        """
+        unobserved = now - self._last_run - STALL_TOLERANCE
+        self._last_run = now
+        drives = [self._drives[node_id] for node_id in self.node_ids]
+        if unobserved > 0.0:
+            logger.debug('drives not scheduled for %.3f s: deadlines extended', unobserved)
+            for drive in drives:
+                drive.skip_unobserved(unobserved, now)
         dt = self._physics_step
         if now - self._physics_time > MAX_CATCH_UP:
             logger.warning('simulation fell %.3f s behind; skipping ahead',
                            now - self._physics_time)
             self._physics_time = now - MAX_CATCH_UP
         simulator = self.simulator
-        drives = [self._drives[node_id] for node_id in self.node_ids]
         while self._physics_time + dt <= now:
             for axis, drive in enumerate(drives):
                 simulator.set_drive_command(axis, *drive.power_stage(dt))

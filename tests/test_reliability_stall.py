@@ -1,0 +1,98 @@
+"""Reliability: a stall of the process is not a lost master or a lost drive.
+
+When the driver embeds the simulator, the master and the emulated drives share one Python
+process. A stall of that process (a long garbage collection, a loaded machine, a debugger)
+stops both alike: a drive that was itself not running cannot know that the master was
+silent, and a master that was not running cannot know that a drive was. Real master loss
+(the master's process stopped while the drives run on) must still be detected; the
+socketcand tests in test_reliability_bus.py show that, across processes.
+
+The stalls are injected, not waited for: holding the robot's lock (the drives are not
+scheduled, the master keeps sending), or one C call that holds the GIL (nothing in the
+process runs), as a garbage collection does.
+"""
+
+from __future__ import annotations
+
+import struct
+import time
+
+from sim_support import enable, make_rig, send_rpdo1, tpdo1, wait_until
+from support import wait_for
+
+from omniball_sim.cia402 import State
+
+MASTER_ID = 0x7F
+#: Longer than the RPDO deadline (0x1400:05 = 250 ms), the master heartbeat timeout the
+#: driver writes (0x1016 = 300 ms) and the driver's heartbeat timeout (350 ms).
+STALL = 0.6
+
+
+def stall_the_process(seconds: float) -> float:
+    """Hold the GIL for about ``seconds`` in one C call (as a garbage collection does):
+    no other thread of the process runs meanwhile. Returns the stall's length [s]."""
+    start = time.monotonic()
+    sum(range(200_000))
+    per_item = max(time.monotonic() - start, 1e-6) / 200_000
+    start = time.monotonic()
+    sum(range(int(seconds / per_item)))
+    return time.monotonic() - start
+
+
+def emcy_codes(rig, node_id: int, since: float) -> list[int]:
+    return [struct.unpack_from('<H', m.data)[0]
+            for m in rig.frames.matching(0x80 + node_id, since)]
+
+
+def test_emulated_drive_succeeds_staying_enabled_through_its_own_stall():
+    rig = make_rig('stall-robot')
+    heartbeat = rig.network.send_periodic(0x700 + MASTER_ID, [0x05], 0.1)
+    try:
+        node = rig.nodes[1]
+        node.sdo[0x1016][1].raw = MASTER_ID << 16 | 300     # as the driver configures it
+        enable(rig, 1)
+        start = time.monotonic()
+        send_rpdo1(node, 0x0F, 50000)                        # arms the 250 ms RPDO deadline
+        rig.frames.wait_for(0x181, lambda m: tpdo1(m)[1] > 49000, since=start, what='running')
+        # The drives are not scheduled for 0.6 s while SYNC and heartbeat go on: the frames
+        # wait in the bus queue, as they would for a drive whose process stalled.
+        stalled = time.monotonic()
+        with rig.robot.locked():
+            time.sleep(STALL)                                # the fault injected: a stall
+        # Ten SYNC periods after the stall, the drive must still be running, with no EMCY.
+        rig.frames.wait_for(0x181, since=time.monotonic() + 0.1, what='TPDO1 after the stall')
+        assert rig.robot.cia402_state(1) is State.OPERATION_ENABLED
+        assert emcy_codes(rig, 1, stalled) == []
+        # A master that really goes silent after the stall is still detected (RPDO deadline).
+        rig.network.sync.stop()
+        rig.sync_running = False
+        lost = time.monotonic()
+        emcy = rig.frames.wait_for(0x81, since=lost, timeout=2.0, what='EMCY RPDO timeout')
+        assert struct.unpack_from('<H', emcy.data)[0] == 0x8250
+        wait_until(lambda: rig.robot.cia402_state(1) is State.SWITCH_ON_DISABLED, 3.0,
+                   'quick stop to SWITCH ON DISABLED')
+    finally:
+        heartbeat.stop()
+        rig.close()
+
+
+def test_emulated_drive_succeeds_detecting_a_master_silent_through_its_stall():
+    rig = make_rig('stall-silent')
+    try:
+        node = enable(rig, 1)
+        start = time.monotonic()
+        send_rpdo1(node, 0x0F, 50000)
+        rig.frames.wait_for(0x181, lambda m: tpdo1(m)[1] > 49000, since=start, what='running')
+        with rig.robot.locked():
+            rig.network.sync.stop()                          # the master dies meanwhile
+            rig.sync_running = False
+            time.sleep(STALL)                                # and the drives stall
+            resumed = time.monotonic()
+        # The drive saw the silence only from the end of its stall: it stops one deadline
+        # (250 ms) later, not never. Bounded generously (a loaded machine).
+        emcy = rig.frames.wait_for(0x81, since=resumed, timeout=2.0, what='EMCY RPDO timeout')
+        assert struct.unpack_from('<H', emcy.data)[0] == 0x8250
+        wait_until(lambda: rig.robot.cia402_state(1) is State.SWITCH_ON_DISABLED, 3.0,
+                   'quick stop to SWITCH ON DISABLED')
+    finally:
+        rig.close()
