@@ -13,7 +13,7 @@ from support import VENV_BIN
 G = 9.80665
 R = 0.025
 M = 11.0
-FIGURES = ('fig8_path.png', 'fig9_displacement.png', 'fig12_slope_torque.png')
+FIGURES = ('fig8_path.png', 'fig9_displacement.png', 'fig12_slope_torque.png', 'congruence.png')
 
 
 def run_validate(*args: str) -> subprocess.CompletedProcess:
@@ -59,6 +59,19 @@ def test_slope_numbers_succeed_against_hand_derivation(report):
     assert numbers['printed_gravity_term_at_max_slope'] == pytest.approx(38.139, abs=1e-3)
     # The ball grips until tan β = μ_T λ = 0.4, β = 21.80°; the first 0.5° sample past it.
     assert numbers['slip_from_deg'] == pytest.approx(22.0)
+
+
+def test_congruence_succeeds_rolling_and_shows_the_slip(report):
+    _, numbers = report
+    # Rolling: the simulator's platform moves by J w of its own roller speeds (Eq. 9–12),
+    # so the kinematic integration of those speeds lands on the ground truth.
+    assert numbers['congruence_model_max'] < 1e-9
+    # Motors and loops track the limited commands closely, but not perfectly (> 0).
+    assert 0.0 < numbers['congruence_tracking_max'] < 0.005
+    # μ_T = 0.1: the ball passes at most 0.1 · 0.5 · g = 0.49 m/s² of the 2 m/s² ramp to
+    # 0.5 m/s. Over that 0.25 s ramp the rollers roll 0.5 · 0.25 / 2 = 0.0625 m while the
+    # platform moves at most 0.49 · 0.25² / 2 = 0.0153 m: odometry is ahead by ≥ 0.047 m.
+    assert numbers['slippery_odometry_error_max'] > 0.047
 
 
 def test_errata_succeed_against_hand_derivation(report):

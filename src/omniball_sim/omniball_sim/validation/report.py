@@ -20,18 +20,23 @@ matplotlib.use('Agg')  # files only: no display on a robot or a CI machine
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from omniball_dynamics.platform_model import PlatformParameters  # noqa: E402
+from omniball_dynamics.platform_model import GRAVITY, PlatformParameters  # noqa: E402
 from omniball_dynamics.slope_torque import slope_torque_curve  # noqa: E402
 from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, defaults  # noqa: E402
 from omniball_kinematics.roller_kinematics import RollerKinematics  # noqa: E402
 from omniball_kinematics.sheth_uicker_frames import PlatformGeometry  # noqa: E402
 from omniball_sim.reference_path import PAPER_FIG8_PATH, path_length  # noqa: E402
+from omniball_sim.sim_parameters import simulator_config_from  # noqa: E402
+from omniball_sim.validation.congruence import Congruence, run_congruence  # noqa: E402
 from omniball_sim.validation.errata import Erratum, compute_errata  # noqa: E402
 from omniball_sim.validation.kinematic_validation import (KinematicValidation,  # noqa: E402
                                                           validate_kinematics)
 
 #: The slope at which the errata table compares printed and corrected torques.
 ERRATA_SLOPE_DEG = 10.0
+#: A floor too slippery for cmd_vel_node's default 2 m/s²: grip μ_T λ g = 0.49 m/s²
+#: with the default λ.
+SLIPPERY_TRACTION = 0.1
 
 
 def plot_path(validation: KinematicValidation, path: Path) -> None:
@@ -98,6 +103,31 @@ def plot_slope_torque(curve, path: Path) -> None:
     plt.close(figure)
 
 
+def plot_congruence(rolling: Congruence, slipping: Congruence, path: Path) -> None:
+    figure, (plane, errors) = plt.subplots(1, 2, figsize=(12, 4.8))
+    plane.plot(*rolling.commanded.T, 'k-', linewidth=4, alpha=0.25,
+               label='kinematic integration of the commands')
+    plane.plot(*rolling.ground_truth.T, 'b-', label='simulator ground truth')
+    plane.plot(*slipping.ground_truth.T, 'r-',
+               label=f'ground truth, μ_T = {SLIPPERY_TRACTION} (slips)')
+    plane.plot(*slipping.measured_kinematic.T, 'r--',
+               label=f'roller odometry, μ_T = {SLIPPERY_TRACTION}')
+    plane.set(xlabel='x [m]', ylabel='y [m]', title='Forward dynamics against kinematics')
+    plane.axis('equal')
+    plane.grid(True)
+    plane.legend(fontsize=8)
+    errors.semilogy(rolling.times, np.maximum(rolling.tracking_error, 1e-9), 'b-',
+                    label='ground truth − commanded kinematics')
+    errors.semilogy(slipping.times, np.maximum(slipping.model_error, 1e-9), 'r--',
+                    label=f'ground truth − roller odometry, μ_T = {SLIPPERY_TRACTION}')
+    errors.set(xlabel='time [s]', ylabel='distance [m]', title='Departure from the kinematics')
+    errors.grid(True, which='both')
+    errors.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
 def errata_table(errata: list[Erratum]) -> str:
     rows = ['| where | printed | used instead | check | printed gives | corrected gives |',
             '|---|---|---|---|---|---|']
@@ -125,7 +155,12 @@ def build_report(output: Path, slope_max_deg: float, parameters: PlatformParamet
     slopes = np.radians(np.linspace(0.0, slope_max_deg, 61))
     curve = slope_torque_curve(slopes, kinematics, parameters)
     plot_slope_torque(curve, output / 'fig12_slope_torque.png')
-    slipping = curve.slope_angles[curve.traction_margin < 0.0]
+    slipping_slopes = curve.slope_angles[curve.traction_margin < 0.0]
+
+    config = simulator_config_from({**geometry_defaults, **asdict(parameters)})
+    rolling = run_congruence(PAPER_FIG8_PATH, config)
+    slipping = run_congruence(PAPER_FIG8_PATH, config, traction_coefficient=SLIPPERY_TRACTION)
+    plot_congruence(rolling, slipping, output / 'congruence.png')
 
     errata = compute_errata(kinematics, parameters, geometry, math.radians(ERRATA_SLOPE_DEG))
     numbers = {
@@ -138,7 +173,13 @@ def build_report(output: Path, slope_max_deg: float, parameters: PlatformParamet
         'slope_max_deg': slope_max_deg,
         'holding_torque_at_max_slope': float(curve.torque[-1, 0]),
         'printed_gravity_term_at_max_slope': float(curve.printed.gravity_term[-1, 0]),
-        'slip_from_deg': float(np.degrees(slipping[0])) if slipping.size else None,
+        'slip_from_deg': float(np.degrees(slipping_slopes[0])) if slipping_slopes.size
+        else None,
+        'congruence_tracking_max': float(rolling.tracking_error.max()),
+        'congruence_model_max': float(rolling.model_error.max()),
+        'slippery_traction': SLIPPERY_TRACTION,
+        'slippery_odometry_error_max': float(slipping.model_error.max()),
+        'slippery_odometry_error_final': float(slipping.model_error[-1]),
         'errata': [asdict(e) for e in errata],
     }
     (output / 'validation.json').write_text(json.dumps(numbers, indent=2))
@@ -193,6 +234,23 @@ Holding the platform straight uphill on {numbers['slope_max_deg']:.0f}° takes
 {numbers['printed_gravity_term_at_max_slope']:.3f} N, times the lever arm R that the printed
 formula lacks. The printed μ_T F_n is the grip limit of the ball, not a load; with it,
 {slip}.
+
+## Kinematic–dynamic congruence
+
+![congruence](congruence.png)
+
+The same path, its velocity commands limited as cmd_vel_node limits them, drives the
+simulator: each drive's velocity loop tracks its roller speed with the model's feedforward
+torque, and the platform moves by the Lagrange model's forward dynamics. The ground truth
+stays within {numbers['congruence_tracking_max'] * 1000:.2f} mm of the kinematic integration of
+the commands (the lag of motors and loops), and within {numbers['congruence_model_max']:.1e} m
+of the kinematic integration of the simulated roller speeds: while the ball rolls, the
+dynamic model moves the platform exactly as Eq. 9–12 say. On a floor with
+μ_T = {numbers['slippery_traction']} the ball can pass only \
+{numbers['slippery_traction'] * p.active_wheel_load_share * GRAVITY:.2f} m/s² of the commanded
+2 m/s²; it slips, and roller odometry departs from the truth by up to
+{numbers['slippery_odometry_error_max']:.3f} m ({numbers['slippery_odometry_error_final']:.3f} m
+at the end) — the error the traction margin warns about.
 
 ## Errata
 
