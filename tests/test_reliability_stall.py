@@ -17,10 +17,15 @@ from __future__ import annotations
 import struct
 import time
 
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
 from sim_support import enable, make_rig, send_rpdo1, tpdo1, wait_until
-from support import wait_for
+from support import Inbox, wait_for
 
+from omniball_driver.ros.driver_node import DriverNode
 from omniball_sim.cia402 import State
+
+JOINTS = ['roller_1_joint', 'roller_2_joint']
 
 MASTER_ID = 0x7F
 #: Longer than the RPDO deadline (0x1400:05 = 250 ms), the master heartbeat timeout the
@@ -96,3 +101,28 @@ def test_emulated_drive_succeeds_detecting_a_master_silent_through_its_stall():
                    'quick stop to SWITCH ON DISABLED')
     finally:
         rig.close()
+
+
+def test_driver_node_succeeds_riding_through_a_stall_of_its_process(ros):
+    node = ros.add(DriverNode(context=ros.context, parameter_overrides=[
+        Parameter('can_interface', value='virtual')]))
+    probe = ros.node('probe')
+    joint_states = Inbox(probe, JointState, 'joint_states')
+    setpoints = probe.create_publisher(JointState, 'roller_setpoints', 10)
+    ros.wait_for_subscribers(setpoints)
+    wait_for(lambda: node.controller.status().enabled, 10.0, 'drives enabled on start')
+    command = JointState(name=JOINTS, velocity=[5.0, 5.0])
+
+    def running(messages) -> bool:
+        setpoints.publish(command)
+        return bool(messages) and all(abs(v - 5.0) < 0.1 for v in messages[-1].velocity)
+    joint_states.wait_for(running, 10.0, 'rollers at 5 rad/s')
+    stalled = stall_the_process(STALL)
+    assert stalled > 0.45, f'the injected stall lasted only {stalled:.3f} s'
+    # After the stall, the setpoint stream resumes and the rollers go on: nothing was lost.
+    resumed = time.monotonic()
+    joint_states.wait_for(lambda m: running(m) and joint_states.times[-1] > resumed + 0.5,
+                          10.0, 'rollers at 5 rad/s half a second after the stall')
+    status = node.controller.status()
+    assert status.enabled and status.stop_reason is None, status.stop_reason
+    assert all(d.link.value == 'operational' and d.last_emcy == 'none' for d in status.drives)

@@ -54,6 +54,9 @@ NMT_BOOT_UP = 0x00
 #: SocketCAN error class of a controller gone bus-off (linux/can/error.h CAN_ERR_BUSOFF).
 CAN_ERR_BUSOFF = 0x40
 FAULT_STATES = (State.FAULT, State.FAULT_REACTION_ACTIVE)
+#: A control cycle later than its period by more than this means the process stalled (a long
+#: garbage collection, a loaded machine): the heartbeat watch does not count that time.
+STALL_TOLERANCE = 0.05
 #: What goes out to one drive: RPDO1 (controlword, 0x60FF) and RPDO2 (0x60B2), None to skip.
 Frames = tuple[DriveLink, tuple[int, int] | None, int | None]
 
@@ -222,6 +225,7 @@ class DriveController:
         self._delivered_sync = 0
         self._last_feedback = Feedback(0, (None,) * len(settings.node_ids))
         self._next_master_heartbeat = 0.0
+        self._last_cycle: float | None = None
         self._started = False
         self._stopped = False
         self._unexpected: set[str] = set()
@@ -445,6 +449,7 @@ class DriveController:
 
     def _cycle(self, now: float) -> None:
         with self._lock:
+            self._skip_unobserved(now)
             if not self._connected:
                 return
             self._watch_heartbeats(now)
@@ -471,6 +476,20 @@ class DriveController:
                 self._bus_failed(f'send failed: {error}')
         if partial is not None:
             self._deliver(partial)
+
+    def _skip_unobserved(self, now: float) -> None:
+        """After a stall of this process, the heartbeat watch resumes where it stood (lock
+        held). The drives' heartbeats of that time wait in the receive queue, or, with the
+        drives emulated in this process, were not sent because they stalled too: either way
+        no silence was observed. A drive really gone is found one heartbeat timeout later.
+        """
+        last, self._last_cycle = self._last_cycle, now
+        if last is None:
+            return
+        unobserved = now - last - 1.0 / self.settings.control_rate - STALL_TOLERANCE
+        if unobserved > 0.0:
+            for drive in self._drives:
+                drive.last_heartbeat = min(now, drive.last_heartbeat + unobserved)
 
     def _send_new_setpoints(self, now: float) -> None:
         """Between cycles: the setpoints that changed, unless sent at once very recently
