@@ -116,8 +116,10 @@ def test_master_loss_succeeds_bringing_the_platform_to_rest(rig):
     rig.network.sync.stop()               # the master goes silent
     rig.sync_running = False
     wait_until(lambda: abs(rig.robot.ground_truth().vx) < 1e-3, 5.0, 'at rest')
-    for node_id in (1, 2):
-        assert rig.robot.cia402_state(node_id) is State.SWITCH_ON_DISABLED
+    # The quick stop ends in SWITCH ON DISABLED (0x605A = 2) on the drive's next service
+    # tick after standstill, not necessarily by the instant the platform is at rest.
+    wait_until(lambda: all(rig.robot.cia402_state(n) is State.SWITCH_ON_DISABLED
+                           for n in (1, 2)), 1.0, 'both drives switched off after the stop')
 
 
 def test_slipping_floor_succeeds_diverging_from_kinematics(rig):
