@@ -37,6 +37,11 @@ class FrameRecorder(can.Listener):
             self.frames.append((time.monotonic(), msg))
             self._changed.notify_all()
 
+    def since(self, start: float) -> list[tuple[float, can.Message]]:
+        """(arrival, frame) of every frame from monotonic time ``start`` on, in bus order."""
+        with self._changed:
+            return [(t, m) for t, m in self.frames if t >= start]
+
     def matching(self, can_id: int, since: float = 0.0) -> list[can.Message]:
         with self._changed:
             return [m for t, m in self.frames if m.arbitration_id == can_id and t >= since]

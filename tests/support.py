@@ -18,6 +18,9 @@ from pathlib import Path
 from typing import Callable
 
 import rclpy
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.msg import ParameterValue
+from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -199,6 +202,19 @@ class RosHarness:
                 stop()
         self._probe.close()
         self._system.close()
+
+
+def set_parameter_over_dds(probe: Node, node_name: str, name: str, value: ParameterValue):
+    """One ``ros2 param set``: the SetParameters service of ``node_name``, its result."""
+    client = probe.create_client(SetParameters, f'{node_name}/set_parameters')
+    try:
+        assert client.wait_for_service(timeout_sec=10.0), f'no {node_name}/set_parameters'
+        future = client.call_async(SetParameters.Request(
+            parameters=[ParameterMsg(name=name, value=value)]))
+        wait_for(future.done, 10.0, f'set_parameters {name} on {node_name}')
+        return future.result().results[0]
+    finally:
+        probe.destroy_client(client)
 
 
 def start_executable(name: str, args: list[str], env: dict[str, str]) -> subprocess.Popen:

@@ -9,13 +9,11 @@ import pytest
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Twist, TwistStamped
-from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from support import REPO, Inbox, start_executable, stop_process, wait_for
+from support import REPO, Inbox, set_parameter_over_dds, start_executable, stop_process
 
 from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
 
@@ -202,15 +200,6 @@ def test_auto_type_succeeds_following_a_twist_stamped_publisher(ros):
     setpoints.wait_for(close_to((-side, side)), 5.0, 'setpoints from TwistStamped')
 
 
-def set_parameter_over_dds(ros, probe, node_name: str, name: str, value: ParameterValue):
-    client = probe.create_client(SetParameters, f'/{node_name}/set_parameters')
-    assert client.wait_for_service(timeout_sec=10.0)
-    request = SetParameters.Request(parameters=[ParameterMsg(name=name, value=value)])
-    future = client.call_async(request)
-    wait_for(future.done, 10.0, f'set_parameters {name}')
-    return future.result().results[0]
-
-
 def test_parameters_fail_out_of_range_and_succeed_in_range(ros):
     node = start_node(ros, max_linear_speed=-2.0, cmd_vel_type='sideways',
                       max_linear_accel=50.0)
@@ -220,17 +209,17 @@ def test_parameters_fail_out_of_range_and_succeed_in_range(ros):
     probe, publisher, setpoints = rig(ros)
     double = ParameterType.PARAMETER_DOUBLE
     for bad in (-1.0, math.nan, math.inf, 500.0):
-        result = set_parameter_over_dds(ros, probe, 'cmd_vel_node', 'max_linear_speed',
+        result = set_parameter_over_dds(probe, '/cmd_vel_node', 'max_linear_speed',
                                         ParameterValue(type=double, double_value=bad))
         assert not result.successful and 'max_linear_speed' in result.reason
-    result = set_parameter_over_dds(ros, probe, 'cmd_vel_node', 'cmd_vel_type',
+    result = set_parameter_over_dds(probe, '/cmd_vel_node', 'cmd_vel_type',
                                     ParameterValue(type=ParameterType.PARAMETER_STRING,
                                                    string_value='sideways'))
     assert not result.successful and 'auto' in result.reason
     assert node.get_parameter('max_linear_speed').value == 3.0
     # A valid change takes effect: 0.5 m/s cap, so a 2 m/s forward command gives
     # w1 = w2 = 0.5/(√2 R) = 14.14214 rad/s.
-    result = set_parameter_over_dds(ros, probe, 'cmd_vel_node', 'max_linear_speed',
+    result = set_parameter_over_dds(probe, '/cmd_vel_node', 'max_linear_speed',
                                     ParameterValue(type=double, double_value=0.5))
     assert result.successful
     publisher.publish(twist(2.0, 0.0))

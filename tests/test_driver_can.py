@@ -18,6 +18,7 @@ import uuid
 
 import can
 import pytest
+from sim_support import FrameRecorder
 from support import wait_for
 
 from omniball_driver.controller_status import Feedback, LinkState
@@ -31,22 +32,6 @@ UNITS = DriveUnits(encoder_increments_per_rev=4096, gear_ratio=4.0, rated_torque
 INCREMENTS_PER_RADIAN = 16384 / (2 * math.pi)
 BOOT_TIMEOUT = 5.0
 MOTION_TIMEOUT = 5.0
-
-
-class Recorder(can.Listener):
-    """Every frame seen on a bus of the channel, with its monotonic arrival time."""
-
-    def __init__(self) -> None:
-        self.frames: list[tuple[float, can.Message]] = []
-        self._lock = threading.Lock()
-
-    def on_message_received(self, msg: can.Message) -> None:
-        with self._lock:
-            self.frames.append((time.monotonic(), msg))
-
-    def ids(self, can_id: int, since: float = 0.0) -> list[can.Message]:
-        with self._lock:
-            return [m for t, m in self.frames if m.arbitration_id == can_id and t >= since]
 
 
 class Rig:
@@ -64,11 +49,11 @@ class Rig:
         self.driver_buses: list[can.BusABC] = []
         self.feedback: list[Feedback] = []
         self.arrived = threading.Event()
-        self.recorder: Recorder | None = None
+        self.recorder: FrameRecorder | None = None
         self._record_bus = None
         self._notifier = None
         if record:
-            self.recorder = Recorder()
+            self.recorder = FrameRecorder()
             self._record_bus = can.Bus(interface='virtual', channel=self.channel)
             self._notifier = can.Notifier(self._record_bus, [self.recorder], timeout=0.1)
         self.controller = DriveController(
@@ -200,7 +185,7 @@ def test_boot_fails_naming_node_and_object_then_succeeds_when_the_drive_appears(
     accepted, message = r.controller.request_enable(True)
     assert not accepted and 'node 0x02' in message
     # It keeps trying: a second attempt (three upload requests, 0x40, each) reaches the bus.
-    r.wait(lambda: sum(m.data[0] == 0x40 for m in r.recorder.ids(0x602)) > 3,
+    r.wait(lambda: sum(m.data[0] == 0x40 for m in r.recorder.matching(0x602)) > 3,
            'a second boot attempt')
     r.robot.power_on(2)                                        # boot-up → configured at once
     r.wait_operational()
@@ -218,11 +203,11 @@ def test_enable_succeeds_only_on_request_one_transition_per_cycle(rig):
     assert r.robot.cia402_state(1) is State.OPERATION_ENABLED
     # Waiting, node 1 got disable voltage (0x00) on every cycle; once asked, deduplicated:
     # shutdown, switch on, enable operation (CiA 402 transitions 2, 3, 4).
-    before = r.recorder.ids(0x201)[:-len(r.recorder.ids(0x201, since=start)) or None]
+    before = r.recorder.matching(0x201)[:-len(r.recorder.matching(0x201, since=start)) or None]
     assert len(before) >= 20 and {struct.unpack_from('<H', m.data)[0] for m in before} == {0}
     def words() -> list[int]:
         return [struct.unpack_from('<H', m.data)[0]
-                for m in r.recorder.ids(0x201, since=start)]
+                for m in r.recorder.matching(0x201, since=start)]
     r.wait(lambda: 0x0F in words(), 'the recorder saw enable operation')
     words = words()
     changes = [w for i, w in enumerate(words) if i == 0 or w != words[i - 1]]
@@ -314,12 +299,11 @@ def test_position_succeeds_continuous_across_the_int32_wrap(rig):
     assert positions[-1] > 2 ** 31 / INCREMENTS_PER_RADIAN   # beyond the int32 range
 
 
-def sync_intervals(recorder: Recorder, since: float, can_id: int) -> list[list[tuple]]:
+def sync_intervals(recorder: FrameRecorder, since: float, can_id: int) -> list[list[tuple]]:
     """Frames ``can_id`` per SYNC period from ``since``, in bus order: [(time, data), …]
     each, opened by (since, None) or its SYNC (time, None); the last, still open, is left out.
     """
-    with recorder._lock:
-        frames = [(t, m) for t, m in recorder.frames if t >= since]
+    frames = recorder.since(since)
     intervals: list[list[tuple]] = [[(since, None)]]
     for t, msg in frames:
         if msg.arbitration_id == 0x080:

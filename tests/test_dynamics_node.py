@@ -14,15 +14,13 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
-from support import REPO, Inbox, start_executable, stop_process, wait_for
+from support import REPO, Inbox, set_parameter_over_dds, start_executable, stop_process, wait_for
 
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
 
@@ -300,15 +298,6 @@ def test_bad_samples_fail_moving_the_odometry(ros):
     rig.wait_for_pose(0.0353553, 0.0, 0.0, 'motion after re-anchoring')
 
 
-def set_parameter(probe, name: str, value: ParameterValue):
-    client = probe.create_client(SetParameters, '/dynamics_node/set_parameters')
-    assert client.wait_for_service(timeout_sec=10.0)
-    future = client.call_async(SetParameters.Request(
-        parameters=[ParameterMsg(name=name, value=value)]))
-    wait_for(future.done, 10.0, f'set_parameters {name}')
-    return future.result().results[0]
-
-
 def test_parameters_fail_out_of_range_and_succeed_in_range(ros):
     node = start_node(ros, mass_platform=-1.0, inertia_form='lumped',
                       feedforward_accel_time_constant=0.0)
@@ -322,22 +311,22 @@ def test_parameters_fail_out_of_range_and_succeed_in_range(ros):
                         ('slope_angle', ParameterValue(type=double, double_value=math.nan)),
                         ('odom_rate', ParameterValue(type=double, double_value=-5.0)),
                         ('inertia_form', ParameterValue(type=string, string_value='lumped'))):
-        result = set_parameter(rig.probe, name, value)
+        result = set_parameter_over_dds(rig.probe, '/dynamics_node', name, value)
         assert not result.successful and name in result.reason
     # The cross-field rule gives its reason too.
-    result = set_parameter(rig.probe, 'base_frame', ParameterValue(type=string,
-                                                                   string_value='odom'))
+    result = set_parameter_over_dds(rig.probe, '/dynamics_node', 'base_frame',
+                                    ParameterValue(type=string, string_value='odom'))
     assert not result.successful and 'base_frame' in result.reason
     # A valid change takes effect: on a 0.2 rad slope a held setpoint needs 0.378852 N·m.
-    result = set_parameter(rig.probe, 'slope_angle', ParameterValue(type=double,
-                                                                    double_value=0.2))
+    result = set_parameter_over_dds(rig.probe, '/dynamics_node', 'slope_angle',
+                                    ParameterValue(type=double, double_value=0.2))
     assert result.successful
     rig.setpoints.publish(setpoint(T0, 0.0, 0.0))
     rig.torque.wait_for(lambda m: len(m) >= 1, 10.0, 'torque on the new slope')
     assert list(rig.torque.last().effort) == pytest.approx([0.378852, 0.378852], abs=1e-6)
     # A new frame name is used from the next message on.
-    result = set_parameter(rig.probe, 'odom_frame', ParameterValue(type=string,
-                                                                   string_value='odom_b'))
+    result = set_parameter_over_dds(rig.probe, '/dynamics_node', 'odom_frame',
+                                    ParameterValue(type=string, string_value='odom_b'))
     assert result.successful
     rig.odom.wait_for(lambda m: m and m[-1].header.frame_id == 'odom_b', 10.0, 'new frame')
 
@@ -354,7 +343,7 @@ def test_tf_succeeds_reporting_its_state(ros):
     rig = Rig(ros)
     rig.diagnostic_values(': odometry', lambda v: v['tf'] == 'tf2_ros not importable',
                           'tf status without tf2_ros')
-    result = set_parameter(rig.probe, 'publish_tf', ParameterValue(
+    result = set_parameter_over_dds(rig.probe, '/dynamics_node', 'publish_tf', ParameterValue(
         type=ParameterType.PARAMETER_BOOL, bool_value=False))
     assert result.successful
     rig.diagnostic_values(': odometry', lambda v: v['tf'] == 'disabled', 'tf disabled')
