@@ -1,0 +1,217 @@
+"""``make bench``: run every benchmark, print the table, write the JSON.
+
+    .venv/bin/python -m benchmarks                 # everything, about 10 minutes
+    .venv/bin/python -m benchmarks --quick         # one short run of each (a smoke test)
+    .venv/bin/python -m benchmarks --only latency,offline --markdown
+
+Results go to ``bench/results/bench-<UTC time>.json`` (and ``latest.json``), with the
+machine they came from and its load average at the start and the end. Every ROS process
+runs on a ROS_DOMAIN_ID leased for it, DDS on loopback only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# Before any rclpy context exists: discovery stays on this machine (DESIGN §5).
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.pop('ROS_STATIC_PEERS', None)
+
+from benchmarks import (bus, latency, log_timestamps, machine, odometry, offline,  # noqa: E402
+                        resources)
+from benchmarks.report import Row, markdown_table, ms, percent, text_table  # noqa: E402
+from benchmarks.suite import Layout  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = ('offline', 'method', 'latency', 'bus', 'resources', 'odometry')
+RATES = (100.0, 200.0, 500.0)
+
+
+def _plan(quick: bool) -> dict[str, float]:
+    """Runs and durations: the full plan takes about 11 minutes on 2 cores."""
+    if quick:
+        return {'runs': 1, 'latency_s': 6.0, 'bus_runs': 1, 'bus_s': 5.0, 'method_s': 2.0,
+                'resource_runs': 1, 'driving_s': 5.0, 'odometry_runs': 1,
+                'offline_runs': 2, 'rtf_s': 0.5}
+    return {'runs': 3, 'latency_s': 20.0, 'bus_runs': 2, 'bus_s': 12.0, 'method_s': 4.0,
+            'resource_runs': 2, 'driving_s': 15.0, 'odometry_runs': 2,
+            'offline_runs': 7, 'rtf_s': 1.0}
+
+
+def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
+                  workdir: Path) -> dict[str, object]:
+    results: dict[str, object] = {}
+    for name in names:
+        started = time.monotonic()
+        load = os.getloadavg()
+        print(f'[bench] {name} (load average {load[0]:.2f})', flush=True)
+        if name == 'offline':
+            results[name] = {
+                'simulator': offline.simulator_rtf(int(plan['offline_runs']), plan['rtf_s']),
+                'kinematics': offline.kinematics_throughput(int(plan['offline_runs']))}
+        elif name == 'method':
+            results[name] = log_timestamps.run(plan['method_s'], workdir)
+        elif name == 'latency':
+            results[name] = latency.run((Layout.ONE_PROCESS, Layout.PER_NODE),
+                                        int(plan['runs']), plan['latency_s'], workdir)
+        elif name == 'bus':
+            results[name] = bus.run(RATES, int(plan['bus_runs']), plan['bus_s'], workdir)
+        elif name == 'resources':
+            results[name] = resources.run((Layout.ONE_PROCESS, Layout.PER_NODE),
+                                          int(plan['resource_runs']), plan['driving_s'],
+                                          workdir)
+        elif name == 'odometry':
+            results[name] = odometry.run((None, odometry.SLIPPERY_TRACTION),
+                                         int(plan['odometry_runs']), workdir)
+        results[name]['load_average_start'] = load
+        results[name]['seconds'] = time.monotonic() - started
+    return results
+
+
+def rows_from(results: dict[str, object]) -> list[Row]:
+    rows: list[Row] = []
+    if 'latency' in results:
+        for key, figures in results['latency'].items():
+            if not isinstance(figures, dict):
+                continue
+            immediate, polled = figures['immediate_ms'], figures['polled_ms']
+            one_process = key == 'one_process'
+            p99 = immediate['p99']
+            count = f'n={immediate["n"]}, {figures["runs"]} runs'
+            if figures['missed']:
+                count += f', {figures["missed"]} unmatched'
+            rows.append(Row('Twist → RPDO1 latency', f'{figures["layout"]}, sent at once',
+                            f'p50 {ms(immediate["p50"])}, p99 {ms(p99)} ({count})',
+                            'p99 < 2 ms' if one_process else '',
+                            p99 < 2.0 if one_process else None))
+            rows.append(Row('Twist → RPDO1 latency', f'{figures["layout"]}, polled at SYNC '
+                            '(ros2_control-style baseline)',
+                            f'p50 {ms(polled["p50"])}, p99 {ms(polled["p99"])}'))
+    if 'method' in results:
+        offset = results['method']['offset_us']
+        rows.append(Row('CAN log time − bus time', 'driver frames, in process (method check)',
+                        f'p50 {offset["p50"]:.0f} µs, p99 {offset["p99"]:.0f} µs '
+                        f'(n={offset["n"]})'))
+    if 'bus' in results:
+        for key, figures in results['bus'].items():
+            if not isinstance(figures, dict):
+                continue
+            rate = figures['rate_hz']
+            jitter = figures['jitter_ms']
+            at_200 = rate == 200.0
+            rows.append(Row('SYNC period jitter |T − 1/f|', f'{rate:.0f} Hz, bringup, driving',
+                            f'p50 {ms(jitter["p50"])}, p99 {ms(jitter["p99"])}, '
+                            f'max {ms(jitter["max"])}',
+                            'p99 < 1 ms' if at_200 else '',
+                            jitter['p99'] < 1.0 if at_200 else None))
+        for key, figures in results['bus'].items():
+            if not isinstance(figures, dict):
+                continue
+            rate = figures['rate_hz']
+            at_200 = rate == 200.0
+            rows.append(Row('CAN bus load, worst-case stuffing', f'{rate:.0f} Hz, 1 Mbit/s, '
+                            'both drives', f'{percent(figures["load_percent"])} of the 100 % '
+                            f'limit ({figures["frames_per_second"]:.0f} frames/s)',
+                            '< 25 %' if at_200 else '',
+                            figures['load_percent'] < 25.0 if at_200 else None))
+    if 'resources' in results:
+        for key, figures in results['resources'].items():
+            if not isinstance(figures, dict):
+                continue
+            total = figures['cpu_total_percent']
+            processes = figures['cpu_percent']
+            detail = '' if len(processes) == 1 else ' = ' + ' + '.join(
+                f'{name} {value:.1f}' for name, value in processes.items())
+            rows.append(Row('CPU, % of one core', f'{figures["layout"]}, 100 Hz, driving '
+                            '(simulator included)', f'{percent(total)}{detail}; idle '
+                            f'{percent(figures["idle_cpu_total_percent"])}', '< 30 %',
+                            total < 30.0))
+            rss = ', '.join(f'{name} {value:.0f} MiB'
+                            for name, value in figures['peak_rss_mib'].items())
+            rows.append(Row('peak RSS', figures['layout'], rss))
+    if 'offline' in results:
+        rtf = results['offline']['simulator']['rtf']
+        rows.append(Row('simulator real-time factor', 'PlatformSimulator, 1 ms steps, one '
+                        'core', f'{rtf:.0f}×', '≥ 20×', rtf >= 20.0))
+    if 'odometry' in results:
+        for key, figures in results['odometry'].items():
+            if not isinstance(figures, dict):
+                continue
+            slip = figures['traction_coefficient']
+            error = figures['max_error_percent']
+            millimetres = 10.0 * figures['path_length_m'] * error
+            setup = f'10 m path, {figures["layout"]}, ' + (
+                'no slip' if slip is None else f'slip (μ_T = {slip})')
+            rows.append(Row('odometry error vs ground truth', setup,
+                            f'max {error:.4f} % of path ({millimetres:.3f} mm) at the '
+                            f'4 stops; at the end {figures["final_error_percent"]:.4f} %',
+                            '< 0.5 %' if slip is None else '',
+                            error < 0.5 if slip is None else None))
+    if 'offline' in results:
+        kinematics = results['offline']['kinematics']
+        inverse = kinematics['inverse_per_s']
+        rows.append(Row('kinematics throughput', f'roller_speeds on ({kinematics["batch"]}, 2)'
+                        ' batches', f'{inverse / 1e6:.0f} M twists/s (forward '
+                        f'{kinematics["forward_per_s"] / 1e6:.0f} M/s; scalar form '
+                        f'{kinematics["scalar_inverse_per_s"] / 1e6:.1f} M/s)',
+                        '≥ 5 M/s', inverse >= 5e6))
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='python -m benchmarks', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--quick', action='store_true', help='one short run of each')
+    parser.add_argument('--only', default=','.join(SCENARIOS),
+                        help=f'comma-separated subset of {", ".join(SCENARIOS)}')
+    parser.add_argument('--output-dir', type=Path, default=REPO / 'bench' / 'results')
+    parser.add_argument('--markdown', action='store_true', help='also print Markdown')
+    args = parser.parse_args(argv)
+    names = tuple(name.strip() for name in args.only.split(',') if name.strip())
+    unknown = set(names) - set(SCENARIOS)
+    if unknown:
+        parser.error(f'unknown scenario(s) {sorted(unknown)}; choose from {SCENARIOS}')
+
+    record: dict[str, object] = {'machine': machine.describe(), 'quick': args.quick}
+    load = record['machine']['load_average_start'][0]
+    print(f'[bench] {record["machine"]["cpu_model"]}, {record["machine"]["cores"]} cores, '
+          f'load average {load:.2f}', flush=True)
+    started = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix='omniball-bench-') as workdir:
+        record['results'] = run_scenarios(names, _plan(args.quick), Path(workdir))
+    record['machine']['load_average_end'] = machine.load_average()
+    record['seconds'] = time.monotonic() - started
+    rows = rows_from(record['results'])
+    record['table'] = [row.as_dict() for row in rows]
+
+    args.output_dir.mkdir(parents=True, exist_ok=True)
+    stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+    output = args.output_dir / f'bench-{stamp}.json'
+    text = json.dumps(record, indent=1, default=float)
+    output.write_text(text, encoding='utf-8')
+    (args.output_dir / 'latest.json').write_text(text, encoding='utf-8')
+
+    start_load, end_load = (record['machine'][k] for k in ('load_average_start',
+                                                           'load_average_end'))
+    print()
+    print(text_table(rows))
+    print(f'\n{record["machine"]["cpu_model"]}, {record["machine"]["cores"]} cores, Python '
+          f'{record["machine"]["python"]}, rclpy {record["machine"]["versions"]["ros-jazzy-rclpy"]}; '
+          f'load average {start_load[0]:.2f} at the start, {end_load[0]:.2f} at the end; '
+          f'{record["seconds"] / 60:.1f} min')
+    if args.markdown:
+        print()
+        print(markdown_table(rows))
+    print(f'\n[bench] wrote {output}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

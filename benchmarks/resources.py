@@ -1,0 +1,73 @@
+"""CPU and memory of the suite's processes at the default rates.
+
+Every node at its default rate (control_rate 100 Hz, publish_rate 50 Hz, odom_rate 50
+Hz), the driver on its embedded simulator. CPU is each process's CPU time (every thread:
+executor, CAN notifier, control loop, simulator) over a window, as % of one core: first
+standing still, then driving the reference path through cmd_vel at the demo's 20 Hz. The
+probe has no subscription to the suite meanwhile, so nothing is published for it. Peak
+RSS is the kernel's high-water mark (VmHWM) at the end of the window.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from benchmarks import stats
+from benchmarks.driving import drive, path_lasting
+from benchmarks.ros_probe import DomainLease, Probe
+from benchmarks.suite import Layout, Suite
+
+IDLE_WINDOW = 5.0
+
+
+def run_once(layout: Layout, driving_seconds: float, workdir: Path) -> dict[str, object]:
+    lease = DomainLease()
+    probe = Probe(lease.domain_id)
+    suite = Suite(layout, probe.env(), {}, workdir)
+    try:
+        probe.wait_until_driving(60.0, suite.alive)
+        suite.start_window()
+        time.sleep(IDLE_WINDOW)
+        idle = suite.end_window()
+        suite.start_window()
+        drive(probe, path_lasting(driving_seconds))
+        driving = suite.end_window()
+    except Exception:
+        print(suite.output_tail())
+        raise
+    finally:
+        suite.stop()
+        probe.close()
+        lease.release()
+    return {
+        'idle_cpu_percent': {name: u.cpu_percent for name, u in idle.items()},
+        'cpu_percent': {name: u.cpu_percent for name, u in driving.items()},
+        'peak_rss_mib': {name: u.peak_rss_bytes / 2 ** 20 for name, u in driving.items()
+                         if u.peak_rss_bytes is not None},
+    }
+
+
+def _median_per_process(per_run: list[dict], key: str) -> dict[str, float]:
+    return {name: stats.median([r[key][name] for r in per_run]) for name in per_run[0][key]}
+
+
+def run(layouts: tuple[Layout, ...], runs: int, driving_seconds: float,
+        workdir: Path) -> dict[str, object]:
+    """Each layout ``runs`` times; per-process and total medians over the runs."""
+    results = {}
+    for layout in layouts:
+        per_run = [run_once(layout, driving_seconds, workdir) for _ in range(runs)]
+        results[layout.name.lower()] = {
+            'layout': layout.value,
+            'cpu_percent': _median_per_process(per_run, 'cpu_percent'),
+            'cpu_total_percent': stats.median([sum(r['cpu_percent'].values())
+                                               for r in per_run]),
+            'cpu_total_per_run_percent': [sum(r['cpu_percent'].values()) for r in per_run],
+            'idle_cpu_percent': _median_per_process(per_run, 'idle_cpu_percent'),
+            'idle_cpu_total_percent': stats.median([sum(r['idle_cpu_percent'].values())
+                                                    for r in per_run]),
+            'peak_rss_mib': _median_per_process(per_run, 'peak_rss_mib'),
+            'runs': runs,
+        }
+    return results

@@ -1,0 +1,162 @@
+"""The benchmark's own ROS side: a leased domain, and a probe node in a private context.
+
+Each scenario takes a ROS_DOMAIN_ID of its own through the tests' lock-file lease
+(``tests/support.py``), so a benchmark never hears a test run or another benchmark; DDS
+stays on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, set by ``__main__`` before
+any context exists). The probe plays the rest of the robot: it publishes Twist on cmd_vel
+as a teleop or planner process would, and listens to /diagnostics, odom and
+sim/ground_truth.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Callable
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load_test_support():
+    """tests/support.py as a module (tests/ is no package), for its DomainLease."""
+    spec = importlib.util.spec_from_file_location('omniball_test_support',
+                                                  REPO / 'tests' / 'support.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+DomainLease = _load_test_support().DomainLease
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str,
+               event: threading.Event | None = None) -> None:
+    """Wait for ``condition``, woken by ``event`` (set when its inputs change).
+
+    :raises TimeoutError: naming ``what`` after ``timeout`` seconds.
+    """
+    deadline = time.monotonic() + timeout
+    while not condition():
+        remaining = deadline - time.monotonic()
+        if remaining <= 0.0:
+            raise TimeoutError(f'timed out after {timeout} s waiting for {what}')
+        if event is not None:
+            event.wait(min(remaining, 0.1))
+            event.clear()
+        else:
+            time.sleep(min(remaining, 0.01))
+
+
+class Probe:
+    """A node on ``domain_id`` spun by a background thread of its own.
+
+    :param domain_id: the leased ROS_DOMAIN_ID of the scenario.
+    """
+
+    def __init__(self, domain_id: int) -> None:
+        self.domain_id = domain_id
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = Node('omniball_benchmark', context=self.context)
+        self._executor = SingleThreadedExecutor(context=self.context)
+        self._executor.add_node(self.node)
+        self.cmd_vel = self.node.create_publisher(Twist, 'cmd_vel', QoSProfile(depth=10))
+        self._changed = threading.Event()
+        self._lock = threading.Lock()
+        self._enabled = False
+        self._recordings: list = []
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics,
+                                      QoSProfile(depth=10))
+        self._thread = threading.Thread(target=self._spin, name='benchmark-probe',
+                                        daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            self._executor.spin()
+        except Exception:  # noqa: BLE001 - the executor ends when the context shuts down
+            if self.context.ok():
+                raise
+
+    def env(self) -> dict[str, str]:
+        """Environment of a suite process on the probe's domain, loopback only."""
+        env = dict(os.environ)
+        env['ROS_DOMAIN_ID'] = str(self.domain_id)
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        env.pop('ROS_STATIC_PEERS', None)
+        env['PYTHONUNBUFFERED'] = '1'
+        return env
+
+    # -- waiting for the suite ------------------------------------------------------------
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            if status.name.endswith(': CAN bus'):
+                values = {kv.key: kv.value for kv in status.values}
+                with self._lock:
+                    self._enabled = values.get('enabled') == 'True'
+                self._changed.set()
+
+    def wait_until_driving(self, timeout: float, alive: Callable[[], bool]) -> None:
+        """Until the driver reports both drives enabled and cmd_vel has a subscriber.
+
+        :param alive: False once a suite process died (waiting ends with an error then).
+        """
+        def ready() -> bool:
+            if not alive():
+                raise RuntimeError('a suite process ended while starting')
+            with self._lock:
+                enabled = self._enabled
+            return enabled and self.cmd_vel.get_subscription_count() > 0
+        wait_until(ready, timeout, 'the drives to be enabled', self._changed)
+
+    # -- commands -------------------------------------------------------------------------
+    def send(self, vx: float, vy: float) -> float:
+        """Publish one Twist; returns the wall-clock time just before publishing [s]."""
+        msg = Twist()
+        msg.linear.x, msg.linear.y = vx, vy
+        sent = time.time()
+        self.cmd_vel.publish(msg)
+        return sent
+
+    # -- odometry and ground truth --------------------------------------------------------
+    def record_poses(self, topic: str) -> list[tuple[int, float, float]]:
+        """From now on, (stamp [ns], x, y) of every Odometry message on ``topic`` is appended
+        to the returned list (read it after :meth:`stop_recording`)."""
+        poses: list[tuple[int, float, float]] = []
+
+        def store(msg: Odometry) -> None:
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            position = msg.pose.pose.position
+            with self._lock:
+                poses.append((stamp, position.x, position.y))
+        self._recordings.append(self.node.create_subscription(Odometry, topic, store,
+                                                              QoSProfile(depth=50)))
+        return poses
+
+    def wait_for_publishers(self, timeout: float) -> None:
+        """Until every recording subscription has matched its publisher."""
+        wait_until(lambda: all(s.get_publisher_count() > 0 for s in self._recordings),
+                   timeout, 'the odometry publishers')
+
+    def stop_recording(self) -> None:
+        for subscription in self._recordings:
+            self.node.destroy_subscription(subscription)
+        self._recordings.clear()
+
+    def close(self) -> None:
+        self._executor.shutdown(timeout_sec=5.0)
+        self.node.destroy_node()
+        rclpy.shutdown(context=self.context)
+        self._thread.join(timeout=5.0)

@@ -1,0 +1,141 @@
+"""Starting the real omniball executables, measuring their CPU and memory, stopping them.
+
+Two layouts, as the suite is deployed: ``bringup`` (cmd_vel_node, driver_node and
+dynamics_node on one executor in one process) and one process per node (``cmd_vel_node``,
+``driver_node``, ``dynamics_node``, as ``omniball.launch.py`` starts them). The driver runs
+its embedded simulator (``can_interface:=virtual``): python-can's virtual bus is
+in-process, so the emulated drives always live in the driver's process.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from enum import Enum
+from pathlib import Path
+
+import psutil
+
+from omniball_driver.shared_config import shared_config_path
+
+VENV_BIN = Path(sys.executable).parent
+STOP_TIMEOUT = 15.0
+
+
+class Layout(Enum):
+    """How the nodes are spread over processes."""
+
+    ONE_PROCESS = 'one process (bringup)'
+    PER_NODE = 'one process per node'
+
+
+#: Executables of each layout; the driver is the one with the CAN bus (and simulator).
+EXECUTABLES = {
+    Layout.ONE_PROCESS: ('bringup',),
+    Layout.PER_NODE: ('cmd_vel_node', 'driver_node', 'dynamics_node'),
+}
+DRIVER_PROCESS = {Layout.ONE_PROCESS: 'bringup', Layout.PER_NODE: 'driver_node'}
+
+
+def peak_rss_bytes(pid: int) -> int | None:
+    """VmHWM, the process's resident-set high-water mark (Linux), or None."""
+    try:
+        with open(f'/proc/{pid}/status', encoding='ascii') as status:
+            for line in status:
+                if line.startswith('VmHWM:'):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+@dataclass(frozen=True)
+class ProcessUsage:
+    """One process over a measurement window."""
+
+    cpu_percent: float
+    peak_rss_bytes: int | None
+
+
+class Suite:
+    """The suite's processes, started with ``parameters`` on the probe's domain.
+
+    :param layout: one process or one per node.
+    :param env: environment (the probe's domain, loopback only).
+    :param parameters: ``-p name:=value`` for every process (a node ignores the names it
+        does not declare); ``can_interface`` is virtual always.
+    :param workdir: where each process's output goes (``<executable>.out``).
+    """
+
+    def __init__(self, layout: Layout, env: dict[str, str], parameters: dict[str, object],
+                 workdir: Path) -> None:
+        self.layout = layout
+        self.workdir = workdir
+        overrides = {'can_interface': 'virtual', **parameters}
+        arguments = ['--ros-args', '--params-file', str(shared_config_path())]
+        for name, value in overrides.items():
+            arguments += ['-p', f'{name}:={value}']
+        self.processes: dict[str, subprocess.Popen] = {}
+        self._outputs = {}
+        for executable in EXECUTABLES[layout]:
+            output = open(workdir / f'{executable}.out', 'w', encoding='utf-8')
+            self._outputs[executable] = output
+            self.processes[executable] = subprocess.Popen(
+                [str(VENV_BIN / executable), *arguments], env=env, stdout=output,
+                stderr=subprocess.STDOUT)
+        self._handles = {name: psutil.Process(p.pid) for name, p in self.processes.items()}
+        self._window_start: tuple[float, dict[str, float]] | None = None
+
+    def alive(self) -> bool:
+        return all(process.poll() is None for process in self.processes.values())
+
+    # -- resources ------------------------------------------------------------------------
+    def _cpu_seconds(self) -> dict[str, float]:
+        seconds = {}
+        for name, handle in self._handles.items():
+            times = handle.cpu_times()
+            seconds[name] = times.user + times.system
+        return seconds
+
+    def start_window(self) -> None:
+        """Start measuring CPU time (every thread of every process)."""
+        self._window_start = (time.monotonic(), self._cpu_seconds())
+
+    def end_window(self) -> dict[str, ProcessUsage]:
+        """CPU over the window as % of one core, and the peak RSS so far, per process."""
+        started, before = self._window_start
+        after = self._cpu_seconds()
+        elapsed = time.monotonic() - started
+        return {name: ProcessUsage(100.0 * (after[name] - before[name]) / elapsed,
+                                   peak_rss_bytes(self.processes[name].pid))
+                for name in self.processes}
+
+    # -- stopping -------------------------------------------------------------------------
+    def stop(self) -> dict[str, int]:
+        """SIGINT to each process (as Ctrl-C and ros2 launch do), then wait; kill a process
+        that hangs. Returns the exit codes."""
+        for process in self.processes.values():
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+        codes = {}
+        for name, process in self.processes.items():
+            try:
+                codes[name] = process.wait(timeout=STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                process.kill()
+                codes[name] = process.wait()
+        for output in self._outputs.values():
+            output.close()
+        return codes
+
+    def output_tail(self, lines: int = 20) -> str:
+        """The last lines each process printed (for a failure report)."""
+        text = []
+        for name in self.processes:
+            path = self.workdir / f'{name}.out'
+            content = path.read_text(encoding='utf-8', errors='replace').splitlines()
+            text.append(f'--- {name}\n' + '\n'.join(content[-lines:]))
+        return '\n'.join(text)
