@@ -359,7 +359,8 @@ class DriverNode(Node):
             msg.velocity = [joint.velocity for _, joint in present]
             msg.effort = [joint.effort for _, joint in present]
             self._joint_states.publish(msg)
-        if self._ground_truth is not None:
+        # Built only for a listener: the truth is a test and demo aid, not for the robot.
+        if self._ground_truth is not None and self._ground_truth.get_subscription_count():
             truth = self._ground_truth_msg
             fill_odometry(truth, self.simulator.robot.ground_truth())
             truth.header.stamp = self.get_clock().now().to_msg()
