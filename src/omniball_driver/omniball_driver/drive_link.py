@@ -251,6 +251,11 @@ class DriveLink:
         pdo_map.trans_type = layout.transmission_type
         pdo_map.enabled = True
         pdo_map.save()
+        if layout.receive:
+            # The master only sends an RPDO, but canopen subscribes it too: a foreign frame
+            # with its COB-ID would become the buffer the next setpoints are written into
+            # (a wrong length then makes the drive refuse every RPDO that follows).
+            self.node.network.unsubscribe(pdo_map.cob_id, pdo_map.on_message)
 
     @staticmethod
     def _disable(pdo_map: PdoMap) -> None:
