@@ -201,10 +201,13 @@ def test_enable_succeeds_only_on_request_one_transition_per_cycle(rig):
     start = time.monotonic()
     r.enable()
     assert r.robot.cia402_state(1) is State.OPERATION_ENABLED
-    # Waiting, node 1 got disable voltage (0x00) on every cycle; once asked, deduplicated:
-    # shutdown, switch on, enable operation (CiA 402 transitions 2, 3, 4).
+    # Waiting, node 1 got quick stop (0x02) until its first statusword told its state, then
+    # disable voltage (0x00) on every cycle; once asked, deduplicated: shutdown, switch on,
+    # enable operation (CiA 402 transitions 2, 3, 4).
     before = r.recorder.matching(0x201)[:-len(r.recorder.matching(0x201, since=start)) or None]
-    assert len(before) >= 20 and {struct.unpack_from('<H', m.data)[0] for m in before} == {0}
+    waiting = [struct.unpack_from('<H', m.data)[0] for m in before]
+    assert len(waiting) >= 20 and set(waiting) <= {0x00, 0x02}
+    assert 0x02 not in waiting[waiting.index(0x00):], waiting
     def words() -> list[int]:
         return [struct.unpack_from('<H', m.data)[0]
                 for m in r.recorder.matching(0x201, since=start)]

@@ -204,8 +204,9 @@ def test_stepper_succeeds_making_a_new_edge_for_a_reset_requested_right_after_a_
 def test_stepper_succeeds_asking_nothing_of_an_unknown_or_self_moving_drive():
     stepper = Cia402Stepper(transition_timeout=0.5)
     stepper.target = Target.OPERATION_ENABLED
+    # Unknown: quick stop 0x02 (a drive that may still move is braked, never left to coast).
     assert steps(stepper, [None, State.NOT_READY_TO_SWITCH_ON,
-                           State.FAULT_REACTION_ACTIVE]) == [0x00, 0x00, 0x00]
+                           State.FAULT_REACTION_ACTIVE]) == [0x02, 0x00, 0x00]
 
 
 # -- EMCY and SDO abort decoding --------------------------------------------------------------

@@ -34,7 +34,7 @@ class Cia402Stepper:
     def __init__(self, transition_timeout: float) -> None:
         self._timeout = transition_timeout
         self.target = Target.SWITCH_ON_DISABLED
-        self._command = Command.DISABLE_VOLTAGE
+        self._command = Command.QUICK_STOP
         self._fault_reset_requested = False
         self._reset_edge_needed = False
         self._pending: tuple[State, Command] | None = None
@@ -45,13 +45,13 @@ class Cia402Stepper:
 
     @property
     def controlword(self) -> int:
-        """The controlword chosen by the last step (disable voltage before the first)."""
+        """The controlword chosen by the last step (quick stop before the first)."""
         return CONTROLWORDS[self._command]
 
     def reset(self) -> None:
         """Forget the drive's history (it was re-configured): disabled, nothing pending."""
         self.target = Target.SWITCH_ON_DISABLED
-        self._command = Command.DISABLE_VOLTAGE
+        self._command = Command.QUICK_STOP
         self._fault_reset_requested = False
         self._pending = None
         self._last_state = None
@@ -96,9 +96,12 @@ class Cia402Stepper:
         return CONTROLWORDS[command]
 
     def _choose(self, state: State | None, at_standstill: bool) -> Command:
-        if state is None or state in (State.NOT_READY_TO_SWITCH_ON,
-                                      State.FAULT_REACTION_ACTIVE):
-            # Unknown, or the drive moves on by itself: ask for nothing that powers it.
+        if state is None:
+            # Unknown (just configured, no statusword yet): it may still be moving, so quick
+            # stop, which brakes a moving drive and powers down any other; never let it coast.
+            return Command.QUICK_STOP
+        if state in (State.NOT_READY_TO_SWITCH_ON, State.FAULT_REACTION_ACTIVE):
+            # The drive moves on by itself: ask for nothing that powers it.
             return Command.DISABLE_VOLTAGE
         if state is State.FAULT:
             if self._fault_reset_requested and not self._reset_edge_needed:

@@ -184,8 +184,10 @@ class DriveLink:
         if device_type & 0xFFFF != CIA402_PROFILE:
             raise BootError(f'node 0x{self.node_id:02X}: device type 0x{device_type:08X} is '
                             f'not a CiA {CIA402_PROFILE} drive')
-        # Powered down before anything changes (a drive left by an earlier master may not be).
-        sdo[cia402.CONTROLWORD].raw = cia402.CONTROLWORDS[cia402.Command.DISABLE_VOLTAGE]
+        # Stopped before anything changes (a drive left by an earlier master, or still running
+        # after a bus failure, may not be): quick stop ramps a moving drive to rest and takes
+        # any other to SWITCH ON DISABLED, where disable voltage would let a moving one coast.
+        sdo[cia402.CONTROLWORD].raw = cia402.CONTROLWORDS[cia402.Command.QUICK_STOP]
         sdo[cia402.MODES_OF_OPERATION].raw = cia402.PROFILE_VELOCITY_MODE
         self._verify_mode()
         warnings += self._set_rated_torque()
