@@ -665,10 +665,13 @@ class DriveController:
     def _emcy_received(self, report: EmcyReport) -> None:
         with self._lock:
             drive = self._by_id[report.node_id]
-            drive.last_emcy = report
             if report.is_error_reset:
                 logger.info('%s', report)
+                # A latched fault stays what diagnostics and ~/enable name until reset_faults.
+                if not drive.emcy_latched:
+                    drive.last_emcy = report
                 return
+            drive.last_emcy = report
             drive.emcy_latched = True
             self._fault(str(report))
 
