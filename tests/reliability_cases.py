@@ -1,0 +1,144 @@
+"""The reliability table (issue 6) as data: one entry per case, each naming its tests.
+
+The tests take their time-to-safe bounds from here (:func:`bound`), so the table cannot
+promise what the tests do not check, and test_reliability_readme.py checks that the README's
+table is :func:`markdown_table` of these entries and that every test named exists.
+Regenerate the README section with ``.venv/bin/python tests/reliability_cases.py``.
+
+Bounds are what a test asserts: the time from the fault to the safe state, made of the
+configured timeouts (defaults of the shared config) plus the stated slack for scheduling on
+a loaded machine. Measured values are recorded by each test (``record_property``; see
+``pytest --junitxml``).
+"""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+README = Path(__file__).resolve().parents[1] / 'README.md'
+START_MARKER = '<!-- reliability-table:start -->'
+END_MARKER = '<!-- reliability-table:end -->'
+
+
+@dataclass(frozen=True)
+class Case:
+    """One row of the table.
+
+    :param key: how the tests refer to the case.
+    :param case: the fault or bad input.
+    :param safe_state: what the robot does.
+    :param time_to_safe: the bound, as a formula of the parameters.
+    :param bound_s: the bound the tests assert [s], None where nothing has to stop.
+    :param told: what the user is told (log line, /diagnostics, service answer).
+    :param recovery: how it comes back.
+    :param tests: ``file::test`` that prove it.
+    """
+
+    key: str
+    case: str
+    safe_state: str
+    time_to_safe: str
+    bound_s: float | None
+    told: str
+    recovery: str
+    tests: tuple[str, ...]
+
+
+CASES: tuple[Case, ...] = (
+    Case('cmd_vel_silent', '/cmd_vel goes silent',
+         'rollers ramp to zero at `max_linear_accel`, drives stay enabled',
+         '`cmd_vel_timeout` + v / `max_linear_accel` + 0.3 s (0.5 + 0.25 + 0.3 s at 0.5 m/s)',
+         1.05,
+         'WARN `no cmd_vel for 0.5x s: stopping the rollers`; cmd_vel status WARN `watchdog`, '
+         '`watchdog timeouts` counted, then OK `idle: rollers held at zero`',
+         'the next Twist moves the robot again',
+         ('test_reliability_commands.py::test_silent_cmd_vel_fails_to_keep_the_rollers_turning',)),
+    Case('driver_dies', 'driver dies (killed) or stalls (its process stopped)',
+         'each drive quick-stops by itself (0x6007 = quick stop), EMCY 0x8130 / 0x8250',
+         '`master_timeout` + 0.15 s (0x1016 = 300 ms; RPDO deadline 0x1400:05 = 250 ms)',
+         0.45,
+         'the drives send EMCY 0x8130 (master heartbeat lost) / 0x8250 (RPDO timeout); a driver '
+         'that was only stalled logs ERROR `stopping the drives: node 0x0N: EMCY 0x8130 …` and '
+         'shows it as `stop reason`',
+         'restart the driver (it configures and enables the drives); after a stall '
+         '`~/reset_faults` then `~/enable`',
+         ('test_reliability_bus.py::'
+          'test_driver_stalled_or_killed_fails_to_keep_the_drives_running',)),
+    Case('bus_failure', 'bus error / bus-off / interface vanishes',
+         'error frames counted; on bus-off or a vanished interface the drives stop (quick-stop '
+         'ramp, by themselves if unreachable) and stay disabled',
+         'quick-stop ramp + 0.25 s after bus-off; `master_timeout` + 0.15 s without interface',
+         0.45,
+         'ERROR `stopping the drives: CAN bus failed: bus-off (error frame)`, WARN `CAN bus '
+         'reopened (reconnect 1)`; bus status ERROR `disconnected: <reason>` while gone, '
+         '`reconnects`, `last bus error`, `error frames`',
+         'reopened with back-off (0.2 s doubling to 5 s), drives re-configured, then `~/enable`; '
+         'no node restart',
+         ('test_reliability_bus.py::test_bus_errors_fail_to_move_the_robot_and_bus_off_recovers',
+          'test_reliability_bus.py::'
+          'test_interface_vanishing_fails_to_move_the_robot_and_recovers')),
+    Case('sdo_timeout_at_boot', 'SDO timeout at boot',
+         'the other drive is configured but nothing is enabled; node stays up',
+         'n/a (nothing moves): 3 requests + abort per attempt, retried with back-off',
+         None,
+         'drive status ERROR `waiting for configuration: node 0x02: SDO read 0x1000:00 timed out '
+         'after 3 tries`; `~/enable` answers `cannot enable: node 0x02 …`',
+         'the drive answering (e.g. its boot-up) configures it; enabled if `enable_on_start`',
+         ('test_reliability_bus.py::'
+          'test_sdo_timeout_at_boot_fails_naming_node_and_object_then_recovers',)),
+    Case('malformed_frames', 'malformed CAN frames (wrong DLC, unknown ids, garbage)',
+         'ignored and counted by reason, by the driver and by the emulated drives; motion goes on',
+         'n/a (nothing stops)', None,
+         'bus status WARN `N frames ignored, M error frames`, `frames ignored: <reason>`, '
+         '`last malformed frame`',
+         'nothing to recover',
+         ('test_reliability_bus.py::test_malformed_frames_fail_to_disturb_and_are_counted',)),
+)
+
+
+def bound(key: str) -> float:
+    """The time-to-safe bound [s] of a case, as the tests assert it."""
+    for case in CASES:
+        if case.key == key:
+            assert case.bound_s is not None, f'{key} has no time bound'
+            return case.bound_s
+    raise KeyError(key)
+
+
+def _cell(text: str) -> str:
+    return text.replace('|', '\\|').replace('\n', ' ')
+
+
+def markdown_table(cases: tuple[Case, ...] = CASES) -> str:
+    """The README's reliability table."""
+    lines = ['| case | safe state | time to safe state (asserted bound) | what the user is told '
+             '| recovery | tests |', '|---|---|---|---|---|---|']
+    for case in cases:
+        tests = '<br>'.join(f'`{test.split("::")[-1]}`' for test in case.tests)
+        lines.append('| ' + ' | '.join(_cell(cell) for cell in (
+            case.case, case.safe_state, case.time_to_safe, case.told, case.recovery)) +
+            f' | {tests} |')
+    return '\n'.join(lines)
+
+
+def readme_section(readme: str) -> str:
+    """The text between the reliability markers of the README."""
+    start = readme.index(START_MARKER) + len(START_MARKER)
+    return readme[start:readme.index(END_MARKER)]
+
+
+def with_table(readme: str, table: str | None = None) -> str:
+    """The README with the section between the markers replaced by the table."""
+    table = markdown_table() if table is None else table
+    start = readme.index(START_MARKER) + len(START_MARKER)
+    return readme[:start] + '\n' + table + '\n' + readme[readme.index(END_MARKER):]
+
+
+if __name__ == '__main__':
+    text = README.read_text()
+    if START_MARKER not in text:
+        text = text.rstrip('\n') + f'\n\n{START_MARKER}\n{END_MARKER}\n'
+    README.write_text(with_table(text))
+    sys.stdout.write(f'{README}: reliability table written ({len(CASES)} cases)\n')
