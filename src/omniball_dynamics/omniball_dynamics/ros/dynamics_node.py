@@ -64,7 +64,7 @@ TIMING_REJECTIONS = (SampleRejection.NON_FINITE, SampleRejection.OUT_OF_ORDER,
 JOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_JUMP,
                                         SampleRejection.IMPOSSIBLE_SPEED)
 IMU_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.NO_HEADING,)
-SETPOINT_REJECTIONS = TIMING_REJECTIONS
+SETPOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_SPEED,)
 
 DYNAMICS_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + PLATFORM_PARAMETERS + (
     ParameterSpec('odom_frame', 'odom', 'frame of the odometry pose (REP 105)'),
@@ -76,8 +76,8 @@ DYNAMICS_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + PLATFORM_
                   '(needs tf2_ros)'),
     ParameterSpec('odom_rate', 50.0, 'rate of odom (and /tf)', 'Hz', 1.0, 1000.0),
     ParameterSpec('max_measured_roller_speed', 500.0,
-                  'no roller turns faster: a larger measured speed, or a position step '
-                  'needing one, is refused as a glitch', 'rad/s', 1.0, 100000.0),
+                  'no roller turns faster: a larger measured speed or setpoint, or a position '
+                  'step needing one, is refused as a glitch', 'rad/s', 1.0, 100000.0),
     ParameterSpec('feedforward_accel_time_constant', 0.02,
                   'first-order filter on the setpoint derivative ẇ (0 disables)', 's',
                   0.0, 1.0),
@@ -349,8 +349,14 @@ class DynamicsNode(Node):
             return
         i, j = indices
         stamp_ns = self._stamp(msg.header.stamp)
-        result = self._feedforward.update(stamp_ns, (msg.velocity[i], msg.velocity[j]),
-                                          self._odometry.heading)
+        speeds = (msg.velocity[i], msg.velocity[j])
+        limit = self._params['max_measured_roller_speed']
+        if all(math.isfinite(w) for w in speeds) and max(abs(w) for w in speeds) > limit:
+            # The drives cannot follow it (the driver refuses it): its step would only be
+            # turned into a full-scale torque kick.
+            result = SampleRejection.IMPOSSIBLE_SPEED
+        else:
+            result = self._feedforward.update(stamp_ns, speeds, self._odometry.heading)
         if isinstance(result, SampleRejection):
             self._setpoint_rejections[result] += 1
             self._window['setpoint rejections'] += 1
