@@ -55,6 +55,26 @@ CASES: tuple[Case, ...] = (
          '`watchdog timeouts` counted, then OK `idle: rollers held at zero`',
          'the next Twist moves the robot again',
          ('test_reliability_commands.py::test_silent_cmd_vel_fails_to_keep_the_rollers_turning',)),
+    Case('non_finite_inputs', 'NaN, Inf, absurd values in Twist, setpoints, torques, joint '
+         'states, IMU',
+         'refused by the node they reach, each with a counted reason; a refused command means '
+         'stop (cmd_vel decelerates, the driver commands zero); nothing non-finite reaches CAN '
+         'or /odom',
+         'n/a (nothing starts to move)', None,
+         'WARN (throttled) `cmd_vel rejected (non_finite): …; stopping`, `setpoints refused '
+         '(non-finite): …; commanding zero`, `joint_states sample rejected (non_finite)`, `imu '
+         'sample rejected (non_finite)`; counts per reason in each node\'s /diagnostics',
+         'the next valid message is used',
+         ('test_reliability_commands.py::'
+          'test_non_finite_and_absurd_inputs_fail_to_reach_can_or_odom',)),
+    Case('cmd_vel_node_dies', 'cmd_vel node dies (setpoints stop)',
+         'the driver commands zero, drives stay enabled',
+         '`setpoint_timeout` + 0.1 s to zero command (0.5 + 0.1 s)', 0.6,
+         'WARN `node 0x01: no setpoint for 0.50 s: commanding zero`; bus status `setpoint '
+         'timeouts` counted',
+         'a restarted cmd_vel_node is followed at once (no re-enable)',
+         ('test_reliability_commands.py::test_cmd_vel_node_dying_fails_to_leave_the_rollers_'
+          'turning',)),
     Case('driver_dies', 'driver dies (killed) or stalls (its process stopped)',
          'each drive quick-stops by itself (0x6007 = quick stop), EMCY 0x8130 / 0x8250',
          '`master_timeout` + 0.15 s (0x1016 = 300 ms; RPDO deadline 0x1400:05 = 250 ms)',
@@ -95,6 +115,17 @@ CASES: tuple[Case, ...] = (
          '`last malformed frame`',
          'nothing to recover',
          ('test_reliability_bus.py::test_malformed_frames_fail_to_disturb_and_are_counted',)),
+    Case('parameters_out_of_range', 'out-of-range parameters at start or `ros2 param set`',
+         'refused; at start the default is used (the robot still comes up), at run time the '
+         'previous value stays',
+         'n/a', None,
+         'ERROR at start `parameter control_rate: override refused (…); using the default '
+         '100.0`; the SetParameters answer gives the reason (`Parameter max_linear_accel out '
+         'of range Min: 0.01, Max: 50.0, value: -1.0`, `can_channel: read once at start …`, '
+         '`odom_frame and base_frame are both \'odom\'`)',
+         'set a valid value',
+         ('test_reliability_commands.py::'
+          'test_out_of_range_parameters_fail_refused_with_the_reason',)),
 )
 
 
