@@ -43,7 +43,7 @@ from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 from omniball_sim.ros.ground_truth import TOPIC as GROUND_TRUTH_TOPIC
-from omniball_sim.ros.ground_truth import fill_odometry
+from omniball_sim.ros.ground_truth import OdometryCheck, fill_odometry
 from omniball_sim.sim_parameters import SIMULATOR_ONLY_PARAMETERS, simulator_config_from
 
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
@@ -192,6 +192,7 @@ class DriverNode(Node):
         self._ground_truth_msg = Odometry()
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self.simulator: EmbeddedSimulator | None = None
+        self._odometry_check: OdometryCheck | None = None
         self.controller = self._build_controller()
         self.create_subscription(JointState, 'roller_setpoints', self._on_setpoints,
                                  QoSProfile(depth=10))
@@ -247,6 +248,7 @@ class DriverNode(Node):
                                                    QoSProfile(depth=10))
         self._ground_truth_msg.header.frame_id = p['odom_frame']
         self._ground_truth_msg.child_frame_id = p['base_frame']
+        self._odometry_check = OdometryCheck(self, self.simulator.robot.ground_truth)
         return f'embedded simulator (virtual channel {self.simulator.channel})'
 
     def _controller_settings(self, description: str) -> ControllerSettings:
@@ -373,6 +375,8 @@ class DriverNode(Node):
         statuses = [self._drive_diagnostics(prefix, name, drive, status)
                     for name, drive in zip(JOINT_NAMES, status.drives)]
         statuses.append(self._bus_diagnostics(prefix, status))
+        if self._odometry_check is not None:
+            statuses.append(self._odometry_check.status(f'{prefix}: simulator'))
         self._diagnostics.publish(statuses)
 
     @staticmethod

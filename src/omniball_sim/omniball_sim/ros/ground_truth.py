@@ -1,8 +1,11 @@
-"""Publishes the simulator's ground truth as nav_msgs/Odometry (odom → base_link).
+"""Publishes the simulator's ground truth as nav_msgs/Odometry (odom → base_link), and
+checks the odometry against it.
 
 Used by ``sim_node`` and by any node that embeds the simulator (the driver's fallback):
 give it the node and a function returning :class:`GroundTruth`; it publishes on the
 relative topic ``sim/ground_truth`` at ``rate``, so namespaces and remapping apply.
+:class:`OdometryCheck` reports in /diagnostics how far ``odom`` is from the truth and
+whether the ball slips: only a node that runs the simulator knows either.
 """
 
 from __future__ import annotations
@@ -10,13 +13,20 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+from diagnostic_msgs.msg import DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
+from omniball_kinematics.ros import diagnostics
 from omniball_sim.platform_simulator import GroundTruth
 
 TOPIC = 'sim/ground_truth'
+#: The odometry is reported as diverging (WARN) when it is further from the ground truth
+#: than this plus DIVERGENCE_PER_METRE of the distance travelled [m]: the ball slipped
+#: (or the odometry was reset or set elsewhere).
+DIVERGENCE_WARN = 0.05
+DIVERGENCE_PER_METRE = 0.02
 
 
 def fill_odometry(msg: Odometry, truth: GroundTruth) -> None:
@@ -84,3 +94,57 @@ class GroundTruthPublisher:
     def destroy(self) -> None:
         self._node.destroy_timer(self._timer)
         self._node.destroy_publisher(self._publisher)
+
+
+class OdometryCheck:
+    """Compares each ``odom`` message with the ground truth of that moment, for /diagnostics.
+
+    :param node: the node that subscribes ``odom`` (relative, so namespaces apply).
+    :param source: the current ground truth (thread-safe), or None while there is none.
+    """
+
+    def __init__(self, node: Node, source: Callable[[], GroundTruth | None]) -> None:
+        self._source = source
+        self._error: float | None = None
+        self._largest = 0.0
+        self._distance = 0.0
+        self._last_truth: tuple[float, float] | None = None
+        self._slipped = False
+        node.create_subscription(Odometry, 'odom', self._on_odometry, QoSProfile(depth=10))
+
+    def _on_odometry(self, msg: Odometry) -> None:
+        truth = self._source()
+        if truth is None:
+            return
+        position = msg.pose.pose.position
+        self._error = math.hypot(position.x - truth.x, position.y - truth.y)
+        self._largest = max(self._largest, self._error)
+        if self._last_truth is not None:
+            self._distance += math.hypot(truth.x - self._last_truth[0],
+                                         truth.y - self._last_truth[1])
+        self._last_truth = (truth.x, truth.y)
+        self._slipped = self._slipped or truth.slipping
+
+    def status(self, name: str) -> DiagnosticStatus:
+        """The status since the last call: divergence, slip; WARN when either happened."""
+        allowed = DIVERGENCE_WARN + DIVERGENCE_PER_METRE * self._distance
+        if self._error is None:
+            level, message = diagnostics.OK, 'no odom to compare with the ground truth'
+        elif self._largest > allowed:
+            level = diagnostics.WARN
+            message = (f'odometry diverges from the ground truth by {self._error:.3f} m'
+                       f'{" (the ball slipped)" if self._slipped else ""}')
+        elif self._slipped:
+            level, message = diagnostics.WARN, 'the ball slipped'
+        else:
+            level, message = diagnostics.OK, 'odometry follows the ground truth'
+        values = {
+            'odometry error [m]': 'n/a' if self._error is None else self._error,
+            'largest odometry error [m]': self._largest,
+            'allowed odometry error [m]': allowed,
+            'distance travelled [m]': self._distance,
+            'ball slipped': self._slipped,
+        }
+        self._largest = 0.0 if self._error is None else self._error
+        self._slipped = False
+        return diagnostics.status(name, level, message, values)
