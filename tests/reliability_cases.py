@@ -86,6 +86,24 @@ CASES: tuple[Case, ...] = (
          '`~/reset_faults` then `~/enable`',
          ('test_reliability_bus.py::'
           'test_driver_stalled_or_killed_fails_to_keep_the_drives_running',)),
+    Case('drive_power_loss', 'one drive loses power',
+         'the other quick-stops; the lost joint is left out of joint_states',
+         '`heartbeat_timeout` + 0.1 s to the other drive stopping (0.35 + 0.1 s)', 0.45,
+         'ERROR `stopping the drives: node 0x02 lost: no heartbeat for 0.3x s`; drive status '
+         'ERROR `lost: no heartbeat for …` (node id 0x02), `stop reason`; `~/enable` answers '
+         '`cannot enable: node 0x02 lost: …`',
+         'at its boot-up it is re-configured (WARN `node 0x02 is back: configuring it`) and '
+         'stays disabled until `~/enable`, or enables itself with `auto_enable`',
+         ('test_reliability_drives.py::test_drive_power_loss_fails_to_keep_the_other_running',)),
+    Case('drive_fault', 'drive fault (EMCY)',
+         'both stop: the faulty one by its fault reaction, the other by quick stop',
+         'one control cycle + 0.1 s to the other drive stopping', 0.15,
+         'ERROR `stopping the drives: node 0x01: EMCY 0x2310 continuous over-current (error '
+         'register 0x03)`; drive status ERROR `FAULT: …` with `last EMCY`; `~/enable` answers '
+         '`node 0x01 in FAULT (call reset_faults)`',
+         '`~/reset_faults` (answer `fault reset: node 0x01`), then `~/enable`',
+         ('test_reliability_drives.py::'
+          'test_drive_fault_fails_to_keep_either_running_and_reset_recovers',)),
     Case('bus_failure', 'bus error / bus-off / interface vanishes',
          'error frames counted; on bus-off or a vanished interface the drives stop (quick-stop '
          'ramp, by themselves if unreachable) and stay disabled',
@@ -115,6 +133,14 @@ CASES: tuple[Case, ...] = (
          '`last malformed frame`',
          'nothing to recover',
          ('test_reliability_bus.py::test_malformed_frames_fail_to_disturb_and_are_counted',)),
+    Case('position_wrap', 'position wrap at ±2³¹ increments',
+         'odometry continuous: the unwrapped roller angle runs on past the int32 range',
+         'n/a', None,
+         'nothing to tell (a homing offset, i.e. a jump of the counter, is refused once as '
+         '`joint_states rejected impossible_jump`)',
+         'nothing to recover',
+         ('test_reliability_drives.py::test_position_wrap_succeeds_keeping_the_odometry_'
+          'continuous',)),
     Case('parameters_out_of_range', 'out-of-range parameters at start or `ros2 param set`',
          'refused; at start the default is used (the robot still comes up), at run time the '
          'previous value stays',
@@ -126,6 +152,26 @@ CASES: tuple[Case, ...] = (
          'set a valid value',
          ('test_reliability_commands.py::'
           'test_out_of_range_parameters_fail_refused_with_the_reason',)),
+    Case('joint_states_out_of_order', 'out-of-order or duplicate joint states',
+         'refused; the odometry integrates the rest (positions, so nothing is lost)',
+         'n/a', None,
+         'WARN (throttled) `joint_states sample rejected (out_of_order)` / `(duplicate)`; '
+         'odometry status counts each',
+         'nothing to recover',
+         ('test_reliability_drives.py::'
+          'test_out_of_order_and_duplicate_joint_states_fail_to_make_the_odometry_jump',)),
+    Case('beyond_traction', 'slope or acceleration beyond traction',
+         'the simulator slips (or slides downhill); feedforward acceleration is clamped to '
+         'the grip',
+         'n/a (reported within the 1 s diagnostics period)', None,
+         'traction margin < 0 on `traction_margin`; dynamics traction status ERROR `ball slips: '
+         'the demanded floor force exceeds the grip` (the issue asked WARN: ERROR is stronger); '
+         'simulator status WARN `odometry diverges from the ground truth by X m (the ball '
+         'slipped)`',
+         'the margin recovers when the demand drops; the odometry error stays until '
+         '`~/set_pose` or `~/reset_odometry`',
+         ('test_reliability_drives.py::test_acceleration_beyond_traction_fails_to_hide_the_slip',
+          'test_reliability_drives.py::test_slope_beyond_traction_fails_to_hide_the_slide')),
 )
 
 

@@ -1,0 +1,277 @@
+"""Reliability at the drives and the odometry: a drive losing power, a drive fault (EMCY),
+the position counter wrapping, joint states out of order or repeated, and a demand beyond
+the floor's grip (acceleration or slope).
+
+All against the real nodes over DDS, driver_node on its embedded simulator. Hand numbers
+(R = 25 mm, α = π/4): 0.5 m/s straight ahead is w1 = w2 = 0.5 / (√2 R) = 14.1421 rad/s =
+36 877 increments/s; grip μ_T λ M g = 0.1 × 0.5 × 11 × 9.80665 = 5.39 N on a μ_T = 0.1 floor,
+so 2 m/s² (22 N) slips; on a 0.5 rad slope M g sin β = 51.7 N exceeds the grip
+0.8 × 0.5 × M g cos β = 37.9 N: the platform slides while the rollers hold.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import time
+
+import pytest
+from geometry_msgs.msg import PoseWithCovarianceStamped
+from reliability_cases import bound
+from reliability_support import JOINTS, Stream, Suite, at_rest, near
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from support import Inbox, wait_for
+
+from omniball_kinematics.ros import diagnostics
+from omniball_sim.cia402 import State
+
+CRUISE = 0.5 / (math.sqrt(2.0) * 0.025)     # 14.1421 rad/s
+GEAR = 4.0
+
+
+def roller_speed(suite: Suite, axis: int) -> float:
+    """Ground truth at the roller [rad/s]."""
+    with suite.robot.locked():
+        return suite.robot.simulator.motor_state(axis).velocity / GEAR
+
+
+def seconds_since(start: float, condition, timeout: float, what: str) -> float:
+    wait_for(condition, timeout, what)
+    return time.monotonic() - start
+
+
+def xy(msg) -> tuple[float, float]:
+    return msg.pose.pose.position.x, msg.pose.pose.position.y
+
+
+# -- one drive loses power ----------------------------------------------------------------------------
+@pytest.mark.parametrize('auto_enable', [False, True], ids=['enable-service', 'auto-enable'])
+def test_drive_power_loss_fails_to_keep_the_other_running(ros, capfd, record_property,
+                                                          auto_enable):
+    suite = Suite(ros, driver={'auto_enable': auto_enable}, cmd_vel={})
+    probe = suite.wait_ready()
+    robot = suite.robot
+    with Stream(lambda: probe.twist(0.5), rate=20.0):
+        probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers at 14.14 rad/s')
+        lost = time.monotonic()
+        robot.power_off(2)
+        stop = seconds_since(lost, lambda: robot.cia402_state(1) is not State.OPERATION_ENABLED,
+                             5.0, 'drive 1 leaving OPERATION ENABLED')
+        rest = seconds_since(lost, lambda: abs(roller_speed(suite, 0)) < 0.2, 5.0,
+                             'roller 1 at rest')
+        assert stop <= bound('drive_power_loss'), stop
+        assert rest <= bound('drive_power_loss') + 0.3, rest     # + the quick-stop ramp
+        record_property('power loss: other drive stopping [s]', round(stop, 3))
+        record_property('power loss: other roller at rest [s]', round(rest, 3))
+        status = probe.wait_status('roller_2_joint drive', lambda v: v.get('_message', '')
+                                   .startswith('lost: no heartbeat for'), 'roller_2 ERROR lost')
+        assert status['_level'] == diagnostics.ERROR and status['node id'] == '0x02'
+        assert 'node 0x02 lost: no heartbeat' in probe.status('CAN bus')['stop reason']
+        probe.joint_states.wait_for(lambda m: list(m[-1].name) == ['roller_1_joint'], 5.0,
+                                    'joint_states of roller 1 alone')
+        response = probe.enable()
+        assert not response.success
+        assert response.message.startswith('cannot enable: node 0x02 lost: no heartbeat')
+        # Power returns: boot-up, re-configured, and (without auto_enable) disabled.
+        robot.power_on(2)
+        controller = suite.driver.controller
+        wait_for(lambda: controller.status().drives[1].configurations == 2, 10.0,
+                 'drive 2 configured again')
+        if not auto_enable:
+            probe.joint_states.wait_for(lambda m: list(m[-1].name) == JOINTS, 5.0,
+                                        'both joints again')
+            assert not controller.status().enable_requested
+            assert [robot.cia402_state(n) for n in (1, 2)] == [State.SWITCH_ON_DISABLED] * 2
+            assert probe.enable().success
+        probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers turning again')
+    logs = capfd.readouterr().err
+    assert 'stopping the drives: node 0x02 lost: no heartbeat for' in logs
+    assert 'node 0x02 is back: configuring it' in logs
+
+
+# -- a drive fault ----------------------------------------------------------------------------------
+def test_drive_fault_fails_to_keep_either_running_and_reset_recovers(ros, capfd,
+                                                                     record_property):
+    suite = Suite(ros, driver={}, cmd_vel={})
+    probe = suite.wait_ready()
+    robot = suite.robot
+    with Stream(lambda: probe.twist(0.5), rate=20.0):
+        probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers at 14.14 rad/s')
+        faulted = time.monotonic()
+        robot.inject_fault(1, 0x2310)
+        stop = seconds_since(faulted, lambda: robot.cia402_state(2) is not
+                             State.OPERATION_ENABLED, 5.0, 'drive 2 leaving OPERATION ENABLED')
+        rest = seconds_since(faulted, lambda: all(abs(roller_speed(suite, a)) < 0.2
+                                                  for a in (0, 1)), 5.0, 'both rollers at rest')
+        assert stop <= bound('drive_fault'), stop
+        assert rest <= bound('drive_fault') + 0.3, rest
+        record_property('EMCY: other drive stopping [s]', round(stop, 3))
+        record_property('EMCY: rollers at rest [s]', round(rest, 3))
+        emcy = 'node 0x01: EMCY 0x2310 continuous over-current (error register 0x03)'
+        status = probe.wait_status('roller_1_joint drive',
+                                   lambda v: v.get('_message') == f'FAULT: {emcy}',
+                                   'roller_1 ERROR with the decoded EMCY')
+        assert status['_level'] == diagnostics.ERROR and status['last EMCY'] == emcy
+        response = probe.enable()
+        assert not response.success and 'node 0x01 in FAULT (call reset_faults)' in \
+            response.message
+        response = probe.reset_faults()
+        assert response.success and response.message == 'fault reset: node 0x01'
+        wait_for(lambda: robot.cia402_state(1) is State.SWITCH_ON_DISABLED, 5.0,
+                 'drive 1 out of FAULT')
+        wait_for(lambda: suite.driver.controller.status().drives[0].cia402_state ==
+                 'SWITCH ON DISABLED', 5.0, 'the driver seeing it')
+        assert probe.enable().success
+        probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers turning again')
+    assert f'stopping the drives: {emcy}' in capfd.readouterr().err
+
+
+# -- position wrap -----------------------------------------------------------------------------------
+def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
+    suite = Suite(ros, driver={}, cmd_vel={}, dynamics={})
+    probe = suite.wait_ready()
+    robot = suite.robot
+    # At rest, 0x6064 of both drives is set 60 000 increments below the int32 wrap (a
+    # homing offset, seen once as a jump the odometry refuses); at 36 877 increments/s
+    # the counters wrap 1.6 s into the run.
+    for node_id in (1, 2):
+        robot.preset_position(node_id, 2 ** 31 - 60_000)
+    probe.wait_status(': odometry', lambda v: v.get('joint_states rejected impossible_jump')
+                      == '1', 'the preset refused once as a jump')
+    start_odom, start_truth = probe.odom.last(), probe.truth.last()
+    begin = time.monotonic()
+    with Stream(lambda: probe.twist(0.5), rate=20.0):
+        wait_for(lambda: all(robot.drive(n).value(0x6064) < 0 for n in (1, 2)), 10.0,
+                 'both counters wrapped', probe.joint_states.arrived)
+        wrapped = time.monotonic()
+        probe.joint_states.wait_for(lambda m: probe.joint_states.times[-1] > wrapped + 0.3,
+                                    5.0, 'joint_states after the wrap')
+    probe.wait_speeds(at_rest, 'rollers at rest')
+    probe.odom.wait_for(lambda m: probe.odom.times[-1] > time.monotonic() - 0.05, 5.0,
+                        'a fresh odom')
+    end_odom, end_truth = probe.odom.last(), probe.truth.last()
+    odom_travel = math.dist(xy(end_odom), xy(start_odom))
+    truth_travel = math.dist(xy(end_truth), xy(start_truth))
+    # 1.6 s at up to 0.5 m/s: about 0.9 m, and the odometry within 2 % + 1 cm of the truth.
+    assert truth_travel > 0.7, truth_travel
+    assert abs(odom_travel - truth_travel) < 0.02 * truth_travel + 0.01, (odom_travel,
+                                                                          truth_travel)
+    # Continuous: no odom step beyond 0.5 m/s over its stamps (+ 2 mm), no further jump.
+    run = probe.odom.since(begin)
+    for a, b in zip(run, run[1:]):
+        dt = (b.header.stamp.sec - a.header.stamp.sec) + 1e-9 * (b.header.stamp.nanosec -
+                                                                 a.header.stamp.nanosec)
+        assert math.dist(xy(a), xy(b)) <= 0.5 * dt + 0.002, (xy(a), xy(b), dt)
+    status = probe.status(': odometry')
+    assert status['joint_states rejected impossible_jump'] == '1'
+    positions = [m.position for m in probe.joint_states.since(begin) if list(m.name) == JOINTS]
+    steps = [b[0] - a[0] for a, b in zip(positions, positions[1:])]
+    assert max(steps) < 1.0 and min(steps) > -1e-6, (min(steps), max(steps))
+    assert positions[-1][0] > 2 ** 31 / (4096 * 4 / (2 * math.pi))   # beyond int32 range
+
+
+# -- joint states out of order or repeated --------------------------------------------------------------
+class Echo:
+    """Republishes every joint_states message once more (a duplicate) and the one before it
+    again (out of order), as a second path or a replayed bag would."""
+
+    def __init__(self, ros) -> None:
+        self.node = ros.node('echo')
+        self._publisher = self.node.create_publisher(JointState, 'joint_states', 50)
+        self._seen: collections.deque[tuple[int, int]] = collections.deque(maxlen=2000)
+        self._previous: JointState | None = None
+        self.node.create_subscription(JointState, 'joint_states', self._echo, 50)
+
+    def _echo(self, msg: JointState) -> None:
+        stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if stamp in self._seen:
+            return                           # one of ours, come back
+        self._seen.append(stamp)
+        self._publisher.publish(msg)
+        if self._previous is not None:
+            self._publisher.publish(self._previous)
+        self._previous = msg
+
+
+def test_out_of_order_and_duplicate_joint_states_fail_to_make_the_odometry_jump(ros):
+    suite = Suite(ros, driver={}, cmd_vel={}, dynamics={})
+    probe = suite.wait_ready()
+    Echo(ros)
+    start_odom, start_truth = probe.odom.last(), probe.truth.last()
+    begin = time.monotonic()
+    with Stream(lambda: probe.twist(0.3, 0.2), rate=20.0):
+        probe.wait_status(': odometry', lambda v: int(v.get('joint_states rejected duplicate',
+                                                            0)) > 20
+                          and int(v.get('joint_states rejected out_of_order', 0)) > 20,
+                          'duplicates and out-of-order samples refused')
+    probe.wait_speeds(at_rest, 'rollers at rest')
+    probe.odom.wait_for(lambda m: probe.odom.times[-1] > time.monotonic() - 0.05, 5.0,
+                        'a fresh odom')
+    end_odom, end_truth = probe.odom.last(), probe.truth.last()
+    odom_move = [e - s for e, s in zip(xy(end_odom), xy(start_odom))]
+    truth_move = [e - s for e, s in zip(xy(end_truth), xy(start_truth))]
+    distance = math.hypot(*truth_move)
+    assert distance > 0.2, distance
+    assert math.dist(odom_move, truth_move) < 0.02 * distance + 0.005, (odom_move, truth_move)
+    run = probe.odom.since(begin)
+    for a, b in zip(run, run[1:]):
+        dt = (b.header.stamp.sec - a.header.stamp.sec) + 1e-9 * (b.header.stamp.nanosec -
+                                                                 a.header.stamp.nanosec)
+        assert dt >= 0.0                                    # odom time never runs back
+        assert math.dist(xy(a), xy(b)) <= 0.4 * dt + 0.002, (xy(a), xy(b), dt)
+
+
+# -- beyond traction ---------------------------------------------------------------------------------------
+def test_acceleration_beyond_traction_fails_to_hide_the_slip(ros):
+    floor = {'traction_coefficient': 0.1}
+    suite = Suite(ros, driver=floor, cmd_vel={}, dynamics=floor)
+    probe = suite.wait_ready()
+    margins = Inbox(probe.node, Float64, 'traction_margin', 50)
+    ros.wait_for_publishers(margins.subscription)
+    with Stream(lambda: probe.twist(1.0), rate=20.0):
+        margins.wait_for(lambda m: any(x.data < 0.0 for x in m), 5.0, 'a negative margin')
+        traction = probe.wait_status(': traction', lambda v: v.get('_level') ==
+                                     diagnostics.ERROR, 'traction ERROR')
+        assert traction['_message'] == 'ball slips: the demanded floor force exceeds the grip'
+        simulator = probe.wait_status(': simulator', lambda v: v.get('_message', '').startswith(
+            'odometry diverges from the ground truth by'), 'divergence reported')
+    assert simulator['_level'] == diagnostics.WARN and simulator['ball slipped'] == 'True'
+    assert simulator['_message'].endswith('(the ball slipped)')
+    # The odometry (roller positions) ran ahead of the truth (the ball slipped).
+    odom, truth = probe.odom.last(), probe.truth.last()
+    assert math.dist(xy(odom), xy(truth)) > 0.05
+    # Recovery: at rest the demand is within the grip again; the odometry error stays until
+    # the odometry is set (here to the truth, as a localisation would).
+    probe.wait_speeds(at_rest, 'rollers at rest')
+    probe.wait_status(': traction', lambda v: v.get('_level') == diagnostics.OK,
+                      'traction OK at rest')
+    set_pose = probe.node.create_publisher(PoseWithCovarianceStamped, 'dynamics_node/set_pose',
+                                           10)
+    ros.wait_for_subscribers(set_pose)
+    pose = PoseWithCovarianceStamped()
+    pose.header.frame_id = 'odom'
+    truth = probe.truth.last()
+    pose.pose.pose.position.x, pose.pose.pose.position.y = xy(truth)
+    pose.pose.pose.orientation.w = 1.0
+    set_pose.publish(pose)
+    probe.wait_status(': simulator', lambda v: v.get('_message') ==
+                      'odometry follows the ground truth', 'odometry back on the truth')
+
+
+def test_slope_beyond_traction_fails_to_hide_the_slide(ros):
+    slope = {'slope_angle': 0.5}
+    suite = Suite(ros, driver=slope, cmd_vel={}, dynamics=slope)
+    probe = suite.wait_ready()
+    # Holding still on 0.5 rad: the demand exceeds the grip, the platform slides downhill
+    # (odom −x) with the rollers held, so the odometry, which counts roller turns, stays.
+    traction = probe.wait_status(': traction', lambda v: v.get('_level') == diagnostics.ERROR,
+                                 'traction ERROR while holding')
+    assert float(traction['traction margin']) < 0.0
+    simulator = probe.wait_status(': simulator', lambda v: v.get('_message', '').startswith(
+        'odometry diverges from the ground truth by'), 'the slide reported')
+    assert simulator['ball slipped'] == 'True'
+    truth, odom = probe.truth.last(), probe.odom.last()
+    assert xy(truth)[0] < -0.05 and abs(xy(odom)[0]) < 0.1 * abs(xy(truth)[0]), (xy(truth),
+                                                                               xy(odom))
+    assert at_rest(probe.speeds())
