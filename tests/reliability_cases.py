@@ -172,6 +172,22 @@ CASES: tuple[Case, ...] = (
          '`~/set_pose` or `~/reset_odometry`',
          ('test_reliability_drives.py::test_acceleration_beyond_traction_fails_to_hide_the_slip',
           'test_reliability_drives.py::test_slope_beyond_traction_fails_to_hide_the_slide')),
+    Case('process_stall', 'the process running driver and simulator stalls (a long GC, a '
+         'loaded machine, SIGSTOP) for longer than every timeout',
+         'nothing stops: a drive that was not scheduled cannot know the master was silent, '
+         'nor the master the drive; a really silent master is still found one deadline after '
+         'the drives run again',
+         'n/a (no false stop)', None,
+         'nothing (no false `lost` or EMCY 0x8130 / 0x8250)',
+         'nothing to recover',
+         ('test_reliability_stall.py::'
+          'test_emulated_drive_succeeds_staying_enabled_through_its_own_stall',
+          'test_reliability_stall.py::'
+          'test_emulated_drive_succeeds_detecting_a_master_silent_through_its_stall',
+          'test_reliability_stall.py::test_driver_node_succeeds_riding_through_a_stall_of_its_'
+          'process',
+          'test_reliability_stall.py::test_bringup_succeeds_riding_through_its_process_being_'
+          'stopped')),
 )
 
 

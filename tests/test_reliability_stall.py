@@ -14,18 +14,23 @@ process runs), as a garbage collection does.
 
 from __future__ import annotations
 
+import math
+import os
+import signal
 import struct
 import time
 
 from rclpy.parameter import Parameter
+from reliability_support import Stream, Suite, near
 from sensor_msgs.msg import JointState
 from sim_support import enable, make_rig, send_rpdo1, tpdo1, wait_until
-from support import Inbox, wait_for
+from support import Inbox, start_executable, stop_process, wait_for
 
 from omniball_driver.ros.driver_node import DriverNode
 from omniball_sim.cia402 import State
 
 JOINTS = ['roller_1_joint', 'roller_2_joint']
+CRUISE = 0.5 / (math.sqrt(2.0) * 0.025)     # 0.5 m/s: 14.1421 rad/s at both rollers
 
 MASTER_ID = 0x7F
 #: Longer than the RPDO deadline (0x1400:05 = 250 ms), the master heartbeat timeout the
@@ -126,3 +131,33 @@ def test_driver_node_succeeds_riding_through_a_stall_of_its_process(ros):
     status = node.controller.status()
     assert status.enabled and status.stop_reason is None, status.stop_reason
     assert all(d.link.value == 'operational' and d.last_emcy == 'none' for d in status.drives)
+
+
+def test_bringup_succeeds_riding_through_its_process_being_stopped(ros):
+    # A loaded machine that does not schedule the process for 0.6 s (SIGSTOP/SIGCONT): the
+    # whole suite with its embedded simulator stops and resumes together.
+    process = start_executable('bringup', [], ros.env())
+    try:
+        suite = Suite(ros)
+        probe = suite.probe
+        probe.wait_status('CAN bus', lambda v: v.get('enabled') == 'True', 'drives enabled',
+                          timeout=30.0)
+        with Stream(lambda: probe.twist(0.5), rate=20.0):
+            probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers at 14.14 rad/s',
+                              timeout=20.0)
+            os.kill(process.pid, signal.SIGSTOP)
+            try:
+                time.sleep(STALL)                            # the fault injected: a stall
+            finally:
+                os.kill(process.pid, signal.SIGCONT)
+            resumed = time.monotonic()
+            probe.joint_states.wait_for(lambda m: probe.joint_states.times[-1] > resumed + 1.0,
+                                        10.0, 'joint_states a second after the stall')
+            probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers still at 14.14 rad/s')
+            status = probe.wait_status('CAN bus', lambda v: probe.diagnostics.times[-1] >
+                                       resumed + 1.0, 'diagnostics after the stall')
+            assert status['enabled'] == 'True' and status['stop reason'] == 'none', status
+    finally:
+        output = stop_process(process)
+    assert process.returncode == 0, output
+    assert 'lost' not in output and 'EMCY' not in output, output
