@@ -172,6 +172,19 @@ CASES: tuple[Case, ...] = (
          '`~/set_pose` or `~/reset_odometry`',
          ('test_reliability_drives.py::test_acceleration_beyond_traction_fails_to_hide_the_slip',
           'test_reliability_drives.py::test_slope_beyond_traction_fails_to_hide_the_slide')),
+    Case('random_inputs', 'random CAN frames at the driver, random Twists at cmd_vel_node, '
+         'random setpoint and torque messages at the driver (hypothesis)',
+         'no node stops; every RPDO within ±`max_roller_speed` and ±2000 ‰, every setpoint '
+         'and joint state finite; the driver recovers to drive afterwards',
+         'n/a', None,
+         'as for the single cases (refusals counted; a fake EMCY or boot-up stops the drives '
+         'with its reason)',
+         '`~/reset_faults`, `~/enable`',
+         ('test_reliability_properties.py::test_driver_node_succeeds_surviving_random_frames',
+          'test_reliability_properties.py::'
+          'test_command_path_succeeds_keeping_random_twists_finite_and_bounded',
+          'test_reliability_properties.py::'
+          'test_driver_node_succeeds_refusing_random_setpoint_messages')),
     Case('process_stall', 'the process running driver and simulator stalls (a long GC, a '
          'loaded machine, SIGSTOP) for longer than every timeout',
          'nothing stops: a drive that was not scheduled cannot know the master was silent, '
