@@ -8,7 +8,8 @@ Threads:
   setpoint age, steps each drive's CiA 402 state machine by one transition, sends RPDO1 /
   RPDO2, then SYNC (and the master heartbeat at its own period); the TPDOs the drives send
   on that SYNC make up one :class:`Feedback`. Between cycles it wakes for each new
-  setpoint and sends it at once. It is the only thread that sends PDOs, so a caller (an
+  setpoint and sends it at once if it changes what the drive holds (a repeated value
+  waits for the cycle's refresh). It is the only thread that sends PDOs, so a caller (an
   executor callback) only stores a value and sets an event, never waiting for the bus;
 - the supervisor, for everything that blocks: SDO configuration of each drive (bounded
   tries, retried with back-off while the drive is absent), and reopening a failed bus.
@@ -166,6 +167,9 @@ class _Drive:
         self.torque_sent = -math.inf
         self.velocity_pending = False
         self.torque_pending = False
+        #: The RPDO1 (controlword, 0x60FF) and RPDO2 (0x60B2) contents last sent, if known.
+        self.sent_rpdo1: tuple[int, int] | None = None
+        self.sent_rpdo2: int | None = None
 
     @property
     def cia402_state(self) -> State | None:
@@ -177,6 +181,7 @@ class _Drive:
         self.velocity_sync = self.position_sync = -1
         self.unwrapper.rebase()
         self.velocity_command = self.torque_command = 0.0
+        self.sent_rpdo1 = self.sent_rpdo2 = None
 
 
 class DriveController:
@@ -457,6 +462,9 @@ class DriveController:
             frames = self._frames(now, step=True)
             for drive in self._drives:
                 drive.velocity_pending = drive.torque_pending = False
+            for link, velocity, torque_offset in frames:
+                drive = self._by_id[link.node_id]
+                drive.sent_rpdo1, drive.sent_rpdo2 = velocity, torque_offset
             if self._target() is Target.OPERATION_ENABLED and all(
                     d.cia402_state is State.OPERATION_ENABLED for d in self._drives):
                 self._stop_reason = None   # running again
@@ -493,7 +501,8 @@ class DriveController:
 
     def _send_new_setpoints(self, now: float) -> None:
         """Between cycles: the setpoints that changed, unless sent at once very recently
-        (then the next cycle carries them)."""
+        (then the next cycle carries them). A setpoint equal to what the drive last got
+        needs no frame: the cycle refreshes it, and it does not use up the inhibit time."""
         inhibit = self.settings.rpdo_inhibit_time
         with self._lock:
             if not self._connected:
@@ -501,12 +510,18 @@ class DriveController:
             frames = []
             for link, velocity, torque_offset in self._frames(now, step=False):
                 drive = self._by_id[link.node_id]
+                if velocity == drive.sent_rpdo1:
+                    drive.velocity_pending = False
+                if torque_offset == drive.sent_rpdo2:
+                    drive.torque_pending = False
                 send_velocity = drive.velocity_pending and now - drive.velocity_sent >= inhibit
                 send_torque = drive.torque_pending and now - drive.torque_sent >= inhibit
                 if send_velocity:
                     drive.velocity_pending, drive.velocity_sent = False, now
+                    drive.sent_rpdo1 = velocity
                 if send_torque:
                     drive.torque_pending, drive.torque_sent = False, now
+                    drive.sent_rpdo2 = torque_offset
                 if send_velocity or send_torque:
                     frames.append((link, velocity if send_velocity else None,
                                    torque_offset if send_torque else None))
