@@ -1,8 +1,8 @@
 """cmd_vel_node: Twist or TwistStamped on cmd_vel → limited roller speed setpoints.
 
 Subscribes ``cmd_vel``; publishes ``roller_setpoints`` (sensor_msgs/JointState, velocity in
-rad/s at each roller) on every accepted command and at ``publish_rate``, and /diagnostics
-once a second. All names are relative, so ``__ns`` and remapping apply.
+rad/s at each roller) on every accepted command (at most one per
+:data:`SETPOINT_INHIBIT_TIME`) and at ``publish_rate``, and /diagnostics once a second. All names are relative, so ``__ns`` and remapping apply.
 """
 
 from __future__ import annotations
@@ -30,6 +30,10 @@ TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
 MESSAGE_CLASSES = {TWIST_TYPE: Twist, TWIST_STAMPED_TYPE: TwistStamped}
 #: |angular.z| below this is numerical noise from a planner, not a request to turn.
 YAW_RATE_DEADBAND = 1e-6
+#: A command this soon [s] after the last setpoint goes out with the next tick or command:
+#: a sender faster than 200 Hz (a 1 kHz teleop) would otherwise drive the whole chain
+#: (feedforward, driver, CAN) at its rate, and in one process starve the control loop.
+SETPOINT_INHIBIT_TIME = 0.005
 #: How long shutdown waits for subscribers to acknowledge the final zero setpoint [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
 
@@ -177,7 +181,8 @@ class CmdVelNode(Node):
         self._last_command_time = time.monotonic()
         self._timed_out = False
         self._target = (vx, vy, wz)
-        self._step()
+        if time.monotonic() - self._last_step_time >= SETPOINT_INHIBIT_TIME:
+            self._step()
 
     # -- output --------------------------------------------------------------------------
     def _on_tick(self) -> None:
