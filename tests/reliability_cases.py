@@ -185,6 +185,18 @@ CASES: tuple[Case, ...] = (
           'test_command_path_succeeds_keeping_random_twists_finite_and_bounded',
           'test_reliability_properties.py::'
           'test_driver_node_succeeds_refusing_random_setpoint_messages')),
+    Case('load', 'a sustained 1 kHz /cmd_vel stream (into bringup) and a 1 kHz setpoint '
+         'stream (into driver_node), a minute each',
+         'no backlog (what the executor cannot take, keep-last-10 drops, oldest first; ≥ 500 '
+         'Hz of the 1 kHz served), RSS flat, joint_states ≥ 90 Hz, SYNC period 10 ± 1 ms, bus '
+         'load < 20 % (RPDO inhibit 5 ms); the latest command takes effect at once',
+         'after the stream switches to zero: deceleration + 0.45 s to rest (0.15 + 0.45 s)', 0.6,
+         'nothing (cmd_vel status `command rate [Hz]`, bus status `SYNC period mean [ms]`, '
+         '`bus load [%]` show it)',
+         'nothing to recover',
+         ('test_reliability_load.py::test_cmd_vel_at_1khz_succeeds_for_a_minute_without_backlog',
+          'test_reliability_load.py::'
+          'test_setpoints_at_1khz_succeed_for_a_minute_without_backlog')),
     Case('process_stall', 'the process running driver and simulator stalls (a long GC, a '
          'loaded machine, SIGSTOP) for longer than every timeout',
          'nothing stops: a drive that was not scheduled cannot know the master was silent, '

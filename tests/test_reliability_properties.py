@@ -96,8 +96,8 @@ def test_driver_node_succeeds_surviving_random_frames(ros):
 
 
 def test_command_path_succeeds_keeping_random_twists_finite_and_bounded(ros):
-    # publish_rate 1 Hz: almost every setpoint is the answer to one of the Twists.
-    suite = Suite(ros, driver={}, cmd_vel={'publish_rate': 1.0})
+    # Ticks every 5 ms: each batch has been taken once three more setpoints came.
+    suite = Suite(ros, driver={}, cmd_vel={'publish_rate': 200.0})
     probe = suite.wait_ready()
     wire = WireRecorder(suite.driver.simulator.channel)
     start = time.monotonic()
@@ -111,8 +111,7 @@ def test_command_path_succeeds_keeping_random_twists_finite_and_bounded(ros):
             msg = Twist()
             msg.linear.x, msg.linear.y, msg.angular.z = vx, vy, wz
             probe.cmd_vel.publish(msg)
-        # One setpoint per Twist, accepted or refused (a refusal decelerates).
-        probe.setpoints.wait_for(lambda m: len(m) >= seen + len(twists), 10.0, 'setpoints')
+        probe.setpoints.wait_for(lambda m: len(m) >= seen + 3, 10.0, 'setpoints')
     try:
         random_twists()
         assert_wire_sane(wire, start)

@@ -1,0 +1,208 @@
+"""Reliability under load: a sustained 1 kHz /cmd_vel stream into bringup, and a 1 kHz
+roller_setpoints stream into driver_node, for a minute each (OMNIBALL_LOAD_SECONDS).
+
+What is checked, with the nodes in their own process as users run them:
+
+- no growing queue: the node takes in commands at the rate they are sent (cmd_vel_node's
+  accepted-command rate; the driver's setpoint timeouts stay 0), and at the end the latest
+  command takes effect at once: switched to zero, the rollers are at rest within the
+  deceleration plus a scheduling margin, not after a backlog of stale commands;
+- memory flat: the process's RSS over the last 10 s exceeds that at 10-20 s by less than
+  5 MB (at 60 000 messages a minute, a leak of 100 bytes a message would be 6 MB);
+- control rate held: joint_states at ≥ 90 % of 100 Hz through the run, and the driver's own
+  SYNC period mean within 10 ± 1 ms.
+
+The rates are lower bounds of service, not benchmarks (benchmarks/ measures speed).
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import threading
+import time
+from typing import Callable
+
+import psutil
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Twist
+from reliability_cases import bound
+from reliability_support import JOINTS, at_rest, status_values
+from sensor_msgs.msg import JointState
+from support import Inbox, start_executable, stop_process, wait_for
+
+LOAD_SECONDS = float(os.environ.get('OMNIBALL_LOAD_SECONDS', '60'))
+RATE = 1000.0
+#: RSS growth allowed between 10-20 s and the last 10 s of the stream [bytes].
+RSS_GROWTH = 5 * 2 ** 20
+
+
+class Flood:
+    """Publishes ``make()`` at RATE on a thread, paced against absolute deadlines."""
+
+    def __init__(self, publish: Callable[[object], None], make: Callable[[], object]) -> None:
+        self.make = make
+        self._publish = publish
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name='flood')
+        self.started = time.monotonic()
+
+    def start(self) -> None:
+        self.started = time.monotonic()
+        self._thread.start()
+
+    def _run(self) -> None:
+        period = 1.0 / RATE
+        due = time.monotonic()
+        while not self._stop.is_set():
+            self._publish(self.make())
+            self.sent += 1
+            due += period
+            # Pacing the stream (its rate), not a synchronisation.
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -0.1:
+                due = time.monotonic()       # the test process itself fell behind
+
+    def rate(self) -> float:
+        return self.sent / max(time.monotonic() - self.started, 1e-9)
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
+class Watch:
+    """The probe's view of a node process: joint_states, /diagnostics, and its RSS and CPU
+    use once a second."""
+
+    def __init__(self, ros, process) -> None:
+        self.node = ros.node('load_probe')
+        self.joint_states = Inbox(self.node, JointState, 'joint_states', 50)
+        self.diagnostics = Inbox(self.node, DiagnosticArray, '/diagnostics', 50)
+        self.process = psutil.Process(process.pid)
+        self.rss: list[tuple[float, int]] = []
+        self.cpu_percent = 0.0
+
+    def status(self, suffix: str) -> dict:
+        return status_values(self.diagnostics.messages, suffix)
+
+    def sample_for(self, seconds: float) -> None:
+        """RSS once a second for ``seconds`` (the stream runs meanwhile)."""
+        end = time.monotonic() + seconds
+        pause = threading.Event()
+        cpu_start = sum(self.process.cpu_times()[:2])
+        start = time.monotonic()
+        while (now := time.monotonic()) < end:
+            self.rss.append((now, self.process.memory_info().rss))
+            pause.wait(min(1.0, end - now))        # the sampling period
+        self.cpu_percent = 100.0 * (sum(self.process.cpu_times()[:2]) - cpu_start) / (
+            time.monotonic() - start)
+
+    def rss_growth(self, start: float) -> int:
+        early = [rss for t, rss in self.rss if start + 10 <= t < start + 20]
+        late = [rss for t, rss in self.rss if t >= self.rss[-1][0] - 10]
+        return int(statistics.median(late) - statistics.median(early))
+
+    def joint_state_rate(self, start: float, end: float) -> float:
+        times = [t for t in self.joint_states.times if start <= t < end]
+        return len(times) / (end - start)
+
+
+def rollers_at_rest_after(watch: Watch, switched: float, timeout: float = 5.0) -> float:
+    def rest() -> bool:
+        last = watch.joint_states.last()
+        return (watch.joint_states.times[-1] > switched and list(last.name) == JOINTS
+                and at_rest(list(last.velocity)))
+    wait_for(rest, timeout, 'rollers at rest', watch.joint_states.arrived)
+    return watch.joint_states.times[-1] - switched
+
+
+def check_service(watch: Watch, start: float, end: float, record_property) -> None:
+    rate = watch.joint_state_rate(start + 5, end)
+    growth = watch.rss_growth(start)
+    record_property('joint_states rate [Hz]', round(rate, 1))
+    record_property('node process CPU [% of a core]', round(watch.cpu_percent, 1))
+    record_property('RSS growth [MiB]', round(growth / 2 ** 20, 2))
+    bus = watch.status('CAN bus')
+    assert rate >= 90.0, (rate, bus)
+    assert growth < RSS_GROWTH, f'RSS grew {growth / 2 ** 20:.1f} MiB: {watch.rss}'
+    assert abs(float(bus['SYNC period mean [ms]']) - 10.0) < 1.0, bus
+    assert bus['setpoint timeouts'] == '0' and bus['stop reason'] == 'none', bus
+
+
+def test_cmd_vel_at_1khz_succeeds_for_a_minute_without_backlog(ros, record_property):
+    process = start_executable('bringup', [], ros.env())
+    try:
+        watch = Watch(ros, process)
+        publisher = watch.node.create_publisher(Twist, 'cmd_vel', 10)
+        wait_for(lambda: watch.status('CAN bus').get('enabled') == 'True', 30.0,
+                 'drives enabled', watch.diagnostics.arrived)
+        ros.wait_for_subscribers(publisher)
+        forward = Twist()
+        forward.linear.x = 0.3
+        flood = Flood(publisher.publish, lambda: forward)
+        flood.start()
+        try:
+            watch.sample_for(LOAD_SECONDS)
+            end = time.monotonic()
+            sent_rate = flood.rate()
+            accepted = float(watch.status(': cmd_vel')['command rate [Hz]'])
+            record_property('sent rate [Hz]', round(sent_rate, 1))
+            record_property('cmd_vel_node accepted rate [Hz]', round(accepted, 1))
+            # The executor serves at least half of it (500 Hz, ten times what a planner or
+            # teleop sends); what it cannot take, the reader's keep-last-10 history drops,
+            # oldest first, so no backlog builds: the zero below shows that.
+            assert accepted >= 0.5 * sent_rate, (accepted, sent_rate)
+            check_service(watch, flood.started, end, record_property)
+            # The latest command takes effect at once: zero, and 0.3 m/s stop at 2 m/s².
+            switched = time.monotonic()
+            flood.make = Twist
+            rest = rollers_at_rest_after(watch, switched)
+        finally:
+            flood.stop()
+        record_property('after the stream: rollers at rest [s]', round(rest, 3))
+        assert rest <= bound('load'), rest
+    finally:
+        output = stop_process(process)
+    assert process.returncode == 0, output
+
+
+def test_setpoints_at_1khz_succeed_for_a_minute_without_backlog(ros, record_property):
+    process = start_executable('driver_node', ['--ros-args', '-p', 'can_interface:=virtual'],
+                               ros.env())
+    try:
+        watch = Watch(ros, process)
+        publisher = watch.node.create_publisher(JointState, 'roller_setpoints', 10)
+        wait_for(lambda: watch.status('CAN bus').get('enabled') == 'True', 30.0,
+                 'drives enabled', watch.diagnostics.arrived)
+        ros.wait_for_subscribers(publisher)
+        turning = JointState(name=JOINTS, velocity=[5.0, -5.0])
+        flood = Flood(publisher.publish, lambda: turning)
+        flood.start()
+        try:
+            watch.sample_for(LOAD_SECONDS)
+            end = time.monotonic()
+            record_property('sent rate [Hz]', round(flood.rate(), 1))
+            check_service(watch, flood.started, end, record_property)
+            bus = watch.status('CAN bus')
+            record_property('bus load [%]', bus['bus load [%]'])
+            # The RPDO inhibit time (5 ms) caps the immediate setpoints at 200/s a drive:
+            # 100 Hz cycles are 8.95 % of 1 Mbit/s (SYNC 55 bits, per drive TPDO1, TPDO2,
+            # RPDO1 115 bits each and RPDO2 75), 200/s more RPDO1s add 4.6 %; one RPDO1 per
+            # setpoint (1 kHz × 2 × 115 bits) would add 23 %.
+            assert float(bus['bus load [%]']) < 20.0, bus
+            speeds = watch.joint_states.last().velocity
+            assert abs(speeds[0] - 5.0) < 0.2 and abs(speeds[1] + 5.0) < 0.2, speeds
+            switched = time.monotonic()
+            flood.make = lambda: JointState(name=JOINTS, velocity=[0.0, 0.0])
+            rest = rollers_at_rest_after(watch, switched)
+        finally:
+            flood.stop()
+        record_property('after the stream: rollers at rest [s]', round(rest, 3))
+        assert rest <= bound('load'), rest
+    finally:
+        output = stop_process(process)
+    assert process.returncode == 0, output
