@@ -220,8 +220,10 @@ class Suite:
                 ros.wait_for_subscribers(probe.setpoint_publisher)
             wait_for(lambda: self.driver.controller.status().enabled, TIMEOUT,
                      'drives enabled on start')
+            probe.truth.wait_for(bool, TIMEOUT, 'a first sim/ground_truth')
         if self.dynamics is not None:
             ros.wait_for_publishers(probe.odom.subscription)
+            probe.odom.wait_for(bool, TIMEOUT, 'a first odom')
         ros.wait_for_delivery('/diagnostics')
         return probe
 

@@ -41,6 +41,10 @@ def seconds_since(start: float, condition, timeout: float, what: str) -> float:
     return time.monotonic() - start
 
 
+def stamp_seconds(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
 def xy(msg) -> tuple[float, float]:
     return msg.pose.pose.position.x, msg.pose.pose.position.y
 
@@ -157,18 +161,23 @@ def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
     assert truth_travel > 0.7, truth_travel
     assert abs(odom_travel - truth_travel) < 0.02 * truth_travel + 0.01, (odom_travel,
                                                                           truth_travel)
-    # Continuous: no odom step beyond 0.5 m/s over its stamps (+ 2 mm), no further jump.
+    # Continuous: no odom step beyond 0.5 m/s over its stamps, with one SYNC period (10 ms)
+    # of stamp jitter (joint_states are stamped when published, not when sampled) and 2 mm
+    # of overshoot; a wrong unwrap would jump by 2³² increments, i.e. 29 km.
     run = probe.odom.since(begin)
     for a, b in zip(run, run[1:]):
-        dt = (b.header.stamp.sec - a.header.stamp.sec) + 1e-9 * (b.header.stamp.nanosec -
-                                                                 a.header.stamp.nanosec)
-        assert math.dist(xy(a), xy(b)) <= 0.5 * dt + 0.002, (xy(a), xy(b), dt)
+        dt = stamp_seconds(b) - stamp_seconds(a)
+        assert math.dist(xy(a), xy(b)) <= 0.5 * (dt + 0.01) + 0.002, (xy(a), xy(b), dt)
     status = probe.status(': odometry')
     assert status['joint_states rejected impossible_jump'] == '1'
-    positions = [m.position for m in probe.joint_states.since(begin) if list(m.name) == JOINTS]
-    steps = [b[0] - a[0] for a, b in zip(positions, positions[1:])]
-    assert max(steps) < 1.0 and min(steps) > -1e-6, (min(steps), max(steps))
-    assert positions[-1][0] > 2 ** 31 / (4096 * 4 / (2 * math.pi))   # beyond int32 range
+    # The roller angles too: forward only (but for the velocity loop's 0.01 rad of ripple at
+    # rest), at most 14.2 rad/s (+ 10 ms of stamp jitter) between two joint_states.
+    samples = [(stamp_seconds(m), m.position) for m in probe.joint_states.since(begin)
+               if list(m.name) == JOINTS]
+    for (t0, p0), (t1, p1) in zip(samples, samples[1:]):
+        for a, b in zip(p0, p1):
+            assert -0.01 < b - a <= 14.2 * (t1 - t0 + 0.01), (a, b, t1 - t0)
+    assert samples[-1][1][0] > 2 ** 31 / (4096 * 4 / (2 * math.pi))   # beyond int32 range
 
 
 # -- joint states out of order or repeated --------------------------------------------------------------
@@ -216,10 +225,10 @@ def test_out_of_order_and_duplicate_joint_states_fail_to_make_the_odometry_jump(
     assert math.dist(odom_move, truth_move) < 0.02 * distance + 0.005, (odom_move, truth_move)
     run = probe.odom.since(begin)
     for a, b in zip(run, run[1:]):
-        dt = (b.header.stamp.sec - a.header.stamp.sec) + 1e-9 * (b.header.stamp.nanosec -
-                                                                 a.header.stamp.nanosec)
+        dt = stamp_seconds(b) - stamp_seconds(a)
         assert dt >= 0.0                                    # odom time never runs back
-        assert math.dist(xy(a), xy(b)) <= 0.4 * dt + 0.002, (xy(a), xy(b), dt)
+        # 0.36 m/s over the stamps, with 10 ms of stamp jitter (as above) and 2 mm.
+        assert math.dist(xy(a), xy(b)) <= 0.4 * (dt + 0.01) + 0.002, (xy(a), xy(b), dt)
 
 
 # -- beyond traction ---------------------------------------------------------------------------------------
