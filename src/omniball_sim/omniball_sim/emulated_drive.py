@@ -96,6 +96,11 @@ ERROR_REGISTER_BY_CLASS = {0x2: 1 << 1, 0x3: 1 << 2, 0x4: 1 << 3, 0x8: 1 << 4}
 #: COB-ID SYNC (CiA 301); not in the CiA 402 tables because only the drive reads it.
 SYNC_COB_ID_OBJECT = 0x1005
 
+#: Objects whose write rebuilds the PDO channels, heartbeat consumers or SYNC id.
+COMMUNICATION_OBJECTS = frozenset(cia402.RPDO_COMMUNICATION + cia402.RPDO_MAPPING +
+                                  cia402.TPDO_COMMUNICATION + cia402.TPDO_MAPPING +
+                                  (cia402.CONSUMER_HEARTBEAT_TIME, SYNC_COB_ID_OBJECT))
+
 #: Objects whose value the drive computes when they are read (by SDO or TPDO).
 LIVE_OBJECTS = frozenset({cia402.ERROR_REGISTER, cia402.ERROR_CODE, cia402.STATUSWORD,
                           cia402.MODES_OF_OPERATION_DISPLAY, cia402.POSITION_ACTUAL,
@@ -674,12 +679,9 @@ class EmulatedDrive:
         """Act on the objects the last SDO request or RPDO stored."""
         written, self._written = self._written, []
         indices = {index for index, _ in written}
-        communication = set(cia402.RPDO_COMMUNICATION + cia402.RPDO_MAPPING +
-                            cia402.TPDO_COMMUNICATION + cia402.TPDO_MAPPING +
-                            (cia402.CONSUMER_HEARTBEAT_TIME, SYNC_COB_ID_OBJECT))
-        if indices & communication:
+        if indices & COMMUNICATION_OBJECTS:
             self._configure_communication()
-        for index in indices - communication:
+        for index in indices - COMMUNICATION_OBJECTS:
             self._apply_device_object(index)
 
     def _apply_device_object(self, index: int) -> None:
@@ -694,9 +696,11 @@ class EmulatedDrive:
             device.target_velocity = float(self.value(cia402.TARGET_VELOCITY))
         elif index == cia402.MODES_OF_OPERATION:
             device.apply_mode(self.value(cia402.MODES_OF_OPERATION))
+        elif index == cia402.TORQUE_OFFSET:
+            # The feedforward (RPDO2, every SYNC period): only it changed.
+            self._torque_offset = self._torque_offset_from_dictionary()
         elif index in (cia402.QUICK_STOP_OPTION, cia402.PROFILE_DECELERATION,
-                       cia402.QUICK_STOP_DECELERATION, cia402.TORQUE_OFFSET,
-                       cia402.RATED_TORQUE):
+                       cia402.QUICK_STOP_DECELERATION, cia402.RATED_TORQUE):
             self._load_device_parameters()
 
     def _load_device_parameters(self) -> None:
@@ -707,7 +711,11 @@ class EmulatedDrive:
         device.target_velocity = float(self.value(cia402.TARGET_VELOCITY))
         device.apply_mode(self.value(cia402.MODES_OF_OPERATION))
         self._rated_torque = self.value(cia402.RATED_TORQUE) / 1000.0  # object in mN·m
-        self._torque_offset = self.value(cia402.TORQUE_OFFSET) / 1000.0 * self._rated_torque
+        self._torque_offset = self._torque_offset_from_dictionary()
+
+    def _torque_offset_from_dictionary(self) -> float:
+        """0x60B2 at the motor [N·m] (per mille of the rated torque)."""
+        return self.value(cia402.TORQUE_OFFSET) / 1000.0 * self._rated_torque
 
     def _configure_communication(self) -> None:
         """Rebuild PDO channels, heartbeat consumers and the SYNC id from the OD."""
