@@ -30,9 +30,11 @@ TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
 MESSAGE_CLASSES = {TWIST_TYPE: Twist, TWIST_STAMPED_TYPE: TwistStamped}
 #: |angular.z| below this is numerical noise from a planner, not a request to turn.
 YAW_RATE_DEADBAND = 1e-6
-#: A command this soon [s] after the last setpoint goes out with the next tick or command:
-#: a sender faster than 200 Hz (a 1 kHz teleop) would otherwise drive the whole chain
-#: (feedforward, driver, CAN) at its rate, and in one process starve the control loop.
+#: A command this soon [s] after the last command that made a setpoint goes out with the
+#: next tick or command: a sender faster than 200 Hz (a 1 kHz teleop) would otherwise drive
+#: the whole chain (feedforward, driver, CAN) at its rate, and in one process starve the
+#: control loop. A tick in between does not count, so a planner's command (10-50 Hz) always
+#: goes out at once, whenever it arrives.
 SETPOINT_INHIBIT_TIME = 0.005
 #: How long shutdown waits for subscribers to acknowledge the final zero setpoint [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
@@ -71,6 +73,7 @@ class CmdVelNode(Node):
         now = time.monotonic()
         self._last_command_time = now
         self._last_step_time = now
+        self._last_command_step = now - SETPOINT_INHIBIT_TIME
         self._timed_out = True
         self._counts = {reason: 0 for reason in RejectReason}
         self._accepted = 0
@@ -181,7 +184,9 @@ class CmdVelNode(Node):
         self._last_command_time = time.monotonic()
         self._timed_out = False
         self._target = (vx, vy, wz)
-        if time.monotonic() - self._last_step_time >= SETPOINT_INHIBIT_TIME:
+        now = time.monotonic()
+        if now - self._last_command_step >= SETPOINT_INHIBIT_TIME:
+            self._last_command_step = now
             self._step()
 
     # -- output --------------------------------------------------------------------------
