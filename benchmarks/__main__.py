@@ -32,6 +32,7 @@ from benchmarks.suite import Layout  # noqa: E402
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ('offline', 'method', 'latency', 'bus', 'resources', 'odometry')
 RATES = (100.0, 200.0, 500.0)
+QUIET_WAIT = 600.0
 
 
 def _plan(quick: bool) -> dict[str, float]:
@@ -43,6 +44,14 @@ def _plan(quick: bool) -> dict[str, float]:
     return {'runs': 3, 'latency_s': 20.0, 'bus_runs': 2, 'bus_s': 12.0, 'method_s': 4.0,
             'resource_runs': 2, 'driving_s': 15.0, 'odometry_runs': 2,
             'offline_runs': 7, 'rtf_s': 1.0}
+
+
+def wait_for_quiet(load: float, timeout: float) -> None:
+    """Poll the load average until it is below ``load``; go on after ``timeout`` anyway."""
+    deadline = time.monotonic() + timeout
+    while os.getloadavg()[0] >= load and time.monotonic() < deadline:
+        print(f'[bench] load average {os.getloadavg()[0]:.2f} ≥ {load}: waiting', flush=True)
+        time.sleep(15.0)
 
 
 def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
@@ -173,12 +182,18 @@ def main(argv: list[str] | None = None) -> int:
                         help=f'comma-separated subset of {", ".join(SCENARIOS)}')
     parser.add_argument('--output-dir', type=Path, default=REPO / 'bench' / 'results')
     parser.add_argument('--markdown', action='store_true', help='also print Markdown')
+    parser.add_argument('--quiet-load', type=float, default=None, metavar='LOAD',
+                        help='first wait (up to 10 min) for the 1-minute load average to '
+                        'fall below LOAD, so that other work on the machine does not '
+                        'show in the figures')
     args = parser.parse_args(argv)
     names = tuple(name.strip() for name in args.only.split(',') if name.strip())
     unknown = set(names) - set(SCENARIOS)
     if unknown:
         parser.error(f'unknown scenario(s) {sorted(unknown)}; choose from {SCENARIOS}')
 
+    if args.quiet_load is not None:
+        wait_for_quiet(args.quiet_load, QUIET_WAIT)
     record: dict[str, object] = {'machine': machine.describe(), 'quick': args.quick}
     load = record['machine']['load_average_start'][0]
     print(f'[bench] {record["machine"]["cpu_model"]}, {record["machine"]["cores"]} cores, '
