@@ -25,12 +25,14 @@ def open_bus(settings: BusSettings) -> can.BusABC:
     """Open the bus; the driver sees only frames of other nodes (no own-message echo).
 
     :raises BusUnavailable: with python-can's or the kernel's reason (no such interface,
-        address family not supported, driver library missing, …).
+        address family not supported, driver library missing, a setting the interface
+        needs and was not given, …).
     """
     try:
         return can.Bus(interface=settings.interface, channel=settings.channel,
                        bitrate=settings.bitrate, receive_own_messages=False)
-    except (can.CanError, OSError, ValueError, ImportError) as error:
+    # TypeError: an interface missing a required argument (socketcand without its host).
+    except (can.CanError, OSError, ValueError, ImportError, TypeError) as error:
         raise BusUnavailable(f'cannot open {settings}: {error}') from error
 
 
