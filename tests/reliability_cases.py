@@ -167,15 +167,19 @@ CASES: tuple[Case, ...] = (
     Case('parameters_out_of_range', 'out-of-range parameters at start or `ros2 param set`',
          'out-of-range parameters at start or `ros2 param set`',
          'refused; at start the default is used (the robot still comes up), at run time the '
-         'previous value stays',
+         'previous value stays; a bus interface lacking a setting it needs is reported, not a '
+         'crash',
          'n/a', None, '',
          'ERROR at start `parameter control_rate: override refused (…); using the default '
          '100.0`; the SetParameters answer gives the reason (`Parameter max_linear_accel out '
          'of range Min: 0.01, Max: 50.0, value: -1.0`, `can_channel: read once at start …`, '
-         '`odom_frame and base_frame are both \'odom\'`)',
+         '`odom_frame and base_frame are both \'odom\'`); bus status ERROR `disconnected: '
+         'cannot open socketcand can0 …: … missing 2 required positional arguments …`',
          'set a valid value',
          ('test_reliability_commands.py::'
-          'test_out_of_range_parameters_fail_refused_with_the_reason',)),
+          'test_out_of_range_parameters_fail_refused_with_the_reason',
+          'test_reliability_bus.py::'
+          'test_bus_without_its_settings_fails_to_open_and_the_node_stays_up')),
     Case('joint_states_out_of_order', 'out-of-order or duplicate joint states',
          'out-of-order or duplicate joint states',
          'refused; the odometry integrates the others (positions, so nothing is lost) and '

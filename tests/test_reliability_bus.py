@@ -352,3 +352,22 @@ def malformed_frames_at_a_running_robot(suite: Suite, probe: Probe) -> None:
     controller = suite.driver.controller.status()
     assert controller.enabled and controller.stop_reason is None
     assert all(drive.last_emcy == 'none' for drive in controller.drives)
+
+
+# -- an interface without the settings it needs ------------------------------------------------------
+def test_bus_without_its_settings_fails_to_open_and_the_node_stays_up(ros, monkeypatch):
+    # socketcand needs a host and port (python-can's CAN_CONFIG); without them it raises
+    # TypeError, which must be a reason to report, not a crash of the node.
+    monkeypatch.delenv('CAN_CONFIG', raising=False)
+    node = ros.add(DriverNode(context=ros.context,
+                              parameter_overrides=overrides(SOCKETCAND_DRIVER)))
+    try:
+        probe = Probe(ros)
+        status = probe.wait_status('CAN bus', lambda v: v.get('_level') == diagnostics.ERROR,
+                                   'bus ERROR with the reason')
+        assert status['_message'].startswith('disconnected: cannot open socketcand can0')
+        assert "missing 2 required positional arguments: 'host' and 'port'" in \
+            status['_message']
+        assert node.simulator is None
+    finally:
+        node.stop_safely()
