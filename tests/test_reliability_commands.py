@@ -41,7 +41,10 @@ def test_silent_cmd_vel_fails_to_keep_the_rollers_turning(ros, capfd, record_pro
     probe = suite.wait_ready()
     stream = Stream(lambda: probe.twist(0.5), rate=20.0)
     with stream:
-        probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers at 14.14 rad/s')
+        reached = probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers at 14.14 rad/s')
+        # Cruising, not still on the ramp, when the commands stop.
+        probe.wait_speeds(lambda v: near([CRUISE, CRUISE], 0.2)(v) and
+                          probe.joint_states.times[-1] > reached + 0.3, 'cruising for 0.3 s')
     last_command = stream.stop()
     probe.wait_speeds(at_rest, 'rollers at rest')
     # At rest from then on: wait two more diagnostics periods (the watchdog's report).

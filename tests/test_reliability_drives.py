@@ -49,6 +49,18 @@ def xy(msg) -> tuple[float, float]:
     return msg.pose.pose.position.x, msg.pose.pose.position.y
 
 
+def follows_the_truth(probe, since: float, start_odom, start_truth) -> None:
+    """Every odom since ``since`` has moved from ``start_odom`` as the ground truth of the
+    nearest stamp has from ``start_truth``, within 2 cm + 2 % (stamps are taken when
+    published, so the two can be a few milliseconds apart: 5 mm at 0.5 m/s)."""
+    truths = probe.truth.since(since)
+    for odom in probe.odom.since(since):
+        truth = min(truths, key=lambda t: abs(stamp_seconds(t) - stamp_seconds(odom)))
+        moved = [a - b for a, b in zip(xy(odom), xy(start_odom))]
+        truly = [a - b for a, b in zip(xy(truth), xy(start_truth))]
+        assert math.dist(moved, truly) < 0.02 + 0.02 * math.hypot(*truly), (moved, truly)
+
+
 # -- one drive loses power ----------------------------------------------------------------------------
 @pytest.mark.parametrize('auto_enable', [False, True], ids=['enable-service', 'auto-enable'])
 def test_drive_power_loss_fails_to_keep_the_other_running(ros, capfd, record_property,
@@ -161,23 +173,19 @@ def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
     assert truth_travel > 0.7, truth_travel
     assert abs(odom_travel - truth_travel) < 0.02 * truth_travel + 0.01, (odom_travel,
                                                                           truth_travel)
-    # Continuous: no odom step beyond 0.5 m/s over its stamps, with one SYNC period (10 ms)
-    # of stamp jitter (joint_states are stamped when published, not when sampled) and 2 mm
-    # of overshoot; a wrong unwrap would jump by 2³² increments, i.e. 29 km.
-    run = probe.odom.since(begin)
-    for a, b in zip(run, run[1:]):
-        dt = stamp_seconds(b) - stamp_seconds(a)
-        assert math.dist(xy(a), xy(b)) <= 0.5 * (dt + 0.01) + 0.002, (xy(a), xy(b), dt)
+    # Continuous: all the way, the odometry's path stays on the truth's (a wrong unwrap
+    # would jump by 2³² increments, i.e. 29 km).
+    follows_the_truth(probe, begin, start_odom, start_truth)
     status = probe.status(': odometry')
     assert status['joint_states rejected impossible_jump'] == '1'
-    # The roller angles too: forward only (but for the velocity loop's 0.01 rad of ripple at
-    # rest), at most 14.2 rad/s (+ 10 ms of stamp jitter) between two joint_states.
-    samples = [(stamp_seconds(m), m.position) for m in probe.joint_states.since(begin)
-               if list(m.name) == JOINTS]
-    for (t0, p0), (t1, p1) in zip(samples, samples[1:]):
-        for a, b in zip(p0, p1):
-            assert -0.01 < b - a <= 14.2 * (t1 - t0 + 0.01), (a, b, t1 - t0)
-    assert samples[-1][1][0] > 2 ** 31 / (4096 * 4 / (2 * math.pi))   # beyond int32 range
+    # The roller angles too: forward only (but for the velocity loop rocking back up to
+    # 0.05 rad, 1.3 mm at the roller, as it stops), and no step near the 1 647 099 rad (2³² increments) of a wrong unwrap: 10 rad
+    # are 0.7 s at 14.14 rad/s, so even a stalled machine stays far below.
+    samples = [m.position for m in probe.joint_states.since(begin) if list(m.name) == JOINTS]
+    for before, after in zip(samples, samples[1:]):
+        for a, b in zip(before, after):
+            assert -0.05 < b - a < 10.0, (a, b)
+    assert samples[-1][0] > 2 ** 31 / (4096 * 4 / (2 * math.pi))   # beyond int32 range
 
 
 # -- joint states out of order or repeated --------------------------------------------------------------
@@ -224,11 +232,8 @@ def test_out_of_order_and_duplicate_joint_states_fail_to_make_the_odometry_jump(
     assert distance > 0.2, distance
     assert math.dist(odom_move, truth_move) < 0.02 * distance + 0.005, (odom_move, truth_move)
     run = probe.odom.since(begin)
-    for a, b in zip(run, run[1:]):
-        dt = stamp_seconds(b) - stamp_seconds(a)
-        assert dt >= 0.0                                    # odom time never runs back
-        # 0.36 m/s over the stamps, with 10 ms of stamp jitter (as above) and 2 mm.
-        assert math.dist(xy(a), xy(b)) <= 0.4 * (dt + 0.01) + 0.002, (xy(a), xy(b), dt)
+    assert all(stamp_seconds(b) >= stamp_seconds(a) for a, b in zip(run, run[1:]))
+    follows_the_truth(probe, begin, start_odom, start_truth)
 
 
 # -- beyond traction ---------------------------------------------------------------------------------------
