@@ -223,8 +223,8 @@ CASES: tuple[Case, ...] = (
          'first; ≥ 500 Hz of the 1 kHz taken in), RSS flat (< 5 MiB), joint_states ≥ 90 Hz, '
          'SYNC period 10 ± 1 ms, bus load < 20 % (RPDO inhibit 5 ms)',
          'switched to zero at the end: deceleration + 0.45 s to rest (0.15 + 0.45 s)', 0.6,
-         'cmd_vel: 960 Hz taken in, joint_states 93 Hz, RSS +0.01 MiB, at rest 0.15 s; '
-         'setpoints: joint_states 99.9 Hz, bus load 9 %, at rest 0.07 s',
+         'cmd_vel: 960-1000 Hz taken in, joint_states 93-99 Hz, 89 % of a core, RSS +0.01 MiB, '
+         'at rest 0.15 s; setpoints: joint_states 100 Hz, bus load 9 %, at rest 0.07 s',
          'nothing (cmd_vel status `command rate [Hz]`, bus status `SYNC period mean [ms]` and '
          '`bus load [%]` show it)',
          'nothing to recover',

@@ -172,8 +172,9 @@ def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, 
             wait_turning(d.roller_speeds, probe)
     finally:
         outputs.append(stop_process(process))
-        print('\n=====\n'.join(outputs))
     assert process.returncode == 0, outputs[-1]
+    # The stopped driver, back, said why it stopped the drives (its log until the kill).
+    assert 'stopping the drives: node 0x01: EMCY 0x8' in outputs[0], outputs[0]
 
 
 # -- bus errors -----------------------------------------------------------------------------------
