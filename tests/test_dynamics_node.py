@@ -143,11 +143,14 @@ def test_odometry_succeeds_integrating_scripted_roller_positions(ros):
     t = rig.drive(T0, (0.0, 0.0), (2.0, 2.0), 20)
     t = rig.drive(t, (2.0, 2.0), (1.0, 3.0), 9)
     rig.joints.publish(joint_state(t + 10 * MS, [1.0, 3.0], [-5.0, 5.0]))
+    # The pose is already there one sample earlier: wait for the odometry of the last one,
+    # stamped T0 + 30 samples × 10 ms.
+    rig.odom.wait_for(lambda m: m and Time.from_msg(m[-1].header.stamp).nanoseconds ==
+                      T0 + 300 * MS, 10.0, 'odometry of the last sample')
     odom = rig.wait_for_pose(0.0707107, 0.0353553, 0.0, 'scripted path')
     assert odom.header.frame_id == 'odom' and odom.child_frame_id == 'base_link'
     assert odom.twist.twist.linear.x == pytest.approx(0.0, abs=1e-9)
     assert odom.twist.twist.linear.y == pytest.approx(0.176777, abs=1e-6)
-    # The stamp is that of the last sample: T0 + 30 samples × 10 ms.
     assert Time.from_msg(odom.header.stamp).nanoseconds == T0 + 300 * MS
     # Covariance: never zero, and the position variance grew with the 0.106 m travelled
     # (1e-4 m²/m → about 1.06e-5 m², far above the 1e-9 floor).
