@@ -195,8 +195,8 @@ CASES: tuple[Case, ...] = (
          'the simulator slips (or slides downhill with the rollers held); the feedforward '
          'acceleration is clamped to the grip',
          'n/a: reported within the 1 s diagnostics period', None, '',
-         '`traction_margin` < 0; dynamics traction status ERROR `ball slips: the demanded '
-         'floor force exceeds the grip` (the issue asks WARN; ERROR is stronger); simulator '
+         '`traction_margin` < 0; dynamics traction status WARN `ball slips: the demanded '
+         'floor force exceeds the grip`; simulator '
          'status WARN `odometry diverges from the ground truth by X m (the ball slipped)`',
          'the margin recovers as the demand drops; the odometry error stays until '
          '`~/set_pose` or `~/reset_odometry`, then OK `odometry follows the ground truth`',

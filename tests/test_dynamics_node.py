@@ -204,14 +204,14 @@ def test_feedforward_succeeds_holding_on_a_slope_and_flagging_slip(ros):
     rig.torque.wait_for(lambda m: len(m) >= 1, 10.0, 'holding torque')
     assert list(rig.torque.last().effort) == pytest.approx([0.378852, 0.378852], abs=1e-6)
     # A 20 rad/s step in 1 ms cannot be transmitted: the torque is clamped, the margin of
-    # the demand is negative and /diagnostics reports ERROR.
+    # the demand is negative and /diagnostics warns.
     rig.setpoints.publish(setpoint(T0 + 1 * MS, 20.0, 20.0))
     rig.margin.wait_for(lambda m: len(m) >= 2, 10.0, 'margin of the step')
     assert rig.margin.last().data < 0.0
     rig.diagnostics.wait_for(
-        lambda m: any(s.level == DiagnosticStatus.ERROR and 'slips' in s.message
+        lambda m: any(s.level == DiagnosticStatus.WARN and 'slips' in s.message
                       for a in m for s in a.status),
-        10.0, 'an ERROR about slipping')
+        10.0, 'a WARN about slipping')
     assert all(math.isfinite(e) for m in rig.torque.messages for e in m.effort)
 
 

@@ -245,8 +245,9 @@ def test_acceleration_beyond_traction_fails_to_hide_the_slip(ros):
     ros.wait_for_publishers(margins.subscription)
     with Stream(lambda: probe.twist(1.0), rate=20.0):
         margins.wait_for(lambda m: any(x.data < 0.0 for x in m), 5.0, 'a negative margin')
-        traction = probe.wait_status(': traction', lambda v: v.get('_level') ==
-                                     diagnostics.ERROR, 'traction ERROR')
+        traction = probe.wait_status(': traction', lambda v: v.get('_message', '').startswith(
+            'ball slips'), 'traction WARN about the slip')
+        assert traction['_level'] == diagnostics.WARN
         assert traction['_message'] == 'ball slips: the demanded floor force exceeds the grip'
         simulator = probe.wait_status(': simulator', lambda v: v.get('_message', '').startswith(
             'odometry diverges from the ground truth by'), 'divergence reported')
@@ -279,9 +280,9 @@ def test_slope_beyond_traction_fails_to_hide_the_slide(ros):
     probe = suite.wait_ready()
     # Holding still on 0.5 rad: the demand exceeds the grip, the platform slides downhill
     # (odom −x) with the rollers held, so the odometry, which counts roller turns, stays.
-    traction = probe.wait_status(': traction', lambda v: v.get('_level') == diagnostics.ERROR,
-                                 'traction ERROR while holding')
-    assert float(traction['traction margin']) < 0.0
+    traction = probe.wait_status(': traction', lambda v: v.get('_message', '').startswith(
+        'ball slips'), 'traction WARN while holding')
+    assert traction['_level'] == diagnostics.WARN and float(traction['traction margin']) < 0.0
     simulator = probe.wait_status(': simulator', lambda v: v.get('_message', '').startswith(
         'odometry diverges from the ground truth by'), 'the slide reported')
     assert simulator['ball slipped'] == 'True'

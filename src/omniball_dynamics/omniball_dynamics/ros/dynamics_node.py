@@ -431,8 +431,10 @@ class DynamicsNode(Node):
         window = self._window
         lowest = window['min_margin']
         # lowest is +inf without setpoints, so the first two tests need none.
+        # Slipping is an operating condition, not a failed component: WARN, as for a robot
+        # on ice; the drives and the odometry keep working (with its error reported).
         if lowest < 0.0:
-            level = diagnostics.ERROR
+            level = diagnostics.WARN
             message = 'ball slips: the demanded floor force exceeds the grip'
         elif lowest < TRACTION_WARN_MARGIN:
             level, message = diagnostics.WARN, 'close to slipping'
