@@ -355,7 +355,7 @@ def malformed_frames_at_a_running_robot(suite: Suite, probe: Probe) -> None:
     assert all(drive.last_emcy == 'none' for drive in controller.drives)
 
 
-# -- an interface without the settings it needs ------------------------------------------------------
+# -- an interface without the settings it needs ---------------------------------------------------
 def test_bus_without_its_settings_fails_to_open_and_the_node_stays_up(ros, monkeypatch):
     # socketcand needs a host and port (python-can's CAN_CONFIG); without them it raises
     # TypeError, which must be a reason to report, not a crash of the node.

@@ -75,7 +75,7 @@ def test_silent_cmd_vel_fails_to_keep_the_rollers_turning(ros, capfd, record_pro
         probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers turning again')
 
 
-# -- non-finite and absurd inputs -------------------------------------------------------------------
+# -- non-finite and absurd inputs -----------------------------------------------------------------
 def test_non_finite_and_absurd_inputs_fail_to_reach_can_or_odom(ros, capfd):
     suite = Suite(ros, driver={}, cmd_vel={}, dynamics={'use_imu': True})
     probe = suite.wait_ready()
@@ -141,12 +141,12 @@ def test_non_finite_and_absurd_inputs_fail_to_reach_can_or_odom(ros, capfd):
     assert abs(probe.odom.last().pose.pose.position.x) < 1e-3
     logs = capfd.readouterr().err
     # One line per node and second (throttled); the counts above give every reason.
-    for line in ('cmd_vel rejected (non_finite)', 'setpoints refused (non-finite)', 'joint_states sample rejected (non_finite)',
-                 'imu sample rejected (non_finite)'):
+    for line in ('cmd_vel rejected (non_finite)', 'setpoints refused (non-finite)',
+                 'joint_states sample rejected (non_finite)', 'imu sample rejected (non_finite)'):
         assert line in logs, line
 
 
-# -- cmd_vel_node dies ------------------------------------------------------------------------------
+# -- cmd_vel_node dies ----------------------------------------------------------------------------
 def test_cmd_vel_node_dying_fails_to_leave_the_rollers_turning(ros, capfd, record_property):
     suite = Suite(ros, driver={})
     probe = suite.wait_ready()
@@ -181,7 +181,7 @@ def test_cmd_vel_node_dying_fails_to_leave_the_rollers_turning(ros, capfd, recor
     assert 'no setpoint for 0.50 s: commanding zero' in capfd.readouterr().err
 
 
-# -- parameters out of range --------------------------------------------------------------------------
+# -- parameters out of range ----------------------------------------------------------------------
 def parameter_values(probe, node_name: str, names: list[str]) -> list:
     client = probe.create_client(GetParameters, f'{node_name}/get_parameters')
     try:

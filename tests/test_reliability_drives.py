@@ -61,7 +61,7 @@ def follows_the_truth(probe, since: float, start_odom, start_truth) -> None:
         assert math.dist(moved, truly) < 0.02 + 0.02 * math.hypot(*truly), (moved, truly)
 
 
-# -- one drive loses power ----------------------------------------------------------------------------
+# -- one drive loses power ------------------------------------------------------------------------
 @pytest.mark.parametrize('auto_enable', [False, True], ids=['enable-service', 'auto-enable'])
 def test_drive_power_loss_fails_to_keep_the_other_running(ros, capfd, record_property,
                                                           auto_enable):
@@ -106,7 +106,7 @@ def test_drive_power_loss_fails_to_keep_the_other_running(ros, capfd, record_pro
     assert 'node 0x02 is back: configuring it' in logs
 
 
-# -- a drive fault ----------------------------------------------------------------------------------
+# -- a drive fault --------------------------------------------------------------------------------
 def test_drive_fault_fails_to_keep_either_running_and_reset_recovers(ros, capfd,
                                                                      record_property):
     suite = Suite(ros, driver={}, cmd_vel={})
@@ -143,7 +143,7 @@ def test_drive_fault_fails_to_keep_either_running_and_reset_recovers(ros, capfd,
     assert f'stopping the drives: {emcy}' in capfd.readouterr().err
 
 
-# -- position wrap -----------------------------------------------------------------------------------
+# -- position wrap --------------------------------------------------------------------------------
 def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
     suite = Suite(ros, driver={}, cmd_vel={}, dynamics={})
     probe = suite.wait_ready()
@@ -179,8 +179,9 @@ def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
     status = probe.status(': odometry')
     assert status['joint_states rejected impossible_jump'] == '1'
     # The roller angles too: forward only (but for the velocity loop rocking back up to
-    # 0.05 rad, 1.3 mm at the roller, as it stops), and no step near the 1 647 099 rad (2³² increments) of a wrong unwrap: 10 rad
-    # are 0.7 s at 14.14 rad/s, so even a stalled machine stays far below.
+    # 0.05 rad, 1.3 mm at the roller, as it stops), and no step near the 1 647 099 rad
+    # (2³² increments) of a wrong unwrap: 10 rad are 0.7 s at 14.14 rad/s, so even a
+    # stalled machine stays far below.
     samples = [m.position for m in probe.joint_states.since(begin) if list(m.name) == JOINTS]
     for before, after in zip(samples, samples[1:]):
         for a, b in zip(before, after):
@@ -188,7 +189,7 @@ def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
     assert samples[-1][0] > 2 ** 31 / (4096 * 4 / (2 * math.pi))   # beyond int32 range
 
 
-# -- joint states out of order or repeated --------------------------------------------------------------
+# -- joint states out of order or repeated --------------------------------------------------------
 class Echo:
     """Republishes every joint_states message once more (a duplicate) and the one before it
     again (out of order), as a second path or a replayed bag would."""
@@ -236,7 +237,7 @@ def test_out_of_order_and_duplicate_joint_states_fail_to_make_the_odometry_jump(
     follows_the_truth(probe, begin, start_odom, start_truth)
 
 
-# -- beyond traction ---------------------------------------------------------------------------------------
+# -- beyond traction ------------------------------------------------------------------------------
 def test_acceleration_beyond_traction_fails_to_hide_the_slip(ros):
     floor = {'traction_coefficient': 0.1}
     suite = Suite(ros, driver=floor, cmd_vel={}, dynamics=floor)

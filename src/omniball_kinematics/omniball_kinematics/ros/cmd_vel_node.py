@@ -2,7 +2,8 @@
 
 Subscribes ``cmd_vel``; publishes ``roller_setpoints`` (sensor_msgs/JointState, velocity in
 rad/s at each roller) on every accepted command (at most one per
-:data:`SETPOINT_INHIBIT_TIME`) and at ``publish_rate``, and /diagnostics once a second. All names are relative, so ``__ns`` and remapping apply.
+:data:`SETPOINT_INHIBIT_TIME`) and at ``publish_rate``, and /diagnostics once a second.
+All names are relative, so ``__ns`` and remapping apply.
 """
 
 from __future__ import annotations
