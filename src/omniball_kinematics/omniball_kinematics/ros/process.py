@@ -1,15 +1,22 @@
 """Process entry point shared by every omniball executable: spin, then stop safely.
 
 rclpy's own SIGINT handler shuts the context down before ``finally`` runs, which would make
-the last "zero command, drives disabled" messages impossible to send. So the handlers are
-not installed: SIGINT and SIGTERM both arrive as KeyboardInterrupt (installed explicitly:
-a process started in the background by a shell inherits SIGINT ignored), and each node's
+the last "zero command, drives disabled" messages impossible to send. So its handlers are
+not installed; SIGINT and SIGTERM (installed explicitly: a process started in the
+background by a shell inherits SIGINT ignored) ask the spin loop to end, and each node's
 ``stop_safely()`` runs while the context is still alive.
+
+The handlers only set a flag and wake the executor; they do not raise KeyboardInterrupt.
+An exception raised from a signal handler surfaces in whatever Python code runs at that
+instant, and when that is the message constructor rclpy calls inside ``take_message``,
+pybind11 turns it into a RuntimeError ("Unable to convert call argument") that no
+``except KeyboardInterrupt`` catches: the process would die instead of stopping safely.
 """
 
 from __future__ import annotations
 
 import signal
+import threading
 from typing import Callable, Sequence
 
 import rclpy
@@ -18,10 +25,6 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from omniball_kinematics.ros.executor import make_executor
-
-
-def _interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> None:
@@ -40,21 +43,27 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     future completes.
     """
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    signal.signal(signal.SIGINT, _interrupt)
-    signal.signal(signal.SIGTERM, _interrupt)
     nodes: list[Node] = []
     executor = make_executor()
+    stop_requested = threading.Event()
+
+    def request_stop(signum: int, frame: object) -> None:
+        stop_requested.set()
+        executor.wake()
+    signal.signal(signal.SIGINT, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
     try:
         for factory in factories:
+            if stop_requested.is_set():
+                break
             nodes.append(factory())
         for node in nodes:
             executor.add_node(node)
         finished = [node.finished for node in nodes if hasattr(node, 'finished')]
-        if finished:
-            executor.spin_until_future_complete(finished[0])
-        else:
-            executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
+        while (executor.context.ok() and not stop_requested.is_set()
+               and not (finished and finished[0].done())):
+            executor.spin_once()
+    except ExternalShutdownException:
         pass
     finally:
         for node in reversed(nodes):
