@@ -41,6 +41,13 @@ TIMEOUT = 10.0
 AT_REST = 0.2
 #: One roller radian in drive increments: 4096 per motor turn × gear 4 / 2π.
 INCREMENTS_PER_RADIAN = 4096 * 4.0 / (2.0 * math.pi)
+#: Environment for a node process a test will SIGKILL and start again. Fast DDS's
+#: shared-memory transport can leave a killed reader's port behind, and the writers that
+#: served it then take seconds (or indefinitely) to deliver to the process that reopens it
+#: (eProsima/Fast-DDS#1783, #2811, #5053); the omniball code cannot fix that, so these
+#: processes talk UDP on loopback, as the README advises for a robot that must survive a
+#: crash and restart of one node.
+UDP_ONLY = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
 
 
 def overrides(values: dict[str, object]) -> list[Parameter]:

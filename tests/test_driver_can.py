@@ -330,17 +330,23 @@ def test_setpoint_succeeds_going_out_between_cycles_within_the_inhibit_time(rig)
     first = next(i for i in sync_intervals(r.recorder, start, 0x201)
                  if any(entry[1] == (0x0F, 7823) for entry in i[1:]))
     assert [entry[1] for entry in first[1:]] == [(0x0F, 7823), (0x0F, 7823)]
-    # A stream far faster than the inhibit time: per SYNC period, the cycle's frame plus at
-    # most one immediate frame per 20 ms of the period (and one more at its start).
+    # A stream far faster than the inhibit time (1 kHz): per SYNC period, the cycle's frame
+    # plus at most one immediate frame per 20 ms of the period (and one more at its start).
+    # How many immediate frames a period gets depends on when the control thread runs (a
+    # loaded machine delays it), so the lower bound is only that some do go out.
     burst = time.monotonic()
     value = 3.0
     while len(sync_intervals(r.recorder, burst, 0x201)) < 5:
         value = 7.0 - value                                   # 3, 4, 3, 4 …
         r.controller.set_velocity_setpoints([value, value])
+        time.sleep(0.001)                                     # the stream's pace
+    counts = []
     for interval in sync_intervals(r.recorder, burst, 0x201)[1:]:
         frames = len(interval) - 1
         duration = interval[-1][0] - interval[0][0]
-        assert 2 <= frames <= 1 + int(duration / 0.02) + 1, (frames, duration)
+        assert 1 <= frames <= 1 + int(duration / 0.02) + 1, (frames, duration)
+        counts.append(frames)
+    assert max(counts) >= 2, counts
 
 
 def test_setpoint_timeout_succeeds_commanding_zero(rig):

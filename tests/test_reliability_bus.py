@@ -20,8 +20,8 @@ import time
 import can
 import pytest
 from reliability_cases import bound
-from reliability_support import (Probe, SocketcandServer, Stream, Suite, WireRecorder, at_rest,
-                                 overrides, unique_channel)
+from reliability_support import (UDP_ONLY, Probe, SocketcandServer, Stream, Suite, WireRecorder,
+                                 at_rest, overrides, unique_channel)
 from support import start_executable, stop_process, wait_for
 
 from omniball_driver.ros.driver_node import DriverNode
@@ -106,7 +106,7 @@ def emcy_codes(wire: WireRecorder, node_id: int, since: float) -> set[int]:
 # -- the driver stalls, then dies ---------------------------------------------------------------
 def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, record_property):
     d = drives()
-    env = ros.env() | {'CAN_CONFIG': d.server.can_config()}
+    env = ros.env() | {'CAN_CONFIG': d.server.can_config()} | UDP_ONLY
     args = ['--ros-args']
     for name, value in SOCKETCAND_DRIVER.items():
         args += ['-p', f'{name}:={str(value).lower()}']

@@ -16,7 +16,7 @@ from geometry_msgs.msg import Twist
 from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters
 from reliability_cases import bound
-from reliability_support import (JOINTS, Stream, Suite, WireRecorder, at_rest, near,
+from reliability_support import (JOINTS, UDP_ONLY, Stream, Suite, WireRecorder, at_rest, near,
                                  settled_since, target_velocities, torque_offsets)
 from sensor_msgs.msg import Imu, JointState
 from support import REPO, set_parameter_over_dds, start_executable, stop_process, wait_for
@@ -151,7 +151,7 @@ def test_cmd_vel_node_dying_fails_to_leave_the_rollers_turning(ros, capfd, recor
     suite = Suite(ros, driver={})
     probe = suite.wait_ready()
     args = ['--ros-args', '--params-file', str(SHARED_CONFIG)]
-    process = start_executable('cmd_vel_node', args, ros.env())
+    process = start_executable('cmd_vel_node', args, ros.env() | UDP_ONLY)
     try:
         ros.wait_for_subscribers(probe.cmd_vel, timeout=20.0)
         with Stream(lambda: probe.twist(0.5), rate=20.0):     # the teleop goes on talking
@@ -172,7 +172,7 @@ def test_cmd_vel_node_dying_fails_to_leave_the_rollers_turning(ros, capfd, recor
                                        'setpoint timeouts (one per drive) counted')
             assert status['enabled'] == 'True' and status['stop reason'] == 'none'
             # Recovery: a new cmd_vel_node, and the rollers follow the Twist again.
-            process = start_executable('cmd_vel_node', args, ros.env())
+            process = start_executable('cmd_vel_node', args, ros.env() | UDP_ONLY)
             probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers turning again',
                               timeout=20.0)
     finally:
