@@ -4,25 +4,19 @@ Everything here is canopen's (RemoteNode, its SDO client, PdoMap, NmtMaster, Emc
 this module adds the DESIGN §4 configuration sequence, errors that name the node and the
 object, and decoding of the received frames into plain numbers handed to callbacks. It holds
 no policy: what to do with a lost drive or an EMCY is the controller's business.
-
-The PDOs, hundreds a second, are packed and unpacked with one ``struct`` per layout (built
-from the dictionary's data types) rather than variable by variable through canopen: the
-same bytes, at a fraction of the cost.
 """
 
 from __future__ import annotations
 
 import logging
-import struct
 import threading
 import time
 from dataclasses import dataclass
 from typing import Callable
 
-from canopen import Network, ObjectDictionary, RemoteNode
+from canopen import Network, RemoteNode
 from canopen.emcy import EmcyError
 from canopen.nmt import NMT_STATES
-from canopen.objectdictionary import ODVariable
 from canopen.pdo import PdoMap
 from canopen.sdo import SdoClient
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
@@ -121,17 +115,6 @@ class DriveNode(RemoteNode):
         return client
 
 
-def pdo_struct(dictionary: ObjectDictionary, layout: PdoLayout) -> struct.Struct:
-    """The payload of a PDO as one little-endian struct, its objects in mapping order."""
-    codes = [ODVariable.STRUCT_TYPES[dictionary[index].data_type].format.lstrip('<')
-             for index, _ in layout.entries]
-    packer = struct.Struct('<' + ''.join(codes))
-    if packer.size != layout.size:
-        raise ValueError(f'{layout.name}: the mapped types take {packer.size} bytes, the '
-                         f'layout {layout.size}')
-    return packer
-
-
 @dataclass(frozen=True)
 class VelocityFeedback:
     """TPDO1: statusword and velocity actual 0x606C [increments/s]."""
@@ -174,9 +157,6 @@ class DriveLink:
         self._on_position = on_position
         self._on_emcy = on_emcy
         self._on_heartbeat = on_heartbeat
-        dictionary = self.node.object_dictionary
-        self._rpdo1, self._rpdo2, self._tpdo1, self._tpdo2 = (
-            pdo_struct(dictionary, layout) for layout in (RPDO1, RPDO2, TPDO1, TPDO2))
         self.node.tpdo[TPDO1.number].add_callback(self._velocity_received)
         self.node.tpdo[TPDO2.number].add_callback(self._position_received)
         self.node.emcy.add_callback(self._emcy_received)
@@ -323,23 +303,24 @@ class DriveLink:
         with self._tx_lock:
             if not self._configured:
                 return False
-            network = self.node.network
             if velocity is not None:
-                network.send_message(self.node.rpdo[RPDO1.number].cob_id,
-                                     self._rpdo1.pack(*velocity))
+                rpdo1 = self.node.rpdo[RPDO1.number]
+                rpdo1[0].raw, rpdo1[1].raw = velocity
+                rpdo1.transmit()
             if torque_offset is not None:
-                network.send_message(self.node.rpdo[RPDO2.number].cob_id,
-                                     self._rpdo2.pack(torque_offset))
+                rpdo2 = self.node.rpdo[RPDO2.number]
+                rpdo2[0].raw = torque_offset
+                rpdo2.transmit()
         return True
 
     # -- receive (bus notifier thread) -----------------------------------------------------
     def _velocity_received(self, pdo_map: PdoMap) -> None:
         if len(pdo_map.data) == TPDO1.size and len(pdo_map) == len(TPDO1.entries):
-            self._on_velocity(self.node_id, VelocityFeedback(*self._tpdo1.unpack(pdo_map.data)))
+            self._on_velocity(self.node_id, VelocityFeedback(pdo_map[0].raw, pdo_map[1].raw))
 
     def _position_received(self, pdo_map: PdoMap) -> None:
         if len(pdo_map.data) == TPDO2.size and len(pdo_map) == len(TPDO2.entries):
-            self._on_position(self.node_id, PositionFeedback(*self._tpdo2.unpack(pdo_map.data)))
+            self._on_position(self.node_id, PositionFeedback(pdo_map[0].raw, pdo_map[1].raw))
 
     def _emcy_received(self, error: EmcyError) -> None:
         self._on_emcy(EmcyReport(self.node_id, error.code, error.register, bytes(error.data)))
