@@ -9,6 +9,7 @@ H = 0.0207639 I₂ kg·m², C_rr M g = 2.157463 N, grip μ_T λ M g = 43.14926 N
 from __future__ import annotations
 
 import math
+import threading
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -281,7 +282,7 @@ def test_bad_samples_fail_moving_the_odometry(ros):
     # 500 rad/s allow 5 rad in 10 ms: 100 rad is a glitch (the odometry re-anchors there).
     rig.joints.publish(joint_state(T0 + 110 * MS, [100.0, 100.0]))           # impossible
     rig.joints.publish(joint_state(T0 + 120 * MS, [100.0, 100.0], [0.0, 900.0]))  # speed
-    rig.joints.publish(joint_state(T0 + 130 * MS, [1.0], names=['roller_1_joint']))  # malformed
+    rig.joints.publish(joint_state(T0 + 130 * MS, [1.0]))                    # malformed
     rig.imu.publish(imu(T0, math.nan))                                       # imu non_finite
     rig.setpoints.publish(setpoint(T0, math.inf, 0.0))                       # setpoint
 
@@ -374,3 +375,38 @@ def test_executable_succeeds_without_tf2_ros_and_stops_with_zero_torque(ros):
     # Its last word on SIGINT is zero feedforward.
     torque.wait_for(lambda m: len(m) >= 2 and list(m[-1].effort) == [0.0, 0.0], 5.0,
                     'zero torque at shutdown')
+
+
+def test_joint_states_of_one_roller_fail_moving_the_odometry_without_a_warning(ros, capfd):
+    """The driver leaves a lost (or not yet configured) drive out of joint_states: that is
+    no malformed message, and it moves nothing; diagnostics say the odometry is stale."""
+    start_node(ros)
+    rig = Rig(ros)
+    done = threading.Event()
+
+    def one_roller() -> None:
+        ns = T0
+        while not done.is_set():
+            ns += 10 * MS
+            rig.joints.publish(joint_state(ns, [ns / 1e9], names=['roller_1_joint']))
+            done.wait(0.01)                                   # the driver's 100 Hz
+    thread = threading.Thread(target=one_roller, name='one-roller-joint-states')
+    thread.start()
+
+    def counted(status: DiagnosticStatus) -> bool:
+        values = {kv.key: kv.value for kv in status.values}
+        return (status.name.endswith(': odometry')
+                and float(values['partial joint_states rate [Hz]']) > 10.0)
+    try:
+        rig.diagnostics.wait_for(lambda m: any(counted(s) for a in m for s in a.status), 10.0,
+                                 'the partial joint_states counted')
+    finally:
+        done.set()
+        thread.join()
+    status = next(s for a in rig.diagnostics.messages for s in a.status if counted(s))
+    values = {kv.key: kv.value for kv in status.values}
+    assert status.message == 'joint_states of one roller only: odometry stale', status
+    assert status.level == DiagnosticStatus.WARN
+    assert values['joint_states rejected malformed'] == '0'
+    assert values['samples accepted'] == '0'
+    assert 'rejected' not in capfd.readouterr().err

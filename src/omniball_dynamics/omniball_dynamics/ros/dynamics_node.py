@@ -231,7 +231,14 @@ class DynamicsNode(Node):
 
     # -- measured motion -----------------------------------------------------------------
     def _on_joint_states(self, msg: JointState) -> None:
-        indices = joint_indices(list(msg.name))
+        names = list(msg.name)
+        indices = joint_indices(names)
+        if indices is None and len(msg.position) == len(names) and \
+                any(name in names for name in JOINT_NAMES):
+            # One roller only: the driver leaves out a drive that is lost or not configured
+            # yet (every start, for a moment) and says why itself; nothing to integrate.
+            self._window['partial joint_states'] += 1
+            return
         if indices is None or len(msg.position) != len(msg.name):
             self._reject_malformed('joint_states', f'needs positions of {", ".join(JOINT_NAMES)}'
                                    f', got names {list(msg.name)} and {len(msg.position)} '
@@ -385,8 +392,9 @@ class DynamicsNode(Node):
     @staticmethod
     def _new_window() -> dict[str, float]:
         """Counters of one diagnostics period."""
-        return {'start': time.monotonic(), 'joints': 0, 'odom': 0, 'setpoints': 0,
-                'odometry rejections': 0, 'setpoint rejections': 0, 'min_margin': math.inf}
+        return {'start': time.monotonic(), 'joints': 0, 'partial joint_states': 0, 'odom': 0,
+                'setpoints': 0, 'odometry rejections': 0, 'setpoint rejections': 0,
+                'min_margin': math.inf}
 
     def _publish_diagnostics(self) -> None:
         now = time.monotonic()
@@ -399,7 +407,9 @@ class DynamicsNode(Node):
     def _odometry_status(self, name: str, now: float, elapsed: float) -> DiagnosticStatus:
         window = self._window
         state = self._odometry.state
-        if self._last_joint_time is None:
+        if window['partial joint_states'] and not window['joints']:
+            level, message = diagnostics.WARN, 'joint_states of one roller only: odometry stale'
+        elif self._last_joint_time is None:
             level, message = diagnostics.WARN, 'waiting for joint_states'
         elif now - self._last_joint_time > JOINT_STATES_TIMEOUT:
             level, message = diagnostics.WARN, 'joint_states silent: odometry stale'
@@ -411,6 +421,7 @@ class DynamicsNode(Node):
             level, message = diagnostics.OK, 'integrating roller positions'
         values: dict[str, object] = {
             'joint_states rate [Hz]': window['joints'] / elapsed,
+            'partial joint_states rate [Hz]': window['partial joint_states'] / elapsed,
             'odometry rate [Hz]': window['odom'] / elapsed,
             'samples accepted': self._odometry.accepted_samples,
             'heading source': state.heading_source.value,
