@@ -1,0 +1,29 @@
+"""`make bench` keeps working: its quick mode, run on the ROS-free scenarios, writes the
+JSON and prints the table. Speed itself is never asserted here (README: Benchmarks)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from support import REPO
+
+
+def test_quick_benchmark_succeeds_writing_the_table_and_json(tmp_path):
+    result = subprocess.run(
+        [sys.executable, '-m', 'benchmarks', '--quick', '--only', 'offline,method',
+         '--output-dir', str(tmp_path)],
+        cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert result.returncode == 0, result.stdout + result.stderr
+    record = json.loads((tmp_path / 'latest.json').read_text(encoding='utf-8'))
+    assert record['machine']['cores'] >= 1 and record['quick'] is True
+    measured = {row['measurement'] for row in record['table']}
+    assert {'simulator real-time factor', 'kinematics throughput',
+            'CAN log time − bus time'} <= measured, measured
+    # Every figure that has a target says whether it met it; the table is on stdout.
+    assert all(row['met'] in (True, False) for row in record['table'] if row['target'])
+    assert 'simulator real-time factor' in result.stdout
+    # The method check matched every frame the driver logged to the frames on the bus.
+    method = record['results']['method']
+    assert method['frames_matched'] == method['frames_logged'] > 0
