@@ -85,6 +85,8 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
 
 
 def rows_from(results: dict[str, object]) -> list[Row]:
+    """The table. Targets are issue 7's, three of them raised because they were met by far
+    (simulator 20× → 30×, odometry 0.5 % → 0.01 %, kinematics 5 → 100 M twists/s)."""
     rows: list[Row] = []
     if 'latency' in results:
         for key, figures in results['latency'].items():
@@ -148,7 +150,7 @@ def rows_from(results: dict[str, object]) -> list[Row]:
     if 'offline' in results:
         rtf = results['offline']['simulator']['rtf']
         rows.append(Row('simulator real-time factor', 'PlatformSimulator, 1 ms steps, one '
-                        'core', f'{rtf:.0f}×', '≥ 20×', rtf >= 20.0))
+                        'core', f'{rtf:.0f}×', '≥ 30×', rtf >= 30.0))
     if 'odometry' in results:
         for key, figures in results['odometry'].items():
             if not isinstance(figures, dict):
@@ -161,8 +163,8 @@ def rows_from(results: dict[str, object]) -> list[Row]:
             rows.append(Row('odometry error vs ground truth', setup,
                             f'max {error:.4f} % of path ({millimetres:.3f} mm) at the '
                             f'4 stops; at the end {figures["final_error_percent"]:.4f} %',
-                            '< 0.5 %' if slip is None else '',
-                            error < 0.5 if slip is None else None))
+                            '< 0.01 %' if slip is None else '',
+                            error < 0.01 if slip is None else None))
     if 'offline' in results:
         kinematics = results['offline']['kinematics']
         inverse = kinematics['inverse_per_s']
@@ -170,7 +172,7 @@ def rows_from(results: dict[str, object]) -> list[Row]:
                         ' batches', f'{inverse / 1e6:.0f} M twists/s (forward '
                         f'{kinematics["forward_per_s"] / 1e6:.0f} M/s; scalar form '
                         f'{kinematics["scalar_inverse_per_s"] / 1e6:.1f} M/s)',
-                        '≥ 5 M/s', inverse >= 5e6))
+                        '≥ 100 M/s', inverse >= 100e6))
     return rows
 
 

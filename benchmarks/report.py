@@ -54,6 +54,11 @@ def text_table(rows: list[Row]) -> str:
 def markdown_table(rows: list[Row]) -> str:
     """The same table in GitHub Markdown (for the README)."""
     lines = ['| measurement | setup | result | target | |', '|---|---|---|---|---|']
-    lines += [f'| {r.measurement} | {r.setup} | {r.result} | {r.target} | {_met(r.met)} |'
-              for r in rows]
+    lines += ['| ' + ' | '.join(_cell(text) for text in (
+        r.measurement, r.setup, r.result, r.target, _met(r.met))) + ' |' for r in rows]
     return '\n'.join(lines)
+
+
+def _cell(text: str) -> str:
+    # A bar inside a cell (|T − 1/f|) would end the cell.
+    return text.replace('|', '\\|')
