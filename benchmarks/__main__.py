@@ -219,8 +219,9 @@ def main(argv: list[str] | None = None) -> int:
                                                            'load_average_end'))
     print()
     print(text_table(rows))
-    print(f'\n{record["machine"]["cpu_model"]}, {record["machine"]["cores"]} cores, Python '
-          f'{record["machine"]["python"]}, rclpy {record["machine"]["versions"]["ros-jazzy-rclpy"]}; '
+    described = record['machine']
+    print(f'\n{described["cpu_model"]}, {described["cores"]} cores, Python '
+          f'{described["python"]}, rclpy {described["versions"]["ros-jazzy-rclpy"]}; '
           f'load average {start_load[0]:.2f} at the start, {end_load[0]:.2f} at the end; '
           f'{record["seconds"] / 60:.1f} min')
     if args.markdown:
