@@ -177,17 +177,29 @@ def near(expected: list[float], tolerance: float) -> Callable[[list[float]], boo
 
 
 def settled_since(inbox: Inbox, since: float, condition: Callable[[object], bool]) -> float | None:
-    """Arrival time of the first message after ``since`` from which on every message
-    satisfies ``condition`` (None if the last one does not)."""
+    """When (monotonic) the state of the first message stamped after ``since`` from which on
+    every message satisfies ``condition`` was published; None if the last one does not.
+
+    By header stamp, not arrival: a reliable reader holds back the samples after a lost
+    one until the repair comes, and they then arrive together, long after they were sent.
+    """
+    wall_to_monotonic = time.monotonic() - time.time()
     with inbox._lock:
-        pairs = [(t, m) for m, t in zip(inbox.messages, inbox.times) if t >= since]
+        stamped = sorted((stamp_seconds(m.header.stamp) + wall_to_monotonic, i, m)
+                         for i, m in enumerate(inbox.messages))
     settled = None
-    for arrival, msg in pairs:
+    for published, _, msg in stamped:
+        if published < since:
+            continue
         if condition(msg):
-            settled = arrival if settled is None else settled
+            settled = published if settled is None else settled
         else:
             settled = None
     return settled
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
 
 
 class Suite:
