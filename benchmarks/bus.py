@@ -20,8 +20,7 @@ from pathlib import Path
 from benchmarks import stats
 from benchmarks.can_log import bus_load_percent, read_frames, sync_times
 from benchmarks.driving import drive, path_lasting
-from benchmarks.ros_probe import DomainLease, Probe
-from benchmarks.suite import Layout, Suite
+from benchmarks.suite import Layout, suite_on_own_domain
 
 BITRATE = 1_000_000
 #: Seconds at the start of driving left out (the drives accelerate, the log warms up).
@@ -29,23 +28,13 @@ SETTLE = 1.0
 
 
 def run_once(rate: float, duration: float, workdir: Path, run: int) -> dict[str, object]:
-    lease = DomainLease()
-    probe = Probe(lease.domain_id)
     log = workdir / f'bus-{rate:.0f}hz-{run}.log'
-    suite = Suite(Layout.ONE_PROCESS, probe.env(),
-                  {'control_rate': rate, 'can_log_file': str(log)}, workdir)
-    try:
+    with suite_on_own_domain(Layout.ONE_PROCESS, {'control_rate': rate, 'can_log_file': str(log)},
+                             workdir) as (suite, probe):
         probe.wait_until_driving(60.0, suite.alive)
         start = time.time()
         drive(probe, path_lasting(duration))
         end = time.time()
-    except Exception:
-        print(suite.output_tail())
-        raise
-    finally:
-        suite.stop()
-        probe.close()
-        lease.release()
     frames = read_frames(log)
     syncs = [t for t in sync_times(frames) if start + SETTLE <= t <= end]
     nominal = 1.0 / rate

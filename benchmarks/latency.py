@@ -30,8 +30,7 @@ from pathlib import Path
 
 from benchmarks import stats
 from benchmarks.can_log import Rpdo1, read_frames, rpdo1_frames
-from benchmarks.ros_probe import DomainLease, Probe
-from benchmarks.suite import Layout, Suite
+from benchmarks.suite import Layout, suite_on_own_domain
 
 SPEEDS = (0.10, 0.12)              # m/s: vx alternates between these
 INTERVAL = (0.100, 0.130)          # s between Twists, uniform
@@ -86,12 +85,9 @@ def analyse(log: Path, twists: list[TwistSent]) -> dict[str, object]:
 
 def run_once(layout: Layout, duration: float, workdir: Path, seed: int) -> dict[str, object]:
     """One start of the suite: ``duration`` seconds of Twist steps, then the analysis."""
-    lease = DomainLease()
-    probe = Probe(lease.domain_id)
     log = workdir / f'latency-{layout.name.lower()}-{seed}.log'
-    suite = Suite(layout, probe.env(), {'can_log_file': str(log)}, workdir)
     twists: list[TwistSent] = []
-    try:
+    with suite_on_own_domain(layout, {'can_log_file': str(log)}, workdir) as (suite, probe):
         probe.wait_until_driving(60.0, suite.alive)
         probe.send(SPEEDS[0], 0.0)
         time.sleep(0.5)  # the first ramp: from rest to SPEEDS[0]
@@ -106,13 +102,6 @@ def run_once(layout: Layout, duration: float, workdir: Path, seed: int) -> dict[
             step += 1
             next_time += rng.uniform(*INTERVAL)
         probe.send(0.0, 0.0)
-    except Exception:
-        print(suite.output_tail())
-        raise
-    finally:
-        suite.stop()
-        probe.close()
-        lease.release()
     return analyse(log, twists)
 
 

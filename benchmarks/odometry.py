@@ -24,8 +24,7 @@ from omniball_sim.reference_path import Segment
 
 from benchmarks import stats
 from benchmarks.driving import drive, path_of_length
-from benchmarks.ros_probe import DomainLease, Probe
-from benchmarks.suite import Layout, Suite
+from benchmarks.suite import Layout, suite_on_own_domain
 
 PATH_LENGTH = 10.0
 #: After the path: the rollers decelerate (2 m/s²) and the velocity loops settle.
@@ -58,12 +57,9 @@ def pose_at(poses: Poses, wall_time: float) -> tuple[float, float]:
 
 
 def run_once(traction: float | None, workdir: Path) -> dict[str, object]:
-    lease = DomainLease()
-    probe = Probe(lease.domain_id)
     parameters = {} if traction is None else {'traction_coefficient': traction}
-    suite = Suite(Layout.ONE_PROCESS, probe.env(), parameters, workdir)
     segments = path_of_length(PATH_LENGTH)
-    try:
+    with suite_on_own_domain(Layout.ONE_PROCESS, parameters, workdir) as (suite, probe):
         odometry = probe.record_poses('odom')
         truth = probe.record_poses('sim/ground_truth')
         probe.wait_until_driving(60.0, suite.alive)
@@ -71,13 +67,6 @@ def run_once(traction: float | None, workdir: Path) -> dict[str, object]:
         start = drive(probe, segments)
         time.sleep(SETTLE_TIME)
         probe.stop_recording()
-    except Exception:
-        print(suite.output_tail())
-        raise
-    finally:
-        suite.stop()
-        probe.close()
-        lease.release()
     odometry.sort()
     truth.sort()
     errors = []

@@ -15,17 +15,13 @@ from pathlib import Path
 
 from benchmarks import stats
 from benchmarks.driving import drive, path_lasting
-from benchmarks.ros_probe import DomainLease, Probe
-from benchmarks.suite import Layout, Suite
+from benchmarks.suite import Layout, suite_on_own_domain
 
 IDLE_WINDOW = 5.0
 
 
 def run_once(layout: Layout, driving_seconds: float, workdir: Path) -> dict[str, object]:
-    lease = DomainLease()
-    probe = Probe(lease.domain_id)
-    suite = Suite(layout, probe.env(), {}, workdir)
-    try:
+    with suite_on_own_domain(layout, {}, workdir) as (suite, probe):
         probe.wait_until_driving(60.0, suite.alive)
         suite.start_window()
         time.sleep(IDLE_WINDOW)
@@ -33,13 +29,6 @@ def run_once(layout: Layout, driving_seconds: float, workdir: Path) -> dict[str,
         suite.start_window()
         drive(probe, path_lasting(driving_seconds))
         driving = suite.end_window()
-    except Exception:
-        print(suite.output_tail())
-        raise
-    finally:
-        suite.stop()
-        probe.close()
-        lease.release()
     return {
         'idle_cpu_percent': {name: u.cpu_percent for name, u in idle.items()},
         'cpu_percent': {name: u.cpu_percent for name, u in driving.items()},

@@ -13,13 +13,17 @@ import signal
 import subprocess
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from enum import Enum
 from pathlib import Path
+from typing import Iterator
 
 import psutil
 
 from omniball_driver.shared_config import shared_config_path
+
+from benchmarks.ros_probe import DomainLease, Probe
 
 VENV_BIN = Path(sys.executable).parent
 STOP_TIMEOUT = 15.0
@@ -139,3 +143,25 @@ class Suite:
             content = path.read_text(encoding='utf-8', errors='replace').splitlines()
             text.append(f'--- {name}\n' + '\n'.join(content[-lines:]))
         return '\n'.join(text)
+
+
+@contextmanager
+def suite_on_own_domain(layout: Layout, parameters: dict[str, object],
+                        workdir: Path) -> Iterator[tuple[Suite, Probe]]:
+    """A leased ROS_DOMAIN_ID, a probe on it and the suite started there; afterwards all
+    three are stopped and released, and a scenario that failed shows the suite's last
+    output first."""
+    lease = DomainLease()
+    probe = Probe(lease.domain_id)
+    try:
+        suite = Suite(layout, probe.env(), parameters, workdir)
+        try:
+            yield suite, probe
+        except Exception:
+            print(suite.output_tail())
+            raise
+        finally:
+            suite.stop()
+    finally:
+        probe.close()
+        lease.release()
