@@ -21,6 +21,7 @@ from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion, TransformStamped
 from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
 from rclpy.time import Time
@@ -58,6 +59,8 @@ TRACTION_WARN_MARGIN = 0.2
 #: An orientation quaternion this far from unit norm is not an orientation (an IMU that
 #: leaves it zero without setting covariance[0] = -1).
 QUATERNION_NORM_TOLERANCE = 0.1
+#: How long shutdown waits for the readers to acknowledge the final zero torque [s].
+SHUTDOWN_ACK_TIMEOUT = 0.5
 #: What each input can be refused for, as /diagnostics lists them.
 TIMING_REJECTIONS = (SampleRejection.NON_FINITE, SampleRejection.OUT_OF_ORDER,
                      SampleRejection.DUPLICATE)
@@ -385,8 +388,12 @@ class DynamicsNode(Node):
         self._torque_publisher.publish(msg)
 
     def stop_safely(self) -> None:
-        """Last word on shutdown: zero feedforward, so no drive keeps a stale torque offset."""
+        """Last word on shutdown: zero feedforward, so no drive keeps a stale torque offset.
+
+        Waits (bounded) until the readers have it: the process ends right after, and a
+        sample not yet delivered then is lost with the publisher."""
         self._publish_torque(self.get_clock().now().to_msg(), (0.0, 0.0))
+        self._torque_publisher.wait_for_all_acked(Duration(seconds=SHUTDOWN_ACK_TIMEOUT))
 
     # -- diagnostics ---------------------------------------------------------------------
     @staticmethod
