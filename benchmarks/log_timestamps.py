@@ -25,6 +25,8 @@ from benchmarks.can_log import read_frames
 from benchmarks.ros_probe import wait_until
 
 SETPOINT_RATE = 50.0
+#: How far after its logged time a frame's copy on the tap is looked for [s].
+MATCH_WINDOW = 0.05
 
 
 def run(seconds: float, workdir: Path) -> dict[str, object]:
@@ -57,8 +59,13 @@ def run(seconds: float, workdir: Path) -> dict[str, object]:
     on_bus = [m for m in tapped if m.arbitration_id in driver_ids]
     offsets_us, cursor = [], 0
     for frame in sent:
+        # Only as far as MATCH_WINDOW past the logged time: a frame logged out of bus order
+        # (two sending threads) must not match an identical frame (a SYNC, a repeated RPDO)
+        # much later, which would skip every frame in between.
         for index in range(cursor, len(on_bus)):
             msg = on_bus[index]
+            if msg.timestamp > frame.timestamp + MATCH_WINDOW:
+                break
             if msg.arbitration_id == frame.can_id and bytes(msg.data) == frame.data:
                 offsets_us.append(1e6 * (frame.timestamp - msg.timestamp))
                 cursor = index + 1
