@@ -221,11 +221,16 @@ def test_imu_heading_succeeds_rotating_the_path(ros):
     rig = Rig(ros)
     ros.wait_for_subscribers(rig.imu)
     # The first orientation anchors heading 0; turning the IMU by π/2 turns the odometry.
-    # The IMU then keeps reporting at 20 Hz, as a real one does (a silent IMU is dropped).
-    rig.imu.publish(imu(T0, 0.3))
-    ticks = iter(range(1, 1_000_000))
+    # The IMU keeps reporting at 20 Hz, as a real one does (a silent IMU is dropped), at
+    # 0.3 rad until the node has taken one (imu is sensor-data QoS: a sample may be lost),
+    # then at 0.3 + π/2.
+    ticks = iter(range(1_000_000))
+    turned = threading.Event()
     rig.probe.create_timer(0.05, lambda: rig.imu.publish(
-        imu(T0 + next(ticks) * 10 * MS, 0.3 + math.pi / 2)))
+        imu(T0 + next(ticks) * 10 * MS, 0.3 + (math.pi / 2 if turned.is_set() else 0.0))))
+    rig.diagnostic_values(': odometry', lambda v: v['heading source'] == 'imu_orientation',
+                          'the first IMU orientation taken')
+    turned.set()
     rig.wait_for_pose(0.0, 0.0, math.pi / 2, 'heading from the IMU')
     rig.anchor(T0 + 20 * MS, [0.0, 0.0])
     rig.drive(T0 + 20 * MS, (0.0, 0.0), (1.0, 1.0), 5)

@@ -21,7 +21,7 @@ import can
 import pytest
 from reliability_cases import bound
 from reliability_support import (UDP_ONLY, Probe, SocketcandServer, Stream, Suite, WireRecorder,
-                                 at_rest, overrides, unique_channel)
+                                 at_rest, overrides, target_velocities, unique_channel)
 from support import start_executable, stop_process, wait_for
 
 from omniball_driver.ros.driver_node import DriverNode
@@ -166,12 +166,23 @@ def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, 
                      'both drives disabled')
 
             # Recovery: a new driver process configures and enables them again.
+            restarted = time.monotonic()
             process = start_executable('driver_node', args, env)
             wait_for(lambda: enabled_by(process), 20.0,
                      'the new driver process enabling the drives')
-            wait_turning(d.roller_speeds, probe)
+            try:
+                wait_turning(d.roller_speeds, probe)
+            except AssertionError as failure:
+                # What the new driver sent and said: setpoints not heard, or not passed on?
+                sent = target_velocities(d.wire, 1, restarted)
+                raise AssertionError(
+                    f'{failure}; RPDO1 target velocities since the restart: {sent[:5]} … '
+                    f'{sent[-5:]} ({len(sent)}); bus status {probe.status("CAN bus")}; '
+                    f'joint_states received {len(probe.joint_states.since(restarted))}'
+                ) from failure
     finally:
         outputs.append(stop_process(process))
+        print(outputs[-1])                     # shown by pytest if the test failed
     assert process.returncode == 0, outputs[-1]
     # The stopped driver, back, said why it stopped the drives (its log until the kill).
     assert 'stopping the drives: node 0x01: EMCY 0x8' in outputs[0], outputs[0]
