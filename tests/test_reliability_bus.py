@@ -107,7 +107,11 @@ def emcy_codes(wire: WireRecorder, node_id: int, since: float) -> set[int]:
 def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, record_property):
     d = drives()
     env = ros.env() | {'CAN_CONFIG': d.server.can_config()} | UDP_ONLY
-    args = ['--ros-args']
+    # The drives' frames reach driver_node through socketcand served by this test process,
+    # whose relay can lag by a few hundred ms when the machine is loaded (the full suite on
+    # 2 cores); the default heartbeat_timeout of 0.35 s would then, rightly, find a drive
+    # lost. This test is about the drives noticing the master, so the master is lenient.
+    args = ['--ros-args', '-p', 'heartbeat_timeout:=1.0']
     for name, value in SOCKETCAND_DRIVER.items():
         args += ['-p', f'{name}:={str(value).lower()}']
     process = start_executable('driver_node', args, env)
