@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 import threading
 import time
@@ -43,3 +44,20 @@ def no_leftover_threads():
             break
         time.sleep(0.01)
     assert not left, f'threads left running: {[t.name for t in left]}'
+
+
+@pytest.fixture(autouse=True)
+def short_gc_pauses():
+    """Collect between tests, not during them, and keep what is alive out of the way.
+
+    The emulated drives, the socketcand relay and the probes live in this process. Late in
+    the full suite a generation-2 collection here took over 100 ms (gc.callbacks), longer
+    on a loaded machine, and all threads stop for it: the drives then miss their master
+    and the driver across the relay misses a drive, faults no real bus would show. A
+    collection before each test, then gc.freeze(), leaves the collector only the test's own
+    objects to scan; unfreezing after it lets the next collection free what died.
+    """
+    gc.collect()
+    gc.freeze()
+    yield
+    gc.unfreeze()
