@@ -32,8 +32,12 @@ from omniball_sim.virtual_robot import VirtualRobot
 
 SPEED = 14.0                      # rad/s at each roller (0.5 m/s straight ahead)
 GEAR = 4.0
+# The drives' frames reach the driver through socketcand served by this test process, whose
+# relay can lag by a few hundred ms when the machine is loaded (the full suite on 2 cores);
+# the default heartbeat_timeout of 0.35 s would then, rightly, find a drive lost. These
+# tests are about the bus and the drives noticing a lost master, so the master is lenient.
 SOCKETCAND_DRIVER = {'can_interface': 'socketcand', 'can_channel': 'can0',
-                     'fallback_to_sim': False}
+                     'fallback_to_sim': False, 'heartbeat_timeout': 1.0}
 
 
 class Drives:
@@ -107,11 +111,7 @@ def emcy_codes(wire: WireRecorder, node_id: int, since: float) -> set[int]:
 def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, record_property):
     d = drives()
     env = ros.env() | {'CAN_CONFIG': d.server.can_config()} | UDP_ONLY
-    # The drives' frames reach driver_node through socketcand served by this test process,
-    # whose relay can lag by a few hundred ms when the machine is loaded (the full suite on
-    # 2 cores); the default heartbeat_timeout of 0.35 s would then, rightly, find a drive
-    # lost. This test is about the drives noticing the master, so the master is lenient.
-    args = ['--ros-args', '-p', 'heartbeat_timeout:=1.0']
+    args = ['--ros-args']
     for name, value in SOCKETCAND_DRIVER.items():
         args += ['-p', f'{name}:={str(value).lower()}']
     process = start_executable('driver_node', args, env)
