@@ -183,10 +183,8 @@ def settled_since(inbox: Inbox, since: float, condition: Callable[[object], bool
     By header stamp, not arrival: a reliable reader holds back the samples after a lost
     one until the repair comes, and they then arrive together, long after they were sent.
     """
-    wall_to_monotonic = time.monotonic() - time.time()
     with inbox._lock:
-        stamped = sorted((stamp_seconds(m.header.stamp) + wall_to_monotonic, i, m)
-                         for i, m in enumerate(inbox.messages))
+        stamped = sorted((published_at(m), i, m) for i, m in enumerate(inbox.messages))
     settled = None
     for published, _, msg in stamped:
         if published < since:
@@ -198,8 +196,15 @@ def settled_since(inbox: Inbox, since: float, condition: Callable[[object], bool
     return settled
 
 
-def stamp_seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
+def stamp_seconds(msg) -> float:
+    """A message's header stamp [s] (ROS time: the system clock here)."""
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def published_at(msg) -> float:
+    """The monotonic time a message was stamped, to compare with this process's
+    time.monotonic() readings."""
+    return stamp_seconds(msg) + time.monotonic() - time.time()
 
 
 class Suite:

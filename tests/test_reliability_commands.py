@@ -17,7 +17,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import GetParameters
 from reliability_cases import bound
 from reliability_support import (JOINTS, UDP_ONLY, Stream, Suite, WireRecorder, at_rest, near,
-                                 settled_since, stamp_seconds, target_velocities, torque_offsets)
+                                 published_at, settled_since, target_velocities, torque_offsets)
 from sensor_msgs.msg import Imu, JointState
 from support import REPO, set_parameter_over_dds, start_executable, stop_process, wait_for
 
@@ -59,10 +59,8 @@ def test_silent_cmd_vel_fails_to_keep_the_rollers_turning(ros, capfd, record_pro
     record_property('cmd_vel silent: rollers at rest [s]', round(elapsed, 3))
     # Not earlier than the timeout: for 0.4 s after the last Twist the rollers kept (within
     # the velocity loop's ripple) their speed; a ramp down would have lost 2.26 rad/s a step.
-    wall_to_monotonic = time.monotonic() - time.time()
     early = [m for m in probe.joint_states.messages
-             if last_command < stamp_seconds(m.header.stamp) + wall_to_monotonic
-             < last_command + 0.4]
+             if last_command < published_at(m) < last_command + 0.4]
     assert early and all(min(m.velocity) > 0.9 * CRUISE for m in early), early
     # A ramp, not a step: the setpoints fall by at most 2.263 rad/s a step, over ≥ 7 steps.
     falling = [m.velocity[0] for m in probe.setpoints.since(last_command)]

@@ -18,7 +18,7 @@ import time
 import pytest
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from reliability_cases import bound
-from reliability_support import JOINTS, Stream, Suite, at_rest, near
+from reliability_support import JOINTS, Stream, Suite, at_rest, near, stamp_seconds
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from support import Inbox, wait_for
@@ -39,10 +39,6 @@ def roller_speed(suite: Suite, axis: int) -> float:
 def seconds_since(start: float, condition, timeout: float, what: str) -> float:
     wait_for(condition, timeout, what)
     return time.monotonic() - start
-
-
-def stamp_seconds(msg) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
 def xy(msg) -> tuple[float, float]:

@@ -27,7 +27,7 @@ import psutil
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from reliability_cases import bound
-from reliability_support import JOINTS, at_rest, stamp_seconds, status_values
+from reliability_support import JOINTS, at_rest, published_at, status_values
 from sensor_msgs.msg import JointState
 from support import Inbox, start_executable, stop_process, wait_for
 
@@ -114,17 +114,12 @@ class Watch:
 def rollers_at_rest_after(watch: Watch, switched: float, timeout: float = 5.0) -> float:
     """Seconds from ``switched`` (monotonic) until the rollers were at rest, by the stamp
     of the joint_states that first said so (its arrival can lag: reliable repairs)."""
-    wall_to_monotonic = time.monotonic() - time.time()
-
-    def published(msg) -> float:
-        return stamp_seconds(msg.header.stamp) + wall_to_monotonic
-
     def rest() -> bool:
         last = watch.joint_states.last()
-        return (last is not None and published(last) > switched
+        return (last is not None and published_at(last) > switched
                 and list(last.name) == JOINTS and at_rest(list(last.velocity)))
     wait_for(rest, timeout, 'rollers at rest', watch.joint_states.arrived)
-    return published(watch.joint_states.last()) - switched
+    return published_at(watch.joint_states.last()) - switched
 
 
 def check_service(watch: Watch, start: float, end: float, record_property) -> None:
