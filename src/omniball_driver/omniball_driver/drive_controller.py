@@ -371,7 +371,10 @@ class DriveController:
             name = f'node 0x{drive.node_id:02X}'
             if drive.state is not LinkState.OPERATIONAL:
                 detail = f': {drive.problem}' if drive.problem else ''
-                blockers.append(f'{name} {drive.state.value}{detail}')
+                # A lost drive being tried again is still lost until an attempt succeeds.
+                state = (LinkState.LOST if drive.lost_reason is not None
+                         and drive.state is LinkState.CONFIGURING else drive.state)
+                blockers.append(f'{name} {state.value}{detail}')
             elif drive.cia402_state in FAULT_STATES:
                 blockers.append(f'{name} in FAULT (call reset_faults)')
             elif drive.emcy_latched:
