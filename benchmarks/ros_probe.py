@@ -30,7 +30,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _load_test_support():
-    """tests/support.py as a module (tests/ is no package), for its DomainLease."""
+    """tests/support.py as a module (tests/ is no package), for its DomainLease and
+    wait_for."""
     spec = importlib.util.spec_from_file_location('omniball_test_support',
                                                   REPO / 'tests' / 'support.py')
     module = importlib.util.module_from_spec(spec)
@@ -38,25 +39,11 @@ def _load_test_support():
     return module
 
 
-DomainLease = _load_test_support().DomainLease
-
-
-def wait_until(condition: Callable[[], bool], timeout: float, what: str,
-               event: threading.Event | None = None) -> None:
-    """Wait for ``condition``, woken by ``event`` (set when its inputs change).
-
-    :raises TimeoutError: naming ``what`` after ``timeout`` seconds.
-    """
-    deadline = time.monotonic() + timeout
-    while not condition():
-        remaining = deadline - time.monotonic()
-        if remaining <= 0.0:
-            raise TimeoutError(f'timed out after {timeout} s waiting for {what}')
-        if event is not None:
-            event.wait(min(remaining, 0.1))
-            event.clear()
-        else:
-            time.sleep(min(remaining, 0.01))
+_support = _load_test_support()
+DomainLease = _support.DomainLease
+#: wait_for(condition, timeout, what, event=None): wait for ``condition``, woken by
+#: ``event`` (set when its inputs change); fails naming ``what`` after ``timeout`` s.
+wait_until = _support.wait_for
 
 
 class Probe:
