@@ -84,14 +84,18 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
     return results
 
 
+def _configurations(scenario: dict[str, object]) -> list[tuple[str, dict]]:
+    """The figures of each configuration a scenario ran (a layout, a rate, a traction),
+    without the bookkeeping run_scenarios adds beside them (load average, seconds)."""
+    return [(key, figures) for key, figures in scenario.items() if isinstance(figures, dict)]
+
+
 def rows_from(results: dict[str, object]) -> list[Row]:
     """The table. Targets are issue 7's, three of them raised because they were met by far
     (simulator 20× → 30×, odometry 0.5 % → 0.01 %, kinematics 5 → 100 M twists/s)."""
     rows: list[Row] = []
     if 'latency' in results:
-        for key, figures in results['latency'].items():
-            if not isinstance(figures, dict):
-                continue
+        for key, figures in _configurations(results['latency']):
             immediate, polled = figures['immediate_ms'], figures['polled_ms']
             one_process = key == 'one_process'
             p99 = immediate['p99']
@@ -111,9 +115,7 @@ def rows_from(results: dict[str, object]) -> list[Row]:
                         f'p50 {offset["p50"]:.0f} µs, p99 {offset["p99"]:.0f} µs '
                         f'(n={offset["n"]})'))
     if 'bus' in results:
-        for key, figures in results['bus'].items():
-            if not isinstance(figures, dict):
-                continue
+        for key, figures in _configurations(results['bus']):
             rate = figures['rate_hz']
             jitter = figures['jitter_ms']
             at_200 = rate == 200.0
@@ -122,9 +124,7 @@ def rows_from(results: dict[str, object]) -> list[Row]:
                             f'max {ms(jitter["max"])}',
                             'p99 < 1 ms' if at_200 else '',
                             jitter['p99'] < 1.0 if at_200 else None))
-        for key, figures in results['bus'].items():
-            if not isinstance(figures, dict):
-                continue
+        for key, figures in _configurations(results['bus']):
             rate = figures['rate_hz']
             at_200 = rate == 200.0
             rows.append(Row('CAN bus load, worst-case stuffing', f'{rate:.0f} Hz, 1 Mbit/s, '
@@ -133,9 +133,7 @@ def rows_from(results: dict[str, object]) -> list[Row]:
                             '< 25 %' if at_200 else '',
                             figures['load_percent'] < 25.0 if at_200 else None))
     if 'resources' in results:
-        for key, figures in results['resources'].items():
-            if not isinstance(figures, dict):
-                continue
+        for key, figures in _configurations(results['resources']):
             total = figures['cpu_total_percent']
             processes = figures['cpu_percent']
             detail = '' if len(processes) == 1 else ' = ' + ' + '.join(
@@ -152,9 +150,7 @@ def rows_from(results: dict[str, object]) -> list[Row]:
         rows.append(Row('simulator real-time factor', 'PlatformSimulator, 1 ms steps, one '
                         'core', f'{rtf:.0f}×', '≥ 30×', rtf >= 30.0))
     if 'odometry' in results:
-        for key, figures in results['odometry'].items():
-            if not isinstance(figures, dict):
-                continue
+        for key, figures in _configurations(results['odometry']):
             slip = figures['traction_coefficient']
             error = figures['max_error_percent']
             millimetres = 10.0 * figures['path_length_m'] * error
