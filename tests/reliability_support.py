@@ -455,6 +455,11 @@ class SocketcandServer:
         with self._lock:
             self.received.append((time.monotonic(), msg))
 
+    def arrival_times(self, since: float = 0.0) -> list[float]:
+        """When each frame from the clients arrived, from ``since`` on."""
+        with self._lock:
+            return [t for t, _ in self.received if t >= since]
+
     def sent_by_master(self, can_id: int, since: float = 0.0) -> list[tuple[float, can.Message]]:
         with self._lock:
             return [(t, m) for t, m in self.received if m.arbitration_id == can_id and t >= since]

@@ -107,6 +107,16 @@ def emcy_codes(wire: WireRecorder, node_id: int, since: float) -> set[int]:
             for m in wire.matching(0x80 + node_id, since)}
 
 
+def longest_silences(server: SocketcandServer, since: float, count: int = 3
+                     ) -> list[tuple[float, float]]:
+    """The longest gaps between frames the relay received from the master after ``since``:
+    (start, length) in seconds."""
+    times = server.arrival_times(since)
+    gaps = sorted(((later - earlier, earlier - since)
+                   for earlier, later in zip(times, times[1:])), reverse=True)[:count]
+    return [(round(start, 3), round(length, 3)) for length, start in gaps]
+
+
 # -- the driver stalls, then dies ---------------------------------------------------------------
 def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, record_property):
     d = drives()
@@ -172,8 +182,15 @@ def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, 
             # Recovery: a new driver process configures and enables them again.
             restarted = time.monotonic()
             process = start_executable('driver_node', args, env)
-            wait_for(lambda: enabled_by(process), 20.0,
-                     'the new driver process enabling the drives')
+            try:
+                wait_for(lambda: enabled_by(process), 20.0,
+                         'the new driver process enabling the drives')
+            except AssertionError as failure:
+                # Silent master or slow relay? The driver's own SYNC timing tells them apart.
+                raise AssertionError(
+                    f'{failure}; longest silences of the master at the relay since the restart '
+                    f'[s after it]: {longest_silences(d.server, restarted)}; bus status '
+                    f'{probe.status("CAN bus")}') from failure
             try:
                 wait_turning(d.roller_speeds, probe)
             except AssertionError as failure:
@@ -188,8 +205,10 @@ def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, 
         outputs.append(stop_process(process))
         print(outputs[-1])                     # shown by pytest if the test failed
     assert process.returncode == 0, outputs[-1]
-    # The stopped driver, back, said why it stopped the drives (its log until the kill).
+    # The stopped driver, back, said why it stopped the drives (its log until the kill) ...
     assert 'stopping the drives: node 0x01: EMCY 0x8' in outputs[0], outputs[0]
+    # ... and that it had been stalled longer than the drives wait for its heartbeat.
+    assert 'control loop did not run for' in outputs[0], outputs[0]
 
 
 # -- bus errors -----------------------------------------------------------------------------------

@@ -497,7 +497,13 @@ class DriveController:
         last, self._last_cycle = self._last_cycle, now
         if last is None:
             return
-        unobserved = now - last - 1.0 / self.settings.control_rate - STALL_TOLERANCE
+        silent = now - last
+        master_timeout = self.settings.master_timeout
+        if master_timeout and silent > master_timeout:
+            # The drives watching our heartbeat will have stopped; say why they did.
+            logger.warning('control loop did not run for %.3f s (this process stalled), '
+                           'longer than master_timeout %.3f s', silent, master_timeout)
+        unobserved = silent - 1.0 / self.settings.control_rate - STALL_TOLERANCE
         if unobserved > 0.0:
             for drive in self._drives:
                 drive.last_heartbeat = min(now, drive.last_heartbeat + unobserved)
