@@ -41,9 +41,14 @@ STALL = 0.6
 def stall_the_process(seconds: float) -> float:
     """Hold the GIL for about ``seconds`` in one C call (as a garbage collection does):
     no other thread of the process runs meanwhile. Returns the stall's length [s]."""
-    start = time.monotonic()
-    sum(range(200_000))
-    per_item = max(time.monotonic() - start, 1e-6) / 200_000
+    # The fastest of a few timings is the cost of an item: a timing the machine interrupted
+    # would make the stall too short.
+    timings = []
+    for _ in range(5):
+        start = time.monotonic()
+        sum(range(200_000))
+        timings.append(time.monotonic() - start)
+    per_item = max(min(timings), 1e-6) / 200_000
     start = time.monotonic()
     sum(range(int(seconds / per_item)))
     return time.monotonic() - start
