@@ -13,11 +13,14 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
+import yaml
+from sensor_msgs.msg import JointState
 from support import REPO, Inbox, start_executable, stop_process
 
 from omniball_sim.reference_path import PAPER_FIG8_PATH, command_at, duration, path_length
 
 SHARED_CONFIG = REPO / 'src/omniball_driver/config/omniball.yaml'
+GEOMETRY = yaml.safe_load(SHARED_CONFIG.read_text())['/**']['ros__parameters']
 LAUNCH_FILE = REPO / 'src/omniball_driver/launch/omniball.launch.py'
 COMMAND_RATE = 20.0
 #: After the path, long enough for the 2 m/s² deceleration limit to stop 0.5 m/s.
@@ -40,9 +43,28 @@ def xy(msg: Odometry) -> tuple[float, float]:
     return msg.pose.pose.position.x, msg.pose.pose.position.y
 
 
+def platform_velocity(msg: JointState) -> tuple[float, float]:
+    """v = J w (DESIGN §2): vx = R cos α (w1 + w2), vy = R sin α (w2 − w1), R and α as
+    configured."""
+    radius, angle = GEOMETRY['roller_radius'], GEOMETRY['roller_angle']
+    w1, w2 = msg.velocity
+    return radius * math.cos(angle) * (w1 + w2), radius * math.sin(angle) * (w2 - w1)
+
+
+def setpoints_end(setpoints: list[JointState]) -> tuple[float, float]:
+    """Where the roller setpoints lead, each held until the next (as the driver holds
+    them): the commands as cmd_vel_node received them, limits and timing included."""
+    x = y = 0.0
+    for msg, later in zip(setpoints, setpoints[1:]):
+        vx, vy = platform_velocity(msg)
+        x += vx * (stamp(later) - stamp(msg))
+        y += vy * (stamp(later) - stamp(msg))
+    return x, y
+
+
 class PathDriver:
     """Publishes the reference path on cmd_vel at 20 Hz, as a teleop or planner would, and
-    integrates the commands exactly as they were sent (the ideal the robot should reach)."""
+    integrates the commands as they were sent (where they lead if handled without delay)."""
 
     def __init__(self, probe, stamped: bool) -> None:
         self.stamped = stamped
@@ -95,6 +117,7 @@ def drive_and_compare(ros, stamped: bool) -> None:
     probe = ros.node('probe')
     odom = Inbox(probe, Odometry, 'odom', 100)
     truth = Inbox(probe, Odometry, 'sim/ground_truth', 100)
+    setpoints = Inbox(probe, JointState, 'roller_setpoints', 1000)
     # Ready: the simulator runs and the drives are enabled (joint states move odometry only
     # once enabled, but ground truth flows from the start).
     truth.wait_for(lambda m: len(m) >= 10, 60.0, 'ground truth from the simulator')
@@ -121,13 +144,17 @@ def drive_and_compare(ros, stamped: bool) -> None:
     assert error.max() <= 0.02 * length, f'odometry left ground truth by {error.max():.3f} m'
 
     # The robot really drove the path: it went 2 m forward and 1 m sideways (the corner of
-    # the rectangle), and ended where the commands it was sent lead (accelerations and
-    # decelerations under the same limit cancel in distance).
+    # the rectangle), each leg at its commanded velocity, and ended where the roller
+    # setpoints lead. Not where the Twists lead by their send times: a Twist handled 70 ms
+    # late on a loaded machine moves the end by 35 mm, and timing is the benchmarks' job.
     truth_xy = truth_samples[:, 1:]
     assert truth_xy[:, 0].max() == pytest.approx(2.0, abs=0.1)
     assert truth_xy[:, 1].max() == pytest.approx(1.0, abs=0.1)
-    end = driver.ideal_end()
-    assert math.dist(truth_xy[-1], end) <= 0.03, (truth_xy[-1], end)
+    held = [platform_velocity(m) for m in setpoints.messages]
+    for leg in PAPER_FIG8_PATH:
+        assert any(math.dist(v, (leg.vx, leg.vy)) < 1e-9 for v in held), (leg, 'never held')
+    end = setpoints_end(setpoints.messages)
+    assert math.dist(truth_xy[-1], end) <= 0.03, (truth_xy[-1], end, driver.ideal_end())
 
     # Zero Twist → it stops: over the settle time the last ground truth twists are zero.
     settled = truth.since(time.monotonic() - 0.3)
