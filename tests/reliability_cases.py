@@ -90,9 +90,10 @@ CASES: tuple[Case, ...] = (
          '`master_timeout` + 0.15 s: 0x1016 = 300 ms (RPDO deadline 0x1400:05 = 250 ms)', 0.45,
          'drives stopping 0.25 s, rollers at rest 0.44 s after the kill',
          'the drives send EMCY 0x8130 (master heartbeat lost) / 0x8250 (RPDO timeout); a driver '
-         'that was only stopped logs ERROR `stopping the drives: node 0x01: EMCY 0x8130 life '
-         'guard or heartbeat error …`, bus status `stop reason`; `~/enable` answers `… EMCY '
-         '0x8130 not reset (call reset_faults)`',
+         'that was only stopped logs WARN `control loop did not run for … s (this process '
+         'stalled), longer than master_timeout 0.300 s` and ERROR `stopping the drives: node '
+         '0x01: EMCY 0x8130 life guard or heartbeat error …`, bus status `stop reason`; '
+         '`~/enable` answers `… EMCY 0x8130 not reset (call reset_faults)`',
          'a restarted driver configures and enables the drives; after a stall '
          '`~/reset_faults`, then `~/enable`',
          ('test_reliability_bus.py::'
@@ -238,7 +239,8 @@ CASES: tuple[Case, ...] = (
          'nor the master the drive; a really silent master is still found one deadline after '
          'the drives run again',
          'n/a (no false stop)', None, '',
-         'nothing (no false `lost` or EMCY 0x8130 / 0x8250)',
+         'no false `lost` or EMCY 0x8130 / 0x8250; the driver logs WARN `control loop did '
+         'not run for … s (this process stalled) …`',
          'nothing to recover',
          ('test_reliability_stall.py::'
           'test_emulated_drive_succeeds_staying_enabled_through_its_own_stall',

@@ -113,7 +113,7 @@ def test_emulated_drive_succeeds_detecting_a_master_silent_through_its_stall():
         rig.close()
 
 
-def test_driver_node_succeeds_riding_through_a_stall_of_its_process(ros):
+def test_driver_node_succeeds_riding_through_a_stall_of_its_process(ros, capfd):
     node = ros.add(DriverNode(context=ros.context, parameter_overrides=[
         Parameter('can_interface', value='virtual')]))
     probe = ros.node('probe')
@@ -136,6 +136,8 @@ def test_driver_node_succeeds_riding_through_a_stall_of_its_process(ros):
     status = node.controller.status()
     assert status.enabled and status.stop_reason is None, status.stop_reason
     assert all(d.link.value == 'operational' and d.last_emcy == 'none' for d in status.drives)
+    # The stall itself is not hidden: the log says the control loop missed its deadlines.
+    assert 'control loop did not run for' in capfd.readouterr().err
 
 
 def test_bringup_succeeds_riding_through_its_process_being_stopped(ros):
