@@ -94,7 +94,8 @@ CASES: tuple[Case, ...] = (
          'stalled), longer than master_timeout 0.300 s` and ERROR `stopping the drives: node '
          '0x01: EMCY 0x8130 life guard or heartbeat error …`, bus status `stop reason`; '
          '`~/enable` answers `… EMCY 0x8130 not reset (call reset_faults)`',
-         'a restarted driver configures and enables the drives; after a stall '
+         'a restarted driver resets their communication (NMT 0x82), configures and enables '
+         'them; after a stall '
          '`~/reset_faults`, then `~/enable`',
          ('test_reliability_bus.py::'
           'test_driver_stalled_or_killed_fails_to_keep_the_drives_running',)),

@@ -176,6 +176,48 @@ def test_boot_succeeds_with_design_configuration_read_back_from_the_drives(rig):
     assert all(d.problem is None and d.warnings == () for d in status.drives)
 
 
+def test_boot_succeeds_from_power_on_communication_whatever_an_earlier_master_left():
+    r = Rig('earlier-master', record=True)
+    earlier = can.Bus(interface='virtual', channel=r.channel)
+    try:
+        r.robot.start()
+        # An earlier master (a tool with node id 0x7E) left both drives OPERATIONAL, watching
+        # its heartbeat for 200 ms in 0x1016:02, an entry omniball's configuration leaves.
+        for node_id in (1, 2):
+            watch = (0x7E << 16 | 200).to_bytes(4, 'little')
+            earlier.send(can.Message(arbitration_id=0x600 + node_id, is_extended_id=False,
+                                     data=bytes([0x23, 0x16, 0x10, 0x02]) + watch))
+            r.recorder.wait_for(0x580 + node_id, lambda m: m.data[0] == 0x60,
+                                what='SDO download confirmed')
+            earlier.send(can.Message(arbitration_id=0x000, is_extended_id=False,
+                                     data=bytes([0x01, node_id])))
+        r.wait(lambda: all(r.robot.nmt_state(n) == 'OPERATIONAL' for n in (1, 2)),
+               'drives started by the earlier master')
+        assert r.drive_value(2, 0x1016, 2) == 0x7E << 16 | 200
+        started = time.monotonic()
+        r.controller.start()
+        r.wait_operational()
+        frames = [m for _, m in r.recorder.since(started)]
+
+        def first(can_id: int, data: bytes | None = None) -> int:
+            return next(i for i, m in enumerate(frames) if m.arbitration_id == can_id
+                        and (data is None or bytes(m.data) == data))
+        for node_id in (1, 2):
+            # Reset communication (NMT 0x82), the drive's boot-up, only then SDO.
+            reset = first(0x000, bytes([0x82, node_id]))
+            assert reset < first(0x700 + node_id, b'\x00') < first(0x600 + node_id)
+            assert r.drive_value(node_id, 0x1016, 2) == 0       # power-on value again
+            assert r.drive_value(node_id, 0x1016, 1) == 127 << 16 | 300
+        # Both are reset before either is configured: the second does not sit through the
+        # first one's configuration still watching the earlier master.
+        assert first(0x000, bytes([0x82, 2])) < first(0x601)
+        assert all(d.configurations == 1 and d.problem is None
+                   for d in r.controller.status().drives)
+    finally:
+        r.close()
+        earlier.shutdown()
+
+
 def test_boot_fails_naming_node_and_object_then_succeeds_when_the_drive_appears(rig):
     r = rig(record=True, powered_off=(2,), sdo_timeout=0.05, sdo_tries=3)
     r.wait(lambda: r.drive_status(1).problem is not None and 'SDO' in r.drive_status(1).problem,

@@ -191,6 +191,9 @@ def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, 
                     f'{failure}; longest silences of the master at the relay since the restart '
                     f'[s after it]: {longest_silences(d.server, restarted)}; bus status '
                     f'{probe.status("CAN bus")}') from failure
+            # It reset both drives' communication first (what the killed one set up).
+            resets = {bytes(m.data) for _, m in d.server.sent_by_master(0x000, restarted)}
+            assert {b'\x82\x01', b'\x82\x02'} <= resets, resets
             try:
                 wait_turning(d.roller_speeds, probe)
             except AssertionError as failure:

@@ -170,6 +170,8 @@ class _Drive:
         #: The RPDO1 (controlword, 0x60FF) and RPDO2 (0x60B2) contents last sent, if known.
         self.sent_rpdo1: tuple[int, int] | None = None
         self.sent_rpdo2: int | None = None
+        #: Reset by us: its boot-up is no news.
+        self.reset_sent = False
 
     @property
     def cia402_state(self) -> State | None:
@@ -231,6 +233,8 @@ class DriveController:
         self._last_feedback = Feedback(0, (None,) * len(settings.node_ids))
         self._next_master_heartbeat = 0.0
         self._last_cycle: float | None = None
+        #: Connected, the drives' communication not reset yet (supervisor thread only).
+        self._reset_pending = False
         self._started = False
         self._stopped = False
         self._unexpected: set[str] = set()
@@ -256,6 +260,7 @@ class DriveController:
         with self._lock:
             self._connected = self._ever_connected = self._network.bus is not None
             self._started = True
+        self._reset_pending = self._connected
         self._control_thread.start()
         self._supervisor_thread.start()
 
@@ -715,6 +720,9 @@ class DriveController:
                             else f'left OPERATIONAL for {nmt_state_name(nmt_state)}')
                     self._needs_configuration(drive, what, now)
                     self._fault(f'node 0x{node_id:02X} {what}')
+            elif (nmt_state == NMT_BOOT_UP and drive.reset_sent
+                  and drive.state is LinkState.UNCONFIGURED):
+                drive.reset_sent = False   # the boot-up our reset asked for: no news
             elif drive.state is LinkState.LOST or (drive.state is LinkState.UNCONFIGURED
                                                    and nmt_state == NMT_BOOT_UP):
                 self._needs_configuration(drive, 'is back' if drive.state is LinkState.LOST
@@ -798,11 +806,29 @@ class DriveController:
         if not connected:
             self._reconnect()
             return
+        if self._reset_pending:
+            self._reset_communication()
         drive, wait = self._next_to_configure(time.monotonic())
         if drive is not None:
             self._configure(drive)
         else:
             self._wake.wait(wait)
+
+    def _reset_communication(self) -> None:
+        """CiA 302 start-up, once per (re)connection: every drive's communication back to
+        its power-on values before any of them is configured. Drives left by an earlier
+        master (this driver, crashed and restarted) still watch its heartbeat and send their
+        PDOs on our SYNC, so a stall of this process while it starts would fault those not
+        yet configured. Reset, they wait in PRE-OPERATIONAL as after power-up."""
+        self._reset_pending = False
+        with self._lock:
+            for drive in self._drives:
+                drive.reset_sent = True
+        try:
+            for drive in self._drives:
+                drive.link.reset_communication()
+        except (can.CanError, OSError, RuntimeError) as error:
+            self._bus_failed(f'send failed: {error}')
 
     def _next_to_configure(self, now: float) -> tuple[_Drive | None, float]:
         with self._lock:
@@ -812,6 +838,7 @@ class DriveController:
             if due:
                 drive = min(due, key=lambda d: d.next_attempt)
                 drive.state = LinkState.CONFIGURING
+                drive.reset_sent = False   # configure() waits for its boot-up itself
                 return drive, 0.0
             if waiting:
                 return None, min(d.next_attempt for d in waiting) - now
@@ -875,6 +902,7 @@ class DriveController:
                 continue
             self._network.reconnect(bus)
             now = time.monotonic()
+            self._reset_pending = True
             with self._lock:
                 self._connected = True
                 if self._ever_connected:

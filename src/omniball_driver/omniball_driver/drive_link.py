@@ -36,6 +36,8 @@ ABSENT_OBJECT_ABORTS = frozenset({0x06020000, 0x06090011, 0x06010000})
 READ_ONLY_ABORT = 0x06010002
 #: Poll interval while waiting for 0x6061 to show the new mode.
 MODE_POLL_INTERVAL = 0.01
+NMT_RESET_COMMUNICATION = 0x82
+NMT_BOOT_UP = 0x00
 
 
 @dataclass(frozen=True)
@@ -164,10 +166,22 @@ class DriveLink:
         network.subscribe(cia402.HEARTBEAT_BASE + node_id, self._heartbeat_received)
         self._tx_lock = threading.Lock()
         self._configured = False
+        #: A boot-up came since the last configuration (power-up or our reset).
+        self._booted = threading.Event()
+        self._reset_sent = False
+
+    def reset_communication(self) -> None:
+        """NMT reset communication: 0x1000–0x1FFF return to their power-on values (no
+        heartbeat watch, default PDOs) and the drive boots into PRE-OPERATIONAL; its
+        application, the CiA 402 state included, is untouched. Returns at once."""
+        self._booted.clear()
+        self._reset_sent = True
+        self.node.nmt.send_command(NMT_RESET_COMMUNICATION)
 
     # -- configuration (blocking SDO: call from a worker thread, never a callback) --------
     def configure(self) -> list[str]:
-        """SDO configuration (DESIGN §4), leaving the drive PRE-OPERATIONAL and disabled.
+        """Reset communication, then SDO configuration (DESIGN §4), leaving the drive
+        PRE-OPERATIONAL and disabled.
 
         :return: warnings (optional objects the drive lacks, a different rated torque).
         :raises SdoFailure: a drive that does not answer (names the object and tries).
@@ -176,6 +190,15 @@ class DriveLink:
         """
         with self._tx_lock:
             self._configured = False
+        # From the power-on communication settings, whatever an earlier master left (a
+        # crashed driver's heartbeat watch, its PDOs): reset, unless the drive has just
+        # booted or been reset. One that sends no boot-up is configured all the same; the
+        # SDO below finds one that is absent.
+        if not (self._booted.is_set() or self._reset_sent):
+            self.reset_communication()
+        self._booted.wait(self._settings.sdo_timeout * self._settings.sdo_tries)
+        self._booted.clear()
+        self._reset_sent = False
         node, sdo = self.node, self.node.sdo
         warnings: list[str] = []
         # PDOs stop while their mapping changes; SDO works in PRE-OPERATIONAL.
@@ -327,6 +350,8 @@ class DriveLink:
 
     def _heartbeat_received(self, can_id: int, data: bytearray, timestamp: float) -> None:
         if len(data) == 1:
+            if data[0] & 0x7F == NMT_BOOT_UP:
+                self._booted.set()
             self._on_heartbeat(self.node_id, data[0] & 0x7F)
 
 
