@@ -11,8 +11,9 @@ Threads:
   setpoint and sends it at once if it changes what the drive holds (a repeated value
   waits for the cycle's refresh). It is the only thread that sends PDOs, so a caller (an
   executor callback) only stores a value and sets an event, never waiting for the bus;
-- the supervisor, for everything that blocks: SDO configuration of each drive (bounded
-  tries, retried with back-off while the drive is absent), and reopening a failed bus.
+- the supervisor, for everything that blocks: on each (re)connection NMT reset
+  communication of every drive, then SDO configuration of each (bounded tries, retried
+  with back-off while the drive is absent), and reopening a failed bus.
 
 Safety policy: a lost drive, a rebooted drive, an EMCY, a drive in FAULT or a bus failure
 stops both drives (zero velocity, quick stop, switch on disabled) and drops the enable
