@@ -273,7 +273,8 @@ class EmulatedDrive:
         self.device.finish_initialisation()
         node.nmt.send_command(NMT_RESET_NODE)          # state 0: sends the boot-up frame
         node.nmt.send_command(NMT_ENTER_PRE_OPERATIONAL)  # starts the heartbeat (0x1017)
-        logger.info('drive 0x%02X booted (%s)', self.node_id, node.nmt.state)
+        logger.info('drive 0x%02X %s (%s)', self.node_id,
+                    'reset its communication' if keep_application else 'booted', node.nmt.state)
 
     def _shut_down_node(self) -> None:
         node = self._node
