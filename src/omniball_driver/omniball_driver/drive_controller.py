@@ -39,8 +39,8 @@ from omniball_driver.can_frame_log import CanFrameLog
 from omniball_driver.cia402_stepper import Cia402Stepper, Target
 from omniball_driver.controller_status import (BusStatus, ControllerStatus, DriveStatus,
                                                Feedback, JointFeedback, LinkState)
-from omniball_driver.drive_link import (DriveLink, LinkSettings, PositionFeedback,
-                                        VelocityFeedback, nmt_state_name)
+from omniball_driver.drive_link import (NMT_BOOT_UP, DriveLink, LinkSettings,
+                                        PositionFeedback, VelocityFeedback, nmt_state_name)
 from omniball_driver.errors import DriverError
 from omniball_driver.fault_codes import EmcyReport
 from omniball_driver.frame_check import FrameCheck, Problem
@@ -52,7 +52,6 @@ from omniball_sim.cia402 import HEARTBEAT_BASE, State, state_from_statusword
 logger = logging.getLogger(__name__)
 
 NMT_OPERATIONAL = 0x05
-NMT_BOOT_UP = 0x00
 #: SocketCAN error class of a controller gone bus-off (linux/can/error.h CAN_ERR_BUSOFF).
 CAN_ERR_BUSOFF = 0x40
 FAULT_STATES = (State.FAULT, State.FAULT_REACTION_ACTIVE)
