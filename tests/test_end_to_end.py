@@ -11,9 +11,9 @@ import time
 
 import numpy as np
 import pytest
+import yaml
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-import yaml
 from sensor_msgs.msg import JointState
 from support import REPO, Inbox, start_executable, stop_process
 
