@@ -344,8 +344,7 @@ class DriverNode(Node):
         """Controller thread, once per TPDO set: joint_states, then the simulator's truth.
 
         Published from the controller thread itself (rclpy publishers are thread-safe):
-        the measurement goes out the moment it is complete, without an executor hop, and
-        the node runs on rclpy's EventsExecutor, which has no guard conditions.
+        the measurement goes out the moment it is complete, without waking the executor.
         """
         if self._closed:
             return
