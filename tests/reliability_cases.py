@@ -99,6 +99,17 @@ CASES: tuple[Case, ...] = (
          '`~/reset_faults`, then `~/enable`',
          ('test_reliability_bus.py::'
           'test_driver_stalled_or_killed_fails_to_keep_the_drives_running',)),
+    Case('driver_stalls_starting', None,
+         'the driver\'s process stalls while it starts: the drives configured and watching it, '
+         'none enabled yet',
+         'the drives\' watchdogs fire and quick-stop drives that were not moving; nothing else',
+         'n/a (nothing moves)', None, '',
+         'the drives send EMCY 0x8130 / 0x8250; WARN `node 0x01: EMCY 0x8130 … before any '
+         'drive was enabled: nothing stopped`; nothing latched (a master-loss EMCY once a '
+         'drive has been enabled is latched as in the row above)',
+         'none needed: start-up goes on, `~/enable` (or `enable_on_start`) enables',
+         ('test_reliability_bus.py::'
+          'test_driver_stalled_while_starting_fails_to_hold_the_drives_off',)),
     Case('drive_power_loss',
          'one drive loses power',
          'one drive loses power',

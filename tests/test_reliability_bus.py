@@ -214,6 +214,47 @@ def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, 
     assert 'control loop did not run for' in outputs[0], outputs[0]
 
 
+def test_driver_stalled_while_starting_fails_to_hold_the_drives_off(ros, drives):
+    # What a restarted driver can meet on a loaded machine: stalled once the drives are
+    # configured and watching it, before it has enabled any.
+    d = drives()
+    env = ros.env() | {'CAN_CONFIG': d.server.can_config()}
+    args = ['--ros-args']
+    for name, value in (SOCKETCAND_DRIVER | {'enable_on_start': False}).items():
+        args += ['-p', f'{name}:={str(value).lower()}']
+    process = start_executable('driver_node', args, env)
+    probe = Probe(ros)
+    try:
+        ros.wait_for_subscribers(probe.setpoint_publisher)
+        wait_for(lambda: all(d.robot.nmt_state(n) == 'OPERATIONAL' for n in (1, 2)), 20.0,
+                 'both drives configured and started')
+        # Watching once they have heard the master's heartbeat and an RPDO since.
+        started = time.monotonic()
+        wait_for(lambda: d.wire.matching(0x77F, started) and d.wire.matching(0x202, started),
+                 5.0, 'master heartbeat and RPDO1 to node 2 after the start')
+        stalled = time.monotonic()
+        os.kill(process.pid, signal.SIGSTOP)
+        try:
+            # Their watchdogs fire (0x1016 300 ms, RPDO deadline 250 ms), stopping nothing.
+            wait_for(lambda: all({0x8130, 0x8250} & emcy_codes(d.wire, n, stalled)
+                                 for n in (1, 2)), 5.0, 'both drives reporting the master lost')
+        finally:
+            os.kill(process.pid, signal.SIGCONT)
+        wait_for(lambda: all(0x0000 in emcy_codes(d.wire, n, stalled) for n in (1, 2)), 5.0,
+                 'both drives hearing the master again (EMCY error reset)')
+        assert d.states() == [State.SWITCH_ON_DISABLED] * 2
+        # Nothing to acknowledge: enabled at the first request, and they turn.
+        response = probe.enable()
+        assert response.success, response.message
+        with Stream(lambda: probe.setpoint(SPEED, SPEED)):
+            wait_turning(d.roller_speeds, probe)
+    finally:
+        output = stop_process(process)
+        print(output)                          # shown by pytest if the test failed
+    assert 'before any drive was enabled: nothing stopped' in output, output
+    assert 'stopping the drives' not in output, output
+
+
 # -- bus errors -----------------------------------------------------------------------------------
 def test_bus_errors_fail_to_move_the_robot_and_bus_off_recovers(ros, capfd, record_property):
     suite = Suite(ros, driver={})

@@ -18,7 +18,9 @@ Threads:
 Safety policy: a lost drive, a rebooted drive, an EMCY, a drive in FAULT or a bus failure
 stops both drives (zero velocity, quick stop, switch on disabled) and drops the enable
 request (kept only with ``auto_enable``); the drives run again only once every one is
-configured, fault-free, and enabling is requested.
+configured, fault-free, and enabling is requested. The one EMCY that stops nothing is a
+drive's master watchdog firing before any drive has been enabled since configuration: it
+is logged, not latched.
 """
 
 from __future__ import annotations
@@ -172,6 +174,8 @@ class _Drive:
         self.sent_rpdo2: int | None = None
         #: Reset by us: its boot-up is no news.
         self.reset_sent = False
+        #: Seen in OPERATION ENABLED since it was last configured.
+        self.enabled_since_configured = False
 
     @property
     def cia402_state(self) -> State | None:
@@ -633,6 +637,8 @@ class DriveController:
             drive.velocity = frame.velocity
             drive.velocity_sync = self._sync
             state = drive.cia402_state
+            if state is State.OPERATION_ENABLED:
+                drive.enabled_since_configured = True
             if state in FAULT_STATES and not drive.fault_reported:
                 drive.fault_reported = True
                 self._fault(f'node 0x{node_id:02X} reports {state.value}')
@@ -701,6 +707,12 @@ class DriveController:
                     drive.last_emcy = report
                 return
             drive.last_emcy = report
+            if report.is_master_loss and not any(d.enabled_since_configured
+                                                 for d in self._drives):
+                # A watchdog that fired before any drive was enabled (this process stalled
+                # while starting) stopped nothing: nothing to acknowledge, start-up goes on.
+                logger.warning('%s before any drive was enabled: nothing stopped', report)
+                return
             drive.emcy_latched = True
             self._fault(str(report))
 
@@ -870,6 +882,7 @@ class DriveController:
                 drive.stepper.reset()
                 drive.forget_link()
                 drive.fault_reported = False
+                drive.enabled_since_configured = False
                 drive.started_at = drive.last_heartbeat = now
                 drive.configurations += 1
                 drive.backoff.reset()

@@ -12,6 +12,9 @@ from canopen.sdo.exceptions import SdoAbortedError
 
 from omniball_sim.cia402 import describe_emcy
 
+#: A drive's watchdogs on its master: heartbeat consumer (0x1016), RPDO deadline (0x1400:05).
+MASTER_LOSS_CODES = frozenset({0x8130, 0x8250})
+
 
 @dataclass(frozen=True)
 class EmcyReport:
@@ -31,6 +34,11 @@ class EmcyReport:
     @property
     def description(self) -> str:
         return describe_emcy(self.code)
+
+    @property
+    def is_master_loss(self) -> bool:
+        """The drive stopped hearing the master (heartbeat or RPDO deadline)."""
+        return self.code in MASTER_LOSS_CODES
 
     @property
     def is_error_reset(self) -> bool:
