@@ -15,7 +15,8 @@ from pathlib import Path
 
 import can
 
-from omniball_driver.drive_controller import ControllerSettings, DriveController
+from omniball_driver.controller_settings import ControllerSettings
+from omniball_driver.drive_controller import DriveController
 from omniball_driver.embedded_simulator import EmbeddedSimulator
 from omniball_driver.units import DriveUnits
 from omniball_sim.platform_simulator import SimulatorConfig

@@ -22,7 +22,8 @@ from sim_support import FrameRecorder
 from support import wait_for
 
 from omniball_driver.controller_status import Feedback, LinkState
-from omniball_driver.drive_controller import ControllerSettings, DriveController
+from omniball_driver.controller_settings import ControllerSettings
+from omniball_driver.drive_controller import DriveController
 from omniball_driver.errors import BusUnavailable
 from omniball_driver.units import DriveUnits
 from omniball_sim.cia402 import State, state_from_statusword

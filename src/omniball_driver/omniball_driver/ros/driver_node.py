@@ -33,7 +33,8 @@ from std_srvs.srv import SetBool, Trigger
 from omniball_driver.bus_connection import BusSettings, open_bus
 from omniball_driver.controller_status import (ControllerStatus, DriveStatus, Feedback,
                                                LinkState)
-from omniball_driver.drive_controller import ControllerSettings, DriveController
+from omniball_driver.controller_settings import ControllerSettings
+from omniball_driver.drive_controller import DriveController
 from omniball_driver.embedded_simulator import EmbeddedSimulator
 from omniball_driver.errors import BusUnavailable, DriverError
 from omniball_driver.units import DriveUnits

@@ -1,0 +1,78 @@
+"""What the drive controller is told: node ids, rates, timeouts, enabling policy, logging.
+
+driver_node builds it from its parameters; the tests and benchmarks build their own.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from omniball_driver.drive_link import LinkSettings
+from omniball_driver.units import DriveUnits
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Everything the controller needs besides the bus.
+
+    :param units: roller ↔ drive unit conversion.
+    :param node_ids: the drives, in joint order.
+    :param control_rate: SYNC and RPDO refresh rate [Hz].
+    :param bitrate: the bus bit rate, for the load figure [bit/s].
+    :param setpoint_timeout: a setpoint older than this is replaced by zero [s].
+    :param heartbeat_period: the drives' producer heartbeat and the master's [s].
+    :param heartbeat_timeout: a drive silent this long is lost [s].
+    :param master_node_id: node id of the master heartbeat.
+    :param master_timeout: the drives stop when the master is silent this long [s].
+    :param sdo_timeout: wait for each SDO answer [s].
+    :param sdo_tries: SDO request attempts before a drive counts as absent.
+    :param transition_timeout: a CiA 402 transition slower than this is reported [s].
+    :param mode_timeout: 0x6061 must show the mode within this [s].
+    :param retry_delay: first delay before configuring again / reopening the bus [s].
+    :param max_retry_delay: the delay doubles up to this [s].
+    :param standstill_speed: below this roller speed a quick stop has finished [rad/s].
+    :param rpdo_inhibit_time: a new setpoint goes out at once unless the previous one sent
+        at once went out less than this ago (CiA 301 inhibit time: a fast setpoint stream
+        cannot flood the bus); the next cycle carries it then [s].
+    :param shutdown_timeout: how long shutdown waits for the drives to disable [s].
+    :param enable_on_start: enable once every drive is ready after start-up; a later stop
+        (fault, lost drive) still waits for a new enable request.
+    :param auto_enable: enable whenever every drive is ready, also after recovering.
+    :param can_log_file: log every frame to this file ('' for none).
+    :param can_channel: the channel name logged with transmitted frames (received ones
+        carry the interface's own).
+    :param bus_description: how diagnostics name the bus.
+    """
+
+    units: DriveUnits
+    node_ids: tuple[int, ...] = (1, 2)
+    control_rate: float = 100.0
+    bitrate: int = 1_000_000
+    setpoint_timeout: float = 0.5
+    heartbeat_period: float = 0.1
+    heartbeat_timeout: float = 0.35
+    master_node_id: int = 0x7F
+    master_timeout: float = 0.3
+    sdo_timeout: float = 0.2
+    sdo_tries: int = 3
+    transition_timeout: float = 0.5
+    mode_timeout: float = 0.5
+    retry_delay: float = 0.2
+    max_retry_delay: float = 5.0
+    standstill_speed: float = 0.2
+    rpdo_inhibit_time: float = 0.005
+    shutdown_timeout: float = 1.0
+    enable_on_start: bool = True
+    auto_enable: bool = False
+    can_log_file: str = ''
+    can_channel: str = ''
+    bus_description: str = ''
+
+    def link_settings(self) -> LinkSettings:
+        return LinkSettings(
+            sdo_timeout=self.sdo_timeout, sdo_tries=self.sdo_tries,
+            producer_heartbeat_ms=round(self.heartbeat_period * 1000),
+            master_node_id=self.master_node_id,
+            consumer_heartbeat_ms=round(self.master_timeout * 1000),
+            mode_timeout=self.mode_timeout,
+            rated_torque_mnm=round(self.units.rated_torque * 1000))
