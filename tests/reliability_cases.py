@@ -119,8 +119,9 @@ CASES: tuple[Case, ...] = (
          'ERROR `stopping the drives: node 0x02 lost: no heartbeat for 0.3x s`; drive status '
          'ERROR `lost: no heartbeat for …` (node id 0x02), bus status `stop reason`; '
          '`~/enable` answers `cannot enable: node 0x02 lost: …`',
-         'at its boot-up it is re-configured (WARN `node 0x02 is back: configuring it`) and '
-         'stays disabled until `~/enable`, or enables itself with `auto_enable`',
+         'at its boot-up it is re-configured (WARN `node 0x02 is back: configuring it`, or '
+         '`… configured again` when a retry was under way) and stays disabled until '
+         '`~/enable`, or enables itself with `auto_enable`',
          ('test_reliability_drives.py::test_drive_power_loss_fails_to_keep_the_other_running',)),
     Case('drive_fault', 'drive fault (EMCY)', 'drive fault (EMCY)',
          'both stop: the faulty one by its fault reaction, the other by quick stop',

@@ -99,7 +99,9 @@ def test_drive_power_loss_fails_to_keep_the_other_running(ros, capfd, record_pro
         probe.wait_speeds(near([CRUISE, CRUISE], 0.2), 'rollers turning again')
     logs = capfd.readouterr().err
     assert 'stopping the drives: node 0x02 lost: no heartbeat for' in logs
-    assert 'node 0x02 is back: configuring it' in logs
+    # Its boot-up heard while lost, or a retry under way as it came back.
+    assert ('node 0x02 is back: configuring it' in logs
+            or 'node 0x02 is back: configured again' in logs), logs
 
 
 # -- a drive fault --------------------------------------------------------------------------------

@@ -808,6 +808,9 @@ class DriveController:
             if drive.state is not LinkState.CONFIGURING:
                 return  # the bus failed meanwhile; it is configured again after reconnecting
             if error is None:
+                if drive.lost_reason is not None:
+                    # Back during a retry rather than by a boot-up heard while lost.
+                    logger.warning('node 0x%02X is back: configured again', drive.node_id)
                 drive.state = LinkState.OPERATIONAL
                 drive.problem = drive.lost_reason = None
                 drive.warnings = tuple(warnings)
