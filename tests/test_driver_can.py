@@ -568,15 +568,27 @@ def test_shutdown_succeeds_zeroing_disabling_and_leaving_operational(rig):
 
 
 # -- bus statistics and the CAN log -----------------------------------------------------------
-def test_bus_load_succeeds_matching_the_frames_of_a_control_cycle(rig):
-    r = rig()
+#: Worst-case frame length by data bytes, 11-bit id, by hand from Davis et al. 2007 Eq. 1:
+#: 34 + 8n stuffed bits, 13 not, ⌊(33 + 8n) / 4⌋ stuff bits.
+FRAME_BITS = {0: 55, 1: 65, 2: 75, 6: 115, 8: 135}
+
+
+def test_bus_load_succeeds_matching_the_frames_on_the_wire(rig):
+    r = rig(record=True)
     r.enable()
     r.run((5.0, 5.0))
     seen = len(r.feedback)
     r.wait(lambda: len(r.feedback) > seen + 120, 'over a second of steady traffic')
-    # Per 10 ms: SYNC 55 + 2 RPDO1 115 + 2 RPDO2 75 + 2 TPDO1 115 + 2 TPDO2 115 = 895 bits;
-    # per second also 10 × (2 drive + 1 master) heartbeats of 65 bits: 91 450 bit/s, 9.15 %.
-    assert r.controller.status().bus.load_percent == pytest.approx(9.145, abs=0.5)
+    now = time.monotonic()
+    load = r.controller.status().bus.load_percent
+    # The last second's frames as the recorder saw them (the meter counts its own sends
+    # and receipts; a few frames at the window's edges may fall either side).
+    wire = sum(FRAME_BITS[len(m.data)] for t, m in r.recorder.since(now - 1.0) if t <= now)
+    assert load == pytest.approx(100.0 * wire / 1_000_000, abs=0.3)
+    # At the nominal rate, per 10 ms: SYNC 55 + 2 RPDO1 115 + 2 RPDO2 75 + 2 TPDO1 115 +
+    # 2 TPDO2 115 = 895 bits, and per second 10 × (2 drive + 1 master) heartbeats of 65:
+    # 9.15 %. Never more (the loop does not burst after a late cycle), less if it was late.
+    assert load <= 9.145 + 0.3
     jitter = r.controller.status().bus.sync_jitter
     assert jitter.count > 100 and math.isfinite(jitter.std)
 
