@@ -10,10 +10,9 @@ from dataclasses import dataclass
 
 from canopen.sdo.exceptions import SdoAbortedError
 
-from omniball_sim.cia402 import describe_emcy
+from omniball_sim.cia402 import EMCY_HEARTBEAT, EMCY_RPDO_TIMEOUT, describe_emcy
 
-#: A drive's watchdogs on its master: heartbeat consumer (0x1016), RPDO deadline (0x1400:05).
-MASTER_LOSS_CODES = frozenset({0x8130, 0x8250})
+MASTER_LOSS_CODES = frozenset({EMCY_HEARTBEAT, EMCY_RPDO_TIMEOUT})
 
 
 @dataclass(frozen=True)

@@ -174,6 +174,11 @@ def command_from_controlword(controlword: int) -> Command | None:
     return None
 
 
+#: The EMCY codes of a drive that stopped hearing its master: heartbeat consumer (0x1016) and
+#: RPDO deadline (0x1400:05 event timer).
+EMCY_HEARTBEAT = 0x8130
+EMCY_RPDO_TIMEOUT = 0x8250
+
 #: EMCY error codes (CiA 301 Table 21, CiA 402 Annex) the drives report, with their meaning.
 EMCY_CODES = {
     0x0000: 'error reset or no error',

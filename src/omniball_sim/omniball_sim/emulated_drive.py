@@ -38,7 +38,7 @@ from canopen import objectdictionary
 from canopen.sdo import SdoAbortedError
 
 from omniball_sim import cia402
-from omniball_sim.cia402 import State
+from omniball_sim.cia402 import EMCY_HEARTBEAT, EMCY_RPDO_TIMEOUT, State
 from omniball_sim.drive_state_machine import (SUPPORTED_MODES, AbortConnectionOption,
                                               DeviceStateMachine, PowerStageCommand,
                                               QuickStopOption)
@@ -72,8 +72,6 @@ ABORT_DEVICE_STATE = 0x08000022
 ABORT_GENERAL_ERROR = 0x08000000
 
 EMCY_ERROR_RESET = 0x0000
-EMCY_HEARTBEAT = 0x8130
-EMCY_RPDO_TIMEOUT = 0x8250
 
 PDO_INVALID = 1 << 31
 COB_ID_EXTENDED = 1 << 29
