@@ -36,7 +36,6 @@ ABSENT_OBJECT_ABORTS = frozenset({0x06020000, 0x06090011, 0x06010000})
 READ_ONLY_ABORT = 0x06010002
 #: Poll interval while waiting for 0x6061 to show the new mode.
 MODE_POLL_INTERVAL = 0.01
-NMT_RESET_COMMUNICATION = 0x82
 NMT_BOOT_UP = 0x00
 
 
@@ -176,7 +175,7 @@ class DriveLink:
         application, the CiA 402 state included, is untouched. Returns at once."""
         self._booted.clear()
         self._reset_sent = True
-        self.node.nmt.send_command(NMT_RESET_COMMUNICATION)
+        self.node.nmt.state = 'RESET COMMUNICATION'
 
     # -- configuration (blocking SDO: call from a worker thread, never a callback) --------
     def configure(self) -> list[str]:
