@@ -104,8 +104,6 @@ class _Drive:
         #: The RPDO1 (controlword, 0x60FF) and RPDO2 (0x60B2) contents last sent, if known.
         self.sent_rpdo1: tuple[int, int] | None = None
         self.sent_rpdo2: int | None = None
-        #: Reset by us: its boot-up is no news.
-        self.reset_sent = False
         #: Seen in OPERATION ENABLED since it was last configured.
         self.enabled_since_configured = False
 
@@ -664,11 +662,10 @@ class DriveController:
                             else f'left OPERATIONAL for {nmt_state_name(nmt_state)}')
                     self._needs_configuration(drive, what, now)
                     self._fault(f'node 0x{node_id:02X} {what}')
-            elif (nmt_state == NMT_BOOT_UP and drive.reset_sent
-                  and drive.state is LinkState.UNCONFIGURED):
-                drive.reset_sent = False   # the boot-up our reset asked for: no news
-            elif drive.state is LinkState.LOST or (drive.state is LinkState.UNCONFIGURED
-                                                   and nmt_state == NMT_BOOT_UP):
+            elif drive.state is LinkState.LOST or (
+                    drive.state is LinkState.UNCONFIGURED and nmt_state == NMT_BOOT_UP
+                    # the boot-up our own reset asked for is no news
+                    and not drive.link.reset_unconfigured):
                 self._needs_configuration(drive, 'is back' if drive.state is LinkState.LOST
                                           else 'booted', now)
             elif drive.state is LinkState.CONFIGURING and nmt_state == NMT_BOOT_UP:
@@ -765,9 +762,6 @@ class DriveController:
         PDOs on our SYNC, so a stall of this process while it starts would fault those not
         yet configured. Reset, they wait in PRE-OPERATIONAL as after power-up."""
         self._reset_pending = False
-        with self._lock:
-            for drive in self._drives:
-                drive.reset_sent = True
         try:
             for drive in self._drives:
                 drive.link.reset_communication()
@@ -782,7 +776,6 @@ class DriveController:
             if due:
                 drive = min(due, key=lambda d: d.next_attempt)
                 drive.state = LinkState.CONFIGURING
-                drive.reset_sent = False   # configure() waits for its boot-up itself
                 return drive, 0.0
             if waiting:
                 return None, min(d.next_attempt for d in waiting) - now

@@ -169,6 +169,12 @@ class DriveLink:
         self._booted = threading.Event()
         self._reset_sent = False
 
+    @property
+    def reset_unconfigured(self) -> bool:
+        """Reset by :meth:`reset_communication` and not configured since: a boot-up now is
+        the one the reset asked for."""
+        return self._reset_sent
+
     def reset_communication(self) -> None:
         """NMT reset communication: 0x1000–0x1FFF return to their power-on values (no
         heartbeat watch, default PDOs) and the drive boots into PRE-OPERATIONAL; its
