@@ -28,7 +28,7 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
-from support import Inbox, wait_for
+from support import Inbox, stamp_seconds, wait_for
 
 from omniball_driver.ros.driver_node import DriverNode
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
@@ -194,11 +194,6 @@ def settled_since(inbox: Inbox, since: float, condition: Callable[[object], bool
         else:
             settled = None
     return settled
-
-
-def stamp_seconds(msg) -> float:
-    """A message's header stamp [s] (ROS time: the system clock here)."""
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
 def published_at(msg) -> float:

@@ -77,6 +77,11 @@ def wait_for(condition: Callable[[], bool], timeout: float, what: str,
             time.sleep(0.001)
 
 
+def stamp_seconds(msg) -> float:
+    """A message's header stamp [s] (ROS time: the system clock here)."""
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
 class Inbox:
     """Every message received on one topic, with its monotonic arrival time."""
 

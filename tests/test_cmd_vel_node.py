@@ -13,7 +13,8 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from support import REPO, Inbox, set_parameter_over_dds, start_executable, stop_process
+from support import (REPO, Inbox, set_parameter_over_dds, stamp_seconds, start_executable,
+                     stop_process)
 
 from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
 
@@ -84,7 +85,7 @@ def test_limits_succeed_keeping_direction_and_acceleration_bound(ros):
         vx, vy = R * (w1 + w2) / SQRT2, R * (w2 - w1) / SQRT2   # Eq. 12 by hand
         assert vx * 0.8 - vy * 0.6 == pytest.approx(0.0, abs=1e-9)
         assert math.hypot(vx, vy) <= 1.0 + 1e-9
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        stamp = stamp_seconds(msg)
         if previous is not None:
             dt = stamp - previous[0]
             # 10 ms of slack for the gap between the limiter's clock and the stamp.

@@ -15,7 +15,7 @@ import yaml
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
-from support import REPO, Inbox, start_executable, stop_process
+from support import REPO, Inbox, stamp_seconds, start_executable, stop_process
 
 from omniball_sim.reference_path import PAPER_FIG8_PATH, command_at, duration, path_length
 
@@ -33,10 +33,6 @@ def launch_nodes() -> tuple[tuple[str, str], ...]:
         if isinstance(node, ast.Assign) and node.targets[0].id == 'SUITE_NODES':
             return ast.literal_eval(node.value)
     raise AssertionError('omniball.launch.py has no SUITE_NODES table')
-
-
-def stamp(msg) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
 def xy(msg: Odometry) -> tuple[float, float]:
@@ -57,8 +53,8 @@ def setpoints_end(setpoints: list[JointState]) -> tuple[float, float]:
     x = y = 0.0
     for msg, later in zip(setpoints, setpoints[1:]):
         vx, vy = platform_velocity(msg)
-        x += vx * (stamp(later) - stamp(msg))
-        y += vy * (stamp(later) - stamp(msg))
+        x += vx * (stamp_seconds(later) - stamp_seconds(msg))
+        y += vy * (stamp_seconds(later) - stamp_seconds(msg))
     return x, y
 
 
@@ -132,8 +128,8 @@ def drive_and_compare(ros, stamped: bool) -> None:
     assert time.monotonic() - time_before >= duration(PAPER_FIG8_PATH)
 
     # /odom against ground truth at the odometry's measurement stamps.
-    truth_samples = np.array([(stamp(m), *xy(m)) for m in truth.messages])
-    odom_samples = np.array([(stamp(m), *xy(m)) for m in odom.messages])
+    truth_samples = np.array([(stamp_seconds(m), *xy(m)) for m in truth.messages])
+    odom_samples = np.array([(stamp_seconds(m), *xy(m)) for m in odom.messages])
     inside = (odom_samples[:, 0] >= truth_samples[0, 0]) & \
         (odom_samples[:, 0] <= truth_samples[-1, 0])
     odom_samples = odom_samples[inside]

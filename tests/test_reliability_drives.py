@@ -18,10 +18,10 @@ import time
 import pytest
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from reliability_cases import bound
-from reliability_support import JOINTS, Stream, Suite, at_rest, near, stamp_seconds
+from reliability_support import JOINTS, Stream, Suite, at_rest, near
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
-from support import Inbox, wait_for
+from support import Inbox, stamp_seconds, wait_for
 
 from omniball_kinematics.ros import diagnostics
 from omniball_sim.cia402 import State
