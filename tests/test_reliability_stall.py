@@ -38,20 +38,30 @@ MASTER_ID = 0x7F
 STALL = 0.6
 
 
-def stall_the_process(seconds: float) -> float:
+def stall_the_process(seconds: float, tries: int = 3) -> float:
     """Hold the GIL for about ``seconds`` in one C call (as a garbage collection does):
-    no other thread of the process runs meanwhile. Returns the stall's length [s]."""
-    # The fastest of a few timings is the cost of an item: a timing the machine interrupted
-    # would make the stall too short.
+    no other thread of the process runs meanwhile. Returns the last stall's length [s].
+
+    The call's size comes from timing a short one. In full runs the long call twice went
+    30 % faster than that timing said (0.41 s for 0.6 s, even with the fastest of five
+    timings), so a stall short of three quarters of ``seconds`` is followed by another,
+    sized by its own rate: each is a whole stall the process must ride through.
+    """
     timings = []
     for _ in range(5):
         start = time.monotonic()
         sum(range(200_000))
         timings.append(time.monotonic() - start)
     per_item = max(min(timings), 1e-6) / 200_000
-    start = time.monotonic()
-    sum(range(int(seconds / per_item)))
-    return time.monotonic() - start
+    for _ in range(tries):
+        items = int(seconds / per_item)
+        start = time.monotonic()
+        sum(range(items))
+        stalled = time.monotonic() - start
+        if stalled >= 0.75 * seconds:
+            break
+        per_item = max(stalled, 1e-6) / items
+    return stalled
 
 
 def emcy_codes(rig, node_id: int, since: float) -> list[int]:
