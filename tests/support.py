@@ -27,7 +27,7 @@ from rcl_interfaces.srv import SetParameters
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 LOCK_DIR = Path('/tmp/omniball-ros-domains')
 #: Domain 0 is left to interactive use (`make run`); ids above 101 collide with ephemeral
@@ -161,6 +161,13 @@ class FrameRecorder(can.Listener):
 def stamp_seconds(msg) -> float:
     """A message's header stamp [s] (ROS time: the system clock here)."""
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+# What every node's /rosout publisher offers (rcl's rosout default): reliable, and the last
+# 1000 entries kept for late subscribers. A probe subscribing with it gets a line a node
+# logged before discovery matched the two, which a volatile subscription silently misses.
+ROSOUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 class Inbox:

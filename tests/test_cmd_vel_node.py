@@ -13,8 +13,8 @@ from rcl_interfaces.msg import Log, ParameterType, ParameterValue
 from rclpy.duration import Duration
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from support import (REPO, Inbox, set_parameter_over_dds, stamp_seconds, start_executable,
-                     status_values, stop_process, wait_for)
+from support import (REPO, ROSOUT_QOS, Inbox, set_parameter_over_dds, stamp_seconds,
+                     start_executable, status_values, stop_process, wait_for)
 
 from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
 
@@ -198,13 +198,20 @@ def warnings_of(log: Inbox, text: str) -> list[str]:
             and text in m.msg]
 
 
+def publisher_nodes(node) -> set[str]:
+    return {info.node_name for info in node.get_publishers_info_by_topic('cmd_vel')}
+
+
 def test_zero_stamp_succeeds_taken_as_now_with_one_warn_per_publisher(ros):
     node = start_node(ros, cmd_vel_type='twist_stamped', cmd_vel_timeout=HOLD)
     probe = ros.node('probe')
-    log = Inbox(probe, Log, '/rosout', 100)
+    log = Inbox(probe, Log, '/rosout', ROSOUT_QOS)
     setpoints = Inbox(probe, JointState, 'roller_setpoints', 100)
     first = probe.create_publisher(TwistStamped, 'cmd_vel', 10)
     ros.wait_for_subscribers(first)
+    # The WARN names the publisher's node, which discovery announces apart from (and can
+    # be later than) the endpoint itself: wait until the node knows the name.
+    wait_for(lambda: publisher_nodes(node) == {'probe'}, 5.0, 'the publisher named')
     # 0.2 m/s straight ahead: w1 = w2 = 0.2 / (√2 R) = 5.65685 rad/s, reached ramping at
     # 2 m/s²; ten zero-stamped commands, one WARN naming the publisher.
     speed = 0.2 / (SQRT2 * R)
@@ -219,7 +226,7 @@ def test_zero_stamp_succeeds_taken_as_now_with_one_warn_per_publisher(ros):
     second_node = ros.node('teleop')
     second = second_node.create_publisher(TwistStamped, 'cmd_vel', 10)
     ros.wait_for_subscribers(second, count=1)
-    wait_for(lambda: node.count_publishers('cmd_vel') == 2, 5.0, 'two publishers seen')
+    wait_for(lambda: publisher_nodes(node) == {'probe', 'teleop'}, 5.0, 'both publishers named')
     for _ in range(10):
         second.publish(stamped(0.2, TimeMsg()))
         first.publish(stamped(0.2, TimeMsg()))
@@ -231,7 +238,7 @@ def test_zero_stamp_succeeds_taken_as_now_with_one_warn_per_publisher(ros):
 def test_explicit_zero_succeeds_stopping_without_a_warn(ros):
     node = start_node(ros, cmd_vel_timeout=0.3)
     probe = ros.node('probe')
-    log = Inbox(probe, Log, '/rosout', 100)
+    log = Inbox(probe, Log, '/rosout', ROSOUT_QOS)
     setpoints = Inbox(probe, JointState, 'roller_setpoints', 100)
     publisher = probe.create_publisher(Twist, 'cmd_vel', 10)
     ros.wait_for_subscribers(publisher)

@@ -13,7 +13,7 @@ from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.msg import Log
 from rclpy.parameter import Parameter
 from reliability_support import Probe, SocketcandServer, Stream, at_rest, near
-from support import Inbox, wait_for
+from support import ROSOUT_QOS, Inbox, wait_for
 
 from omniball_driver.ros.driver_lifecycle_node import DriverLifecycleNode
 from omniball_kinematics.cia402 import State as DriveState
@@ -47,7 +47,7 @@ def managed_driver(ros, *overrides: Parameter) -> DriverLifecycleNode:
 def test_transitions_succeed_bringing_the_drives_up_and_down(ros):
     node = managed_driver(ros, Parameter('can_interface', value='virtual'))
     probe = Probe(ros)
-    log = Inbox(probe.node, Log, '/rosout', 200)
+    log = Inbox(probe.node, Log, '/rosout', ROSOUT_QOS)
     lifecycle = Lifecycle(probe)
     try:
         assert lifecycle.state() == State.PRIMARY_STATE_UNCONFIGURED
@@ -104,7 +104,7 @@ def test_configure_fails_when_no_drive_answers(ros, monkeypatch):
                           Parameter('can_channel', value='can0'),
                           Parameter('fallback_to_sim', value=False))
     probe = Probe(ros)
-    log = Inbox(probe.node, Log, '/rosout', 100)
+    log = Inbox(probe.node, Log, '/rosout', ROSOUT_QOS)
     lifecycle = Lifecycle(probe)
     try:
         assert not lifecycle.change(Transition.TRANSITION_CONFIGURE)
