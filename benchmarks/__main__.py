@@ -156,9 +156,17 @@ def rows_from(results: dict[str, object]) -> list[Row]:
             rows.append(Row('CPU, % of one core', f'{figures["layout"]}, 100 Hz, driving '
                             '(simulator included)', f'{percent(total)}{detail} '
                             f'({total / floor:.2f}× the floor); at rest {percent(idle)} '
-                            f'({idle / floor:.2f}× the floor)',
+                            f'({idle / floor:.2f}× the floor)'))
+            own = figures['idle_cpu_without_simulator_percent']
+            rows.append(Row('CPU, % of one core', f'{figures["layout"]}, 100 Hz, at rest, '
+                            'the simulator\'s thread apart', f'{percent(own)} '
+                            f'({own / floor:.2f}× the floor) + simulator {percent(idle - own)}',
                             'at rest ≤ 1.0× the floor' if one_process else '',
-                            idle <= floor if one_process else None))
+                            own <= floor if one_process else None))
+            for process, groups in figures['idle_thread_cpu_percent'].items():
+                split = ', '.join(f'{group} {value:.1f}' for group, value in
+                                  sorted(groups.items(), key=lambda item: -item[1]))
+                rows.append(Row('CPU by thread at rest, % of one core', process, split))
             rows.append(Row('CPU, % of one core', 'rclpy floor: the same topics at the same '
                             'rates, no omniball code, one process', percent(floor)))
             rss = ', '.join(f'{name} {value:.0f} MiB'

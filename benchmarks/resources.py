@@ -4,8 +4,10 @@ Every node at its default rate (control_rate 100 Hz, publish_rate 50 Hz, odom_ra
 Hz), the driver on its embedded simulator. CPU is each process's CPU time (every thread:
 executor, CAN notifier, control loop, simulator) over a window, as % of one core: first
 standing still, then driving the reference path through cmd_vel at the demo's 20 Hz. The
-probe has no subscription to the suite meanwhile, so nothing is published for it. Peak
-RSS is the kernel's high-water mark (VmHWM) at the end of the window. After each run, the
+probe has no subscription to the suite meanwhile, so nothing is published for it. At rest,
+each process's CPU is also split by thread (named for the OS: benchmarks.suite.thread_group),
+so that the emulated drives' share is apart from the suite's own. Peak RSS is the kernel's
+high-water mark (VmHWM) at the end of the window. After each run, the
 rclpy floor (:mod:`benchmarks.floor`) over a window as long as the idle one.
 """
 
@@ -16,7 +18,7 @@ from pathlib import Path
 
 from benchmarks import floor, stats
 from benchmarks.driving import drive, path_lasting
-from benchmarks.suite import Layout, suite_on_own_domain
+from benchmarks.suite import SIMULATOR_THREAD, Layout, suite_on_own_domain
 
 IDLE_WINDOW = 5.0
 
@@ -35,6 +37,7 @@ def run_once(layout: Layout, driving_seconds: float, workdir: Path) -> dict[str,
     return {
         'floor_cpu_percent': floor_cpu,
         'idle_cpu_percent': {name: u.cpu_percent for name, u in idle.items()},
+        'idle_thread_cpu_percent': {name: u.thread_cpu_percent for name, u in idle.items()},
         'cpu_percent': {name: u.cpu_percent for name, u in driving.items()},
         'peak_rss_mib': {name: u.peak_rss_bytes / 2 ** 20 for name, u in driving.items()
                          if u.peak_rss_bytes is not None},
@@ -43,6 +46,14 @@ def run_once(layout: Layout, driving_seconds: float, workdir: Path) -> dict[str,
 
 def _median_per_process(per_run: list[dict], key: str) -> dict[str, float]:
     return {name: stats.median([r[key][name] for r in per_run]) for name in per_run[0][key]}
+
+
+def _median_per_thread_group(per_run: list[dict]) -> dict[str, dict[str, float]]:
+    """Per process, the median over the runs of each thread group's CPU at rest."""
+    key = 'idle_thread_cpu_percent'
+    return {name: {group: stats.median([r[key][name].get(group, 0.0) for r in per_run])
+                   for group in per_run[0][key][name]}
+            for name in per_run[0][key]}
 
 
 def run(layouts: tuple[Layout, ...], runs: int, driving_seconds: float,
@@ -60,6 +71,13 @@ def run(layouts: tuple[Layout, ...], runs: int, driving_seconds: float,
             'idle_cpu_percent': _median_per_process(per_run, 'idle_cpu_percent'),
             'idle_cpu_total_percent': stats.median([sum(r['idle_cpu_percent'].values())
                                                     for r in per_run]),
+            'idle_thread_cpu_percent': _median_per_thread_group(per_run),
+            # The suite without the emulated drives' thread, the figure issue 13 targets.
+            'idle_cpu_without_simulator_percent': stats.median([
+                sum(r['idle_cpu_percent'].values())
+                - sum(groups.get(SIMULATOR_THREAD, 0.0)
+                      for groups in r['idle_thread_cpu_percent'].values())
+                for r in per_run]),
             'peak_rss_mib': _median_per_process(per_run, 'peak_rss_mib'),
             'floor_cpu_percent': stats.median([r['floor_cpu_percent'] for r in per_run]),
             'runs': runs,

@@ -56,12 +56,43 @@ def peak_rss_bytes(pid: int) -> int | None:
     return None
 
 
+#: Threads the suite names for the OS (omniball_kinematics.thread_names), and what they are.
+SIMULATOR_THREAD = 'simulator (emulated drives)'
+NAMED_THREADS = {
+    'control-loop': 'control loop',
+    'supervisor': 'supervisor',
+    'can-notifier': 'CAN receive (notifier)',
+    'emulated-drives': SIMULATOR_THREAD,
+}
+EXECUTOR_THREAD = 'executor (main thread)'
+DDS_THREADS = 'Fast DDS threads'
+#: Every other thread, and those that ended within the window (their time is only in the
+#: process's total): rclpy's, python-can's periodic sends, the emulated heartbeats.
+OTHER_THREADS = 'other'
+
+
+def thread_group(pid: int, tid: int) -> str:
+    """Which part of a process a thread is, by the name the OS shows for it."""
+    if tid == pid:
+        return EXECUTOR_THREAD
+    try:
+        with open(f'/proc/{pid}/task/{tid}/comm', encoding='ascii', errors='replace') as comm:
+            name = comm.read().strip()
+    except OSError:
+        return OTHER_THREADS
+    if name.startswith('dds.'):
+        return DDS_THREADS
+    return NAMED_THREADS.get(name, OTHER_THREADS)
+
+
 @dataclass(frozen=True)
 class ProcessUsage:
     """One process over a measurement window."""
 
     cpu_percent: float
     peak_rss_bytes: int | None
+    #: % of one core per thread group (thread_group), OTHER_THREADS the rest of the total.
+    thread_cpu_percent: dict[str, float]
 
 
 class Suite:
@@ -97,11 +128,14 @@ class Suite:
         return all(process.poll() is None for process in self.processes.values())
 
     # -- resources ------------------------------------------------------------------------
-    def _cpu_seconds(self) -> dict[str, float]:
+    def _cpu_seconds(self) -> dict[str, tuple[float, dict[int, float]]]:
+        """Per process: its CPU seconds, and each live thread's."""
         seconds = {}
         for name, handle in self._handles.items():
             times = handle.cpu_times()
-            seconds[name] = times.user + times.system
+            threads = {thread.id: thread.user_time + thread.system_time
+                       for thread in handle.threads()}
+            seconds[name] = (times.user + times.system, threads)
         return seconds
 
     def start_window(self) -> None:
@@ -113,9 +147,21 @@ class Suite:
         started, before = self._window_start
         after = self._cpu_seconds()
         elapsed = time.monotonic() - started
-        return {name: ProcessUsage(100.0 * (after[name] - before[name]) / elapsed,
-                                   peak_rss_bytes(self.processes[name].pid))
-                for name in self.processes}
+        usage = {}
+        for name, process in self.processes.items():
+            total = after[name][0] - before[name][0]
+            groups: dict[str, float] = {}
+            for tid, seconds in after[name][1].items():
+                group = thread_group(process.pid, tid)
+                if group != OTHER_THREADS:
+                    spent = seconds - before[name][1].get(tid, 0.0)
+                    groups[group] = groups.get(group, 0.0) + spent
+            # The process and its threads are read a moment apart: never below zero.
+            groups[OTHER_THREADS] = max(0.0, total - sum(groups.values()))
+            usage[name] = ProcessUsage(100.0 * total / elapsed, peak_rss_bytes(process.pid),
+                                       {group: 100.0 * spent / elapsed
+                                        for group, spent in groups.items()})
+        return usage
 
     # -- stopping -------------------------------------------------------------------------
     def stop(self) -> dict[str, int]:

@@ -11,7 +11,9 @@ see the wire, a recording bus. Expected values are derived by hand in the commen
 from __future__ import annotations
 
 import math
+import os
 import struct
+import sys
 import threading
 import time
 import uuid
@@ -207,6 +209,19 @@ def test_boot_succeeds_with_design_configuration_read_back_from_the_drives(rig):
     status = r.controller.status()
     assert not status.enabled and not status.enable_requested
     assert all(d.problem is None and d.warnings == () for d in status.drives)
+
+
+@pytest.mark.skipif(not sys.platform.startswith('linux'), reason='/proc is Linux only')
+def test_threads_succeed_telling_the_os_their_names(rig):
+    r = rig()
+    r.wait_operational()
+    # What top -H and ps -L show: each of the driver's and the simulator's threads by name
+    # (without the names, every one is the interpreter's "python").
+    shown = set()
+    for tid in os.listdir('/proc/self/task'):
+        with open(f'/proc/self/task/{tid}/comm', encoding='ascii') as comm:
+            shown.add(comm.read().strip())
+    assert {'control-loop', 'supervisor', 'can-notifier', 'emulated-drives'} <= shown
 
 
 def test_boot_succeeds_from_power_on_communication_whatever_an_earlier_master_left():

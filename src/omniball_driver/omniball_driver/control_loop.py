@@ -40,6 +40,7 @@ from omniball_driver.realtime import request_for_this_thread
 from omniball_driver.stop_policy import StopPolicy
 from omniball_driver.watchdogs import Watchdogs
 from omniball_kinematics.cia402 import HEARTBEAT_BASE, State
+from omniball_kinematics.thread_names import show_to_os
 
 logger = logging.getLogger(__name__)
 
@@ -81,11 +82,11 @@ class ControlLoop:
         self._errors = UnexpectedErrors('control loop', logger)
         #: What the system granted the thread (realtime.request_for_this_thread).
         self.priority = 'not started'
-        self._thread = threading.Thread(target=self._run, name='omniball-control',
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._run, name='control-loop', daemon=True)
 
     def start(self) -> None:
         self._thread.start()
+        show_to_os(self._thread)
 
     def stop(self) -> None:
         """End the thread after its current cycle and wait for it."""

@@ -35,6 +35,7 @@ from omniball_driver.drive_table import UNWATCHED, DriveRecord, DriveTable
 from omniball_driver.errors import DriverError, UnexpectedErrors
 from omniball_driver.observed_network import ObservedNetwork
 from omniball_driver.stop_policy import StopPolicy
+from omniball_kinematics.thread_names import show_to_os
 
 logger = logging.getLogger(__name__)
 
@@ -65,11 +66,11 @@ class DriveSupervisor:
         #: Every connection starts with the reset: the bus given at start, each one reopened.
         self._reset_pending = True
         self._errors = UnexpectedErrors('supervisor', logger)
-        self._thread = threading.Thread(target=self._run, name='omniball-supervisor',
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._run, name='supervisor', daemon=True)
 
     def start(self) -> None:
         self._thread.start()
+        show_to_os(self._thread)
 
     def stop(self) -> None:
         """End the thread (an SDO under way finishes first) and wait for it."""

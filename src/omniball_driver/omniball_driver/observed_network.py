@@ -16,6 +16,8 @@ from typing import Callable
 import can
 from canopen import Network
 
+from omniball_kinematics.thread_names import show_to_os
+
 FrameObserver = Callable[[can.Message], None]
 ErrorObserver = Callable[[Exception], None]
 
@@ -95,7 +97,11 @@ class ObservedNetwork(Network):
     def connect(self) -> ObservedNetwork:  # type: ignore[override]
         """Start receiving on the current bus."""
         self.receive_errors_paused.clear()
+        before = set(threading.enumerate())
         super().connect()
+        # The threads connecting started are the notifier's receive threads.
+        for thread in set(threading.enumerate()) - before:
+            show_to_os(thread, 'can-notifier')
         return self
 
     def disconnect(self) -> None:

@@ -38,6 +38,7 @@ from omniball_dynamics.platform_model import PlatformParameters
 from omniball_kinematics import cia402
 from omniball_kinematics.cia402 import State
 from omniball_kinematics.parameter_spec import NODE_IDS
+from omniball_kinematics.thread_names import show_to_os
 from omniball_sim.drive_eds import eds_paths_for
 from omniball_sim.emulated_drive import EmulatedDrive
 from omniball_sim.frame_faults import FrameFault
@@ -117,9 +118,9 @@ class VirtualRobot:
             now = self._physics_time
             for drive in self._drives.values():
                 drive.power_on(now)
-        self._thread = threading.Thread(target=self._run, daemon=True,
-                                        name=f'virtual-robot-{self.node_ids}')
+        self._thread = threading.Thread(target=self._run, daemon=True, name='emulated-drives')
         self._thread.start()
+        show_to_os(self._thread)
 
     def stop(self) -> None:
         """Power everything down and join every thread started; idempotent."""

@@ -1,0 +1,31 @@
+"""Python thread names shown to the operating system as well.
+
+Python 3.11 keeps a thread's name to itself, and a new thread inherits the OS name of the
+one that started it: every thread of a node shows as the executable in ``top -H``,
+``ps -L`` and /proc/<pid>/task/<tid>/comm, so nobody can tell the control loop from the
+emulated drives by their CPU. Linux keeps up to 15 bytes of name per thread, and a process
+may rename any of its threads through /proc; elsewhere names stay Python's only.
+"""
+
+from __future__ import annotations
+
+import threading
+
+#: Bytes Linux keeps of a thread's name (TASK_COMM_LEN 16, with the terminating NUL).
+OS_NAME_BYTES = 15
+
+
+def show_to_os(thread: threading.Thread, name: str | None = None) -> bool:
+    """Give a started thread of this process its name (or ``name``) in the OS too.
+
+    :return: whether the OS took it (False off Linux, or for a thread that has ended).
+    """
+    if getattr(thread, 'native_id', None) is None:
+        return False
+    text = (name or thread.name).encode('ascii', 'replace')[:OS_NAME_BYTES]
+    try:
+        with open(f'/proc/self/task/{thread.native_id}/comm', 'wb') as comm:
+            comm.write(text)
+    except OSError:
+        return False
+    return True
