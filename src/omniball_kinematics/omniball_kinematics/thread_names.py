@@ -18,9 +18,10 @@ OS_NAME_BYTES = 15
 def show_to_os(thread: threading.Thread, name: str | None = None) -> bool:
     """Give a started thread of this process its name (or ``name``) in the OS too.
 
-    :return: whether the OS took it (False off Linux, or for a thread that has ended).
+    :return: whether the OS took it (False off Linux, or for a thread not running).
     """
-    if getattr(thread, 'native_id', None) is None:
+    # An ended thread's id may already be another thread's, which must keep its own name.
+    if getattr(thread, 'native_id', None) is None or not thread.is_alive():
         return False
     text = (name or thread.name).encode('ascii', 'replace')[:OS_NAME_BYTES]
     try:

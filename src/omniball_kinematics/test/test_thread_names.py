@@ -40,4 +40,4 @@ def test_show_to_os_fails_softly_for_a_thread_that_ended_or_never_started():
     assert not show_to_os(thread)                  # not started: no native id yet
     thread.start()
     thread.join()
-    assert not show_to_os(thread)                  # its /proc entry is gone
+    assert not show_to_os(thread)                  # ended: its id may be another's now
