@@ -232,11 +232,13 @@ class _SpunContext:
         return node
 
     def close(self) -> None:
+        # The spinning thread ends first: a callback it is still running must not meet a
+        # node destroyed under it (InvalidHandle in a publish).
         self.executor.shutdown(timeout_sec=5.0)
+        self._thread.join(timeout=5.0)
         for node in self.nodes:
             node.destroy_node()
         rclpy.shutdown(context=self.context)
-        self._thread.join(timeout=5.0)
 
 
 class RosHarness:
