@@ -19,6 +19,7 @@ from omniball_driver.drive_capabilities import MasterWatch, capabilities
 from omniball_driver.drive_configuration import DriveSetup
 from omniball_driver.drive_dictionary import drive_dictionary
 from omniball_driver.drive_table import DriveRecord, DriveTable
+from omniball_driver.stop_policy import StopPolicy
 from omniball_driver.units import DriveUnits
 from omniball_kinematics.cia402 import State, statusword_for
 
@@ -132,3 +133,16 @@ def make_operational(drive: DriveRecord, now: float, state: State | None = None,
     drive.take_setup(setup or drive_setup(), now)
     if state is not None:
         drive.statusword = statusword_for(state)
+
+
+class PolicyRig:
+    """What every controller part under test is built on: the settings (defaults with
+    ``changes``), a journal of what the fake links did, two drives in one table, and the
+    stop policy over them."""
+
+    def __init__(self, **changes: object) -> None:
+        self.settings = settings(**changes)
+        self.journal: list[tuple] = []
+        self.table = drive_table(self.journal, self.settings)
+        self.policy = StopPolicy(self.table, self.settings)
+        self.first, self.second = self.table.drives

@@ -6,24 +6,20 @@ import time
 
 import can
 import pytest
-from controller_fakes import GENERIC, drive_setup, drive_table, make_operational, settings
+from controller_fakes import GENERIC, PolicyRig, drive_setup, make_operational
 
 from omniball_driver.bus_health import CAN_ERR_BUSOFF, BusHealth
 from omniball_driver.controller_status import LinkState
-from omniball_driver.stop_policy import StopPolicy
 from omniball_kinematics.cia402 import POSITION_ACTUAL, TORQUE_ACTUAL, State
 
 #: Controller problem (linux/can/error.h CAN_ERR_CRTL): an error frame that is not bus-off.
 CAN_ERR_CRTL = 0x04
 
 
-class Rig:
+class Rig(PolicyRig):
     def __init__(self, **changes: object) -> None:
-        controller_settings = settings(**changes)
-        self.journal: list[tuple] = []
-        self.table = drive_table(self.journal, controller_settings)
-        self.policy = StopPolicy(self.table, controller_settings)
-        self.health = BusHealth(self.table, controller_settings, self.policy)
+        super().__init__(**changes)
+        self.health = BusHealth(self.table, self.settings, self.policy)
 
     def status(self):
         with self.table.lock:

@@ -8,13 +8,12 @@ from __future__ import annotations
 
 import can
 import pytest
-from controller_fakes import FakeNetwork, drive_setup, drive_table, make_operational, settings
+from controller_fakes import FakeNetwork, PolicyRig, drive_setup, make_operational
 
 from omniball_driver.bus_health import BusHealth
 from omniball_driver.control_loop import ControlLoop
 from omniball_driver.controller_status import LinkState
 from omniball_driver.feedback_assembly import FeedbackAssembly
-from omniball_driver.stop_policy import StopPolicy
 from omniball_driver.watchdogs import Watchdogs
 from omniball_kinematics.cia402 import State
 
@@ -22,19 +21,15 @@ QUICK_STOP, DISABLE_VOLTAGE, ENABLE_OPERATION = 0x02, 0x00, 0x0F
 MASTER_HEARTBEAT = ('frame', 0x77F, b'\x05')          # node 0x7F, NMT OPERATIONAL
 
 
-class Rig:
+class Rig(PolicyRig):
     def __init__(self, **changes: object) -> None:
-        controller_settings = settings(**changes)
-        self.journal: list[tuple] = []
-        self.table = drive_table(self.journal, controller_settings)
+        super().__init__(**changes)
         self.network = FakeNetwork(self.journal)
-        self.policy = StopPolicy(self.table, controller_settings)
-        self.watchdogs = Watchdogs(self.table, controller_settings, self.policy)
+        self.watchdogs = Watchdogs(self.table, self.settings, self.policy)
         self.feedback = FeedbackAssembly(self.table, self.policy)
-        self.health = BusHealth(self.table, controller_settings, self.policy)
-        self.loop = ControlLoop(self.table, controller_settings, self.network, self.policy,
+        self.health = BusHealth(self.table, self.settings, self.policy)
+        self.loop = ControlLoop(self.table, self.settings, self.network, self.policy,
                                 self.watchdogs, self.feedback, self.health)
-        self.first, self.second = self.table.drives
 
     def running(self, now: float) -> None:
         """Both drives configured at ``now``, in OPERATION ENABLED, and wanted there."""

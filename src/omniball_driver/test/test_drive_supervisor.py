@@ -12,7 +12,7 @@ import time
 
 import can
 import pytest
-from controller_fakes import FakeNetwork, drive_setup, drive_table, make_operational, settings
+from controller_fakes import FakeNetwork, PolicyRig, drive_setup, make_operational
 
 from omniball_driver.bus_health import BusHealth
 from omniball_driver.controller_status import LinkState
@@ -21,26 +21,21 @@ from omniball_driver.drive_link import NMT_BOOT_UP, NMT_OPERATIONAL
 from omniball_driver.drive_supervisor import DriveSupervisor
 from omniball_driver.drive_table import UNWATCHED
 from omniball_driver.errors import BusUnavailable, SdoFailure
-from omniball_driver.stop_policy import StopPolicy
 from omniball_kinematics.cia402 import State
 
 NMT_PRE_OPERATIONAL = 0x7F
 ABSENT = SdoFailure(1, 'read', 0x1000, 0, 'timed out after 3 tries')
 
 
-class Rig:
+class Rig(PolicyRig):
     def __init__(self, **changes: object) -> None:
-        controller_settings = settings(**changes)
-        self.journal: list[tuple] = []
-        self.table = drive_table(self.journal, controller_settings)
+        super().__init__(**changes)
         self.network = FakeNetwork(self.journal)
-        self.policy = StopPolicy(self.table, controller_settings)
-        self.health = BusHealth(self.table, controller_settings, self.policy)
+        self.health = BusHealth(self.table, self.settings, self.policy)
         #: What each reopen attempt gives: a bus, or an exception to raise.
         self.buses: list[object] = []
-        self.supervisor = DriveSupervisor(self.table, controller_settings, self.network,
+        self.supervisor = DriveSupervisor(self.table, self.settings, self.network,
                                           self.reopen, self.policy, self.health)
-        self.first, self.second = self.table.drives
         with self.table.lock:
             self.health.opened()                      # the bus given at start
 

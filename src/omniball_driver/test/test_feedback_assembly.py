@@ -5,13 +5,12 @@ from __future__ import annotations
 import math
 
 import pytest
-from controller_fakes import (GENERIC, INCREMENTS_PER_RADIAN, drive_setup, drive_table,
-                              make_operational, settings)
+from controller_fakes import (GENERIC, INCREMENTS_PER_RADIAN, PolicyRig, drive_setup,
+                              make_operational)
 
 from omniball_driver.controller_status import Feedback, LinkState
 from omniball_driver.drive_link import PositionFeedback, VelocityFeedback
 from omniball_driver.feedback_assembly import FeedbackAssembly
-from omniball_driver.stop_policy import StopPolicy
 from omniball_kinematics.cia402 import POSITION_ACTUAL, State, statusword_for
 
 ENABLED = statusword_for(State.OPERATION_ENABLED)
@@ -19,14 +18,11 @@ ENABLED = statusword_for(State.OPERATION_ENABLED)
 TORQUE_ONLY = drive_setup(tpdo2=GENERIC.tpdo2.without(POSITION_ACTUAL))
 
 
-class Rig:
+class Rig(PolicyRig):
     def __init__(self) -> None:
-        controller_settings = settings()
-        self.table = drive_table([], controller_settings)
-        self.policy = StopPolicy(self.table, controller_settings)
+        super().__init__()
         self.delivered: list[Feedback] = []
         self.assembly = FeedbackAssembly(self.table, self.policy, self.delivered.append)
-        self.first, self.second = self.table.drives
 
     def velocity(self, node_id: int, velocity: int, statusword: int = ENABLED) -> None:
         self.assembly.velocity_received(node_id, VelocityFeedback(statusword, velocity))

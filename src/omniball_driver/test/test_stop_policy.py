@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import pytest
-from controller_fakes import drive_setup, drive_table, make_operational, settings
+from controller_fakes import PolicyRig, drive_setup, make_operational
 
 from omniball_driver.cia402_stepper import Target
 from omniball_driver.controller_status import LinkState
 from omniball_driver.drive_capabilities import MasterWatch
 from omniball_driver.drive_table import UNWATCHED
 from omniball_driver.fault_codes import EmcyReport
-from omniball_driver.stop_policy import StopPolicy
 from omniball_kinematics.cia402 import State, statusword_for
 
 HEARTBEAT_LOST = 0x8130
@@ -21,15 +20,12 @@ def emcy(node_id: int, code: int, register: int = 0x11) -> EmcyReport:
     return EmcyReport(node_id, code, register, bytes(5))
 
 
-class Rig:
+class Rig(PolicyRig):
     """Two drives and the policy over them; enable_on_start as given."""
 
     def __init__(self, **changes: object) -> None:
         changes.setdefault('enable_on_start', False)
-        controller_settings = settings(**changes)
-        self.table = drive_table([], controller_settings)
-        self.policy = StopPolicy(self.table, controller_settings)
-        self.first, self.second = self.table.drives
+        super().__init__(**changes)
 
     def ready(self, state: State = State.SWITCH_ON_DISABLED) -> None:
         for drive in self.table.drives:

@@ -3,22 +3,17 @@
 from __future__ import annotations
 
 import pytest
-from controller_fakes import drive_table, make_operational, settings
+from controller_fakes import PolicyRig, make_operational
 
 from omniball_driver.controller_status import LinkState
-from omniball_driver.stop_policy import StopPolicy
 from omniball_driver.watchdogs import Watchdogs
 from omniball_kinematics.cia402 import State
 
 
-class Rig:
+class Rig(PolicyRig):
     def __init__(self, **changes: object) -> None:
-        controller_settings = settings(**changes)
-        self.journal: list[tuple] = []
-        self.table = drive_table(self.journal, controller_settings)
-        self.policy = StopPolicy(self.table, controller_settings)
-        self.watchdogs = Watchdogs(self.table, controller_settings, self.policy)
-        self.first, self.second = self.table.drives
+        super().__init__(**changes)
+        self.watchdogs = Watchdogs(self.table, self.settings, self.policy)
 
 
 @pytest.fixture
