@@ -38,11 +38,7 @@ def draw(results: dict[str, object], directory: Path) -> list[Path]:
                         f'Twist → RPDO1, from another process into {label}, sent at once')
             _cumulative(axes, samples.get('polled', []),
                         f'Twist → RPDO1, {label}, polled at SYNC (baseline)')
-        axes.set_xscale('log')
-        axes.set_xlabel('latency [ms]')
-        axes.set_ylabel('fraction of samples ≤ latency')
-        axes.grid(True, which='both', alpha=0.3)
-        axes.legend(fontsize=7, loc='lower right')
+        _label(axes, 'latency [ms]', 'fraction of samples ≤ latency', legend_size=7)
         written.append(_save(figure, directory / 'latency.png'))
     bus = results.get('bus', {})
     stress = results.get('stress', {})
@@ -57,13 +53,19 @@ def draw(results: dict[str, object], directory: Path) -> list[Path]:
                           else 'ordinary thread')
                 _cumulative(axes, figures['samples_ms'],
                             f'100 Hz, one busy process per core, {thread}')
-        axes.set_xscale('log')
-        axes.set_xlabel('|SYNC period − 1/f| [ms]')
-        axes.set_ylabel('fraction of periods ≤ deviation')
-        axes.grid(True, which='both', alpha=0.3)
-        axes.legend(fontsize=8, loc='lower right')
+        _label(axes, '|SYNC period − 1/f| [ms]', 'fraction of periods ≤ deviation',
+               legend_size=8)
         written.append(_save(figure, directory / 'sync_jitter.png'))
     return written
+
+
+def _label(axes, xlabel: str, ylabel: str, legend_size: int) -> None:
+    """Both pictures alike: a log time axis, a grid, the legend where the curves end."""
+    axes.set_xscale('log')
+    axes.set_xlabel(xlabel)
+    axes.set_ylabel(ylabel)
+    axes.grid(True, which='both', alpha=0.3)
+    axes.legend(fontsize=legend_size, loc='lower right')
 
 
 def _save(figure, path: Path) -> Path:
