@@ -233,7 +233,10 @@ CASES: tuple[Case, ...] = (
     Case('joint_states_out_of_order', 'out-of-order or duplicate joint states',
          'out-of-order or duplicate joint states',
          'refused; the odometry integrates the others (positions, so nothing is lost) and '
-         'stays within 2 % of the ground truth, its time never running back',
+         'stays within 2 % of the ground truth, its time never running back. In one process '
+         'an exact copy of a set the driver handed to dynamics_node (use_intra_process_comms) '
+         'is dropped before the odometry, taken for the DDS copy of that set; the test runs '
+         'dynamics_node over DDS, so that the odometry\'s own refusal is what it proves',
          'n/a', None, '',
          'WARN (one a second) `joint_states sample rejected (duplicate)` / `(out_of_order)`; '
          'odometry status counts each',

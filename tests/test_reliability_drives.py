@@ -287,7 +287,10 @@ class Echo:
 
 
 def test_out_of_order_and_duplicate_joint_states_fail_to_make_the_odometry_jump(ros):
-    suite = Suite(ros, driver=LENIENT_WATCH, cmd_vel={}, dynamics={})
+    # Over DDS: handed the driver's sets directly, dynamics_node would drop the echoes as the
+    # DDS copies of those very sets before the odometry saw them (test_intra_process.py).
+    suite = Suite(ros, driver=LENIENT_WATCH, cmd_vel={},
+                  dynamics={'use_intra_process_comms': False})
     probe = suite.wait_ready()
     Echo(ros)
     start_odom, start_truth = probe.odom.last(), probe.truth.last()

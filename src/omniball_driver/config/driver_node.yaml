@@ -52,3 +52,4 @@
     velocity_loop_kp: 3.5       # A·s/rad
     velocity_loop_ki: 56.0      # A/rad
     max_current: 15.0           # A
+    use_intra_process_comms: true  # hand messages to nodes of this process directly

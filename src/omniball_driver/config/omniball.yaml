@@ -6,6 +6,8 @@
     roller_radius: 0.025
     roller_angle: 0.7853981633974483
     ball_radius: 0.075
+    # All nodes: messages between nodes of one process (bringup) are handed over directly
+    use_intra_process_comms: true
     # cmd_vel_node
     max_linear_speed: 3.0
     max_linear_accel: 2.0

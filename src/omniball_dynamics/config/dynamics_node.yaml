@@ -30,3 +30,4 @@
     heading_variance_per_metre: 0.0001   # rad²/m while the heading is held
     # Feedforward
     feedforward_accel_time_constant: 0.02  # s, filter on the setpoint derivative; 0 = off
+    use_intra_process_comms: true  # hand messages to nodes of this process directly

@@ -12,3 +12,4 @@
     publish_rate: 50.0          # Hz
     cmd_vel_type: auto          # auto | twist | twist_stamped
     yaw_joint: ""               # empty: angular.z is reported and ignored
+    use_intra_process_comms: true  # hand messages to nodes of this process directly

@@ -148,3 +148,10 @@ RATED_TORQUE = ParameterSpec('rated_torque', 0.12,
                              'per-mille torques', 'N*m', 1e-4, 1000.0)
 DRIVE_TRAIN_PARAMETERS: tuple[ParameterSpec, ...] = (GEAR_RATIO, ENCODER_INCREMENTS_PER_REV,
                                                      RATED_TORQUE)
+
+#: Whether a node hands messages to the other nodes of its process directly
+#: (omniball_kinematics.ros.intra_process); named as rclcpp's NodeOptions option.
+USE_INTRA_PROCESS_COMMS = ParameterSpec(
+    'use_intra_process_comms', True,
+    'hand messages to the nodes of the same process directly, besides publishing them over '
+    'DDS for every other process')

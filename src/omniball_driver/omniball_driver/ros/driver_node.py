@@ -41,6 +41,8 @@ from omniball_driver.ros.driver_diagnostics import bus_status, drive_status
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS, cross_check
 from omniball_driver.units import DriveUnits
 from omniball_kinematics.ros import diagnostics
+from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
+                                                  IntraProcessSubscription)
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 from omniball_sim.ros.ground_truth import TOPIC as GROUND_TRUTH_TOPIC
@@ -120,19 +122,19 @@ class DriverEndpoints:
         #: Setpoints and torques go to the drives (a managed driver takes them when active).
         self.taking_setpoints = True
 
-        self._joint_states = self.create_publisher(JointState, 'joint_states',
-                                                   QoSProfile(depth=10))
-        self._joint_msg = JointState(name=list(JOINT_NAMES))   # reused for full sets
+        intra_process = p['use_intra_process_comms']
+        self._joint_states = IntraProcessPublisher(self, JointState, 'joint_states',
+                                                   QoSProfile(depth=10), intra_process)
         self._ground_truth: Publisher | None = None
         self._ground_truth_msg = Odometry()
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self.simulator: EmbeddedSimulator | None = None
         self._odometry_check: OdometryCheck | None = None
         self.controller: DriveController | None = None
-        self.create_subscription(JointState, 'roller_setpoints', self._on_setpoints,
-                                 QoSProfile(depth=10))
-        self.create_subscription(JointState, 'feedforward_torque', self._on_torques,
-                                 QoSProfile(depth=10))
+        IntraProcessSubscription(self, JointState, 'roller_setpoints', self._on_setpoints,
+                                 QoSProfile(depth=10), intra_process)
+        IntraProcessSubscription(self, JointState, 'feedforward_torque', self._on_torques,
+                                 QoSProfile(depth=10), intra_process)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -191,7 +193,8 @@ class DriverEndpoints:
                                                        QoSProfile(depth=10))
         self._ground_truth_msg.header.frame_id = p['odom_frame']
         self._ground_truth_msg.child_frame_id = p['base_frame']
-        self._odometry_check = OdometryCheck(self, self.simulator.robot.ground_truth)
+        self._odometry_check = OdometryCheck(self, self.simulator.robot.ground_truth,
+                                                p['use_intra_process_comms'])
         return f'embedded simulator (virtual channel {self.simulator.channel})'
 
     def _controller_settings(self, description: str) -> ControllerSettings:
@@ -311,9 +314,9 @@ class DriverEndpoints:
         present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
                    if joint is not None]
         if present:
-            # A lost drive leaves its joint out rather than reporting a stale value.
-            msg = self._joint_msg if len(present) == len(JOINT_NAMES) else JointState(
-                name=[name for name, _ in present])
+            # A lost drive leaves its joint out rather than reporting a stale value. A new
+            # message each time: the dynamics node of this process is handed this object.
+            msg = JointState(name=[name for name, _ in present])
             msg.header.stamp = stamp.to_msg()
             msg.position = [joint.position for _, joint in present]
             msg.velocity = [joint.velocity for _, joint in present]

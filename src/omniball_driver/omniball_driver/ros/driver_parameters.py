@@ -20,7 +20,8 @@ from omniball_driver.errors import DriverError
 from omniball_dynamics.platform_model import PLATFORM_PARAMETERS
 from omniball_kinematics.parameter_spec import (CAN_BUS_PARAMETERS, DRIVE_TRAIN_PARAMETERS,
                                                 FRAME_PARAMETERS, GEOMETRY_PARAMETERS,
-                                                MAX_ROLLER_SPEED, ParameterSpec, Value)
+                                                MAX_ROLLER_SPEED, USE_INTRA_PROCESS_COMMS,
+                                                ParameterSpec, Value)
 from omniball_sim.sim_parameters import DRIVE_EDS_PARAMETER, SIMULATOR_ONLY_PARAMETERS
 
 FALLBACK_TO_SIM = ParameterSpec('fallback_to_sim', True,
@@ -28,7 +29,8 @@ FALLBACK_TO_SIM = ParameterSpec('fallback_to_sim', True,
 
 DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     GEOMETRY_PARAMETERS + CAN_BUS_PARAMETERS + DRIVE_TRAIN_PARAMETERS + CONTROLLER_PARAMETERS +
-    (FALLBACK_TO_SIM, MAX_ROLLER_SPEED, DRIVE_EDS_PARAMETER) + FRAME_PARAMETERS +
+    (FALLBACK_TO_SIM, MAX_ROLLER_SPEED, DRIVE_EDS_PARAMETER, USE_INTRA_PROCESS_COMMS) +
+    FRAME_PARAMETERS +
     PLATFORM_PARAMETERS + SIMULATOR_ONLY_PARAMETERS)
 
 

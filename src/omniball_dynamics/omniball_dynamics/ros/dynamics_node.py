@@ -37,6 +37,8 @@ from omniball_dynamics.ros.dynamics_diagnostics import (new_window, odometry_sta
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS, cross_check
 from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_kinematics.ros import diagnostics
+from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
+                                                  IntraProcessSubscription)
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 
@@ -103,23 +105,23 @@ class DynamicsNode(Node):
         self._torque = (0.0, 0.0)
         self._last_tf_stamp = -1
 
-        self._odom_publisher = self.create_publisher(Odometry, 'odom', QoSProfile(depth=10))
-        self._torque_publisher = self.create_publisher(JointState, 'feedforward_torque',
-                                                       QoSProfile(depth=10))
+        intra_process = self._params['use_intra_process_comms']
+        self._odom_publisher = IntraProcessPublisher(self, Odometry, 'odom',
+                                                     QoSProfile(depth=10), intra_process)
+        self._torque_publisher = IntraProcessPublisher(self, JointState, 'feedforward_torque',
+                                                       QoSProfile(depth=10), intra_process)
         self._margin_publisher = self.create_publisher(Float64, 'traction_margin',
                                                        QoSProfile(depth=10))
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
-        self._odom_msg = Odometry()
-        self._torque_msg = JointState(name=list(JOINT_NAMES))
         self._broadcaster = None
         self._tf_status = 'disabled'
         self._tf_missing_logged = False
         self._setup_tf()
 
-        self.create_subscription(JointState, 'joint_states', self._on_joint_states,
-                                 QoSProfile(depth=10))
-        self.create_subscription(JointState, 'roller_setpoints', self._on_setpoints,
-                                 QoSProfile(depth=10))
+        IntraProcessSubscription(self, JointState, 'joint_states', self._on_joint_states,
+                                 QoSProfile(depth=10), intra_process)
+        IntraProcessSubscription(self, JointState, 'roller_setpoints', self._on_setpoints,
+                                 QoSProfile(depth=10), intra_process)
         self._imu_subscription = None
         self._setup_imu()
         self.create_subscription(PoseWithCovarianceStamped, '~/set_pose', self._on_set_pose,
@@ -248,7 +250,8 @@ class DynamicsNode(Node):
         state = self._odometry.state
         stamp_ns = state.stamp_ns or self.get_clock().now().nanoseconds
         stamp = Time(nanoseconds=stamp_ns).to_msg()
-        msg = self._odom_msg
+        # New messages each time: nodes of this process are handed these very objects.
+        msg = Odometry()
         msg.header.stamp = stamp
         msg.header.frame_id = self._params['odom_frame']
         msg.child_frame_id = self._params['base_frame']
@@ -335,7 +338,7 @@ class DynamicsNode(Node):
         self._margin_publisher.publish(Float64(data=self._margin))
 
     def _publish_torque(self, stamp: TimeMsg, torque: tuple[float, float]) -> None:
-        msg = self._torque_msg
+        msg = JointState(name=list(JOINT_NAMES))
         msg.header.stamp = stamp
         msg.effort = list(torque)
         self._torque_publisher.publish(msg)

@@ -12,7 +12,7 @@ from omniball_dynamics.odometry import ODOMETRY_NOISE_PARAMETERS
 from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformParameters,
                                               reason_invalid)
 from omniball_kinematics.parameter_spec import (FRAME_PARAMETERS, GEOMETRY_PARAMETERS,
-                                                ParameterSpec, Value)
+                                                USE_INTRA_PROCESS_COMMS, ParameterSpec, Value)
 from omniball_kinematics.roller_kinematics import KinematicsError, RollerKinematics
 
 #: What only dynamics_node declares.
@@ -31,6 +31,7 @@ DYNAMICS_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('feedforward_accel_time_constant', 0.02,
                   'first-order filter on the setpoint derivative ẇ (0 disables)', 's',
                   0.0, 1.0, runtime=True),
+    USE_INTRA_PROCESS_COMMS,
 )
 
 DYNAMICS_PARAMETERS: tuple[ParameterSpec, ...] = (GEOMETRY_PARAMETERS + PLATFORM_PARAMETERS +

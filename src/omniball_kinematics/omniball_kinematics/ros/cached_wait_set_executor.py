@@ -25,6 +25,8 @@ SingleThreadedExecutor. Waits with a timeout (``spin_once(t)``) take rclpy's own
 
 from __future__ import annotations
 
+import threading
+import weakref
 from typing import Callable, Generator, Iterable
 
 from rclpy.context import Context
@@ -34,6 +36,7 @@ from rclpy.executors import (ConditionReachedException, ExternalShutdownExceptio
                              TimeoutObject)
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from rclpy.utilities import timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
@@ -114,19 +117,51 @@ def _key(*groups: list) -> tuple:
 
 
 class CachedWaitSetExecutor(SingleThreadedExecutor):
-    """Runs callbacks in the thread that spins it, like SingleThreadedExecutor."""
+    """Runs callbacks in the thread that spins it, like SingleThreadedExecutor.
+
+    For :mod:`omniball_kinematics.ros.intra_process` it also says which thread spins it
+    (:attr:`spinning_thread`) and leaves out of its waits the subscriptions whose every
+    message was already handed over in the process (:meth:`leave_out`).
+    """
 
     def __init__(self, *, context: Context | None = None) -> None:
         super().__init__(context=context)
         self._cache: _CachedWaitSet | None = None
+        #: The thread that last waited in this executor (its callbacks run there).
+        self.spinning_thread: int | None = None
+        #: Subscriptions and their QoS event handlers left out of the waits (leave_out).
+        self._left_out: weakref.WeakSet = weakref.WeakSet()
+
+    def leave_out(self, subscription: Subscription, left_out: bool) -> None:
+        """Leave a subscription and its QoS event handlers out of the waits (its DDS
+        messages stay untaken), or take them back. Called from the spinning thread.
+
+        The event handlers go too: Fast DDS wakes a wait on a reader's events for as long
+        as the reader holds untaken data, which would make every wait return at once.
+        """
+        handlers = getattr(subscription, 'event_handlers', None)
+        if handlers is None:
+            return   # not rclpy 7.1's Subscription: its events cannot be found, keep it
+        entities = (subscription, *handlers)
+        for entity in entities:
+            if left_out:
+                self._left_out.add(entity)
+            else:
+                self._left_out.discard(entity)
+
+    def leaves_out(self, subscription: Subscription) -> bool:
+        """Whether the waits leave this subscription out now."""
+        return subscription in self._left_out
 
     def _gather(self, nodes: list[Node]) -> tuple[list, ...]:
         """Entities that may run now, as rclpy gathers them (including its re-trigger of a
         guard condition that fired but was not handled)."""
         can_execute = self.can_execute
+        left_out = self._left_out
         subscriptions, timers, clients, services, guards, waitables = [], [], [], [], [], []
         for node in nodes:
-            subscriptions.extend(filter(can_execute, node.subscriptions))
+            subscriptions.extend(s for s in node.subscriptions
+                                 if s not in left_out and can_execute(s))
             timers.extend(filter(can_execute, node.timers))
             clients.extend(filter(can_execute, node.clients))
             services.extend(filter(can_execute, node.services))
@@ -134,7 +169,7 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
                 if guard._executor_triggered:
                     guard.trigger()
                 guards.append(guard)
-            waitables.extend(filter(can_execute, node.waitables))
+            waitables.extend(w for w in node.waitables if w not in left_out and can_execute(w))
         guards.append(self._guard)
         guards.append(self._sigint_gc)
         return subscriptions, timers, clients, services, guards, waitables
@@ -178,6 +213,7 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
             self, timeout_sec: float | TimeoutObject | None = None,
             nodes: list[Node] | None = None, condition: Callable[[], bool] = lambda: False,
     ) -> Generator[tuple, None, None]:
+        self.spinning_thread = threading.get_ident()
         timeout_nsec = timeout_sec_to_nsec(
             timeout_sec.timeout if isinstance(timeout_sec, TimeoutObject) else timeout_sec)
         if timeout_nsec > 0:

@@ -19,9 +19,11 @@ from sensor_msgs.msg import JointState
 
 from omniball_kinematics.command_limiter import (COMMAND_LIMIT_PARAMETERS, CommandLimiter,
                                                  CommandLimits, RejectReason, check_command)
-from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, ParameterSpec
+from omniball_kinematics.parameter_spec import (GEOMETRY_PARAMETERS, USE_INTRA_PROCESS_COMMS,
+                                                ParameterSpec)
 from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_kinematics.ros import diagnostics
+from omniball_kinematics.ros.intra_process import IntraProcessPublisher
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 
@@ -53,6 +55,7 @@ CMD_VEL_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + COMMAND_LI
                   'if set, angular.z is forwarded as a third setpoint of this joint (a yaw '
                   'axis such as the paper\'s manipulator); if empty it is reported and ignored',
                   runtime=True),
+    USE_INTRA_PROCESS_COMMS,
 )
 
 FIXED_TYPES = {'twist': TWIST_TYPE, 'twist_stamped': TWIST_STAMPED_TYPE}
@@ -81,9 +84,9 @@ class CmdVelNode(Node):
         self._report = {'accepted': 0, 'time': now, 'events': set()}
         self._output = (0.0, 0.0)
 
-        self._setpoints = JointState()
-        self._setpoint_publisher = self.create_publisher(JointState, 'roller_setpoints',
-                                                         QoSProfile(depth=10))
+        self._setpoint_publisher = IntraProcessPublisher(
+            self, JointState, 'roller_setpoints', QoSProfile(depth=10),
+            self._params['use_intra_process_comms'])
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self._subscription = None
         self._subscribed_type = ''
@@ -234,7 +237,9 @@ class CmdVelNode(Node):
         self._publish(limited.w1, limited.w2, self._target[2])
 
     def _publish(self, w1: float, w2: float, yaw_rate: float) -> None:
-        msg = self._setpoints
+        # A new message each time: the driver and dynamics nodes of this process are handed
+        # this very object.
+        msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
         yaw_joint = self._params['yaw_joint']
         if yaw_joint:

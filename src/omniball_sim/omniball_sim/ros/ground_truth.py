@@ -20,6 +20,7 @@ from rclpy.qos import QoSProfile
 
 from omniball_kinematics.parameter_spec import BASE_FRAME, ODOM_FRAME
 from omniball_kinematics.ros import diagnostics
+from omniball_kinematics.ros.intra_process import IntraProcessSubscription
 from omniball_sim.platform_simulator import GroundTruth
 
 TOPIC = 'sim/ground_truth'
@@ -103,16 +104,19 @@ class OdometryCheck:
 
     :param node: the node that subscribes ``odom`` (relative, so namespaces apply).
     :param source: the current ground truth (thread-safe), or None while there is none.
+    :param intra_process: take ``odom`` from a dynamics node of this process directly.
     """
 
-    def __init__(self, node: Node, source: Callable[[], GroundTruth | None]) -> None:
+    def __init__(self, node: Node, source: Callable[[], GroundTruth | None],
+                 intra_process: bool) -> None:
         self._source = source
         self._error: float | None = None
         self._largest = 0.0
         self._distance = 0.0
         self._last_truth: tuple[float, float] | None = None
         self._slipped = False
-        node.create_subscription(Odometry, 'odom', self._on_odometry, QoSProfile(depth=10))
+        IntraProcessSubscription(node, Odometry, 'odom', self._on_odometry, QoSProfile(depth=10),
+                                 intra_process)
 
     def _on_odometry(self, msg: Odometry) -> None:
         truth = self._source()
