@@ -274,6 +274,31 @@ def test_make_executor_succeeds_falling_back_with_one_info_line(domain_id, monke
     assert "rclpy's Executor has no method _take_waitable: running rclpy's " \
         'SingleThreadedExecutor' in lines[1]
 
+#: A process as every omniball executable runs (run_nodes), reporting its switch interval.
+SWITCH_INTERVAL_REPORTER = (
+    'import sys\n'
+    'from rclpy.node import Node\n'
+    'from rclpy.task import Future\n'
+    'from omniball_kinematics.ros.process import run_nodes\n'
+    'class Reporter(Node):\n'
+    '    def __init__(self):\n'
+    '        super().__init__("reporter")\n'
+    '        self.finished = Future()\n'
+    '        self.create_timer(0.01, self.report)\n'
+    '    def report(self):\n'
+    '        if not self.finished.done():\n'
+    '            print(f"switch interval {sys.getswitchinterval()}", flush=True)\n'
+    '            self.finished.set_result(True)\n'
+    'run_nodes([Reporter])\n')
+
+
+def test_run_nodes_succeeds_giving_its_process_a_half_millisecond_switch_interval(ros):
+    # CPython's default is 5 ms; the README's Twist → RPDO1 figures are with 0.5 ms.
+    result = subprocess.run([sys.executable, '-c', SWITCH_INTERVAL_REPORTER], env=ros.env(),
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert 'switch interval 0.0005' in result.stdout, result.stdout + result.stderr
+
 
 def test_bringup_succeeds_driving_on_the_stock_executor(ros):
     process = subprocess.Popen([sys.executable, '-c', BRINGUP_ON_THE_STOCK_EXECUTOR],

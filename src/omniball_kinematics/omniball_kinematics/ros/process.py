@@ -16,6 +16,7 @@ pybind11 turns it into a RuntimeError ("Unable to convert call argument") that n
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 from typing import Callable, Sequence
 
@@ -25,6 +26,14 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from omniball_kinematics.ros.executor import make_executor
+
+#: Python's thread switch interval in every omniball process [s] (CPython's default: 5 ms):
+#: the longest a thread that wants the GIL waits while another runs Python. The control
+#: thread wakes for each new setpoint while the executor is still running the callbacks
+#: that follow it (the same setpoint into dynamics_node, its feedforward back to the
+#: driver); measured in pairs (make bench, Twist → RPDO1 in bringup), 0.5 ms took p50 / p99
+#: from 2.32 / 6.02 to 1.50 / 4.06 ms and from 1.64 / 4.61 to 1.44 / 3.81 ms.
+SWITCH_INTERVAL = 0.0005
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> None:
@@ -43,6 +52,7 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     A node with a ``finished`` future (a demo, a scripted run) ends the run when that
     future completes.
     """
+    sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
     executor = make_executor()
