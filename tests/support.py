@@ -208,13 +208,15 @@ class Inbox:
         wait_for(check, timeout, what, self.arrived)
 
 
-class _SpunContext:
-    """One rclpy context (one DDS participant) and the thread spinning its nodes."""
+class SpunContext:
+    """One rclpy context (one DDS participant, as one process has) and the thread, named
+    ``name``, spinning its nodes on an executor of ``executor_class``."""
 
-    def __init__(self, domain_id: int, name: str) -> None:
+    def __init__(self, domain_id: int, name: str,
+                 executor_class: type = SingleThreadedExecutor) -> None:
         self.context = Context()
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = executor_class(context=self.context)
         self.nodes: list[Node] = []
         self._thread = threading.Thread(target=self._spin, name=name, daemon=True)
         self._thread.start()
@@ -252,8 +254,8 @@ class RosHarness:
 
     def __init__(self, domain_id: int) -> None:
         self.domain_id = domain_id
-        self._system = _SpunContext(domain_id, 'test-system-executor')
-        self._probe = _SpunContext(domain_id, 'test-probe-executor')
+        self._system = SpunContext(domain_id, 'test-system-executor')
+        self._probe = SpunContext(domain_id, 'test-probe-executor')
         self.context = self._system.context
 
     def add(self, node: Node) -> Node:

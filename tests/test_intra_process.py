@@ -8,8 +8,6 @@ import math
 import threading
 
 import pytest
-import rclpy
-from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -18,7 +16,7 @@ from sensor_msgs.msg import JointState
 from omniball_kinematics.ros.cached_wait_set_executor import CachedWaitSetExecutor
 from omniball_kinematics.ros.intra_process import (PUBLISHER_CHECK_PERIOD, IntraProcessPublisher,
                                                    IntraProcessSubscription)
-from support import wait_for
+from support import SpunContext, wait_for
 
 SPIN_THREAD = 'spin-intra-process'
 QOS = QoSProfile(depth=10)
@@ -31,46 +29,16 @@ def stamped(seconds: int) -> JointState:
     return msg
 
 
-class Process:
-    """One context (one DDS participant, as one process has) and the executor spinning it."""
-
-    def __init__(self, domain_id: int, executor_class: type) -> None:
-        self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.executor = executor_class(context=self.context)
-        self.nodes: list[Node] = []
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._spin, name=SPIN_THREAD, daemon=True)
-        self._thread.start()
-
-    def _spin(self) -> None:
-        try:
-            self.executor.spin()
-        except BaseException as error:  # noqa: BLE001 - reported by close()
-            if self.context.ok():
-                self.error = error
-
-    def node(self, name: str, namespace: str = '') -> Node:
-        node = Node(name, namespace=namespace, context=self.context)
-        self.nodes.append(node)
-        self.executor.add_node(node)
-        return node
-
-    def close(self) -> None:
-        self.executor.shutdown(timeout_sec=5.0)
-        self._thread.join(timeout=5.0)
-        for node in self.nodes:
-            node.destroy_node()
-        rclpy.shutdown(context=self.context)
-        assert self.error is None, self.error
+def node(process: SpunContext, name: str, namespace: str = '') -> Node:
+    return process.add(Node(name, namespace=namespace, context=process.context))
 
 
 @pytest.fixture
 def processes(domain_id):
-    made: list[Process] = []
+    made: list[SpunContext] = []
 
-    def make(executor_class: type = CachedWaitSetExecutor) -> Process:
-        made.append(Process(domain_id, executor_class))
+    def make(executor_class: type = CachedWaitSetExecutor) -> SpunContext:
+        made.append(SpunContext(domain_id, SPIN_THREAD, executor_class))
         return made[-1]
     yield make
     for process in reversed(made):
@@ -117,12 +85,12 @@ def publish_from_a_timer(node: Node, publisher, messages: list[JointState],
 def test_intra_process_succeeds_handing_over_each_message_once_while_dds_carries_it_out(
         processes):
     suite, outside = processes(), processes(SingleThreadedExecutor)
-    publisher_node, subscriber_node = suite.node('talker'), suite.node('listener')
+    publisher_node, subscriber_node = node(suite, 'talker'), node(suite, 'listener')
     received, seen_outside = Received(), Received()
     subscription = IntraProcessSubscription(subscriber_node, JointState, 'rollers', received,
                                             QOS)
     publisher = IntraProcessPublisher(publisher_node, JointState, 'rollers', QOS)
-    echo = outside.node('echo').create_subscription(JointState, '/rollers', seen_outside, QOS)
+    echo = node(outside, 'echo').create_subscription(JointState, '/rollers', seen_outside, QOS)
     # Matched both ways: discovery runs in each direction on its own.
     wait_for(lambda: publisher.get_subscription_count() == 2 and echo.get_publisher_count() == 1,
              10.0, 'both readers matched')
@@ -148,9 +116,9 @@ def test_intra_process_succeeds_delivering_on_the_executor_from_another_thread(p
     # The driver publishes joint_states from its CAN receive thread: the subscription's
     # callback must still run on its own executor's thread, each message once.
     suite = processes()
-    publisher = IntraProcessPublisher(suite.node('talker'), JointState, 'rollers', QOS)
+    publisher = IntraProcessPublisher(node(suite, 'talker'), JointState, 'rollers', QOS)
     received = Received()
-    IntraProcessSubscription(suite.node('listener'), JointState, 'rollers', received, QOS)
+    IntraProcessSubscription(node(suite, 'listener'), JointState, 'rollers', received, QOS)
     sent = [stamped(seconds) for seconds in range(1, 31)]
 
     def publish_all() -> None:
@@ -170,14 +138,14 @@ def test_intra_process_succeeds_delivering_on_the_executor_from_another_thread(p
 
 def test_intra_process_succeeds_hearing_a_publisher_of_another_participant(processes):
     suite, other = processes(), processes(SingleThreadedExecutor)
-    publisher_node = suite.node('talker')
+    publisher_node = node(suite, 'talker')
     publisher = IntraProcessPublisher(publisher_node, JointState, 'rollers', QOS)
     received = Received()
-    subscription = IntraProcessSubscription(suite.node('listener'), JointState, 'rollers',
+    subscription = IntraProcessSubscription(node(suite, 'listener'), JointState, 'rollers',
                                             received, QOS)
     wait_for(lambda: suite.executor.leaves_out(subscription.subscription), 10.0,
              'the subscription left out of the waits')
-    foreign_node = other.node('teleop_like')
+    foreign_node = node(other, 'teleop_like')
     foreign = foreign_node.create_publisher(JointState, '/rollers', QOS)
     wait_for(lambda: not suite.executor.leaves_out(subscription.subscription), 10.0,
              'the subscription back in the waits')
@@ -211,10 +179,10 @@ def test_intra_process_succeeds_once_per_message_on_rclpys_own_executor(processe
     # Where the cached executor does not run, nothing is left out of the waits: the DDS
     # copies are taken and recognised, and every callback still runs on the executor.
     suite = processes(SingleThreadedExecutor)
-    publisher_node = suite.node('talker')
+    publisher_node = node(suite, 'talker')
     publisher = IntraProcessPublisher(publisher_node, JointState, 'rollers', QOS)
     received = Received()
-    IntraProcessSubscription(suite.node('listener'), JointState, 'rollers', received, QOS)
+    IntraProcessSubscription(node(suite, 'listener'), JointState, 'rollers', received, QOS)
     wait_for(lambda: publisher.get_subscription_count() == 1, 10.0, 'the reader matched')
     sent = [stamped(seconds) for seconds in range(1, 31)]
     at_once: list[bool] = []
@@ -229,13 +197,13 @@ def test_intra_process_succeeds_once_per_message_on_rclpys_own_executor(processe
 
 def test_intra_process_succeeds_keeping_to_resolved_names_and_the_parameter(processes):
     suite = processes()
-    robot1 = IntraProcessPublisher(suite.node('talker', '/robot1'), JointState, 'rollers', QOS)
+    robot1 = IntraProcessPublisher(node(suite, 'talker', '/robot1'), JointState, 'rollers', QOS)
     same_robot, other_robot, not_intra = Received(), Received(), Received()
-    IntraProcessSubscription(suite.node('listener', '/robot1'), JointState, 'rollers',
+    IntraProcessSubscription(node(suite, 'listener', '/robot1'), JointState, 'rollers',
                              same_robot, QOS)
-    IntraProcessSubscription(suite.node('listener', '/robot2'), JointState, 'rollers',
+    IntraProcessSubscription(node(suite, 'listener', '/robot2'), JointState, 'rollers',
                              other_robot, QOS)
-    IntraProcessSubscription(suite.node('plain', '/robot1'), JointState, 'rollers', not_intra,
+    IntraProcessSubscription(node(suite, 'plain', '/robot1'), JointState, 'rollers', not_intra,
                              QOS, enabled=False)
     wait_for(lambda: robot1.get_subscription_count() == 2, 10.0, 'both /robot1 readers')
     msg = stamped(7)
@@ -251,8 +219,8 @@ def test_intra_process_succeeds_keeping_to_resolved_names_and_the_parameter(proc
 
 def test_intra_process_succeeds_forgetting_a_destroyed_subscriber(processes):
     suite = processes()
-    publisher = IntraProcessPublisher(suite.node('talker'), JointState, 'rollers', QOS)
-    listener = suite.node('listener')
+    publisher = IntraProcessPublisher(node(suite, 'talker'), JointState, 'rollers', QOS)
+    listener = node(suite, 'listener')
     received = Received()
     IntraProcessSubscription(listener, JointState, 'rollers', received, QOS)
     publisher.publish(stamped(1))
