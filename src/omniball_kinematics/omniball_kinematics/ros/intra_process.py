@@ -28,7 +28,8 @@ they must be left out too); the first other publisher (``ros2 topic pub``, a nod
 another process) brings the subscription back within that period, its messages kept
 meanwhile in the reader's history. From then on, the DDS copies of messages already handed
 over are recognised (same stamp, same fields) and dropped, and every other message is
-delivered.
+delivered. (So are they when a wait with a timeout, ``spin_once(t)``, takes rclpy's own
+path, which leaves nothing out.)
 
 What it asks of the code around it: a publisher does not change a message after publishing
 it (the subscriptions hold that object), a callback does not change what it is given, the
@@ -186,13 +187,13 @@ class IntraProcessSubscription(Generic[Message]):
     def __init__(self, node: Node, msg_type: type, topic: str,
                  callback: Callable[[Message], None], qos: QoSProfile,
                  enabled: bool = True) -> None:
+        if not enabled:
+            self.subscription = node.create_subscription(msg_type, topic, callback, qos)
+            return
         self._node = node
         self._callback = callback
         self._handed_over: deque = deque(maxlen=HANDED_OVER_MEMORY)
         self._waiting: deque = deque(maxlen=qos.depth)
-        if not enabled:
-            self.subscription = node.create_subscription(msg_type, topic, callback, qos)
-            return
         self.subscription = node.create_subscription(msg_type, topic, self._on_dds_message,
                                                      qos)
         self._key = (self.subscription.topic_name, msg_type)
