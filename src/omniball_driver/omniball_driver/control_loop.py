@@ -3,19 +3,25 @@
 Each cycle runs the watchdogs, steps each drive's CiA 402 state machine by one transition,
 sends RPDO1 / RPDO2 of every operational drive, then SYNC (and, at the heartbeat period,
 the master heartbeat and a guard request to each life-guarded drive); the TPDOs the drives
-send on that SYNC make up one feedback set. Between cycles it wakes for each new setpoint
-and sends it at once if it changes what the drive holds (a repeated value waits for the
-cycle's refresh). It is the only thread that sends PDOs, so a caller (an executor callback)
-only stores a value and sets an event, never waiting for the bus.
+send on that SYNC make up one feedback set. A new setpoint goes out between cycles, from
+the thread that sets it, if it changes what the drive holds (a repeated value waits for
+the cycle's refresh). Sent there rather than handed to the control thread, it skips that
+thread's wake-up and its wait for the GIL while the caller (driver_node's executor) goes on
+with the callbacks that follow: measured in pairs (``make bench``, Twist → RPDO1 in
+bringup, p50 / p99), 1.57 / 3.87 → 0.99 / 2.67 ms and 1.50 / 3.64 → 1.01 / 2.95 ms. The
+caller never waits for the bus: python-can's ``send`` without a timeout does not wait
+(SocketCAN fails at once when the interface's queue is full), and a failed send marks the
+bus failed as the cycle's does.
 
 A cycle later than its period by more than :data:`STALL_TOLERANCE` means this process
 stalled (a long garbage collection, a loaded machine): the heartbeat watch does not count
 that time, and one stall longer than ``master_timeout`` is logged as why the drives stopped.
 
-Threads: the control thread runs :meth:`ControlLoop.cycle` and
-:meth:`ControlLoop.send_changed_setpoints`; :meth:`set_setpoints` runs on the caller's
-thread. Each takes the table's lock to read and write the records, and releases it before
-any frame goes out. The lock guards the loop's own timing fields too.
+Threads: the control thread runs :meth:`ControlLoop.cycle`; :meth:`set_setpoints` and the
+sends it makes run on the caller's thread. Each takes the table's lock to read and write
+the records, and releases it before any frame goes out. The lock guards the loop's own
+timing fields too. A send lock around deciding and sending RPDOs keeps a cycle's refresh,
+decided before a new setpoint, from reaching the bus after it.
 """
 
 from __future__ import annotations
@@ -75,11 +81,12 @@ class ControlLoop:
         self._feedback = feedback
         self._health = health
         self._stop = threading.Event()
-        #: Set by a new setpoint (and by stop): wakes the loop between cycles.
-        self._urgent = threading.Event()
+        #: Held from deciding RPDO contents until they are sent (cycle and setpoints alike).
+        self._send_lock = threading.Lock()
         self._next_master_heartbeat = 0.0
         self._last_cycle: float | None = None
         self._errors = UnexpectedErrors('control loop', logger)
+        self._setpoint_errors = UnexpectedErrors('setpoint send', logger)
         #: What the system granted the thread (realtime.request_for_this_thread).
         self.priority = 'not started'
         self._thread = threading.Thread(target=self._run, name='control-loop', daemon=True)
@@ -91,20 +98,24 @@ class ControlLoop:
     def stop(self) -> None:
         """End the thread after its current cycle and wait for it."""
         self._stop.set()
-        self._urgent.set()
         self._thread.join()
 
     # -- setpoints (any thread; never waits for the bus) ----------------------------------
-    def set_setpoints(self, values: Sequence[float | None], torque: bool) -> None:
-        """Roller speeds [rad/s] or torques [N·m] in joint order (None: unchanged).
+    def set_setpoints(self, values: Sequence[float | None], torque: bool,
+                      now: float | None = None) -> None:
+        """Roller speeds [rad/s] or torques [N·m] in joint order (None: unchanged), sent at
+        once where they change what a drive holds and the RPDO inhibit time allows (else
+        the next cycle carries them).
 
+        :param now: the monotonic time of the call (now if None).
         :raises ValueError: for a wrong count or a non-finite value (nothing is changed).
         """
         if len(values) != len(self._table.drives):
             raise ValueError(f'expected {len(self._table.drives)} values, got {len(values)}')
         if any(value is not None and not math.isfinite(value) for value in values):
             raise ValueError(f'non-finite setpoint in {list(values)}')
-        now = time.monotonic()
+        if now is None:
+            now = time.monotonic()
         with self._table.lock:
             for drive, value in zip(self._table.drives, values):
                 if value is None:
@@ -115,7 +126,10 @@ class ControlLoop:
                 else:
                     drive.velocity_setpoint, drive.velocity_time = value, now
                     drive.velocity_pending = True
-        self._urgent.set()
+        try:
+            self._send_changed_setpoints(now)
+        except Exception as error:  # noqa: BLE001 - stored already: the next cycle sends it
+            self._setpoint_errors.report(error)
 
     # -- the control thread ----------------------------------------------------------------
     def _run(self) -> None:
@@ -126,40 +140,39 @@ class ControlLoop:
                            requested, self.priority)
         deadline = time.monotonic()
         while not self._stop.is_set():
-            self._urgent.clear()
             now = time.monotonic()
-            try:
-                if now >= deadline:
+            if now >= deadline:
+                try:
                     self.cycle(now)
-                    deadline += self._period
-                    if deadline < now - self._period:
-                        deadline = now + self._period  # fell behind (stalled): do not burst
-                else:
-                    self.send_changed_setpoints(now)
-            except Exception as error:  # noqa: BLE001 - SYNC must go on; the drives watch it
-                self._errors.report(error)
-            self._urgent.wait(max(0.0, deadline - time.monotonic()))
+                except Exception as error:  # noqa: BLE001 - SYNC must go on; drives watch it
+                    self._errors.report(error)
+                deadline += self._period
+                if deadline < now - self._period:
+                    deadline = now + self._period  # fell behind (stalled): do not burst
+            self._stop.wait(max(0.0, deadline - time.monotonic()))
 
     def cycle(self, now: float) -> None:
         """One control cycle at ``now``: watch, step, RPDOs, SYNC, master heartbeat."""
-        with self._table.lock:
-            self._excuse_stall(now)
-            if not self._table.connected:
-                return
-            self._watchdogs.watch_heartbeats(now)
-            self._watchdogs.watch_setpoints(now)
-            frames = self._frames(now, step=True)
-            for drive in self._table.drives:
-                drive.velocity_pending = drive.torque_pending = False
-            for link, velocity, torque_offset in frames:
-                drive = self._table.by_id(link.node_id)
-                drive.sent_rpdo1, drive.sent_rpdo2 = velocity, torque_offset
-            self._policy.note_cycle()
-            partial = self._feedback.next_sync(now)
-            heartbeat_due = now >= self._next_master_heartbeat
-            if heartbeat_due:
-                self._next_master_heartbeat = now + self._settings.heartbeat_period
-        if self._transmit(frames):
+        with self._send_lock:
+            with self._table.lock:
+                self._excuse_stall(now)
+                if not self._table.connected:
+                    return
+                self._watchdogs.watch_heartbeats(now)
+                self._watchdogs.watch_setpoints(now)
+                frames = self._frames(now, step=True)
+                for drive in self._table.drives:
+                    drive.velocity_pending = drive.torque_pending = False
+                for link, velocity, torque_offset in frames:
+                    drive = self._table.by_id(link.node_id)
+                    drive.sent_rpdo1, drive.sent_rpdo2 = velocity, torque_offset
+                self._policy.note_cycle()
+                partial = self._feedback.next_sync(now)
+                heartbeat_due = now >= self._next_master_heartbeat
+                if heartbeat_due:
+                    self._next_master_heartbeat = now + self._settings.heartbeat_period
+            transmitted = self._transmit(frames)
+        if transmitted:
             try:
                 self._network.sync.transmit()
                 self._health.sync_jitter.record(time.monotonic())
@@ -190,33 +203,35 @@ class ControlLoop:
         if unobserved > 0.0:
             self._watchdogs.excuse(unobserved, now)
 
-    def send_changed_setpoints(self, now: float) -> None:
-        """Between cycles: the setpoints that changed, unless sent at once very recently
-        (then the next cycle carries them). A setpoint equal to what the drive last got
-        needs no frame: the cycle refreshes it, and it does not use up the inhibit time."""
+    def _send_changed_setpoints(self, now: float) -> None:
+        """The setpoints that changed, unless sent at once very recently (then the next
+        cycle carries them). A setpoint equal to what the drive last got needs no frame: the
+        cycle refreshes it, and it does not use up the inhibit time."""
         inhibit = self._settings.rpdo_inhibit_time
-        with self._table.lock:
-            if not self._table.connected:
-                return
-            frames = []
-            for link, velocity, torque_offset in self._frames(now, step=False):
-                drive = self._table.by_id(link.node_id)
-                if velocity == drive.sent_rpdo1:
-                    drive.velocity_pending = False
-                if torque_offset == drive.sent_rpdo2:
-                    drive.torque_pending = False
-                send_velocity = drive.velocity_pending and now - drive.velocity_sent >= inhibit
-                send_torque = drive.torque_pending and now - drive.torque_sent >= inhibit
-                if send_velocity:
-                    drive.velocity_pending, drive.velocity_sent = False, now
-                    drive.sent_rpdo1 = velocity
-                if send_torque:
-                    drive.torque_pending, drive.torque_sent = False, now
-                    drive.sent_rpdo2 = torque_offset
-                if send_velocity or send_torque:
-                    frames.append((link, velocity if send_velocity else None,
-                                   torque_offset if send_torque else None))
-        self._transmit(frames)
+        with self._send_lock:
+            with self._table.lock:
+                if not self._table.connected:
+                    return
+                frames = []
+                for link, velocity, torque_offset in self._frames(now, step=False):
+                    drive = self._table.by_id(link.node_id)
+                    if velocity == drive.sent_rpdo1:
+                        drive.velocity_pending = False
+                    if torque_offset == drive.sent_rpdo2:
+                        drive.torque_pending = False
+                    send_velocity = (drive.velocity_pending
+                                     and now - drive.velocity_sent >= inhibit)
+                    send_torque = drive.torque_pending and now - drive.torque_sent >= inhibit
+                    if send_velocity:
+                        drive.velocity_pending, drive.velocity_sent = False, now
+                        drive.sent_rpdo1 = velocity
+                    if send_torque:
+                        drive.torque_pending, drive.torque_sent = False, now
+                        drive.sent_rpdo2 = torque_offset
+                    if send_velocity or send_torque:
+                        frames.append((link, velocity if send_velocity else None,
+                                       torque_offset if send_torque else None))
+            self._transmit(frames)
 
     def _frames(self, now: float, step: bool) -> list[Frames]:
         """RPDO contents per operational drive (lock held); ``step`` advances CiA 402."""

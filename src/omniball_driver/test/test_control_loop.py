@@ -6,6 +6,9 @@ in order, in one journal.
 
 from __future__ import annotations
 
+import threading
+import time
+
 import can
 import pytest
 from controller_fakes import FakeNetwork, PolicyRig, drive_setup, make_operational
@@ -19,6 +22,8 @@ from omniball_kinematics.cia402 import State
 
 QUICK_STOP, DISABLE_VOLTAGE, ENABLE_OPERATION = 0x02, 0x00, 0x0F
 MASTER_HEARTBEAT = ('frame', 0x77F, b'\x05')          # node 0x7F, NMT OPERATIONAL
+#: Bound of every wait for another thread [s].
+WAIT = 5.0
 
 
 class Rig(PolicyRig):
@@ -71,8 +76,9 @@ def test_cycle_succeeds_sending_the_master_heartbeat_at_its_own_period(rig):
 
 def test_cycle_succeeds_commanding_setpoints_in_increments_only_while_running(rig):
     rig.running(1.0)
-    rig.loop.set_setpoints([10.0, -5.0], torque=False)
-    rig.loop.set_setpoints([0.12, None], torque=True)
+    rig.loop.set_setpoints([10.0, -5.0], torque=False, now=0.99)
+    rig.loop.set_setpoints([0.12, None], torque=True, now=0.99)
+    rig.sent()                                        # sent at once too (tests below)
     rig.loop.cycle(1.0)
     # 10 rad/s × 2607.5946 = 26075.95 → 26076; −5 → −13037.97 → −13038;
     # 0.12 N·m / 0.48 N·m = 250 ‰.
@@ -135,17 +141,16 @@ def test_cycle_succeeds_failing_the_bus_when_sync_is_refused(rig):
 
 def test_new_setpoint_succeeds_going_out_between_cycles_once_it_changes(rig):
     rig.running(1.0)
-    rig.loop.set_setpoints([1.0, 1.0], torque=False)
+    rig.loop.set_setpoints([1.0, 1.0], torque=False, now=0.99)
     rig.loop.cycle(1.0)                               # (0x0F, 2608) to both: 1 × 2607.59
     rig.sent()
-    rig.loop.set_setpoints([3.0, None], torque=False)
-    rig.loop.send_changed_setpoints(1.003)
-    # 3 × 2607.5946 = 7822.78 → 7823, RPDO1 alone, to node 1 alone.
+    rig.loop.set_setpoints([3.0, None], torque=False, now=1.003)
+    # 3 × 2607.5946 = 7822.78 → 7823, RPDO1 alone, to node 1 alone, from this very call.
     assert rig.sent() == [('RPDO', 1, (ENABLE_OPERATION, 7823), None)]
-    rig.loop.send_changed_setpoints(1.004)            # nothing new
+    rig.loop.set_setpoints([None, None], torque=False, now=1.004)   # nothing new
     assert rig.sent() == []
-    rig.loop.set_setpoints([1.0, 1.0], torque=False)  # node 2 holds 1 rad/s already
-    rig.loop.send_changed_setpoints(1.0085)           # 5.5 ms after: inhibit time 5 ms
+    # Node 2 holds 1 rad/s already; 5.5 ms after the last send (inhibit time 5 ms).
+    rig.loop.set_setpoints([1.0, 1.0], torque=False, now=1.0085)
     assert rig.sent() == [('RPDO', 1, (ENABLE_OPERATION, 2608), None)]
     assert not rig.second.velocity_pending
 
@@ -154,13 +159,52 @@ def test_new_setpoint_fails_to_go_out_within_the_inhibit_time(rig):
     rig.running(1.0)
     rig.loop.cycle(1.0)
     rig.sent()
-    rig.loop.set_setpoints([3.0, 3.0], torque=False)
-    rig.loop.send_changed_setpoints(1.001)
-    rig.loop.set_setpoints([4.0, 4.0], torque=False)
-    rig.loop.send_changed_setpoints(1.004)            # 3 ms after the last: held back
+    rig.loop.set_setpoints([3.0, 3.0], torque=False, now=1.001)
+    rig.loop.set_setpoints([4.0, 4.0], torque=False, now=1.004)   # 3 ms after: held back
     assert [frame[2] for frame in rig.sent()] == [(ENABLE_OPERATION, 7823)] * 2
-    rig.loop.send_changed_setpoints(1.0065)           # 5.5 ms after: 4 × 2607.59 → 10430
+    assert rig.first.velocity_pending and rig.second.velocity_pending
+    # The next cycle carries it (4 × 2607.59 → 10430), or a setpoint 5.5 ms after the last.
+    rig.loop.set_setpoints([4.0, 4.0], torque=False, now=1.0065)
     assert [frame[2] for frame in rig.sent()] == [(ENABLE_OPERATION, 10430)] * 2
+
+
+def test_new_setpoint_succeeds_reaching_the_bus_after_a_refresh_decided_before_it(rig):
+    """A setpoint set on another thread while the cycle sends its refresh goes out after
+    that refresh, not between its frames: else the drive would be left on the older value
+    until the next cycle."""
+    rig.running(1.0)
+    rig.loop.set_setpoints([1.0, 1.0], torque=False, now=0.99)
+    rig.sent()
+    sending, release = threading.Event(), threading.Event()
+    link = rig.first.link
+    transmit = link.transmit
+
+    def held_transmit(velocity, torque_offset):
+        if not sending.is_set():                      # the cycle's first frame waits
+            sending.set()
+            assert release.wait(WAIT)
+        return transmit(velocity, torque_offset)
+    link.transmit = held_transmit
+    cycle = threading.Thread(target=rig.loop.cycle, args=(1.0,))
+    cycle.start()
+    assert sending.wait(WAIT), 'the cycle sent nothing'
+    setter = threading.Thread(target=rig.loop.set_setpoints, args=([3.0, 3.0], False, 1.0001))
+    setter.start()
+    deadline = time.monotonic() + WAIT
+    while rig.second.velocity_setpoint != 3.0:        # stored: the setter goes on to send
+        assert time.monotonic() < deadline, 'the setpoint was never stored'
+        time.sleep(0.001)
+    setter.join(0.05)                                 # a setter not held would send now
+    assert setter.is_alive() and not any(frame[:1] == ('RPDO',) for frame in rig.journal)
+    release.set()
+    cycle.join(WAIT)
+    setter.join(WAIT)
+    # 1 × 2607.59 → 2608 (the cycle's, RPDO1 and RPDO2), then 3 × 2607.59 → 7823 (RPDO1).
+    rpdos = [frame for frame in rig.sent() if frame[0] == 'RPDO']
+    assert rpdos == [('RPDO', 1, (ENABLE_OPERATION, 2608), 0),
+                     ('RPDO', 2, (ENABLE_OPERATION, 2608), 0),
+                     ('RPDO', 1, (ENABLE_OPERATION, 7823), None),
+                     ('RPDO', 2, (ENABLE_OPERATION, 7823), None)]
 
 
 def test_setpoints_fail_when_not_finite_or_miscounted_changing_nothing(rig):
