@@ -34,6 +34,13 @@ SCENARIOS = ('offline', 'method', 'hop', 'latency', 'bus', 'resources', 'odometr
              'stress')
 RATES = (100.0, 200.0, 500.0)
 QUIET_WAIT = 600.0
+#: Where each latency layout's Twist comes from, and its target (issue 13) [ms].
+LATENCY_SETUPS = {
+    'one_process_teleop': 'bringup, the Twist published in its process',
+    'one_process': 'bringup, the Twist from another process',
+    'per_node': 'one process per node, the Twist from another process',
+}
+LATENCY_TARGETS_MS = {'one_process_teleop': 2.0, 'one_process': 3.0}
 
 
 def _plan(quick: bool) -> dict[str, float]:
@@ -71,7 +78,8 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
         elif name == 'hop':
             results[name] = dds_hop.run(int(plan['hop_messages']))
         elif name == 'latency':
-            results[name] = latency.run((Layout.ONE_PROCESS, Layout.PER_NODE),
+            results[name] = latency.run((Layout.ONE_PROCESS_TELEOP, Layout.ONE_PROCESS,
+                                         Layout.PER_NODE),
                                         int(plan['runs']), plan['latency_s'], workdir)
         elif name == 'bus':
             results[name] = bus.run(RATES, int(plan['bus_runs']), plan['bus_s'], workdir)
@@ -107,16 +115,17 @@ def rows_from(results: dict[str, object]) -> list[Row]:
     if 'latency' in results:
         for key, figures in _configurations(results['latency']):
             immediate, polled = figures['immediate_ms'], figures['polled_ms']
-            one_process = key == 'one_process'
+            setup = LATENCY_SETUPS.get(key, figures['layout'])
+            limit = LATENCY_TARGETS_MS.get(key)
             p99 = immediate['p99']
             count = f'n={immediate["n"]}, {figures["runs"]} runs'
             if figures['missed']:
                 count += f', {figures["missed"]} unmatched'
-            rows.append(Row('Twist → RPDO1 latency', f'{figures["layout"]}, sent at once',
+            rows.append(Row('Twist → RPDO1 latency', f'{setup}, sent at once',
                             f'p50 {ms(immediate["p50"])}, p99 {ms(p99)} ({count})',
-                            'p99 < 2 ms' if one_process else '',
-                            p99 < 2.0 if one_process else None))
-            rows.append(Row('Twist → RPDO1 latency', f'{figures["layout"]}, polled at SYNC '
+                            f'p99 < {limit:g} ms' if limit else '',
+                            p99 < limit if limit else None))
+            rows.append(Row('Twist → RPDO1 latency', f'{setup}, polled at SYNC '
                             '(ros2_control-style baseline)',
                             f'p50 {ms(polled["p50"])}, p99 {ms(polled["p99"])}'))
     if 'method' in results:

@@ -1,7 +1,8 @@
 """Twist on cmd_vel → the RPDO1 frame carrying it on the CAN bus, beside a polled baseline.
 
-Method. The probe (another process, as a teleop or planner would be) publishes Twists that
-step vx between two speeds at random intervals of 100–130 ms (so they meet the 100 Hz
+Method. The probe (another process, as a teleop or planner would be; or, for the layout
+``ONE_PROCESS_TELEOP``, a node in bringup's own process, ``benchmarks.bringup_with_teleop``)
+publishes Twists that step vx between two speeds at random intervals of 100–130 ms (so they meet the 100 Hz
 SYNC and the 50 Hz cmd_vel_node timer at every phase, and each ramp of the acceleration
 limiter has ended before the next step); it notes the wall clock just before each
 ``publish``. The driver logs every CAN frame with its bus time (``can_log_file``; its
@@ -23,6 +24,7 @@ bus: both figures see the same Twists, the same DDS path and the same bus.
 from __future__ import annotations
 
 import bisect
+import json
 import random
 import time
 from dataclasses import dataclass
@@ -37,6 +39,10 @@ INTERVAL = (0.100, 0.130)          # s between Twists, uniform
 STEADY_BEFORE = 0.030              # s the RPDO1 value must have been constant before a Twist
 ANSWER_WITHIN = 0.100              # s: a Twist with no RPDO1 change by then counts as missed
 NODE_IDS = (1, 2)
+#: The in-process teleop (benchmarks.bringup_with_teleop): told to begin, answering with the
+#: Twists it sent.
+START_TOPIC = 'benchmark/step_twists'
+SENT_TOPIC = 'benchmark/twists_sent'
 
 
 @dataclass(frozen=True)
@@ -105,9 +111,16 @@ def step_twists(probe, duration: float, seed: int) -> list[TwistSent]:
 def run_once(layout: Layout, duration: float, workdir: Path, seed: int) -> dict[str, object]:
     """One start of the suite: ``duration`` seconds of Twist steps, then the analysis."""
     log = workdir / f'latency-{layout.name.lower()}-{seed}.log'
-    with suite_on_own_domain(layout, {'can_log_file': str(log)}, workdir) as (suite, probe):
+    parameters = {'can_log_file': str(log), 'benchmark_duration': duration,
+                  'benchmark_seed': seed}
+    with suite_on_own_domain(layout, parameters, workdir) as (suite, probe):
         probe.wait_until_driving(60.0, suite.alive)
-        twists = step_twists(probe, duration, seed)
+        if layout is Layout.ONE_PROCESS_TELEOP:
+            probe.signal(START_TOPIC, 30.0)
+            sent = json.loads(probe.wait_for_text(SENT_TOPIC, duration + 30.0, suite.alive))
+            twists = [TwistSent(time, vx) for time, vx in sent]
+        else:
+            twists = step_twists(probe, duration, seed)
     return analyse(log, twists)
 
 

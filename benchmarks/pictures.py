@@ -1,8 +1,8 @@
 """The benchmark's pictures: latency distributions side by side, and SYNC jitter per rate.
 
-``latency.png``: the cumulative distribution of one DDS hop and of Twist → RPDO1 from
-another process into bringup, sent at once, beside the polled (ros2_control-style)
-baseline. ``sync_jitter.png``: |T − 1/f| of the SYNC periods at each control rate, and under
+``latency.png``: the cumulative distribution of one DDS hop and of Twist → RPDO1 (published
+in bringup's process, from another process into bringup, from another process into one
+process per node), sent at once, each beside the polled (ros2_control-style) baseline. ``sync_jitter.png``: |T − 1/f| of the SYNC periods at each control rate, and under
 one busy process per core. Only what the run measured is drawn.
 """
 
@@ -32,10 +32,12 @@ def draw(results: dict[str, object], directory: Path) -> list[Path]:
     if latency or hop:
         figure, axes = plt.subplots(figsize=(8, 4.5))
         _cumulative(axes, hop.get('samples_ms', []), 'one DDS hop (one process)')
-        for key, label in (('one_process', 'bringup'), ('per_node', 'one process per node')):
+        for key, label in (('one_process_teleop', 'published in bringup\'s process'),
+                           ('one_process', 'from another process into bringup'),
+                           ('per_node', 'from another process, one process per node')):
             samples = latency.get(key, {}).get('samples_ms', {})
             _cumulative(axes, samples.get('immediate', []),
-                        f'Twist → RPDO1, from another process into {label}, sent at once')
+                        f'Twist → RPDO1, {label}, sent at once')
             _cumulative(axes, samples.get('polled', []),
                         f'Twist → RPDO1, {label}, polled at SYNC (baseline)')
         _label(axes, 'latency [ms]', 'fraction of samples ≤ latency', legend_size=7)

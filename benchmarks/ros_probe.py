@@ -24,7 +24,8 @@ from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import DurabilityPolicy, QoSProfile
+from std_msgs.msg import Empty, String
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -116,6 +117,39 @@ class Probe:
         sent = time.time()
         self.cmd_vel.publish(msg)
         return sent
+
+    def signal(self, topic: str, timeout: float) -> None:
+        """One std_msgs/Empty on ``topic``, once a subscriber has matched (a start signal)."""
+        publisher = self.node.create_publisher(Empty, topic, QoSProfile(depth=1))
+        wait_until(lambda: publisher.get_subscription_count() > 0, timeout,
+                   f'a subscriber of {topic}', self._changed)
+        publisher.publish(Empty())
+
+    def wait_for_text(self, topic: str, timeout: float, alive: Callable[[], bool]) -> str:
+        """The std_msgs/String published once on ``topic`` (transient local: also one
+        published before this call).
+
+        :param alive: False once a suite process died (waiting ends with an error then).
+        """
+        texts: list[str] = []
+        arrived = threading.Event()
+
+        def store(msg: String) -> None:
+            texts.append(msg.data)
+            arrived.set()
+        subscription = self.node.create_subscription(
+            String, topic, store,
+            QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+
+        def answered() -> bool:
+            if not alive():
+                raise RuntimeError(f'a suite process ended before {topic} was published')
+            return bool(texts)
+        try:
+            wait_until(answered, timeout, f'a message on {topic}', arrived)
+        finally:
+            self.node.destroy_subscription(subscription)
+        return texts[0]
 
     # -- odometry and ground truth --------------------------------------------------------
     def record_poses(self, topic: str) -> list[tuple[int, float, float]]:

@@ -2,7 +2,8 @@
 
 Two layouts, as the suite is deployed: ``bringup`` (cmd_vel_node, driver_node and
 dynamics_node on one executor in one process) and one process per node (``cmd_vel_node``,
-``driver_node``, ``dynamics_node``, as ``omniball.launch.py`` starts them). The driver runs
+``driver_node``, ``dynamics_node``, as ``omniball.launch.py`` starts them); and for the
+latency, bringup with a Twist publisher in its process (``benchmarks.bringup_with_teleop``). The driver runs
 its embedded simulator (``can_interface:=virtual``): python-can's virtual bus is
 in-process, so the emulated drives always live in the driver's process.
 """
@@ -23,7 +24,7 @@ import psutil
 
 from omniball_driver.shared_config import shared_config_path
 
-from benchmarks.ros_probe import DomainLease, Probe
+from benchmarks.ros_probe import REPO, DomainLease, Probe
 
 VENV_BIN = Path(sys.executable).parent
 STOP_TIMEOUT = 15.0
@@ -33,15 +34,18 @@ class Layout(Enum):
     """How the nodes are spread over processes."""
 
     ONE_PROCESS = 'one process (bringup)'
+    ONE_PROCESS_TELEOP = 'one process (bringup and the Twist publisher)'
     PER_NODE = 'one process per node'
 
 
-#: Executables of each layout; the driver is the one with the CAN bus (and simulator).
-EXECUTABLES = {
-    Layout.ONE_PROCESS: ('bringup',),
-    Layout.PER_NODE: ('cmd_vel_node', 'driver_node', 'dynamics_node'),
+#: The processes of each layout: name → command.
+COMMANDS = {
+    Layout.ONE_PROCESS: {'bringup': [str(VENV_BIN / 'bringup')]},
+    Layout.ONE_PROCESS_TELEOP: {'bringup': [sys.executable, '-m',
+                                            'benchmarks.bringup_with_teleop']},
+    Layout.PER_NODE: {name: [str(VENV_BIN / name)]
+                      for name in ('cmd_vel_node', 'driver_node', 'dynamics_node')},
 }
-DRIVER_PROCESS = {Layout.ONE_PROCESS: 'bringup', Layout.PER_NODE: 'driver_node'}
 
 
 def peak_rss_bytes(pid: int) -> int | None:
@@ -115,11 +119,11 @@ class Suite:
             arguments += ['-p', f'{name}:={value}']
         self.processes: dict[str, subprocess.Popen] = {}
         self._outputs = {}
-        for executable in EXECUTABLES[layout]:
-            output = open(workdir / f'{executable}.out', 'w', encoding='utf-8')
-            self._outputs[executable] = output
-            self.processes[executable] = subprocess.Popen(
-                [str(VENV_BIN / executable), *arguments], env=env, stdout=output,
+        for name, command in COMMANDS[layout].items():
+            output = open(workdir / f'{name}.out', 'w', encoding='utf-8')
+            self._outputs[name] = output
+            self.processes[name] = subprocess.Popen(
+                [*command, *arguments], env=env, cwd=REPO, stdout=output,
                 stderr=subprocess.STDOUT)
         self._handles = {name: psutil.Process(p.pid) for name, p in self.processes.items()}
         self._window_start: tuple[float, dict[str, float]] | None = None

@@ -31,3 +31,27 @@ def test_quick_benchmark_succeeds_writing_the_table_and_json(tmp_path):
     method = record['results']['method']
     assert method['frames_logged'] > 0
     assert method['frames_matched'] >= 0.9 * method['frames_logged'], method
+
+
+def test_quick_latency_benchmark_succeeds_for_every_place_the_twist_comes_from(tmp_path):
+    """The Twist published in bringup's process (benchmarks/bringup_with_teleop.py), from
+    another process into bringup, and into one process per node: each run matched Twists to
+    RPDO1 frames and the table gives each sent-at-once figure its target, or none."""
+    result = subprocess.run(
+        [sys.executable, '-m', 'benchmarks', '--quick', '--only', 'latency',
+         '--output-dir', str(tmp_path)],
+        cwd=REPO, capture_output=True, text=True, timeout=400)
+    assert result.returncode == 0, result.stdout + result.stderr
+    record = json.loads((tmp_path / 'latest.json').read_text(encoding='utf-8'))
+    latency = {key: figures for key, figures in record['results']['latency'].items()
+               if isinstance(figures, dict)}
+    assert set(latency) == {'one_process_teleop', 'one_process', 'per_node'}, set(latency)
+    assert all(figures['immediate_ms']['n'] > 0 for figures in latency.values()), latency
+    targets = {row['setup']: row['target'] for row in record['table']
+               if row['measurement'] == 'Twist → RPDO1 latency'
+               and row['setup'].endswith('sent at once')}
+    assert targets == {
+        'bringup, the Twist published in its process, sent at once': 'p99 < 2 ms',
+        'bringup, the Twist from another process, sent at once': 'p99 < 3 ms',
+        'one process per node, the Twist from another process, sent at once': ''}, targets
+    assert (tmp_path / 'latency.png').is_file()
