@@ -16,7 +16,7 @@ import pytest
 import rclpy
 from geometry_msgs.msg import Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.context import Context
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.node import Node
@@ -171,6 +171,42 @@ def test_executor_succeeds_running_a_coroutine_that_awaits_a_service(spun):
 
 
 @EXECUTORS
+def test_executor_succeeds_alternating_an_exclusive_group_waiting_once_a_message(
+        spun, executor_class):
+    # Two subscriptions in one mutually exclusive group, fed in turn, one message at a time:
+    # each callback runs once the group is free again. rclpy's executor triggers its guard
+    # condition after every callback so that a wait gathers again, which makes its next
+    # wait return with nothing to do; the cached one gathers before every wait anyway and
+    # waits once a message (20 here; 40 with the guard's empty waits).
+    a = spun('exclusive')
+    group = MutuallyExclusiveCallbackGroup()
+    received: list[int] = []
+    for topic in ('left', 'right'):
+        a.node.create_subscription(Int32, topic, lambda m: received.append(m.data),
+                                   QoSProfile(depth=10), callback_group=group)
+    b = spun('feeder')
+    publishers = [b.node.create_publisher(Int32, topic, QoSProfile(depth=10))
+                  for topic in ('left', 'right')]
+    for publisher in publishers:
+        wait_for(lambda: publisher.get_subscription_count() == 1, 10.0, 'the subscriptions')
+    waits = []
+    if executor_class is CachedWaitSetExecutor:
+        uncounted = a.executor._wait
+
+        def counted(*args):
+            waits.append(time.monotonic())
+            return uncounted(*args)
+        a.executor._wait = counted
+    for number in range(20):
+        publishers[number % 2].publish(Int32(data=number))
+        wait_for(lambda: len(received) == number + 1, 10.0, f'message {number}')
+    assert received == list(range(20))
+    if executor_class is CachedWaitSetExecutor:
+        # A DDS reader may wake a wait twice for one message: 5 waits of margin.
+        assert len(waits) <= 25, len(waits)
+
+
+@EXECUTORS
 def test_executor_succeeds_shutting_down_from_another_thread(domain_id, executor_class):
     a = Spun(domain_id, 'stopping', executor_class)
     counted: list[int] = []
@@ -242,6 +278,10 @@ def test_self_test_fails_for_a_missing_or_reshaped_internal(domain_id, monkeypat
         with monkeypatch.context() as patch:
             patch.setattr(executor, '_tasks', {})
             assert reason_internals_differ(executor) == 'Executor._tasks is dict, not list'
+        with monkeypatch.context() as patch:
+            patch.setattr(executor, '_work_tracker', None)
+            assert reason_internals_differ(executor) == \
+                'Executor._work_tracker is no context manager'
         with monkeypatch.context() as patch:
             patch.setattr(executor_choice, 'rclpy_implementation',
                           SimpleNamespace(WaitSet=object))

@@ -15,12 +15,15 @@ meanwhile goes only after the wait) and re-adds them to the wait set (rcl_wait c
 ones not ready). Any change (an entity created or destroyed, a callback group busy with a
 coroutine, a node added) makes the key differ and the cache is built anew, from the same
 entities rclpy would gather. The cache holds the entities, so no id in its key can be
-reused by a new object while it lives.
+reused by a new object while it lives. Its callback handlers do not trigger the executor's
+guard condition as rclpy's do: that made the wait after nearly every callback return at
+once with nothing to do (at rest in bringup, 189 of 401 waits a second; 221 waits for 225
+callbacks without).
 
 It relies on the executor internals of rclpy 7.1 (Jazzy): ``_make_handler``, ``_take_*``,
-``_tasks``, ``_guard``, ``_sigint_gc``; :func:`omniball_kinematics.ros.executor.make_executor`
-runs it only where the installed rclpy has them as verified, else the plain
-SingleThreadedExecutor. Waits with a timeout (``spin_once(t)``) take rclpy's own path.
+``_tasks``, ``_guard``, ``_sigint_gc``, ``_work_tracker``, and rclpy's Task;
+:func:`omniball_kinematics.ros.executor.make_executor` runs it only where the installed
+rclpy has them as verified, else the plain SingleThreadedExecutor. Waits with a timeout (``spin_once(t)``) take rclpy's own path.
 """
 
 from __future__ import annotations
@@ -37,6 +40,7 @@ from rclpy.executors import (ConditionReachedException, ExternalShutdownExceptio
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
+from rclpy.task import Task
 from rclpy.timer import Timer
 from rclpy.utilities import timeout_sec_to_nsec
 from rclpy.waitable import NumberOfEntities
@@ -208,6 +212,34 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
         finally:
             cache.exit()
         return ready
+
+    def _make_handler(self, entity, node: Node, take_from_wait_list: Callable) -> Task:
+        """rclpy's handler without its two triggers of the executor's guard condition.
+
+        rclpy triggers it when the entity is taken and when its callback ends, so that a
+        wait in progress gathers again (the entity, its callback group free again). Here no
+        wait is in progress then: the callback runs on the thread that waits, and every wait
+        gathers anew. Each trigger only made the next wait return at once with nothing to
+        do; one such empty wait followed nearly every callback.
+        """
+        entity._executor_event = True   # not gathered again until taken
+
+        async def handler(entity, is_shutdown: bool, work_tracker) -> None:
+            if is_shutdown or not entity.callback_group.beginning_execution(entity):
+                entity._executor_event = False
+                return
+            with work_tracker:
+                call_coroutine = take_from_wait_list(entity)
+                entity._executor_event = False
+                try:
+                    if call_coroutine is not None:
+                        await call_coroutine()
+                finally:
+                    entity.callback_group.ending_execution(entity)
+        task = Task(handler, (entity, self._is_shutdown, self._work_tracker), executor=self)
+        with self._tasks_lock:
+            self._tasks.append((task, entity, node))
+        return task
 
     def _wait_for_ready_callbacks(
             self, timeout_sec: float | TimeoutObject | None = None,

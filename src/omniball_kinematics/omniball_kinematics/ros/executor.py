@@ -16,11 +16,13 @@ import importlib.metadata
 import inspect
 import threading
 
+from rclpy.callback_groups import CallbackGroup
 from rclpy.context import Context
 from rclpy.executors import Executor, SingleThreadedExecutor
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.logging import get_logger
+from rclpy.task import Task
 
 #: The rclpy release line (major, minor) the cached executor was verified on.
 VERIFIED_RCLPY = (7, 1)
@@ -55,6 +57,9 @@ WAIT_SET_METHODS = ('clear_entities', 'add_subscription', 'add_client', 'add_ser
                     'add_timer', 'add_guard_condition', 'wait', 'get_ready_entities')
 HANDLE_CLASSES = ('Subscription', 'Client', 'Service', 'Timer', 'GuardCondition', 'Context')
 HANDLE_METHODS = ('pointer', '__enter__', '__exit__')
+#: What its callback handler (``_make_handler``) uses: rclpy's Task and callback groups.
+TASK_PARAMETERS = ('handler', 'args', 'kwargs', 'executor')
+CALLBACK_GROUP_METHODS = ('beginning_execution', 'ending_execution', 'can_execute')
 ENTITY_COUNTS = ('num_subscriptions', 'num_guard_conditions', 'num_timers', 'num_clients',
                  'num_services', 'num_events')
 
@@ -99,6 +104,15 @@ def reason_internals_differ(executor: Executor) -> str | None:
             return f'Executor.{name} is {type(value).__name__}, not {kind.__name__}'
     if not isinstance(getattr(executor._guard, '_executor_triggered', None), bool):
         return 'GuardCondition has no _executor_triggered flag'
+    tracker = getattr(executor, '_work_tracker', None)
+    if not (hasattr(tracker, '__enter__') and hasattr(tracker, '__exit__')):
+        return 'Executor._work_tracker is no context manager'
+    found = tuple(inspect.signature(Task).parameters)
+    if found != TASK_PARAMETERS:
+        return f'Task takes {found}, not {TASK_PARAMETERS}'
+    missing = [name for name in CALLBACK_GROUP_METHODS if not hasattr(CallbackGroup, name)]
+    if missing:
+        return f'CallbackGroup lacks {", ".join(missing)}'
     try:
         from rclpy.waitable import NumberOfEntities
     except ImportError:
