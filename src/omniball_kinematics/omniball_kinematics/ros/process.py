@@ -29,10 +29,12 @@ from omniball_kinematics.ros.executor import make_executor
 
 #: Python's thread switch interval in every omniball process [s] (CPython's default: 5 ms):
 #: the longest a thread that wants the GIL waits while another runs Python. The control
-#: thread wakes for each new setpoint while the executor is still running the callbacks
-#: that follow it (the same setpoint into dynamics_node, its feedforward back to the
-#: driver); measured in pairs (make bench, Twist → RPDO1 in bringup), 0.5 ms took p50 / p99
-#: from 2.32 / 6.02 to 1.50 / 4.06 ms and from 1.64 / 4.61 to 1.44 / 3.81 ms.
+#: thread wakes for each cycle and must take the GIL from the executor, the CAN receive
+#: thread or the emulated drives. Measured in pairs (make bench, SYNC period p99 at 200 Hz):
+#: 2.75 → 1.12 ms and 1.97 → 2.00 ms; Twist → RPDO1 in bringup no different (p99 2.87 / 3.01
+#: and 2.82 / 2.42 ms), now that a setpoint goes out from the executor's own thread (before
+#: that, 0.5 ms took it from 2.32 / 6.02 to 1.50 / 4.06 ms, p50 / p99). 0.1 ms tried: no
+#: better than 0.5 ms.
 SWITCH_INTERVAL = 0.0005
 
 
