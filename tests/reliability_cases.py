@@ -296,9 +296,10 @@ CASES: tuple[Case, ...] = (
          'again. What does stop the drives: the control thread alone kept from a core longer '
          'than `master_timeout` while the drives run (in this process or on the bus) - they '
          'cannot tell it from a dead master. Under one busy process per core for 60 s '
-         '(`make bench`, four times) no drive stopped falsely and every Twist reached the '
-         'bus, with the SYNC period\'s p99 5.1-5.9 ms, or 3.4-5.5 ms with '
-         '`control_thread_priority` 50',
+         '(`make bench`, five times, and eight runs more of its ordinary-thread case) no '
+         'drive stopped falsely and every Twist reached the bus but one, in one run (a '
+         'Twist whose RPDO1 was not steady before it counts as missed too), with the SYNC '
+         'period\'s p99 5.1-7.9 ms, or 3.4-5.5 ms with `control_thread_priority` 50',
          'n/a (no false stop)', None, '',
          'no false `lost` or EMCY 0x8130 / 0x8250; the driver logs WARN `control loop did '
          'not run for … s (this process stalled) …`',
