@@ -14,7 +14,6 @@ from __future__ import annotations
 import json
 import sys
 import threading
-import time
 
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
@@ -22,6 +21,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile
 from std_msgs.msg import Empty, String
 
 from benchmarks.latency import SENT_TOPIC, START_TOPIC, step_twists
+from benchmarks.ros_probe import publish_twist
 from omniball_driver.ros.bringup import SUITE
 from omniball_driver.shared_config import with_shared_config
 from omniball_kinematics.ros.process import run_nodes
@@ -44,11 +44,7 @@ class InProcessTeleop(Node):
 
     def send(self, vx: float, vy: float) -> float:
         """Publish one Twist; returns the wall-clock time just before publishing [s]."""
-        msg = Twist()
-        msg.linear.x, msg.linear.y = vx, vy
-        sent = time.time()
-        self._cmd_vel.publish(msg)
-        return sent
+        return publish_twist(self._cmd_vel, vx, vy)
 
     def _on_start(self, msg: Empty) -> None:
         if self._thread is None:

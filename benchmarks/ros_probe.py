@@ -47,6 +47,15 @@ DomainLease = _support.DomainLease
 wait_until = _support.wait_for
 
 
+def publish_twist(publisher, vx: float, vy: float) -> float:
+    """Publish one Twist of (vx, vy); returns the wall-clock time just before [s]."""
+    msg = Twist()
+    msg.linear.x, msg.linear.y = vx, vy
+    sent = time.time()
+    publisher.publish(msg)
+    return sent
+
+
 class Probe:
     """A node on ``domain_id`` spun by a background thread of its own.
 
@@ -112,11 +121,7 @@ class Probe:
     # -- commands -------------------------------------------------------------------------
     def send(self, vx: float, vy: float) -> float:
         """Publish one Twist; returns the wall-clock time just before publishing [s]."""
-        msg = Twist()
-        msg.linear.x, msg.linear.y = vx, vy
-        sent = time.time()
-        self.cmd_vel.publish(msg)
-        return sent
+        return publish_twist(self.cmd_vel, vx, vy)
 
     def signal(self, topic: str, timeout: float) -> None:
         """One std_msgs/Empty on ``topic``, once a subscriber has matched (a start signal)."""

@@ -10,20 +10,25 @@ import sys
 from support import REPO
 
 
-def test_quick_benchmark_succeeds_writing_the_table_and_json(tmp_path):
+def quick_bench(output_dir, scenarios: str, timeout: float) -> tuple[dict, str]:
+    """``make bench --quick`` on ``scenarios``: the JSON it wrote, and what it printed."""
     result = subprocess.run(
-        [sys.executable, '-m', 'benchmarks', '--quick', '--only', 'offline,method',
-         '--output-dir', str(tmp_path)],
-        cwd=REPO, capture_output=True, text=True, timeout=240)
+        [sys.executable, '-m', 'benchmarks', '--quick', '--only', scenarios,
+         '--output-dir', str(output_dir)],
+        cwd=REPO, capture_output=True, text=True, timeout=timeout)
     assert result.returncode == 0, result.stdout + result.stderr
-    record = json.loads((tmp_path / 'latest.json').read_text(encoding='utf-8'))
+    return json.loads((output_dir / 'latest.json').read_text(encoding='utf-8')), result.stdout
+
+
+def test_quick_benchmark_succeeds_writing_the_table_and_json(tmp_path):
+    record, printed = quick_bench(tmp_path, 'offline,method', 240)
     assert record['machine']['cores'] >= 1 and record['quick'] is True
     measured = {row['measurement'] for row in record['table']}
     assert {'simulator real-time factor', 'kinematics throughput',
             'CAN log time − bus time'} <= measured, measured
     # Every figure that has a target says whether it met it; the table is on stdout.
     assert all(row['met'] in (True, False) for row in record['table'] if row['target'])
-    assert 'simulator real-time factor' in result.stdout
+    assert 'simulator real-time factor' in printed
     # The method check found the driver's logged frames on the bus. Not every one: when two
     # sending threads (at start-up the supervisor's SDOs beside the control loop) log a pair
     # in the other order than the bus carried it, the in-order match leaves frames out. On
@@ -37,12 +42,7 @@ def test_quick_latency_benchmark_succeeds_for_every_place_the_twist_comes_from(t
     """The Twist published in bringup's process (benchmarks/bringup_with_teleop.py), from
     another process into bringup, and into one process per node: each run matched Twists to
     RPDO1 frames and the table gives each sent-at-once figure its target, or none."""
-    result = subprocess.run(
-        [sys.executable, '-m', 'benchmarks', '--quick', '--only', 'latency',
-         '--output-dir', str(tmp_path)],
-        cwd=REPO, capture_output=True, text=True, timeout=400)
-    assert result.returncode == 0, result.stdout + result.stderr
-    record = json.loads((tmp_path / 'latest.json').read_text(encoding='utf-8'))
+    record, _ = quick_bench(tmp_path, 'latency', 400)
     latency = {key: figures for key, figures in record['results']['latency'].items()
                if isinstance(figures, dict)}
     assert set(latency) == {'one_process_teleop', 'one_process', 'per_node'}, set(latency)
