@@ -381,6 +381,10 @@ def test_slope_beyond_traction_fails_to_hide_the_slide(ros):
     probe.wait_status(': simulator', lambda v: v.get('_message', '').startswith(
         'odometry diverges from the ground truth by') and v['ball slipped'] == 'True',
         'the slide reported, with the slip')
+    # That status may come from a slip before the drives held (on a loaded machine the test
+    # can get here within 0.1 s of the start): the slide compared is one after the start.
+    probe.truth.wait_for(lambda m: xy(m[-1])[0] - xy(start_truth)[0] < -0.05, TIMEOUT,
+                         'the platform 5 cm downhill of where it was held')
     slid = [a - b for a, b in zip(xy(probe.truth.last()), xy(start_truth))]
     counted = [a - b for a, b in zip(xy(probe.odom.last()), xy(start_odom))]
     assert slid[0] < -0.05 and math.hypot(*counted) < 0.1 * abs(slid[0]), (slid, counted)
