@@ -3,9 +3,9 @@
 Two layouts, as the suite is deployed: ``bringup`` (cmd_vel_node, driver_node and
 dynamics_node on one executor in one process) and one process per node (``cmd_vel_node``,
 ``driver_node``, ``dynamics_node``, as ``omniball.launch.py`` starts them); and for the
-latency, bringup with a Twist publisher in its process (``benchmarks.bringup_with_teleop``). The driver runs
-its embedded simulator (``can_interface:=virtual``): python-can's virtual bus is
-in-process, so the emulated drives always live in the driver's process.
+latency, bringup with a Twist publisher in its process (``benchmarks.bringup_with_teleop``).
+The driver runs its embedded simulator (``can_interface:=virtual``): python-can's virtual
+bus is in-process, so the emulated drives always live in the driver's process.
 """
 
 from __future__ import annotations
