@@ -3,10 +3,10 @@ it would be: the suite's three nodes and :class:`InProcessTeleop` on one executo
 
     .venv/bin/python -m benchmarks.bringup_with_teleop --ros-args -p benchmark_seed:=1
 
-The benchmark's probe says when to begin (an Empty on ``benchmark/step_twists``, once the drives
-are enabled); the teleop then publishes the same random Twist steps as the probe does from
-its own process (``benchmarks.latency.step_twists``), from a thread of its own, and
-answers with the wall-clock time and vx of each (JSON on ``benchmark/twists_sent``).
+The benchmark's probe says when to begin (an Empty on ``benchmark/step_twists``, once the
+drives are enabled); the teleop then publishes the same random Twist steps as the probe
+does from its own process (``benchmarks.latency.step_twists``), from a thread of its own,
+and answers with the wall-clock time and vx of each (JSON on ``benchmark/twists_sent``).
 """
 
 from __future__ import annotations
@@ -17,18 +17,14 @@ import threading
 
 from geometry_msgs.msg import Twist
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile
+from rclpy.qos import QoSProfile
 from std_msgs.msg import Empty, String
 
 from benchmarks.latency import SENT_TOPIC, START_TOPIC, step_twists
-from benchmarks.ros_probe import publish_twist
+from benchmarks.ros_probe import ANSWER_QOS, publish_twist
 from omniball_driver.ros.bringup import SUITE
 from omniball_driver.shared_config import with_shared_config
 from omniball_kinematics.ros.process import run_nodes
-
-#: The answer is published once; a late reader still gets it.
-SENT_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
 
 class InProcessTeleop(Node):
     """Publishes Twist steps on cmd_vel from its own thread when told to begin."""
@@ -38,7 +34,7 @@ class InProcessTeleop(Node):
         self._duration = self.declare_parameter('benchmark_duration', 20.0).value
         self._seed = self.declare_parameter('benchmark_seed', 0).value
         self._cmd_vel = self.create_publisher(Twist, 'cmd_vel', QoSProfile(depth=10))
-        self._sent = self.create_publisher(String, SENT_TOPIC, SENT_QOS)
+        self._sent = self.create_publisher(String, SENT_TOPIC, ANSWER_QOS)
         self._thread: threading.Thread | None = None
         self.create_subscription(Empty, START_TOPIC, self._on_start, QoSProfile(depth=1))
 

@@ -2,8 +2,9 @@
 
 ``latency.png``: the cumulative distribution of one DDS hop and of Twist → RPDO1 (published
 in bringup's process, from another process into bringup, from another process into one
-process per node), sent at once, each beside the polled (ros2_control-style) baseline. ``sync_jitter.png``: |T − 1/f| of the SYNC periods at each control rate, and under
-one busy process per core. Only what the run measured is drawn.
+process per node), sent at once, each beside the polled (ros2_control-style) baseline.
+``sync_jitter.png``: |T − 1/f| of the SYNC periods at each control rate, and under one busy
+process per core. Only what the run measured is drawn.
 """
 
 from __future__ import annotations

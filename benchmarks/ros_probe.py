@@ -45,6 +45,8 @@ DomainLease = _support.DomainLease
 #: wait_for(condition, timeout, what, event=None): wait for ``condition``, woken by
 #: ``event`` (set when its inputs change); fails naming ``what`` after ``timeout`` s.
 wait_until = _support.wait_for
+#: A message published once, as an answer: a reader that joins later still gets it.
+ANSWER_QOS = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def publish_twist(publisher, vx: float, vy: float) -> float:
@@ -131,8 +133,8 @@ class Probe:
         publisher.publish(Empty())
 
     def wait_for_text(self, topic: str, timeout: float, alive: Callable[[], bool]) -> str:
-        """The std_msgs/String published once on ``topic`` (transient local: also one
-        published before this call).
+        """The std_msgs/String published once on ``topic`` with :data:`ANSWER_QOS` (also
+        one published before this call).
 
         :param alive: False once a suite process died (waiting ends with an error then).
         """
@@ -142,9 +144,7 @@ class Probe:
         def store(msg: String) -> None:
             texts.append(msg.data)
             arrived.set()
-        subscription = self.node.create_subscription(
-            String, topic, store,
-            QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        subscription = self.node.create_subscription(String, topic, store, ANSWER_QOS)
 
         def answered() -> bool:
             if not alive():

@@ -23,7 +23,8 @@ callbacks without).
 It relies on the executor internals of rclpy 7.1 (Jazzy): ``_make_handler``, ``_take_*``,
 ``_tasks``, ``_guard``, ``_sigint_gc``, ``_work_tracker``, and rclpy's Task;
 :func:`omniball_kinematics.ros.executor.make_executor` runs it only where the installed
-rclpy has them as verified, else the plain SingleThreadedExecutor. Waits with a timeout (``spin_once(t)``) take rclpy's own path.
+rclpy has them as verified, else the plain SingleThreadedExecutor. Waits with a timeout
+(``spin_once(t)``) take rclpy's own path.
 """
 
 from __future__ import annotations
