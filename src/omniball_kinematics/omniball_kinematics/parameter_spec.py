@@ -10,7 +10,8 @@ in every node that declares it.
 
 The checks that rclpy descriptors cannot express (finiteness, string choices, integer-array
 bounds) live in :meth:`ParameterSpec.reason_invalid`, so the same reason is given at start
-and at ``ros2 param set``.
+and at ``ros2 param set``. A rule between parameters is a node's cross check, which returns
+one :class:`Refusal` per broken rule, naming the parameters the rule involves.
 """
 
 from __future__ import annotations
@@ -85,6 +86,19 @@ class ParameterSpec:
         return None
 
 
+@dataclass(frozen=True)
+class Refusal:
+    """One broken rule between parameters.
+
+    :param names: every parameter the rule involves: at start, those of them that were
+        overridden fall back to their defaults, and the other overrides are kept.
+    :param reason: what is wrong and what would satisfy the rule, as the user is told.
+    """
+
+    names: tuple[str, ...]
+    reason: str
+
+
 def defaults(specs: tuple[ParameterSpec, ...]) -> dict[str, Value]:
     """Name → default value of a table."""
     return {spec.name: spec.default for spec in specs}
@@ -120,6 +134,18 @@ BASE_FRAME = ParameterSpec('base_frame', 'base_link',
                            'frame of the platform: child frame of odom and sim/ground_truth '
                            '(REP 105)', runtime=True)
 FRAME_PARAMETERS: tuple[ParameterSpec, ...] = (ODOM_FRAME, BASE_FRAME)
+
+
+def frame_refusals(values: dict[str, Value]) -> list[Refusal]:
+    """The rules on :data:`FRAME_PARAMETERS` every node that declares them applies: a pose
+    needs a frame and a child frame (tf2 refuses an empty one), and two distinct ones."""
+    names = (ODOM_FRAME.name, BASE_FRAME.name)
+    if not values[ODOM_FRAME.name] or not values[BASE_FRAME.name]:
+        return [Refusal(names, 'odom_frame and base_frame must not be empty')]
+    if values[ODOM_FRAME.name] == values[BASE_FRAME.name]:
+        return [Refusal(names, f'odom_frame and base_frame are both '
+                               f'{values[ODOM_FRAME.name]!r}')]
+    return []
 
 #: The CAN bus of the two drives, as the driver opens it and the emulated drives sit on it.
 CAN_INTERFACE = ParameterSpec('can_interface', 'socketcan',

@@ -2,7 +2,7 @@
 
 The table gathers the geometry every node shares, the platform the model needs, and the
 odometry's and feedforward's own; :func:`cross_check` is the one place for rules that
-involve several of them, its reason what the node logs at start and ``ros2 param set``
+involve several of them, its reasons what the node logs at start and ``ros2 param set``
 answers.
 """
 
@@ -11,8 +11,10 @@ from __future__ import annotations
 from omniball_dynamics.odometry import ODOMETRY_NOISE_PARAMETERS
 from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformParameters,
                                               reason_invalid)
-from omniball_kinematics.parameter_spec import (FRAME_PARAMETERS, GEOMETRY_PARAMETERS,
-                                                USE_INTRA_PROCESS_COMMS, ParameterSpec, Value)
+from omniball_kinematics.parameter_spec import (BALL_RADIUS, FRAME_PARAMETERS,
+                                                GEOMETRY_PARAMETERS, ROLLER_ANGLE,
+                                                ROLLER_RADIUS, USE_INTRA_PROCESS_COMMS,
+                                                ParameterSpec, Refusal, Value, frame_refusals)
 from omniball_kinematics.roller_kinematics import KinematicsError, RollerKinematics
 
 #: What only dynamics_node declares.
@@ -39,14 +41,18 @@ DYNAMICS_PARAMETERS: tuple[ParameterSpec, ...] = (GEOMETRY_PARAMETERS + PLATFORM
                                                   ODOMETRY_NOISE_PARAMETERS)
 
 
-def cross_check(values: dict[str, Value]) -> str | None:
+#: What a model built from the parameters depends on: a refusal of it names them all.
+MODEL_NAMES = (BALL_RADIUS.name, *(spec.name for spec in PLATFORM_PARAMETERS))
+
+
+def cross_check(values: dict[str, Value]) -> list[Refusal]:
     """Rules between parameters: distinct frames, and a model that can be built."""
-    if not values['odom_frame'] or not values['base_frame']:
-        return 'odom_frame and base_frame must not be empty'
-    if values['odom_frame'] == values['base_frame']:
-        return f'odom_frame and base_frame are both {values["odom_frame"]!r}'
+    refusals = frame_refusals(values)
     try:
         RollerKinematics(values['roller_radius'], values['roller_angle'])
     except KinematicsError as error:
-        return str(error)
-    return reason_invalid(PlatformParameters.from_values(values))
+        refusals.append(Refusal((ROLLER_RADIUS.name, ROLLER_ANGLE.name), str(error)))
+    reason = reason_invalid(PlatformParameters.from_values(values))
+    if reason:
+        refusals.append(Refusal(MODEL_NAMES, reason))
+    return refusals

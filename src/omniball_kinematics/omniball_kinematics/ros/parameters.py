@@ -3,6 +3,10 @@
 A value outside its range is refused with the reason both at start (the override is
 logged as refused and the default kept, so a typo in a YAML file never stops the robot
 from coming up safely) and at ``ros2 param set`` (the set fails, the old value stays).
+A broken rule between parameters is refused the same way: at start only the overrides the
+rule involves fall back to their defaults, every other override is kept (one typo must not
+silently undo a gear ratio set beside it), and the node can ask which names were refused
+(:attr:`DeclaredParameters.refused_at_start`) to hold back what they would make unsafe.
 Once the node runs, a parameter whose spec is not ``runtime`` is refused at every set with
 the same reason in every node: it is read once at start.
 """
@@ -18,9 +22,10 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from omniball_kinematics.parameter_spec import ParameterSpec, Value
+from omniball_kinematics.parameter_spec import ParameterSpec, Refusal, Value
 
-CrossCheck = Callable[[dict[str, Value]], str | None]
+#: The rules between a node's parameters: one :class:`Refusal` per broken rule, [] if none.
+CrossCheck = Callable[[dict[str, Value]], list[Refusal]]
 
 INT64_MIN = -2 ** 63
 INT64_MAX = 2 ** 63 - 1
@@ -62,9 +67,15 @@ class DeclaredParameters:
 
     :param node: the node that declares the table.
     :param specs: the table.
-    :param cross_check: rules that involve several parameters; returns a reason or None.
+    :param cross_check: rules that involve several parameters.
     :param on_change: called with the names that changed after a successful runtime set
         (only ``runtime`` parameters can change then).
+
+    .. attribute:: refused_at_start
+
+        The names whose start value (override or YAML) was refused, by its own range or by a
+        rule between parameters, and replaced by the default: a ``frozenset[str]``, empty
+        when every override was taken. :attr:`start_refusals` maps each to its reason.
     """
 
     def __init__(self, node: Node, specs: tuple[ParameterSpec, ...],
@@ -75,6 +86,7 @@ class DeclaredParameters:
         self._cross_check = cross_check
         self._on_change = on_change
         self.values: dict[str, Value] = {}
+        self.start_refusals: dict[str, str] = {}
         # Cross-field rules and the start-only rule apply to runtime sets only: while
         # declaring, the table is incomplete, and while falling back to the defaults, the
         # rest is still the refused set.
@@ -82,15 +94,39 @@ class DeclaredParameters:
         node.add_on_set_parameters_callback(self._validate)
         for spec in specs:
             self.values[spec.name] = self._declare(spec)
-        reason = cross_check(self.values) if cross_check else None
-        if reason:
-            node.get_logger().error(
-                f'parameters refused at start: {reason}; using the defaults of '
-                f'{", ".join(self._specs)}')
-            node.set_parameters([Parameter(spec.name, value=spec.default) for spec in specs])
-            self.values = {spec.name: spec.default for spec in specs}
+        if cross_check:
+            self._fall_back_where_rules_break(cross_check)
+        self.refused_at_start: frozenset[str] = frozenset(self.start_refusals)
         self._running = True
         node.add_post_set_parameters_callback(self._apply)
+
+    def _fall_back_where_rules_break(self, cross_check: CrossCheck) -> None:
+        """Default the overrides each broken rule involves, until the rules hold.
+
+        Each round defaults at least one more override, so this ends, at worst with every
+        override defaulted; the tables' defaults satisfy their own rules (a test holds them
+        to it), so a rule that involves no override left is a broken table: it is logged.
+        """
+        while refusals := cross_check(self.values):
+            fallen = {}
+            for refusal in refusals:
+                for name in refusal.names:
+                    if self.values[name] != self._specs[name].default:
+                        fallen.setdefault(name, refusal.reason)
+            if not fallen:
+                self._node.get_logger().error(
+                    'the defaults break a rule between parameters: '
+                    f'{"; ".join(refusal.reason for refusal in refusals)}')
+                return
+            for name, reason in fallen.items():
+                default = self._specs[name].default
+                self._node.get_logger().error(
+                    f'parameter {name}: override {self.values[name]!r} refused ({reason}); '
+                    f'using the default {default!r}')
+                self.start_refusals[name] = reason
+                self.values[name] = default
+            self._node.set_parameters([Parameter(name, value=self._specs[name].default)
+                                       for name in fallen])
 
     def __getitem__(self, name: str) -> Value:
         return self.values[name]
@@ -100,6 +136,7 @@ class DeclaredParameters:
             parameter = self._node.declare_parameter(spec.name, spec.default,
                                                      descriptor_for(spec))
         except (InvalidParameterValueException, InvalidParameterTypeException) as error:
+            self.start_refusals[spec.name] = str(error)
             self._node.get_logger().error(
                 f'parameter {spec.name}: override refused ({error}); using the default '
                 f'{spec.default!r}')
@@ -131,9 +168,10 @@ class DeclaredParameters:
                                            reason=f'{parameter.name}: {reason}')
             proposed[parameter.name] = value
         if self._cross_check and self._running:
-            reason = self._cross_check(proposed)
-            if reason:
-                return SetParametersResult(successful=False, reason=reason)
+            refusals = self._cross_check(proposed)
+            if refusals:
+                return SetParametersResult(
+                    successful=False, reason='; '.join(refusal.reason for refusal in refusals))
         return SetParametersResult(successful=True)
 
     def _apply(self, parameters: list[Parameter]) -> None:
