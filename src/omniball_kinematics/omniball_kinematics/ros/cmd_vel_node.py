@@ -4,23 +4,42 @@ Subscribes ``cmd_vel``; publishes ``roller_setpoints`` (sensor_msgs/JointState, 
 rad/s at each roller) on every accepted command (at most one per
 :data:`SETPOINT_INHIBIT_TIME`) and at ``publish_rate``, and /diagnostics once a second.
 All names are relative, so ``__ns`` and remapping apply.
+
+Run-time changes that would weaken a stop are handled per parameter:
+
+- ``max_linear_accel`` / ``max_linear_speed`` (and ``max_yaw_accel`` / ``max_yaw_rate``):
+  refused when a stop from the speed limit would take longer than
+  :data:`~omniball_kinematics.command_limiter.MAX_STOP_TIME`. Every stop decelerates at
+  the acceleration limit, so the reliability bound of the watchdog stop is
+  ``cmd_vel_timeout`` + speed / accel: a pair that makes it minutes is no stop.
+- ``cmd_vel_timeout`` 0: taken (disabling the watchdog is a documented choice, e.g. for
+  senders whose clock is not synchronised), with one WARN, at start or at the set, saying
+  that a silent sender is then not caught at all and the TwistStamped age goes unchecked.
+- ``publish_rate``: its range starts at 5 Hz, so that the setpoints, this node's sign of
+  life to the driver, come at least 2.5 times within the driver's default
+  ``setpoint_timeout`` (0.5 s) while no command arrives; slower, the driver would time
+  them out between two ticks, stop the rollers and warn twice a second.
+- ``yaw_joint``: never a roller joint (the yaw setpoint would bypass every roller limit),
+  and only printable ASCII without spaces (a hidden character makes a name look like
+  another); at start a refused name falls back to '' (angular.z reported and ignored).
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from rclpy.time import Time
 from sensor_msgs.msg import JointState
 
 from omniball_kinematics.command_limiter import (COMMAND_LIMIT_PARAMETERS, CommandLimiter,
-                                                 CommandLimits, RejectReason, check_command)
+                                                 CommandLimits, RejectReason, check_command,
+                                                 stop_time_refusals)
 from omniball_kinematics.parameter_spec import (GEOMETRY_PARAMETERS, USE_INTRA_PROCESS_COMMS,
-                                                ParameterSpec)
+                                                ParameterSpec, Refusal, Value)
 from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.intra_process import IntraProcessPublisher
@@ -41,19 +60,36 @@ YAW_RATE_DEADBAND = 1e-6
 SETPOINT_INHIBIT_TIME = 0.005
 #: How long shutdown waits for subscribers to acknowledge the final zero setpoint [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
+#: A TwistStamped stamped further than this ahead of the node's clock [s] is refused: the
+#: clocks of one robot agree to milliseconds (chrony, NTP, or one machine), so such a stamp
+#: comes from a clock that is wrong or is no time at all, and its age cannot be judged.
+STAMP_AHEAD_TOLERANCE = 0.25
+NANOSECONDS_PER_SECOND = 1_000_000_000
+#: The most characters of a message field, a list of names, … a log line quotes.
+LOG_QUOTE_LIMIT = 200
+
+
+def quoted(text: str, limit: int = LOG_QUOTE_LIMIT) -> str:
+    """``text`` cut to ``limit`` characters with an ellipsis and the full length, so that a
+    huge message or a long list of names cannot flood the log."""
+    if len(text) <= limit:
+        return text
+    return f'{text[:limit]}… ({len(text)} characters)'
 
 CMD_VEL_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + COMMAND_LIMIT_PARAMETERS + (
     ParameterSpec('cmd_vel_timeout', 0.5,
                   'stop when no command arrives for this long; TwistStamped older than this '
                   'are dropped; 0 disables both', 's', 0.0, 60.0, runtime=True),
-    ParameterSpec('publish_rate', 50.0, 'rate of roller_setpoints while no command arrives',
-                  'Hz', 1.0, 1000.0, runtime=True),
+    ParameterSpec('publish_rate', 50.0, 'rate of roller_setpoints while no command arrives; '
+                  'at least 5 Hz, so that the driver (setpoint_timeout 0.5 s by default) sees '
+                  'a setpoint 2.5 times within its timeout', 'Hz', 5.0, 1000.0, runtime=True),
     ParameterSpec('cmd_vel_type', 'auto',
                   'message type on cmd_vel; auto follows the publishers on the topic', '',
                   choices=('auto', 'twist', 'twist_stamped'), runtime=True),
     ParameterSpec('yaw_joint', '',
                   'if set, angular.z is forwarded as a third setpoint of this joint (a yaw '
-                  'axis such as the paper\'s manipulator); if empty it is reported and ignored',
+                  'axis such as the paper\'s manipulator), within max_yaw_rate and '
+                  'max_yaw_accel; never a roller joint; if empty it is reported and ignored',
                   runtime=True),
     USE_INTRA_PROCESS_COMMS,
 )
@@ -61,12 +97,35 @@ CMD_VEL_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + COMMAND_LI
 FIXED_TYPES = {'twist': TWIST_TYPE, 'twist_stamped': TWIST_STAMPED_TYPE}
 
 
+def yaw_joint_problem(name: str) -> str | None:
+    """Why ``name`` cannot be the yaw axis's joint, or None (also for '', no yaw axis)."""
+    if name in JOINT_NAMES:
+        return (f'yaw_joint {name!r} is a roller joint: the yaw rate would drive that roller '
+                'directly, past every roller and platform limit; name the yaw axis\'s own '
+                'joint, or leave it empty')
+    if name and not (name.isascii() and name.isprintable() and ' ' not in name):
+        return (f'yaw_joint {quoted(ascii(name))} has a space or a character that is not '
+                'printable ASCII: such a name can look like another joint\'s')
+    return None
+
+
+def cross_check(values: dict[str, Value]) -> list[Refusal]:
+    """Rules between (and beyond the ranges of) cmd_vel_node's parameters: stops that end
+    within MAX_STOP_TIME, and a yaw joint that is not a roller."""
+    refusals = stop_time_refusals(values)
+    reason = yaw_joint_problem(values['yaw_joint'])
+    if reason:
+        refusals.append(Refusal(('yaw_joint',), reason))
+    return refusals
+
+
 class CmdVelNode(Node):
     """Inverse kinematics, limits and watchdog between cmd_vel and the roller setpoints."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__('cmd_vel_node', **kwargs)
-        self._params = DeclaredParameters(self, CMD_VEL_PARAMETERS, on_change=self._reconfigure)
+        self._params = DeclaredParameters(self, CMD_VEL_PARAMETERS, cross_check,
+                                          on_change=self._reconfigure)
         self._limiter = CommandLimiter(*self._geometry_and_limits())
         self._target = (0.0, 0.0, 0.0)
         now = time.monotonic()
@@ -81,6 +140,9 @@ class CmdVelNode(Node):
         self._yaw_ignored = 0
         #: Publishers warned about for zero-stamped commands, by endpoint GID.
         self._unstamped: dict[bytes, str] = {}
+        #: Publishers on the topic of a type this node does not take, by endpoint GID: each
+        #: is warned about once, while it is there.
+        self._ignored_publishers: set[bytes] = set()
         self._report = {'accepted': 0, 'time': now, 'events': set()}
         self._output = (0.0, 0.0)
 
@@ -98,16 +160,24 @@ class CmdVelNode(Node):
         self.get_logger().info(
             f'listening on {self._topic} ({self._params["cmd_vel_type"]}), publishing '
             f'{self.resolve_topic_name("roller_setpoints")} at {self._params["publish_rate"]} Hz')
+        if self._params['cmd_vel_timeout'] == 0.0:
+            self._warn_watchdog_off()
 
     # -- configuration -------------------------------------------------------------------
     def _geometry_and_limits(self) -> tuple[RollerKinematics, CommandLimits]:
         p = self._params
         return (RollerKinematics(p['roller_radius'], p['roller_angle']),
                 CommandLimits(p['max_linear_speed'], p['max_linear_accel'],
-                              p['max_roller_speed']))
+                              p['max_roller_speed'], p['max_yaw_rate'], p['max_yaw_accel']))
 
     def _reconfigure(self, changed: set[str]) -> None:
         self._limiter.set_limits(*self._geometry_and_limits())
+        if 'yaw_joint' in changed:
+            # Another joint (or none) takes angular.z: it starts from rest, not from the
+            # rate the previous one had.
+            self._limiter.reset_yaw()
+        if 'cmd_vel_timeout' in changed and self._params['cmd_vel_timeout'] == 0.0:
+            self._warn_watchdog_off()
         if 'publish_rate' in changed:
             self.destroy_timer(self._publish_timer)
             self._publish_timer = self.create_timer(1.0 / self._params['publish_rate'],
@@ -124,16 +194,40 @@ class CmdVelNode(Node):
         published &= set(MESSAGE_CLASSES)
         if self._subscribed_type in published or not published:
             return self._subscribed_type or TWIST_TYPE
-        if len(published) > 1:
-            self.get_logger().warn(
-                f'publishers of both Twist and TwistStamped on {self._topic}; following '
-                f'{sorted(published)[0]}', throttle_duration_sec=10.0)
         return sorted(published)[0]
 
     def _follow_type(self) -> None:
         wanted = self._wanted_type()
-        if wanted == self._subscribed_type:
+        if wanted != self._subscribed_type:
+            self._subscribe(wanted)
+        self._warn_ignored_publishers()
+
+    def _warn_ignored_publishers(self) -> None:
+        """One WARN for each new publisher on the topic whose type this node does not take:
+        one topic has one subscription here, of one type, and DDS silently matches none of
+        the other type's messages to it."""
+        ignored = {bytes(info.endpoint_gid): (f'{info.node_namespace.rstrip("/")}/'
+                                              f'{info.node_name}', info.topic_type)
+                   for info in self.get_publishers_info_by_topic(self._topic)
+                   if info.topic_type != self._subscribed_type}
+        new = {gid: who for gid, who in ignored.items() if gid not in self._ignored_publishers}
+        self._ignored_publishers = set(ignored)
+        if not new:
             return
+        self._report['events'].add('publisher of another type ignored')
+        choice = self._params['cmd_vel_type']
+        if choice in FIXED_TYPES:
+            why = f'cmd_vel_type is {choice}'
+        else:
+            why = (f'cmd_vel_type auto follows one type, and {self._subscribed_type} was on '
+                   'the topic first; set cmd_vel_type to choose')
+        for topic_type in sorted({topic_type for _, topic_type in new.values()}):
+            names = sorted(name for name, kind in new.values() if kind == topic_type)
+            self.get_logger().warn(
+                f'{topic_type} on {self._topic} from {quoted(", ".join(names))} is ignored: '
+                f'this node takes {self._subscribed_type} there ({why})')
+
+    def _subscribe(self, wanted: str) -> None:
         if self._subscription is not None:
             self.destroy_subscription(self._subscription)
         callback = self._on_twist if wanted == TWIST_TYPE else self._on_twist_stamped
@@ -148,15 +242,29 @@ class CmdVelNode(Node):
         self._command(msg.linear.x, msg.linear.y, msg.angular.z)
 
     def _on_twist_stamped(self, msg: TwistStamped) -> None:
-        stamp = Time.from_msg(msg.header.stamp, clock_type=self.get_clock().clock_type)
+        # builtin_interfaces/Time allows what no time is (rclpy's Time.from_msg raises on a
+        # negative sec, and takes nanosec ≥ 10⁹ as more seconds): check the fields first.
+        sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
+        if sec < 0 or nanosec >= NANOSECONDS_PER_SECOND:
+            self._reject(RejectReason.MALFORMED_STAMP,
+                         f'TwistStamped header.stamp sec={sec} nanosec={nanosec} is no time '
+                         '(sec must be ≥ 0, nanosec < 1000000000)')
+            return
+        stamp = sec * NANOSECONDS_PER_SECOND + nanosec
         timeout = self._params['cmd_vel_timeout']
-        if stamp.nanoseconds == 0:
+        if stamp == 0:
             self._warn_unstamped()
         elif timeout > 0.0:
-            age = (self.get_clock().now() - stamp).nanoseconds * 1e-9
+            age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
             if age > timeout:
                 self._reject(RejectReason.STALE, f'TwistStamped is {age:.3f} s old '
                              f'(cmd_vel_timeout {timeout} s)')
+                return
+            if -age > STAMP_AHEAD_TOLERANCE:
+                self._reject(RejectReason.FUTURE_STAMP,
+                             f'TwistStamped is stamped {-age:.3f} s ahead of this node\'s '
+                             f'clock (more than {STAMP_AHEAD_TOLERANCE} s), so its age cannot '
+                             'be checked: is the sender\'s clock synchronised?')
                 return
         twist = msg.twist
         self._command(twist.linear.x, twist.linear.y, twist.angular.z)
@@ -175,22 +283,30 @@ class CmdVelNode(Node):
         self._unstamped.update(new or {b'': 'unknown'})
         self.get_logger().warn(
             f'TwistStamped on {self._subscription.topic_name} with a zero stamp (from '
-            f'{", ".join(sorted(new.values())) or "a publisher that left"}): taken as sent '
-            'now, so its age is not checked (publish with header.stamp set, e.g. `ros2 topic '
+            f'{quoted(", ".join(sorted(new.values()))) or "a publisher that left"}): taken as '
+            'sent now, so its age is not checked (publish with header.stamp set, e.g. `ros2 topic '
             'pub` with header: auto)')
 
     def _reject(self, reason: RejectReason, detail: str) -> None:
         self._counts[reason] += 1
         self._report['events'].add(f'rejected {reason.value}')
-        self.get_logger().warn(f'cmd_vel rejected ({reason.value}): {detail}; stopping',
+        self.get_logger().warn(f'cmd_vel rejected ({reason.value}): {quoted(detail)}; stopping',
                                throttle_duration_sec=1.0)
         # A refused command must not leave the previous one running: decelerate to rest.
         self._target = (0.0, 0.0, 0.0)
         self._step()
 
+    def _warn_watchdog_off(self) -> None:
+        speed = f'{math.hypot(self._limiter.vx, self._limiter.vy):.2f}'
+        self.get_logger().warn(
+            f'cmd_vel_timeout 0: the watchdog is off. If {self._topic} goes silent, the '
+            f'rollers keep the last command (now {speed} m/s) until another arrives, with no '
+            'bound on the time; TwistStamped age is not checked. Only this node stopping is '
+            'still caught, by the driver\'s setpoint_timeout')
+
     def _command(self, vx: float, vy: float, wz: float) -> None:
         limits = self._limiter.limits
-        reason = check_command(vx, vy, wz, limits)
+        reason = check_command(vx, vy, wz, limits, yaw_axis=bool(self._params['yaw_joint']))
         if reason is not None:
             self._reject(reason, f'linear=({vx}, {vy}) angular.z={wz}')
             return
@@ -230,11 +346,12 @@ class CmdVelNode(Node):
         # After an executor stall, do not let one step jump by more than two periods allow.
         dt = min(now - self._last_step_time, 2.0 / self._params['publish_rate'])
         self._last_step_time = now
-        limited = self._limiter.step(self._target[0], self._target[1], dt)
+        yaw_target = self._target[2] if self._params['yaw_joint'] else 0.0
+        limited = self._limiter.step(self._target[0], self._target[1], dt, yaw_target)
         if limited.saturated:
             self._saturated += 1
         self._output = (limited.w1, limited.w2)
-        self._publish(limited.w1, limited.w2, self._target[2])
+        self._publish(limited.w1, limited.w2, limited.wz)
 
     def _publish(self, w1: float, w2: float, yaw_rate: float) -> None:
         # A new message each time: the driver and dynamics nodes of this process are handed
@@ -276,6 +393,8 @@ class CmdVelNode(Node):
             'watchdog timeouts': self._timeouts,
             'saturated outputs': self._saturated,
             'angular.z ignored': self._yaw_ignored,
+            'publishers of another type ignored': len(self._ignored_publishers),
+            'watchdog timeout [s]': self._params['cmd_vel_timeout'] or 'off',
             'roller_1 setpoint [rad/s]': self._output[0],
             'roller_2 setpoint [rad/s]': self._output[1],
         }
