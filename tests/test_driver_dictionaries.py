@@ -379,12 +379,14 @@ def test_check_drives_fails_naming_what_the_drive_refuses(tmp_path):
            '16 in the dictionary' in wrong_length.stdout
     assert 'feedforward: unavailable (node 0x01: SDO write 0x1601:01 aborted: 0x06040041' in \
         wrong_length.stdout
-    # A target velocity typed INTEGER16: the drive answers 4 bytes, so it cannot be driven on
-    # that dictionary (it would refuse the 16-bit mapping), and the exit says so.
+    # A target velocity typed INTEGER16: not the driver's type, and the drive answers 4 bytes,
+    # so it cannot be driven on that dictionary (it would refuse the 16-bit mapping), and the
+    # exit says so.
     refused = check_drives('--sim', 'vendor', '--eds', 'vendor', refusing_dictionary(tmp_path))
     assert refused.returncode == 1, refused.stdout
-    assert 'CANNOT BE DRIVEN: 0x60FF target velocity: 32 bits on the drive, 16 in the ' \
-        'dictionary' in refused.stdout
+    assert 'CANNOT BE DRIVEN: 0x60FF target velocity: data type INTEGER16; the driver needs ' \
+        'INTEGER32; 0x60FF target velocity: 32 bits on the drive, 16 in the dictionary\n' \
+        in refused.stdout
     assert '1 of 2 drives can be driven' in refused.stdout
     missing = check_drives('--offline', '--eds', str(tmp_path / 'absent.eds'))
     assert missing.returncode == 2 and 'no such file' in missing.stderr

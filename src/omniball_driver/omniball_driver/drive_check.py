@@ -3,7 +3,7 @@
 Three levels, each adding to the one before:
 
 - the dictionary alone (``--offline``): which required objects it has, which optional ones,
-  and what is lost without each;
+  and what is lost without each; and whether each has a data type the driver can use;
 - the drive by SDO: its identity (0x1000, 0x1018), and for every object the driver uses,
   whether the drive has it and how long it says it is (a drive whose answer is longer or
   shorter than its dictionary says needs its own EDS);
@@ -17,7 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from canopen import RemoteNode
-from canopen.objectdictionary import ObjectDictionary, ODVariable
+from canopen.objectdictionary import ObjectDictionary, ODVariable, datatypes
+from canopen.objectdictionary.datatypes import (DOMAIN, INTEGER8, INTEGER16, INTEGER32,
+                                                UNSIGNED8, UNSIGNED16, UNSIGNED32)
 from canopen.sdo.exceptions import SdoAbortedError
 
 from omniball_driver.drive_capabilities import (GUARD_TIME, LIFE_TIME_FACTOR,
@@ -50,6 +52,31 @@ OPTIONAL_OBJECTS = {
     cia402.ABORT_CONNECTION_OPTION: ('abort connection option', 'quick stop on a lost '
                                      'master', 'the drive reacts in its own way'),
 }
+#: The data types the driver can use for each single-valued object it checks: CiA 402's
+#: (CiA 301's for 0x100C, 0x100D and 0x1017). canopen packs every PDO and SDO value by the
+#: dictionary's type, so a negative velocity in an UNSIGNED32 0x60FF cannot be sent, and a
+#: type it does not know (its EDS import reads it as DOMAIN, 8 bits long) cannot be packed at
+#: all. 0x60B2 and 0x6077 are INTEGER16 in CiA 402 and INTEGER32 on some drives; the driver
+#: maps either. (0x1016 is an array, its entries are not checked.)
+USABLE_TYPES = {
+    cia402.CONTROLWORD: (UNSIGNED16,),
+    cia402.STATUSWORD: (UNSIGNED16,),
+    cia402.MODES_OF_OPERATION: (INTEGER8,),
+    cia402.MODES_OF_OPERATION_DISPLAY: (INTEGER8,),
+    cia402.TARGET_VELOCITY: (INTEGER32,),
+    cia402.VELOCITY_ACTUAL: (INTEGER32,),
+    cia402.TORQUE_OFFSET: (INTEGER16, INTEGER32),
+    cia402.POSITION_ACTUAL: (INTEGER32,),
+    cia402.TORQUE_ACTUAL: (INTEGER16, INTEGER32),
+    cia402.RATED_TORQUE: (UNSIGNED32,),
+    GUARD_TIME: (UNSIGNED16,),
+    LIFE_TIME_FACTOR: (UNSIGNED8,),
+    cia402.PRODUCER_HEARTBEAT_TIME: (UNSIGNED16,),
+    cia402.ABORT_CONNECTION_OPTION: (INTEGER16,),
+}
+#: CiA 301's name of each data type canopen knows (0x0004 → INTEGER32).
+_TYPE_NAMES = {value: name for name, value in vars(datatypes).items()
+               if name.isupper() and isinstance(value, int)}
 
 
 @dataclass
@@ -60,9 +87,12 @@ class ObjectCheck:
     name: str
     required: bool
     in_dictionary: bool
+    #: None when absent, not a single value, or of a type canopen knows no length for.
     bits: int | None
     #: 'ok', 'absent', 'read-only', '<n> bits on the drive', an abort, or '' if not asked.
     drive: str = ''
+    #: Why the dictionary's data type is not one the driver can use; '' when it is.
+    type_problem: str = ''
 
 
 @dataclass
@@ -87,19 +117,41 @@ class DriveReport:
 
 def _bits(dictionary: ObjectDictionary, index: int) -> int | None:
     entry = dictionary.get(index)
-    return len(entry) if isinstance(entry, ODVariable) else None
+    # canopen's length of a type it cannot pack is a guess (8 bits): not shown as a length.
+    if not isinstance(entry, ODVariable) or entry.data_type not in ODVariable.STRUCT_TYPES:
+        return None
+    return len(entry)
+
+
+def _type_problem(dictionary: ObjectDictionary, index: int) -> str:
+    """Why the dictionary's data type of ``index`` is not one the driver can use; '' when it
+    is, or when the object is absent or not a single value (``capabilities`` says so)."""
+    entry = dictionary.get(index)
+    usable = USABLE_TYPES.get(index)
+    if usable is None or not isinstance(entry, ODVariable) or entry.data_type in usable:
+        return ''
+    given = _TYPE_NAMES.get(entry.data_type,
+                            f'0x{entry.data_type:04X}, which is no CiA 301 data type')
+    if entry.data_type == DOMAIN:
+        # canopen's EDS import turns a DataType above 0x1B that it cannot resolve into DOMAIN.
+        given += ' (or one canopen does not know)'
+    needed = ' or '.join(_TYPE_NAMES[data_type] for data_type in usable)
+    return f'data type {given}; the driver needs {needed}'
 
 
 def check_dictionary(dictionary: ObjectDictionary, node_id: int, source: str,
                      require_master_watch: bool = True) -> DriveReport:
-    """What the dictionary alone promises."""
+    """What the dictionary alone promises. An object of a type the driver cannot use is a
+    problem, required or not: the driver would map or write it with that type."""
     report = DriveReport(node_id, source)
-    for index, name in REQUIRED_OBJECTS.items():
-        report.objects.append(ObjectCheck(index, name, True, index in dictionary,
-                                          _bits(dictionary, index)))
-    for index, (name, _, _) in OPTIONAL_OBJECTS.items():
-        report.objects.append(ObjectCheck(index, name, False, index in dictionary,
-                                          _bits(dictionary, index)))
+    named = [(index, name, True) for index, name in REQUIRED_OBJECTS.items()] + \
+        [(index, name, False) for index, (name, _, _) in OPTIONAL_OBJECTS.items()]
+    for index, name, required in named:
+        check = ObjectCheck(index, name, required, index in dictionary, _bits(dictionary, index),
+                            type_problem=_type_problem(dictionary, index))
+        report.objects.append(check)
+        if check.type_problem:
+            report.problems.append(f'0x{index:04X} {name}: {check.type_problem}')
     watches = master_watches(dictionary)
     try:
         report.lost = dict(capabilities(dictionary).missing)
@@ -193,6 +245,7 @@ def format_report(report: DriveReport) -> str:
         lines.append('  required for motion:' if required else '  optional:')
         for check in (c for c in report.objects if c.required == required):
             where = ('in the dictionary' + (f' ({check.bits} bits)' if check.bits else '')
+                     + (f', {check.type_problem}' if check.type_problem else '')
                      if check.in_dictionary else 'not in the dictionary')
             drive = f'; drive: {check.drive}' if check.drive else ''
             lost = '' if required or check.in_dictionary and check.drive in ('', 'ok') \
