@@ -73,15 +73,15 @@ class CommandLimits:
 def stop_time_refusals(values: dict[str, Value]) -> list[Refusal]:
     """The rules that keep every stop within :data:`MAX_STOP_TIME` of top speed."""
     refusals = []
-    for speed, accel, unit in ((MAX_LINEAR_SPEED, MAX_LINEAR_ACCEL, 'm/s'),
-                               (MAX_YAW_RATE, MAX_YAW_ACCEL, 'rad/s')):
+    for speed, accel in ((MAX_LINEAR_SPEED, MAX_LINEAR_ACCEL), (MAX_YAW_RATE, MAX_YAW_ACCEL)):
         stop_time = values[speed.name] / values[accel.name]
         if stop_time > MAX_STOP_TIME:
             refusals.append(Refusal((speed.name, accel.name), (
-                f'{accel.name} {values[accel.name]} {unit}/s²: a stop from {speed.name} '
-                f'{values[speed.name]} {unit} would take {stop_time:.3g} s, more than '
+                f'{accel.name} {values[accel.name]} {accel.unit}: a stop from {speed.name} '
+                f'{values[speed.name]} {speed.unit} would take {stop_time:.3g} s, more than '
                 f'{MAX_STOP_TIME} s (raise {accel.name} to at least '
-                f'{values[speed.name] / MAX_STOP_TIME:.3g} {unit}/s² or lower {speed.name})')))
+                f'{values[speed.name] / MAX_STOP_TIME:.3g} {accel.unit} or lower '
+                f'{speed.name})')))
     return refusals
 
 

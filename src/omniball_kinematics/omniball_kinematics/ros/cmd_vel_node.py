@@ -38,6 +38,7 @@ from sensor_msgs.msg import JointState
 from omniball_kinematics.command_limiter import (COMMAND_LIMIT_PARAMETERS, CommandLimiter,
                                                  CommandLimits, RejectReason, check_command,
                                                  stop_time_refusals)
+from omniball_kinematics.joint_message import quote
 from omniball_kinematics.parameter_spec import (GEOMETRY_PARAMETERS, USE_INTRA_PROCESS_COMMS,
                                                 ParameterSpec, Refusal, Value)
 from omniball_kinematics.roller_kinematics import RollerKinematics
@@ -65,16 +66,6 @@ SHUTDOWN_ACK_TIMEOUT = 0.5
 #: comes from a clock that is wrong or is no time at all, and its age cannot be judged.
 STAMP_AHEAD_TOLERANCE = 0.25
 NANOSECONDS_PER_SECOND = 1_000_000_000
-#: The most characters of a message field, a list of names, … a log line quotes.
-LOG_QUOTE_LIMIT = 200
-
-
-def quoted(text: str, limit: int = LOG_QUOTE_LIMIT) -> str:
-    """``text`` cut to ``limit`` characters with an ellipsis and the full length, so that a
-    huge message or a long list of names cannot flood the log."""
-    if len(text) <= limit:
-        return text
-    return f'{text[:limit]}… ({len(text)} characters)'
 
 CMD_VEL_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + COMMAND_LIMIT_PARAMETERS + (
     ParameterSpec('cmd_vel_timeout', 0.5,
@@ -104,7 +95,7 @@ def yaw_joint_problem(name: str) -> str | None:
                 'directly, past every roller and platform limit; name the yaw axis\'s own '
                 'joint, or leave it empty')
     if name and not (name.isascii() and name.isprintable() and ' ' not in name):
-        return (f'yaw_joint {quoted(ascii(name))} has a space or a character that is not '
+        return (f'yaw_joint {quote(name)} has a space or a character that is not '
                 'printable ASCII: such a name can look like another joint\'s')
     return None
 
@@ -224,7 +215,7 @@ class CmdVelNode(Node):
         for topic_type in sorted({topic_type for _, topic_type in new.values()}):
             names = sorted(name for name, kind in new.values() if kind == topic_type)
             self.get_logger().warn(
-                f'{topic_type} on {self._topic} from {quoted(", ".join(names))} is ignored: '
+                f'{topic_type} on {self._topic} from {quote(names)} is ignored: '
                 f'this node takes {self._subscribed_type} there ({why})')
 
     def _subscribe(self, wanted: str) -> None:
@@ -283,14 +274,16 @@ class CmdVelNode(Node):
         self._unstamped.update(new or {b'': 'unknown'})
         self.get_logger().warn(
             f'TwistStamped on {self._subscription.topic_name} with a zero stamp (from '
-            f'{quoted(", ".join(sorted(new.values()))) or "a publisher that left"}): taken as '
+            f'{quote(sorted(new.values())) if new else "a publisher that left"}): taken as '
             'sent now, so its age is not checked (publish with header.stamp set, e.g. `ros2 topic '
             'pub` with header: auto)')
 
     def _reject(self, reason: RejectReason, detail: str) -> None:
+        """Count, warn and stop. ``detail`` quotes numbers only, as repr gives them (at most
+        24 characters a float), never a ``.3f`` of a 300-digit value or a message's text."""
         self._counts[reason] += 1
         self._report['events'].add(f'rejected {reason.value}')
-        self.get_logger().warn(f'cmd_vel rejected ({reason.value}): {quoted(detail)}; stopping',
+        self.get_logger().warn(f'cmd_vel rejected ({reason.value}): {detail}; stopping',
                                throttle_duration_sec=1.0)
         # A refused command must not leave the previous one running: decelerate to rest.
         self._target = (0.0, 0.0, 0.0)
@@ -314,7 +307,7 @@ class CmdVelNode(Node):
             self._yaw_ignored += 1
             self._report['events'].add('angular.z ignored')
             self.get_logger().warn(
-                f'angular.z={wz:.3f} rad/s ignored: the ball drive cannot turn the platform '
+                f'angular.z={wz:.4g} rad/s ignored: the ball drive cannot turn the platform '
                 '(set yaw_joint to forward it to a yaw axis)', throttle_duration_sec=5.0)
         self._accepted += 1
         self._report['accepted'] += 1
