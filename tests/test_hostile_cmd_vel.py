@@ -22,9 +22,10 @@ from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS
 from omniball_driver.ros.driver_parameters import cross_check as driver_cross_check
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS
 from omniball_dynamics.ros.dynamics_parameters import cross_check as dynamics_cross_check
-from omniball_kinematics.parameter_spec import defaults
+from omniball_kinematics.parameter_spec import ParameterSpec, Refusal, defaults
 from omniball_kinematics.ros.cmd_vel_node import CMD_VEL_PARAMETERS, CmdVelNode
 from omniball_kinematics.ros.cmd_vel_node import cross_check as cmd_vel_cross_check
+from omniball_kinematics.ros.parameters import DeclaredParameters
 
 R = 0.025
 SQRT2 = math.sqrt(2.0)
@@ -291,6 +292,48 @@ def test_tables_succeed_with_their_defaults_breaking_no_rule():
                          (DRIVER_PARAMETERS, driver_cross_check),
                          (DYNAMICS_PARAMETERS, dynamics_cross_check)):
         assert check(defaults(table)) == []
+
+
+#: A table of three lengths [m] for the generic tests: low < high < top.
+ORDERED = (ParameterSpec('low', 1.0, 'a length', 'm', 0.0, 10.0, runtime=True),
+           ParameterSpec('high', 2.0, 'a longer one', 'm', 0.0, 10.0, runtime=True),
+           ParameterSpec('top', 5.0, 'the longest', 'm', 0.0, 10.0, runtime=True))
+
+
+def ordered(values) -> list[Refusal]:
+    refusals = []
+    for shorter, longer in (('low', 'high'), ('high', 'top')):
+        if values[shorter] >= values[longer]:
+            refusals.append(Refusal((shorter, longer), f'{shorter} {values[shorter]} m must be '
+                                    f'below {longer} {values[longer]} m'))
+    return refusals
+
+
+def declared(ros, name: str, **overrides) -> DeclaredParameters:
+    node = ros.add(Node(name, context=ros.context, parameter_overrides=[
+        Parameter(key, value=value) for key, value in overrides.items()]))
+    return DeclaredParameters(node, ORDERED, ordered)
+
+
+def test_declared_parameters_succeed_defaulting_only_what_a_broken_rule_names(ros):
+    # low 3 m ≥ the default high 2 m: of the two only low was overridden, so only it falls
+    # back; top 7 m (breaking nothing) is kept.
+    params = declared(ros, 'one', low=3.0, top=7.0)
+    assert params.values == {'low': 1.0, 'high': 2.0, 'top': 7.0}
+    assert params.refused_at_start == frozenset({'low'})
+    assert params.start_refusals == {'low': 'low 3.0 m must be below high 2.0 m'}
+    assert params._node.get_parameter('low').value == 1.0
+    # low 3 < high 4, but high 4 ≥ top 3.5: high and top fall back (2 m, 5 m), and then
+    # low 3 ≥ high 2 breaks the first rule: low follows in a second round.
+    params = declared(ros, 'chain', low=3.0, high=4.0, top=3.5)
+    assert params.refused_at_start == frozenset({'low', 'high', 'top'})
+    assert params.values == defaults(ORDERED)
+    # At run time the same rule refuses the set, with its reason, and the value stays.
+    result = params._node.set_parameters([Parameter('high', value=6.0)])[0]
+    assert not result.successful and result.reason == 'high 6.0 m must be below top 5.0 m'
+    assert params['high'] == 2.0
+    # A clean start refuses nothing.
+    assert declared(ros, 'clean', low=0.5, high=4.0).refused_at_start == frozenset()
 
 
 def test_start_overrides_succeed_kept_beside_refused_ones(ros):

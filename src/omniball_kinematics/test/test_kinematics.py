@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from omniball_kinematics.command_limiter import (CommandLimiter, CommandLimits, RejectReason,
-                                                 check_command)
+                                                 check_command, stop_time_refusals)
 from omniball_kinematics.roller_kinematics import (KinematicsError, RollerKinematics,
                                                    jacobian_determinant, roller_jacobian,
                                                    rotation)
@@ -201,3 +201,36 @@ def test_check_command_fails_on_bad_input(twist, reason):
 def test_check_command_succeeds_on_fast_but_plausible_input():
     # 5 m/s exceeds the 3 m/s limit but is a real request: scaled, not refused.
     assert check_command(5.0, 0.0, 0.0, LIMITS) is None
+
+
+def test_check_command_fails_on_an_absurd_yaw_rate_only_for_a_yaw_axis():
+    # 11 rad/s > 10 × max_yaw_rate 1 rad/s: absurd when it drives a yaw axis; without one
+    # angular.z is only reported, so the linear part of the command is still good.
+    assert check_command(0.0, 0.0, 11.0, LIMITS, yaw_axis=True) is RejectReason.ABSURD
+    assert check_command(0.0, 0.0, 9.0, LIMITS, yaw_axis=True) is None
+    assert check_command(0.0, 0.0, 11.0, LIMITS) is None
+
+
+def test_limiter_succeeds_bounding_the_yaw_rate_and_its_change():
+    limiter = fresh_limiter(CommandLimits(3.0, 2.0, 150.0, max_yaw_rate=1.0, max_yaw_accel=2.0))
+    # From rest towards 5 rad/s for 0.1 s at 2 rad/s²: 0.2 rad/s, the goal cut to 1 rad/s.
+    out = limiter.step(0.0, 0.0, 0.1, target_wz=5.0)
+    assert out.wz == pytest.approx(0.2) and out.yaw_limited and out.saturated
+    out = limiter.step(0.0, 0.0, 10.0, target_wz=5.0)
+    assert out.wz == pytest.approx(1.0)
+    # The linear part does not move the yaw axis, nor the yaw rate the rollers.
+    assert (out.w1, out.w2) == (0.0, 0.0)
+    # A stop decelerates at 2 rad/s² too: 1 → 0.8 rad/s in 0.1 s.
+    assert limiter.step(0.0, 0.0, 0.1).wz == pytest.approx(0.8)
+    limiter.reset_yaw()
+    assert limiter.step(0.0, 0.0, 0.0).wz == 0.0
+
+
+def test_stop_time_rule_fails_naming_both_limits_of_a_slow_stop():
+    values = {'max_linear_speed': 3.0, 'max_linear_accel': 0.5, 'max_yaw_rate': 1.0,
+              'max_yaw_accel': 0.2}
+    # 3 / 0.5 = 6 s > 5 s; 1 / 0.2 = 5 s is at the bound: allowed.
+    refusals = stop_time_refusals(values)
+    assert [refusal.names for refusal in refusals] == [('max_linear_speed', 'max_linear_accel')]
+    assert 'would take 6 s, more than 5.0 s' in refusals[0].reason
+    assert stop_time_refusals(values | {'max_linear_accel': 0.6}) == []

@@ -89,7 +89,7 @@ class DeclaredParameters:
         self.start_refusals: dict[str, str] = {}
         # Cross-field rules and the start-only rule apply to runtime sets only: while
         # declaring, the table is incomplete, and while falling back to the defaults, the
-        # rest is still the refused set.
+        # fallback checks the rules itself, on the whole table.
         self._running = False
         node.add_on_set_parameters_callback(self._validate)
         for spec in specs:
