@@ -262,7 +262,9 @@ def test_reset_and_set_pose_succeed(ros):
     rig.set_pose.publish(pose)
     odom = rig.wait_for_pose(1.0, 2.0, math.pi / 2, 'set pose')
     assert [odom.pose.covariance[i] for i in (0, 7, 35)] == pytest.approx([0.01, 0.02, 0.03])
-    rig.drive(t, (2.0, 2.0), (3.0, 3.0), 2)
+    # The reset and the set pose forgot the rollers' anchor: the next sample is the new one.
+    rig.anchor(t + 10 * MS, [2.0, 2.0])
+    rig.drive(t + 10 * MS, (2.0, 2.0), (3.0, 3.0), 2)
     rig.wait_for_pose(1.0, 2.0353553, math.pi / 2, 'moving on from the set pose')
     # A pose in another frame is refused: it would need a tf lookup.
     pose.header.frame_id = 'map'
@@ -338,9 +340,9 @@ def test_parameters_fail_out_of_range_and_succeed_in_range(ros):
 
 def test_parameters_fail_at_start_on_equal_frames(ros):
     node = start_node(ros, odom_frame='base_link', mass_platform=12.0)
-    # The cross-check refuses the set and keeps every default.
+    # The cross-check defaults the override it names and keeps the valid one (issue 26.5).
     assert node.get_parameter('odom_frame').value == 'odom'
-    assert node.get_parameter('mass_platform').value == 10.1
+    assert node.get_parameter('mass_platform').value == 12.0
 
 
 def test_tf_succeeds_reporting_its_state(ros):

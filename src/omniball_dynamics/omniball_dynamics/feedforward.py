@@ -14,7 +14,9 @@ difference of two successive setpoints over their stamps, then
   floor. The traction margin is computed from the unclamped demand, so such a step is
   reported as slipping rather than hidden.
 
-Samples whose stamp is not after the last one are refused with a reason, as in odometry.
+Setpoints whose stamp is not after the last one, or ahead of the reader's clock, are
+refused with a reason, and a stream refused for its stamps for long is taken again, as in
+odometry (:class:`~omniball_dynamics.odometry.StampGate`).
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from omniball_dynamics.odometry import NANOSECONDS, SampleRejection
+from omniball_dynamics.odometry import NANOSECONDS, SampleRejection, StampGate
 from omniball_dynamics.platform_model import PlatformModel, TractionState
 
 
@@ -56,7 +58,8 @@ class SetpointFeedforward:
     def __init__(self, model: PlatformModel, time_constant: float) -> None:
         self.model = model
         self.time_constant = float(time_constant)
-        self._last: tuple[int, np.ndarray] | None = None
+        self._stamps = StampGate()
+        self._last_speeds: np.ndarray | None = None
         self._acceleration = np.zeros(2)
 
     def configure(self, model: PlatformModel, time_constant: float) -> None:
@@ -65,32 +68,39 @@ class SetpointFeedforward:
         self.time_constant = float(time_constant)
 
     def reset(self) -> None:
-        """Forget the last setpoint: the next one is taken as steady (ẇ = 0)."""
-        self._last = None
+        """Forget the last setpoint and its stamp: the next one is taken as steady (ẇ = 0)."""
+        self._stamps.clear()
+        self._last_speeds = None
         self._acceleration = np.zeros(2)
 
-    def update(self, stamp_ns: int, roller_speeds: tuple[float, float],
-               heading: float) -> Feedforward | SampleRejection:
+    def update(self, stamp_ns: int, roller_speeds: tuple[float, float], heading: float,
+               now_ns: int | None = None) -> Feedforward | SampleRejection:
         """The torque for this setpoint, or why the setpoint was refused.
 
         :param stamp_ns: setpoint time [ns].
         :param roller_speeds: desired (w1, w2) [rad/s].
         :param heading: platform yaw in odom [rad], which orients the slope.
+        :param now_ns: the reader's clock [ns], which no stamp may lead; None offline.
+        :returns: the torque, or the reason; after REANCHORED the setpoint is taken as
+            steady (ẇ = 0), the start of the next derivative, and no torque comes of it.
         """
         speeds = np.asarray(roller_speeds, dtype=float)
         if not np.all(np.isfinite(speeds)):
             return SampleRejection.NON_FINITE
-        if self._last is not None:
-            last_stamp, last_speeds = self._last
-            if stamp_ns < last_stamp:
-                return SampleRejection.OUT_OF_ORDER
-            if stamp_ns == last_stamp:
-                return SampleRejection.DUPLICATE
+        last_stamp = self._stamps.last_ns
+        reason = self._stamps.check(stamp_ns, now_ns)
+        if reason is SampleRejection.REANCHORED:
+            self._last_speeds = speeds
+            self._acceleration = np.zeros(2)
+        if reason is not None:
+            return reason
+        self._stamps.take(stamp_ns)
+        if last_stamp is not None and self._last_speeds is not None:
             dt = (stamp_ns - last_stamp) * NANOSECONDS
-            raw = (speeds - last_speeds) / dt
+            raw = (speeds - self._last_speeds) / dt
             gain = dt / (self.time_constant + dt)   # backward-Euler first-order filter
             self._acceleration = self._acceleration + gain * (raw - self._acceleration)
-        self._last = (stamp_ns, speeds)
+        self._last_speeds = speeds
         demanded = self._acceleration
         used, clamped = self._clamp(demanded)
         torque = self.model.inverse_dynamics(speeds, used, heading)

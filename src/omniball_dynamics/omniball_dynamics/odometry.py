@@ -18,11 +18,14 @@ when the IMU was first anchored); an integrated yaw rate adds σ_ω² dt² per I
 The twist variance is not accumulated — a velocity error does not add up — but scales
 with speed (slip is proportional to speed), on top of a floor.
 
-Samples that could not come from a working robot are refused with a counted reason: a
-stamp not after the last one (out of order or duplicate), a NaN or infinity, a roller
-that moved faster than any motor could between two samples, or a measured speed above
-that bound. After an impossible jump the odometry re-anchors on the new position without
-moving: an encoder reset or a glitch loses the step instead of teleporting the robot.
+Samples that could not come from a working robot are refused with a reason: a stamp not
+after the last one (out of order or duplicate) or ahead of the reader's clock, a NaN or
+infinity, a value beyond what any robot or sensor produces (see the bounds below), a
+roller that moved faster than any motor could between two samples, or a measured speed
+above that bound. After an impossible jump the odometry re-anchors on the new position
+without moving: an encoder reset or a glitch loses the step instead of teleporting the
+robot. Each stream's stamps pass a :class:`StampGate`, so that one message from the future
+cannot become the "last" sample every real one is then older than.
 """
 
 from __future__ import annotations
@@ -40,6 +43,32 @@ from omniball_kinematics.roller_kinematics import RollerKinematics
 LOGGER = logging.getLogger(__name__)
 NANOSECONDS = 1e-9
 
+#: A stamp further ahead of the reader's clock than this is refused [ns]. A measurement
+#: cannot come from the future; what can is a sender whose clock is off. Clocks synchronised
+#: by NTP or chrony agree within milliseconds, so 0.1 s is a wide margin, and it keeps
+#: small what one forged stamp can do: the jump bound allows max_roller_speed × 0.1 s more.
+FUTURE_STAMP_TOLERANCE_NS = 100_000_000
+#: A stream whose every sample has been refused for its stamp (ahead of the clock, or
+#: behind the last sample taken) for this long [ns] is taken again from its next sample:
+#: a clock that jumped, or a sender whose clock is off, must not freeze the odometry for
+#: good. As long as the diagnostics' joint_states timeout, so the odometry is back as it
+#: would be declared stale.
+STAMP_REANCHOR_TIMEOUT_NS = 1_000_000_000
+#: No roller position [rad] beyond this is a measurement: a double then no longer
+#: resolves an encoder increment (≈ 1e-4 rad at the roller; 1e11 · 2⁻⁵² ≈ 2e-5 rad), and a
+#: roller turning at 500 rad/s without a stop needs six years to get there.
+MAX_ROLLER_POSITION = 1e11
+#: No gyro reports a yaw rate [rad/s] beyond this: ±2000 °/s is the widest full scale of
+#: common MEMS gyros, and the ball drive itself cannot turn the platform at all.
+MAX_YAW_RATE = math.radians(2000.0)
+#: No variance [m², rad², (rad/s)²] above this carries information: it is what /odom
+#: reports for what it does not observe (σ = 1 km, or a heading known to no turn). Larger
+#: ones are refused, as they would overflow to inf once propagated.
+MAX_VARIANCE = 1e6
+#: No pose [m] set in a planar odom frame is further than this from its origin: 1e7 m is
+#: a quarter of the Earth's meridian.
+MAX_POSITION = 1e7
+
 #: The growth rates of :class:`OdometryNoise` as dynamics_node declares them.
 POSITION_VARIANCE_PER_METRE = ParameterSpec(
     'position_variance_per_metre', 1e-4,
@@ -54,14 +83,75 @@ ODOMETRY_NOISE_PARAMETERS: tuple[ParameterSpec, ...] = (POSITION_VARIANCE_PER_ME
 
 
 class SampleRejection(Enum):
-    """Why a roller or IMU sample was not used."""
+    """Why a roller, IMU or setpoint sample was not used."""
 
     NON_FINITE = 'non_finite'
+    FUTURE_STAMP = 'future_stamp'
     OUT_OF_ORDER = 'out_of_order'
     DUPLICATE = 'duplicate'
+    #: Not integrated but taken as the new anchor: the stream's stamps had been refused for
+    #: longer than STAMP_REANCHOR_TIMEOUT_NS.
+    REANCHORED = 'reanchored'
     IMPOSSIBLE_JUMP = 'impossible_jump'
     IMPOSSIBLE_SPEED = 'impossible_speed'
+    IMPOSSIBLE_POSITION = 'impossible_position'
+    IMPOSSIBLE_YAW_RATE = 'impossible_yaw_rate'
+    IMPOSSIBLE_VARIANCE = 'impossible_variance'
     NO_HEADING = 'no_heading'
+
+
+class StampGate:
+    """The stamps of one stream: each after the last one taken, none from the future.
+
+    The future is the reader's clock (``now_ns``) plus FUTURE_STAMP_TOLERANCE_NS, plus the
+    lead a re-anchored stream showed (below). When every sample has been refused for its
+    stamp for STAMP_REANCHOR_TIMEOUT_NS of the reader's clock, the next one refused so is
+    taken as the new last stamp instead (:attr:`SampleRejection.REANCHORED`), and the lead
+    its clock then has over the reader's is accepted from then on: a sender whose clock
+    is off by an hour is followed after a second of refusals, not never.
+    """
+
+    def __init__(self) -> None:
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the stream: the next stamp is taken as its first."""
+        #: The stamp of the last sample taken [ns], None before the first.
+        self.last_ns: int | None = None
+        #: The accepted lead of the stream's clock over the reader's [ns].
+        self.lead_ns = 0
+        #: The reader's clock at the first refusal since the last sample taken [ns].
+        self.refused_since_ns: int | None = None
+
+    def check(self, stamp_ns: int, now_ns: int | None) -> SampleRejection | None:
+        """Why ``stamp_ns`` is refused (REANCHORED: it becomes the last stamp), or None.
+
+        :param now_ns: the reader's clock [ns]; None (an offline replay) orders the stamps
+            only, with no future and no re-anchoring.
+        """
+        if now_ns is not None and stamp_ns - now_ns > self.lead_ns + FUTURE_STAMP_TOLERANCE_NS:
+            reason = SampleRejection.FUTURE_STAMP
+        elif self.last_ns is not None and stamp_ns < self.last_ns:
+            reason = SampleRejection.OUT_OF_ORDER
+        elif self.last_ns is not None and stamp_ns == self.last_ns:
+            # Taking a repeated stamp as the anchor would change nothing: never re-anchored.
+            return SampleRejection.DUPLICATE
+        else:
+            return None
+        if now_ns is None:
+            return reason
+        if self.refused_since_ns is None or now_ns < self.refused_since_ns:
+            self.refused_since_ns = now_ns
+        if now_ns - self.refused_since_ns < STAMP_REANCHOR_TIMEOUT_NS:
+            return reason
+        self.take(stamp_ns)
+        self.lead_ns = max(stamp_ns - now_ns, 0)
+        return SampleRejection.REANCHORED
+
+    def take(self, stamp_ns: int) -> None:
+        """The sample stamped ``stamp_ns`` was used: it is the last one."""
+        self.last_ns = stamp_ns
+        self.refused_since_ns = None
 
 
 class HeadingSource(Enum):
@@ -144,12 +234,10 @@ class RollerOdometry:
         self.kinematics = kinematics
         self.max_roller_speed = float(max_roller_speed)
         self.noise = noise
-        self.joint_rejections = {reason: 0 for reason in SampleRejection}
-        self.imu_rejections = {reason: 0 for reason in SampleRejection}
         self.accepted_samples = 0
         self._last_positions: tuple[float, float] | None = None
-        self._last_stamp_ns = 0
-        self._last_imu_stamp_ns: int | None = None
+        self._joint_stamps = StampGate()
+        self._imu_stamps = StampGate()
         self._last_yaw_rate: float | None = None
         self._yaw_rate_variance = noise.yaw_rate_variance
         self._orientation_offset: float | None = None
@@ -166,7 +254,7 @@ class RollerOdometry:
         self.noise = noise
 
     def reset(self) -> None:
-        """Back to the origin of odom, heading 0, distance 0."""
+        """Back to the origin of odom, heading 0, distance 0 (see :meth:`set_pose`)."""
         self.set_pose(0.0, 0.0, 0.0)
 
     def set_pose(self, x: float, y: float, theta: float,
@@ -174,22 +262,21 @@ class RollerOdometry:
         """Put the platform at (x, y, θ) in odom, with a 3×3 covariance over (x, y, θ).
 
         Without a covariance, or with one below the floor, each variance is the floor.
-        The next IMU orientation is re-anchored to θ; the next roller sample integrates from
-        where the rollers are then, so motion between the call and that sample is lost.
+        The odometry starts afresh: the last roller and IMU stamps are forgotten (a stamp
+        from the future that got in cannot outlive a reset), the next roller sample is the
+        new anchor, so motion between the call and that sample is lost, and the next IMU
+        orientation is re-anchored to θ.
 
-        :raises ValueError: for a non-finite pose or covariance, or one that is not 3×3.
+        :raises ValueError: for a non-finite pose, one further than MAX_POSITION from the
+            origin, or a covariance that is not a symmetric positive semi-definite 3×3
+            matrix with variances up to MAX_VARIANCE.
         """
         if not _finite(x, y, theta):
-            raise ValueError(f'pose ({x}, {y}, {theta}) is not finite')
-        floor = self.noise.minimum_variance * np.eye(3)
-        if covariance is None:
-            covariance = floor
-        covariance = np.array(covariance, dtype=float)
-        if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)):
-            raise ValueError('the pose covariance must be a finite 3×3 matrix over (x, y, θ)')
-        covariance = 0.5 * (covariance + covariance.T)
-        np.fill_diagonal(covariance, np.maximum(np.diag(covariance),
-                                                self.noise.minimum_variance))
+            raise ValueError(f'pose ({x!r}, {y!r}, {theta!r}) is not finite')
+        if max(abs(x), abs(y)) > MAX_POSITION:
+            raise ValueError(f'pose ({x:.6g}, {y:.6g}) m is further than {MAX_POSITION:g} m '
+                             'from the origin of odom')
+        covariance = self._pose_covariance(covariance)
         self._x, self._y = float(x), float(y)
         self._theta = wrap_angle(float(theta))
         self._theta_at_last_sample = self._theta
@@ -197,24 +284,57 @@ class RollerOdometry:
         self._vx = self._vy = 0.0
         self._distance = 0.0
         self._orientation_offset = None
+        self._last_positions = None
+        self._joint_stamps.clear()
+        self._imu_stamps.clear()
+        self._last_yaw_rate = None
+
+    def _pose_covariance(self, covariance: np.ndarray | None) -> np.ndarray:
+        """The covariance set_pose takes, its variances floored; ValueError if none can be."""
+        if covariance is None:
+            return self.noise.minimum_variance * np.eye(3)
+        covariance = np.array(covariance, dtype=float)
+        if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)):
+            raise ValueError('the pose covariance must be a finite 3×3 matrix over (x, y, θ)')
+        largest = float(np.max(np.abs(covariance)))
+        if largest > MAX_VARIANCE:
+            raise ValueError(f'the pose covariance has an entry of {largest:.6g}, above '
+                             f'{MAX_VARIANCE:g}: no variance so large carries information')
+        # Rounding in the sender may leave ~1e-16 relative asymmetry or negative eigenvalues.
+        tolerance = 1e-9 * max(largest, self.noise.minimum_variance)
+        if np.max(np.abs(covariance - covariance.T)) > tolerance:
+            raise ValueError('the pose covariance is not symmetric')
+        lowest = float(np.linalg.eigvalsh(covariance)[0])
+        if lowest < -tolerance:
+            raise ValueError(f'the pose covariance is not positive semi-definite (eigenvalue '
+                             f'{lowest:.6g}): no distribution has it')
+        covariance = 0.5 * (covariance + covariance.T)
+        np.fill_diagonal(covariance, np.maximum(np.diag(covariance),
+                                                self.noise.minimum_variance))
+        return covariance
 
     # -- roller samples ------------------------------------------------------------------
     def update(self, stamp_ns: int, positions: tuple[float, float],
-               velocities: tuple[float, float] | None = None) -> SampleRejection | None:
+               velocities: tuple[float, float] | None = None,
+               now_ns: int | None = None) -> SampleRejection | None:
         """Integrate one roller sample; returns why it was refused, or None.
 
         :param stamp_ns: sample time [ns]; must increase from sample to sample.
         :param positions: (φ1, φ2) roller angles [rad], unwrapped (continuous).
         :param velocities: (w1, w2) measured [rad/s] for the twist; without them the twist
             is Δφ/Δt.
+        :param now_ns: the reader's clock [ns], which no stamp may lead (see
+            :class:`StampGate`); None for an offline replay.
+        :returns: None, or the reason; after IMPOSSIBLE_JUMP and REANCHORED the sample is
+            the new anchor (the pose has not moved).
         """
-        reason = self._check_sample(stamp_ns, positions, velocities)
+        reason = self._check_sample(stamp_ns, positions, velocities, now_ns)
+        if reason is SampleRejection.IMPOSSIBLE_JUMP:
+            LOGGER.debug('roller jump %s rad in %.6f s is impossible: re-anchoring',
+                         self._jump(positions), self._dt(stamp_ns))
+        if reason in (SampleRejection.IMPOSSIBLE_JUMP, SampleRejection.REANCHORED):
+            self._anchor(stamp_ns, positions)
         if reason is not None:
-            self.joint_rejections[reason] += 1
-            if reason is SampleRejection.IMPOSSIBLE_JUMP:
-                LOGGER.debug('roller jump %s rad in %.6f s is impossible: re-anchoring',
-                             self._jump(positions), self._dt(stamp_ns))
-                self._anchor(stamp_ns, positions)
             return reason
         self.accepted_samples += 1
         if self._last_positions is None:
@@ -234,17 +354,19 @@ class RollerOdometry:
         return None
 
     def _check_sample(self, stamp_ns: int, positions: tuple[float, float],
-                      velocities: tuple[float, float] | None) -> SampleRejection | None:
+                      velocities: tuple[float, float] | None,
+                      now_ns: int | None) -> SampleRejection | None:
         if not _finite(*positions) or (velocities is not None and not _finite(*velocities)):
             return SampleRejection.NON_FINITE
+        if max(abs(p) for p in positions) > MAX_ROLLER_POSITION:
+            return SampleRejection.IMPOSSIBLE_POSITION
         if velocities is not None and max(abs(v) for v in velocities) > self.max_roller_speed:
             return SampleRejection.IMPOSSIBLE_SPEED
-        if self._last_positions is None:
-            return None
-        if stamp_ns < self._last_stamp_ns:
-            return SampleRejection.OUT_OF_ORDER
-        if stamp_ns == self._last_stamp_ns:
-            return SampleRejection.DUPLICATE
+        # Values before stamps: a stream of NaNs is broken, not late, and must not count
+        # towards re-anchoring.
+        reason = self._joint_stamps.check(stamp_ns, now_ns)
+        if reason is not None or self._last_positions is None:
+            return reason
         if max(self._jump(positions)) > self.max_roller_speed * self._dt(stamp_ns):
             return SampleRejection.IMPOSSIBLE_JUMP
         return None
@@ -255,11 +377,12 @@ class RollerOdometry:
                 abs(positions[1] - self._last_positions[1]))
 
     def _dt(self, stamp_ns: int) -> float:
-        return (stamp_ns - self._last_stamp_ns) * NANOSECONDS
+        assert self._joint_stamps.last_ns is not None
+        return (stamp_ns - self._joint_stamps.last_ns) * NANOSECONDS
 
     def _anchor(self, stamp_ns: int, positions: tuple[float, float]) -> None:
         self._last_positions = (float(positions[0]), float(positions[1]))
-        self._last_stamp_ns = stamp_ns
+        self._joint_stamps.take(stamp_ns)
         self._theta_at_last_sample = self._theta
 
     def _step(self, body_dx: float, body_dy: float) -> None:
@@ -282,25 +405,33 @@ class RollerOdometry:
 
     # -- heading -------------------------------------------------------------------------
     def update_imu(self, stamp_ns: int, yaw: float | None, yaw_variance: float | None,
-                   yaw_rate: float | None,
-                   yaw_rate_variance: float | None) -> SampleRejection | None:
+                   yaw_rate: float | None, yaw_rate_variance: float | None,
+                   now_ns: int | None = None) -> SampleRejection | None:
         """Take the heading from one IMU sample; returns why it was refused, or None.
 
         :param yaw: orientation yaw [rad] when the IMU reports an orientation, else None.
         :param yaw_variance: its variance [rad²]; None or ≤ 0 means not reported.
         :param yaw_rate: angular velocity about z [rad/s], else None.
         :param yaw_rate_variance: its variance [(rad/s)²]; None or ≤ 0 means not reported.
+        :param now_ns: the reader's clock [ns], as for :meth:`update`.
+        :returns: None, or the reason; after REANCHORED the heading is unchanged and the
+            sample's yaw rate is the start of the next integration step.
         """
-        reason = self._check_imu(stamp_ns, yaw, yaw_variance, yaw_rate, yaw_rate_variance)
+        last_stamp_ns = self._imu_stamps.last_ns
+        reason = self._check_imu(yaw, yaw_variance, yaw_rate, yaw_rate_variance)
+        if reason is None:
+            reason = self._imu_stamps.check(stamp_ns, now_ns)
+        if reason is SampleRejection.REANCHORED:
+            self._last_yaw_rate = yaw_rate
         if reason is not None:
-            self.imu_rejections[reason] += 1
             return reason
+        self._imu_stamps.take(stamp_ns)
         if yaw is not None:
             self._use_orientation(yaw, yaw_variance)
         else:
             assert yaw_rate is not None
-            if self._last_imu_stamp_ns is not None and self._last_yaw_rate is not None:
-                dt = (stamp_ns - self._last_imu_stamp_ns) * NANOSECONDS
+            if last_stamp_ns is not None and self._last_yaw_rate is not None:
+                dt = (stamp_ns - last_stamp_ns) * NANOSECONDS
                 # Trapezoidal rule between two rate samples.
                 self._theta = wrap_angle(self._theta +
                                          0.5 * (self._last_yaw_rate + yaw_rate) * dt)
@@ -308,26 +439,24 @@ class RollerOdometry:
                 self._covariance[2, 2] += rate_variance * dt * dt
             self._source = HeadingSource.IMU_YAW_RATE
             self._orientation_offset = None
-        self._last_imu_stamp_ns = stamp_ns
         self._last_yaw_rate = yaw_rate
         if yaw_rate is not None:
             self._yaw_rate_variance = self._reported(yaw_rate_variance,
                                                      self.noise.yaw_rate_variance)
         return None
 
-    def _check_imu(self, stamp_ns: int, yaw: float | None, yaw_variance: float | None,
-                   yaw_rate: float | None,
+    @staticmethod
+    def _check_imu(yaw: float | None, yaw_variance: float | None, yaw_rate: float | None,
                    yaw_rate_variance: float | None) -> SampleRejection | None:
         given = [v for v in (yaw, yaw_variance, yaw_rate, yaw_rate_variance) if v is not None]
         if not _finite(*given):
             return SampleRejection.NON_FINITE
         if yaw is None and yaw_rate is None:
             return SampleRejection.NO_HEADING
-        if self._last_imu_stamp_ns is not None:
-            if stamp_ns < self._last_imu_stamp_ns:
-                return SampleRejection.OUT_OF_ORDER
-            if stamp_ns == self._last_imu_stamp_ns:
-                return SampleRejection.DUPLICATE
+        if yaw_rate is not None and abs(yaw_rate) > MAX_YAW_RATE:
+            return SampleRejection.IMPOSSIBLE_YAW_RATE
+        if any(v is not None and v > MAX_VARIANCE for v in (yaw_variance, yaw_rate_variance)):
+            return SampleRejection.IMPOSSIBLE_VARIANCE
         return None
 
     def hold_heading(self) -> None:
@@ -382,6 +511,6 @@ class RollerOdometry:
         twist_covariance[2, 2] = (max(noise.yaw_rate_variance, noise.minimum_variance)
                                   if held else self._yaw_rate_variance)
         yaw_rate = 0.0 if held or self._last_yaw_rate is None else self._last_yaw_rate
-        return OdometryState(self._last_stamp_ns, self._x, self._y, self._theta, self._vx,
-                             self._vy, yaw_rate, self._covariance.copy(), twist_covariance,
-                             self._distance, self._source)
+        return OdometryState(self._joint_stamps.last_ns or 0, self._x, self._y, self._theta,
+                             self._vx, self._vy, yaw_rate, self._covariance.copy(),
+                             twist_covariance, self._distance, self._source)

@@ -196,14 +196,15 @@ def test_held_heading_succeeds_after_imu_stops():
     # 500 rad/s bound: 10 ms allow 5 rad; 5.1 rad is impossible.
     (20 * MS, (5.1, 0.0), None, SampleRejection.IMPOSSIBLE_JUMP),
     (20 * MS, (0.1, 0.1), (0.0, -501.0), SampleRejection.IMPOSSIBLE_SPEED),
+    # No roller turns 1e11 rad (six years at 500 rad/s), whatever the time step.
+    (20 * MS, (1.1e11, 0.0), None, SampleRejection.IMPOSSIBLE_POSITION),
 ])
 def test_bad_samples_fail_being_integrated(stamp_ns, positions, velocities, reason):
     odom = odometry()
     odom.update(10 * MS, (0.0, 0.0))
     assert odom.update(stamp_ns, positions, velocities) is reason
-    assert odom.joint_rejections[reason] == 1
-    assert sum(odom.joint_rejections.values()) == 1
     assert (odom.state.x, odom.state.y, odom.state.distance) == (0.0, 0.0, 0.0)
+    assert odom.accepted_samples == 1
 
 
 def test_fast_but_possible_step_succeeds():
@@ -232,7 +233,6 @@ def test_imu_samples_fail_when_bad():
     assert odom.update_imu(10 * MS, 0.5, None, None, None) is None
     assert odom.update_imu(5 * MS, 0.7, None, None, None) is SampleRejection.OUT_OF_ORDER
     assert odom.update_imu(10 * MS, 0.7, None, None, None) is SampleRejection.DUPLICATE
-    assert sum(odom.imu_rejections.values()) == 4
     assert odom.state.theta == 0.0   # the accepted one anchored heading 0 to yaw 0.5
 
 
@@ -244,13 +244,17 @@ def test_reset_and_set_pose_succeed():
     state = odom.state
     assert (state.x, state.y, state.theta, state.distance) == (0.0, 0.0, 0.0, 0.0)
     assert np.all(np.diag(state.pose_covariance) > 0)
-    # Moving on from the reset: the rollers' anchor stays, so only new motion counts.
-    odom.update(50 * MS, (5.0, 3.0))   # Δφ = (1, 1): 0.0353553 m ahead
+    # The reset forgot the rollers' anchor: the next sample is the new one, without moving;
+    # only motion after it counts.
+    assert odom.update(50 * MS, (5.0, 3.0)) is None
+    assert (odom.state.x, odom.state.stamp_ns) == (0.0, 50 * MS)
+    odom.update(55 * MS, (6.0, 4.0))   # Δφ = (1, 1): 0.0353553 m ahead
     assert odom.state.x == pytest.approx(0.0353553, abs=1e-7)
     covariance = np.diag([0.01, 0.02, 0.03])
     odom.set_pose(1.0, 2.0, math.pi / 2, covariance)
     assert odom.state.pose_covariance == pytest.approx(covariance)
-    odom.update(60 * MS, (6.0, 4.0))   # heading π/2: ahead is odom +y
+    odom.update(60 * MS, (6.0, 4.0))   # the new anchor
+    odom.update(70 * MS, (7.0, 5.0))   # heading π/2: ahead is odom +y
     assert (odom.state.x, odom.state.y) == pytest.approx((1.0, 2.0353553), abs=1e-7)
     with pytest.raises(ValueError):
         odom.set_pose(math.nan, 0.0, 0.0)

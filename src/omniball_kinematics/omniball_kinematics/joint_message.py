@@ -8,13 +8,13 @@ finite. A message that does not say unambiguously what each joint should do is r
 never repaired: "the last duplicate wins" or "a missing roller keeps its old value" are
 guesses a robot must not act on.
 
-:func:`quote` shows what a refused message held, cut to a length a log line can carry
-(a hostile 1000-entry message would otherwise copy kilobytes into every WARN).
+:func:`quote` shows what a refused message held, cut (:func:`cut`) to a length a log line
+can carry: a hostile 1000-entry message would otherwise copy kilobytes into every WARN.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from enum import Enum
 from math import isfinite
 
@@ -78,34 +78,31 @@ def joint_values(names: Sequence[str], values: Sequence[float], joints: Sequence
     return taken
 
 
-def quote(value: str | Iterable[object], limit: int = QUOTE_LIMIT) -> str:
+def quote(value: str | Sequence[object], limit: int = QUOTE_LIMIT) -> str:
     """``value`` as a log line may show it: a ``repr``, at most ``limit`` characters.
 
-    A string is quoted with its escapes (an invisible character shows as ``\\u200b``); any
-    other iterable as a list of its items' reprs. Text beyond ``limit`` is cut and ends in
+    A string is quoted with its escapes (an invisible character shows as ``\\u200b``); a
+    sequence as a list of its items' reprs. Text beyond ``limit`` is cut and ends in
     ``…``; a cut sequence also says how many items it had. Only what is shown is
     formatted, so a huge message costs no more than a small one.
     """
     if isinstance(value, str):
-        return _cut(repr(value[:limit]), limit)
+        return cut(repr(value[:limit]), limit)
     parts: list[str] = []
     length = 1
-    count = 0
-    cut = False
     for item in value:
-        count += 1
-        if cut:
-            continue
-        text = _cut(repr(item[:limit] if isinstance(item, str) else item), limit)
+        if length > limit:
+            break
+        text = cut(repr(item[:limit] if isinstance(item, str) else item), limit)
         parts.append(text)
         length += len(text) + 2
-        cut = length > limit
     text = '[' + ', '.join(parts) + ']'
-    if not cut:
+    if length <= limit + 1 and len(parts) == len(value):
         return text
-    suffix = f'] ({count} items)'
+    suffix = f'] ({len(value)} items)'
     return text[:max(limit - len(suffix) - len(ELLIPSIS), 1)] + ELLIPSIS + suffix
 
 
-def _cut(text: str, limit: int) -> str:
+def cut(text: str, limit: int = QUOTE_LIMIT) -> str:
+    """``text`` if it has at most ``limit`` characters, else its start ending in ``…``."""
     return text if len(text) <= limit else text[:limit - len(ELLIPSIS)] + ELLIPSIS

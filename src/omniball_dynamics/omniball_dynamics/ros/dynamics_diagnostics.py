@@ -8,6 +8,8 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from collections import Counter
+
 from omniball_dynamics.odometry import HeadingSource, RollerOdometry, SampleRejection
 from omniball_kinematics.ros import diagnostics
 
@@ -15,34 +17,46 @@ from omniball_kinematics.ros import diagnostics
 JOINT_STATES_TIMEOUT = 1.0
 #: Diagnostics warn when the traction margin of the demanded motion drops below this.
 TRACTION_WARN_MARGIN = 0.2
+#: Reasons the node itself refuses a message for, besides the SampleRejection ones: a
+#: stamp that is no time, a joint message of the wrong shape (joint_message's rule).
+BAD_STAMP = 'bad_stamp'
+MALFORMED = 'malformed'
 #: What each input can be refused for, as /diagnostics lists them.
-TIMING_REJECTIONS = (SampleRejection.NON_FINITE, SampleRejection.OUT_OF_ORDER,
-                     SampleRejection.DUPLICATE)
-JOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_JUMP,
-                                        SampleRejection.IMPOSSIBLE_SPEED)
-IMU_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.NO_HEADING,)
-SETPOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_SPEED,)
+TIMING_REJECTIONS = (BAD_STAMP,) + tuple(r.value for r in (
+    SampleRejection.NON_FINITE, SampleRejection.FUTURE_STAMP, SampleRejection.OUT_OF_ORDER,
+    SampleRejection.DUPLICATE, SampleRejection.REANCHORED))
+JOINT_REJECTIONS = TIMING_REJECTIONS + tuple(r.value for r in (
+    SampleRejection.IMPOSSIBLE_JUMP, SampleRejection.IMPOSSIBLE_SPEED,
+    SampleRejection.IMPOSSIBLE_POSITION)) + (MALFORMED,)
+IMU_REJECTIONS = TIMING_REJECTIONS + tuple(r.value for r in (
+    SampleRejection.NO_HEADING, SampleRejection.IMPOSSIBLE_YAW_RATE,
+    SampleRejection.IMPOSSIBLE_VARIANCE))
+SETPOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_SPEED.value, MALFORMED)
 
 
 def new_window() -> dict[str, float]:
     """Counters of one diagnostics period, starting now."""
     return {'start': time.monotonic(), 'joints': 0, 'partial joint_states': 0, 'odom': 0,
             'setpoints': 0, 'odometry rejections': 0, 'setpoint rejections': 0,
-            'min_margin': math.inf}
+            'odometry reanchored': 0, 'setpoints reanchored': 0, 'min_margin': math.inf}
 
 
 def odometry_status(name: str, window: dict[str, float], elapsed: float,
                     odometry: RollerOdometry, joints_silent_for: float | None, use_imu: bool,
-                    tf_status: str, malformed: dict[str, int]) -> DiagnosticStatus:
+                    tf_status: str, rejected: dict[str, Counter[str]]) -> DiagnosticStatus:
     """What the odometry integrates, how often, and what it refused.
 
     :param elapsed: length of the window [s].
     :param joints_silent_for: time since the last accepted joint_states [s]; None: none yet.
     :param tf_status: what happens to the odom → base transform.
-    :param malformed: malformed messages by source ('joint_states', 'set_pose').
+    :param rejected: refused messages by source ('joint_states', 'imu', 'set_pose') and
+        reason.
     """
     state = odometry.state
-    if window['partial joint_states'] and not window['joints']:
+    if window['odometry reanchored']:
+        level = diagnostics.ERROR
+        message = 'stamps refused for long: a stream was taken again (clocks disagree?)'
+    elif window['partial joint_states'] and not window['joints']:
         level, message = diagnostics.WARN, 'joint_states of one roller only: odometry stale'
     elif joints_silent_for is None:
         level, message = diagnostics.WARN, 'waiting for joint_states'
@@ -64,31 +78,33 @@ def odometry_status(name: str, window: dict[str, float], elapsed: float,
         'x [m]': state.x, 'y [m]': state.y, 'yaw [rad]': state.theta,
         'distance [m]': state.distance,
     }
-    values.update({f'joint_states rejected {reason.value}': odometry.joint_rejections[reason]
+    values.update({f'joint_states rejected {reason}': rejected['joint_states'][reason]
                    for reason in JOINT_REJECTIONS})
-    values['joint_states rejected malformed'] = malformed['joint_states']
     if use_imu:
-        values.update({f'imu rejected {reason.value}': odometry.imu_rejections[reason]
+        values.update({f'imu rejected {reason}': rejected['imu'][reason]
                        for reason in IMU_REJECTIONS})
-    values['set_pose rejected'] = malformed['set_pose']
+    values['set_pose rejected'] = sum(rejected['set_pose'].values())
     return diagnostics.status(f'{name}: odometry', level, message, values)
 
 
 def traction_status(name: str, window: dict[str, float], elapsed: float, margin: float,
                     torque: tuple[float, float], clamped: int,
-                    setpoint_rejections: dict[SampleRejection, int],
-                    malformed_setpoints: int) -> DiagnosticStatus:
+                    rejected: Counter[str]) -> DiagnosticStatus:
     """How close the demanded motion comes to slipping, and the feedforward it gives.
 
     :param margin: the traction margin of the last setpoint.
     :param torque: the last feedforward torques [N·m].
     :param clamped: accelerations clamped to the grip so far.
+    :param rejected: refused roller_setpoints by reason.
     """
     lowest = window['min_margin']
     # lowest is +inf without setpoints, so the first two tests need none.
     # Slipping is an operating condition, not a failed component: WARN, as for a robot
     # on ice; the drives and the odometry keep working (with its error reported).
-    if lowest < 0.0:
+    if window['setpoints reanchored']:
+        level = diagnostics.ERROR
+        message = 'setpoint stamps refused for long: the stream was taken again'
+    elif lowest < 0.0:
         level = diagnostics.WARN
         message = 'ball slips: the demanded floor force exceeds the grip'
     elif lowest < TRACTION_WARN_MARGIN:
@@ -107,7 +123,6 @@ def traction_status(name: str, window: dict[str, float], elapsed: float, margin:
         'roller_2 torque [N*m]': torque[1],
         'accelerations clamped to grip': clamped,
     }
-    values.update({f'roller_setpoints rejected {reason.value}': setpoint_rejections[reason]
+    values.update({f'roller_setpoints rejected {reason}': rejected[reason]
                    for reason in SETPOINT_REJECTIONS})
-    values['roller_setpoints rejected malformed'] = malformed_setpoints
     return diagnostics.status(f'{name}: traction', level, message, values)

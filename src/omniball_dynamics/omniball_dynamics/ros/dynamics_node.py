@@ -9,12 +9,20 @@ is importable and ``publish_tf`` is set, and /diagnostics once a second. Service
 ``~/reset_odometry`` (std_srvs/Trigger) and topic ``~/set_pose``
 (geometry_msgs/PoseWithCovarianceStamped) move the odometry. Names are relative, so
 ``__ns`` and remapping apply.
+
+Every message is checked before it is used, and a refused one is counted by source and
+reason (/diagnostics lists the counts) and named in a WARN, at most one a second per
+source and reason, that quotes a bounded part of it. No field of a message, however
+hostile, can raise in a callback: stamps before 1970 or with nanosec ≥ 10⁹ are refused,
+joint messages follow :mod:`omniball_kinematics.joint_message`, and every number has the
+bound of :mod:`omniball_dynamics.odometry`.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import Counter
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
@@ -29,12 +37,15 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from omniball_dynamics.feedforward import SetpointFeedforward
-from omniball_dynamics.odometry import (HeadingSource, OdometryNoise, RollerOdometry,
+from omniball_dynamics.odometry import (FUTURE_STAMP_TOLERANCE_NS, MAX_VARIANCE,
+                                        NANOSECONDS, STAMP_REANCHOR_TIMEOUT_NS,
+                                        HeadingSource, OdometryNoise, RollerOdometry,
                                         SampleRejection, yaw_from_quaternion)
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
-from omniball_dynamics.ros.dynamics_diagnostics import (new_window, odometry_status,
-                                                        traction_status)
+from omniball_dynamics.ros.dynamics_diagnostics import (BAD_STAMP, MALFORMED, new_window,
+                                                        odometry_status, traction_status)
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS, cross_check
+from omniball_kinematics.joint_message import JointMessageFault, cut, joint_values, quote
 from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
@@ -49,8 +60,9 @@ except ImportError:
 
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 #: Variance reported for what this odometry does not observe (z, roll, pitch and their
-#: rates): large, so that a filter fusing /odom gives them no weight.
-UNOBSERVED_VARIANCE = 1e6
+#: rates): large, so that a filter fusing /odom gives them no weight. The largest variance
+#: an input may carry, so that none claims to know less than "nothing".
+UNOBSERVED_VARIANCE = MAX_VARIANCE
 #: An IMU silent for this long no longer steers the heading: it is held (and its variance
 #: grows with distance) until the IMU speaks again.
 IMU_TIMEOUT = 0.5
@@ -59,18 +71,24 @@ IMU_TIMEOUT = 0.5
 QUATERNION_NORM_TOLERANCE = 0.1
 #: How long shutdown waits for the readers to acknowledge the final zero torque [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
+#: At most one WARN per source and reason in this time [s]: a flood of bad messages is
+#: counted in full, and each kind of fault is still named.
+REJECTION_WARN_INTERVAL = 1.0
+#: The inputs refused messages are counted for.
+SOURCES = ('joint_states', 'imu', 'roller_setpoints', 'set_pose')
 
 
-def stamp_nanoseconds(stamp: TimeMsg) -> int:
+def stamp_nanoseconds(stamp: TimeMsg) -> int | None:
+    """A header stamp [ns]; None for one no clock gives (builtin_interfaces/Time: nanosec
+    below 10⁹; rclpy's Time: not before 1970), which would raise in a conversion later."""
+    if stamp.sec < 0 or not 0 <= stamp.nanosec < 1_000_000_000:
+        return None
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
-def joint_indices(names: list[str]) -> tuple[int, int] | None:
-    """Where the two rollers are in a JointState, by name; None when one is missing."""
-    try:
-        return names.index(JOINT_NAMES[0]), names.index(JOINT_NAMES[1])
-    except ValueError:
-        return None
+def seconds(nanoseconds: int) -> str:
+    """A stamp for a log line, to the nanosecond (a float of 1.7e9 s keeps only µs)."""
+    return f'{nanoseconds // 1_000_000_000}.{nanoseconds % 1_000_000_000:09d} s'
 
 
 def quaternion_yaw(q: Quaternion) -> float | None:
@@ -95,8 +113,8 @@ class DynamicsNode(Node):
                                         noise)
         self._feedforward = SetpointFeedforward(model,
                                                 self._params['feedforward_accel_time_constant'])
-        self._malformed = {'joint_states': 0, 'roller_setpoints': 0, 'set_pose': 0}
-        self._setpoint_rejections = {reason: 0 for reason in SampleRejection}
+        self._rejected: dict[str, Counter[str]] = {source: Counter() for source in SOURCES}
+        self._warned_at: dict[tuple[str, str], float] = {}
         self._clamped = 0
         self._last_joint_time: float | None = None
         self._last_imu_time: float | None = None
@@ -182,35 +200,81 @@ class DynamicsNode(Node):
                 self._broadcaster = TransformBroadcaster(self)
             self._tf_status = 'publishing'
 
-    def _stamp(self, stamp: TimeMsg) -> int:
-        """A message's stamp [ns]; an unset (zero) stamp means now."""
+    def _stamp(self, source: str, stamp: TimeMsg, now_ns: int) -> int | None:
+        """A message's stamp [ns], an unset (zero) one meaning now; None (refused, counted)
+        for one that is no time."""
         nanoseconds = stamp_nanoseconds(stamp)
-        return nanoseconds if nanoseconds else self.get_clock().now().nanoseconds
+        if nanoseconds is None:
+            self._refuse(source, BAD_STAMP, f'stamp sec={stamp.sec}, nanosec={stamp.nanosec} '
+                         'is no time (sec ≥ 0 and nanosec < 10⁹ needed)')
+            return None
+        return nanoseconds or now_ns
+
+    # -- refusals ------------------------------------------------------------------------
+    def _refuse(self, source: str, reason: str, detail: str) -> None:
+        """Count a refused message of ``source`` and name it in a WARN (rate-limited)."""
+        self._rejected[source][reason] += 1
+        self._window['setpoint rejections' if source == 'roller_setpoints'
+                     else 'odometry rejections'] += 1
+        now = time.monotonic()
+        if now - self._warned_at.get((source, reason), -math.inf) >= REJECTION_WARN_INTERVAL:
+            self._warned_at[(source, reason)] = now
+            self.get_logger().warn(f'{source} rejected ({reason}, '
+                                   f'{self._rejected[source][reason]} so far): {cut(detail)}')
+
+    def _refuse_joint_message(self, source: str, fault: JointMessageFault, msg: JointState,
+                              field: str) -> None:
+        self._refuse(source, MALFORMED if fault.malformed else SampleRejection.NON_FINITE.value,
+                     f'{fault.value}: names {quote(msg.name)}, {field} '
+                     f'{quote(getattr(msg, field))}; needs {", ".join(JOINT_NAMES)}')
+
+    def _refuse_sample(self, source: str, reason: SampleRejection, stamp_ns: int,
+                       now_ns: int, detail: str) -> None:
+        """A sample the odometry or the feedforward refused; an ERROR if it re-anchored."""
+        lead = (stamp_ns - now_ns) * NANOSECONDS
+        if reason is SampleRejection.REANCHORED:
+            self._rejected[source][reason.value] += 1
+            self._window['setpoints reanchored' if source == 'roller_setpoints'
+                         else 'odometry reanchored'] += 1
+            self.get_logger().error(
+                f'{source}: every sample refused for its stamp for '
+                f'{STAMP_REANCHOR_TIMEOUT_NS * NANOSECONDS:g} s; taking the stream again from '
+                f'this one, stamped {lead:+.3f} s from this node\'s clock, without moving '
+                'across the gap: check the clocks of its sender and of this node')
+            return
+        if reason is SampleRejection.FUTURE_STAMP:
+            detail = (f'stamped {lead:.3f} s ahead of this node\'s clock (more than '
+                      f'{FUTURE_STAMP_TOLERANCE_NS * NANOSECONDS:g} s)')
+        self._refuse(source, reason.value, detail)
 
     # -- measured motion -----------------------------------------------------------------
     def _on_joint_states(self, msg: JointState) -> None:
-        names = list(msg.name)
-        indices = joint_indices(names)
-        if indices is None and len(msg.position) == len(names) and \
-                any(name in names for name in JOINT_NAMES):
+        # Other joints may share the topic; the rollers must each be there exactly once.
+        positions = joint_values(msg.name, msg.position, JOINT_NAMES, other_joints=True)
+        if positions is JointMessageFault.MISSING_JOINT and \
+                any(name in JOINT_NAMES for name in msg.name):
             # One roller only: the driver leaves out a drive that is lost or not configured
             # yet (every start, for a moment) and says why itself; nothing to integrate.
             self._window['partial joint_states'] += 1
             return
-        if indices is None or len(msg.position) != len(msg.name):
-            self._reject_malformed('joint_states', f'needs positions of {", ".join(JOINT_NAMES)}'
-                                   f', got names {list(msg.name)} and {len(msg.position)} '
-                                   'positions')
+        if isinstance(positions, JointMessageFault):
+            self._refuse_joint_message('joint_states', positions, msg, 'position')
             return
-        i, j = indices
-        velocities = ((msg.velocity[i], msg.velocity[j]) if len(msg.velocity) == len(msg.name)
-                      else None)
-        reason = self._odometry.update(self._stamp(msg.header.stamp),
-                                       (msg.position[i], msg.position[j]), velocities)
+        velocities = None
+        if len(msg.velocity):   # optional: the twist then comes from the positions
+            velocities = joint_values(msg.name, msg.velocity, JOINT_NAMES, other_joints=True)
+            if isinstance(velocities, JointMessageFault):
+                self._refuse_joint_message('joint_states', velocities, msg, 'velocity')
+                return
+        now_ns = self.get_clock().now().nanoseconds
+        stamp_ns = self._stamp('joint_states', msg.header.stamp, now_ns)
+        if stamp_ns is None:
+            return
+        reason = self._odometry.update(stamp_ns, positions, velocities, now_ns)
         if reason is not None:
-            self._window['odometry rejections'] += 1
-            self.get_logger().warn(f'joint_states sample rejected ({reason.value})',
-                                   throttle_duration_sec=1.0)
+            self._refuse_sample('joint_states', reason, stamp_ns, now_ns,
+                                f'positions {quote(positions)}, velocities '
+                                f'{quote(velocities or ())} at {seconds(stamp_ns)}')
             return
         self._last_joint_time = time.monotonic()
         self._window['joints'] += 1
@@ -219,23 +283,20 @@ class DynamicsNode(Node):
         yaw = (quaternion_yaw(msg.orientation) if msg.orientation_covariance[0] != -1.0
                else None)
         rate = msg.angular_velocity.z if msg.angular_velocity_covariance[0] != -1.0 else None
-        reason = self._odometry.update_imu(
-            self._stamp(msg.header.stamp), yaw,
-            None if yaw is None else msg.orientation_covariance[8], rate,
-            None if rate is None else msg.angular_velocity_covariance[8])
+        now_ns = self.get_clock().now().nanoseconds
+        stamp_ns = self._stamp('imu', msg.header.stamp, now_ns)
+        if stamp_ns is None:
+            return
+        yaw_variance = None if yaw is None else msg.orientation_covariance[8]
+        rate_variance = None if rate is None else msg.angular_velocity_covariance[8]
+        reason = self._odometry.update_imu(stamp_ns, yaw, yaw_variance, rate, rate_variance,
+                                           now_ns)
         if reason is not None:
-            self._window['odometry rejections'] += 1
-            self.get_logger().warn(f'imu sample rejected ({reason.value})',
-                                   throttle_duration_sec=1.0)
+            self._refuse_sample('imu', reason, stamp_ns, now_ns,
+                                f'yaw {yaw!r} (variance {yaw_variance!r}), yaw rate {rate!r} '
+                                f'(variance {rate_variance!r}) at {seconds(stamp_ns)}')
             return
         self._last_imu_time = time.monotonic()
-
-    def _reject_malformed(self, source: str, detail: str) -> None:
-        self._malformed[source] += 1
-        counter = 'setpoint rejections' if source == 'roller_setpoints' else \
-            'odometry rejections'
-        self._window[counter] += 1
-        self.get_logger().warn(f'{source} rejected: {detail}', throttle_duration_sec=1.0)
 
     # -- odometry output -----------------------------------------------------------------
     def _on_tick(self) -> None:
@@ -287,47 +348,46 @@ class DynamicsNode(Node):
     def _on_set_pose(self, msg: PoseWithCovarianceStamped) -> None:
         frame = msg.header.frame_id
         if frame and frame != self._params['odom_frame']:
-            self._reject_malformed('set_pose', f'pose in {frame!r}, not in '
-                                   f'{self._params["odom_frame"]!r} (no tf lookup here)')
+            self._refuse('set_pose', 'wrong_frame', f'pose in {quote(frame)}, not in '
+                         f'{self._params["odom_frame"]!r} (no tf lookup here)')
             return
         pose = msg.pose.pose
         yaw = quaternion_yaw(pose.orientation)
-        if yaw is None:
-            self._reject_malformed('set_pose', 'orientation is not a unit quaternion')
+        if yaw is None or not math.isfinite(yaw):
+            self._refuse('set_pose', 'bad_orientation', 'orientation is not a unit quaternion')
             return
         full = np.asarray(msg.pose.covariance, dtype=float).reshape(6, 6)
         planar = full[np.ix_((0, 1, 5), (0, 1, 5))]
         try:
             self._odometry.set_pose(pose.position.x, pose.position.y, yaw, planar)
         except ValueError as error:
-            self._reject_malformed('set_pose', str(error))
+            self._refuse('set_pose', 'impossible_pose', str(error))
             return
         self.get_logger().info(f'odometry set to x={pose.position.x:.3f} m, '
                                f'y={pose.position.y:.3f} m, yaw={yaw:.3f} rad')
 
     # -- feedforward ---------------------------------------------------------------------
     def _on_setpoints(self, msg: JointState) -> None:
-        indices = joint_indices(list(msg.name))
-        if indices is None or len(msg.velocity) != len(msg.name):
-            self._reject_malformed('roller_setpoints', f'needs velocities of '
-                                   f'{", ".join(JOINT_NAMES)}, got names {list(msg.name)} '
-                                   f'and {len(msg.velocity)} velocities')
+        speeds = joint_values(msg.name, msg.velocity, JOINT_NAMES)
+        if isinstance(speeds, JointMessageFault):
+            self._refuse_joint_message('roller_setpoints', speeds, msg, 'velocity')
             return
-        i, j = indices
-        stamp_ns = self._stamp(msg.header.stamp)
-        speeds = (msg.velocity[i], msg.velocity[j])
+        now_ns = self.get_clock().now().nanoseconds
+        stamp_ns = self._stamp('roller_setpoints', msg.header.stamp, now_ns)
+        if stamp_ns is None:
+            return
         limit = self._params['max_measured_roller_speed']
-        if all(math.isfinite(w) for w in speeds) and max(abs(w) for w in speeds) > limit:
+        if max(abs(w) for w in speeds) > limit:
             # The drives cannot follow it (the driver refuses it): its step would only be
             # turned into a full-scale torque kick.
             result = SampleRejection.IMPOSSIBLE_SPEED
         else:
-            result = self._feedforward.update(stamp_ns, speeds, self._odometry.heading)
+            result = self._feedforward.update(stamp_ns, speeds, self._odometry.heading,
+                                              now_ns)
         if isinstance(result, SampleRejection):
-            self._setpoint_rejections[result] += 1
-            self._window['setpoint rejections'] += 1
-            self.get_logger().warn(f'roller_setpoints rejected ({result.value})',
-                                   throttle_duration_sec=1.0)
+            self._refuse_sample('roller_setpoints', result, stamp_ns, now_ns,
+                                f'velocity {quote(speeds)} rad/s (limit {limit:g}) at '
+                                f'{seconds(stamp_ns)}')
             return
         self._clamped += result.clamped
         self._torque = (float(result.torque[0]), float(result.torque[1]))
@@ -361,9 +421,9 @@ class DynamicsNode(Node):
                              else now - self._last_joint_time)
         self._diagnostics.publish([
             odometry_status(name, window, elapsed, self._odometry, joints_silent_for,
-                            self._params['use_imu'], self._tf_status, self._malformed),
+                            self._params['use_imu'], self._tf_status, self._rejected),
             traction_status(name, window, elapsed, self._margin, self._torque, self._clamped,
-                            self._setpoint_rejections, self._malformed['roller_setpoints'])])
+                            self._rejected['roller_setpoints'])])
         self._window = new_window()
 
 
