@@ -384,8 +384,8 @@ def test_driver_max_roller_speed_fails_beyond_the_int32_target_velocity(ros):
     probe = ros.node('probe')
     result = set_parameter_over_dds(probe, '/driver_node', 'max_roller_speed', double(128.7))
     assert not result.successful
-    assert 'max_roller_speed 128.7 rad/s needs a target velocity 0x60FF of 2147823510 increments/s' in \
-        result.reason
+    assert ('max_roller_speed 128.7 rad/s needs a target velocity 0x60FF of 2147823510 '
+            'increments/s') in result.reason
     assert 'beyond INTEGER32 (2147483647)' in result.reason
     assert 'at most 128.6 rad/s' in result.reason
     assert node.get_parameter('max_roller_speed').value == 128.6
