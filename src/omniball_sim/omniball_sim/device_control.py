@@ -38,10 +38,18 @@ class DeviceControl:
         self._fault_reset = fault_reset
         #: The state machine; a new one at power-on, power loss and NMT reset node.
         self.device = DeviceStateMachine()
+        #: The quick-stop input is wiring, not state: it outlasts a restart.
+        self._quick_stop_input = False
 
     def reset(self) -> None:
         """The drive restarts (power-on, power loss, NMT reset node): NOT READY TO SWITCH ON."""
         self.device = DeviceStateMachine()
+        self.device.quick_stop_input = self._quick_stop_input
+
+    def set_quick_stop_input(self, asserted: bool) -> None:
+        """The drive's quick-stop input asserted or released."""
+        self._quick_stop_input = asserted
+        self.device.set_quick_stop_input(asserted)
 
     def load_settings(self) -> None:
         """Stop settings, target velocity and mode from the objects (each boot)."""

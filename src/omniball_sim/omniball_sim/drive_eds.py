@@ -11,7 +11,8 @@ minimal    omniball_drive_minimal.eds    an older drive: no 0x60B2, 0x6077, 0x10
                                          0x1017; node and life guarding (0x100C, 0x100D)
 vendor     omniball_drive_vendor.eds     vendor deviations: 0x60B2 INTEGER32, 0x6076
                                          read-only 150 mN·m, no PDOs 3 and 4, TPDO COB-IDs
-                                         with bit 30 (no RTR) fixed
+                                         with bit 30 (no RTR) fixed, RPDO1 deadline
+                                         0x1400:05 0 (not used) at power-on
 =========  ============================  ==================================================
 
 A ``drive_eds`` value (sim_node's parameter, VirtualRobot's argument) is a list: empty, every

@@ -16,7 +16,10 @@ Behaviour chosen where CiA 402 leaves it to the device, as common drives do:
 - a ramp to standstill ends when |velocity actual| ≤ :data:`STANDSTILL_VELOCITY`, or
   :data:`STANDSTILL_TIMEOUT` after the demand reached zero (a motor that cannot stop, e.g.
   pushed downhill beyond its current limit, still ends up disabled);
-- in any mode but profile velocity the enabled drive holds zero velocity.
+- in any mode but profile velocity the enabled drive holds zero velocity;
+- a quick-stop input (a digital input wired to the drive, as STO or an emergency-stop
+  chain is): asserted, it acts as the quick stop command, with no fault and no EMCY, and
+  while it stays asserted the drive refuses every transition towards OPERATION ENABLED.
 """
 
 from __future__ import annotations
@@ -42,6 +45,10 @@ CONTROLWORD_HALT = 1 << 8
 CONTROLWORD_FAULT_RESET = 1 << 7
 STATUSWORD_INTERNAL_LIMIT = 1 << 11
 STATUSWORD_SPEED_ZERO = 1 << 12
+
+#: The states on the way to OPERATION ENABLED, which an asserted quick-stop input bars.
+POWERING_STATES = frozenset({State.READY_TO_SWITCH_ON, State.SWITCHED_ON,
+                             State.OPERATION_ENABLED})
 
 NO_MODE = 0
 SUPPORTED_MODES = frozenset({NO_MODE, PROFILE_VELOCITY_MODE})
@@ -94,6 +101,8 @@ class DeviceStateMachine:
         self.fault_code = 0
         #: A fault that is still present refuses fault reset (an injected persistent fault).
         self.fault_present = False
+        #: The quick-stop input is asserted: no way back to OPERATION ENABLED.
+        self.quick_stop_input = False
         self._controlword = 0
         self._demand = 0.0
         self._zero_demand_time = 0.0
@@ -129,6 +138,12 @@ class DeviceStateMachine:
         """The drive's own quick stop (as if commanded), e.g. on losing its master."""
         self._take(Command.QUICK_STOP)
 
+    def set_quick_stop_input(self, asserted: bool) -> None:
+        """The drive's quick-stop input: asserting it quick-stops the drive by itself."""
+        self.quick_stop_input = asserted
+        if asserted:
+            self._take(Command.QUICK_STOP)
+
     def disable_voltage(self) -> None:
         """The drive switches its power stage off by itself (motor coasts)."""
         self._take(Command.DISABLE_VOLTAGE)
@@ -152,6 +167,8 @@ class DeviceStateMachine:
     def _take(self, command: Command) -> None:
         new_state = TRANSITIONS.get((self.state, command))
         if new_state is None:
+            return
+        if self.quick_stop_input and new_state in POWERING_STATES:
             return
         if self.state is State.QUICK_STOP_ACTIVE and new_state is State.OPERATION_ENABLED \
                 and self.quick_stop_option < QuickStopOption.SLOW_DOWN_RAMP_STAY:

@@ -265,6 +265,11 @@ class EmulatedDrive:
         if self.powered:
             self._errors.raise_fault(self.device, code, persistent)
 
+    def set_quick_stop_input(self, asserted: bool) -> None:
+        """The drive's quick-stop input (an emergency-stop chain, STO): asserted, the drive
+        quick-stops by itself, with no EMCY, and cannot be enabled until it is released."""
+        self._control.set_quick_stop_input(asserted)
+
     def clear_fault_condition(self) -> None:
         """A persistent fault's cause is gone: the next fault reset succeeds."""
         self.device.clear_fault_condition()

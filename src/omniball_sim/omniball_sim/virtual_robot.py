@@ -171,6 +171,13 @@ class VirtualRobot:
             self._advance(time.monotonic())
             self._drive(node_id).inject_fault(code, persistent)
 
+    def set_quick_stop_input(self, node_id: int, asserted: bool) -> None:
+        """Assert or release a drive's quick-stop input: asserted, it leaves OPERATION
+        ENABLED by itself (no fault, no EMCY) and refuses to be enabled until released."""
+        with self._lock:
+            self._advance(time.monotonic())
+            self._drive(node_id).set_quick_stop_input(asserted)
+
     def clear_fault(self, node_id: int) -> None:
         """The cause of a persistent fault is gone: the next fault reset succeeds."""
         with self._lock:
