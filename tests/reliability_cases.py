@@ -168,6 +168,97 @@ CASES: tuple[Case, ...] = (
          '`~/reset_faults` (answer `fault reset: node 0x01`), then `~/enable`',
          ('test_reliability_drives.py::'
           'test_drive_fault_fails_to_keep_either_running_and_reset_recovers',)),
+    Case('drive_stops_by_itself', None,
+         'a drive leaves OPERATION ENABLED by itself, no fault, no EMCY (its quick-stop or '
+         'enable input, STO, an internal reaction), its input held, then released',
+         'the other quick-stops at once (no velocity goes to either unless both are '
+         'enabled); both stay disabled while the input is held and after its release, '
+         'until `~/enable`',
+         f'one control cycle + {M} to the other drive stopping (its TPDO1 statusword sent): '
+         '0.01 s', round(0.01 + SCHEDULING_MARGIN, 3), '',
+         'ERROR `stopping the drives: node 0x01 left OPERATION ENABLED by itself for QUICK '
+         'STOP ACTIVE (…; no EMCY)`; bus status `stop reason`',
+         '`~/enable`; with `auto_enable`, once both are disabled, nothing blocks and a '
+         'setpoint newer than the stop has come for each drive (a drive still refusing to '
+         'power up keeps the other at zero)',
+         ('test_reliability_stop_paths.py::'
+          'test_drive_stopping_by_itself_fails_to_leave_the_other_turning_or_to_restart',
+          'test_reliability_stop_paths.py::'
+          'test_auto_enable_fails_to_enable_while_the_drive_holds_its_input')),
+    Case('unwatched_drive', None,
+         'a drive that cannot notice a dead master (no 0x1016, no life guarding) with '
+         '`enable_on_start` or `auto_enable`',
+         'not enabled while `require_master_watch` is true: the same rule for every path '
+         '(start-up, `auto_enable`, `~/enable`)',
+         'n/a (nothing moves)', None, '',
+         'ERROR `node 0x01 cannot notice a dead master …`; `~/enable` answers `cannot enable: '
+         'node 0x01 cannot notice a dead master …`; drive status `unwatched`',
+         'a drive that watches the master, or `require_master_watch` false (the user\'s '
+         'explicit choice)',
+         ('test_reliability_stop_paths.py::'
+          'test_unwatched_drive_fails_to_be_enabled_at_start_or_by_auto_enable',)),
+    Case('rpdo_deadline_zero', None,
+         '`master_timeout` 0 on a drive whose RPDO deadline 0x1400:05 is 0 (not used) at '
+         'power-on (the `vendor` drive)',
+         'the deadline is read back: 0 is no master watch, so the drive is not enabled; a '
+         'non-zero one read back is, and stops the drive when the master dies',
+         f'read-back deadline + {M} to the drives stopping (their EMCY 0x8250)', None, '',
+         'drive status `master watch: none: master_timeout is 0 and the RPDO deadline '
+         '0x1400:05 is 0 (not used)`, and the row above',
+         'a non-zero `master_timeout` (written to 0x1016 or guarding, read back), or a drive '
+         'whose deadline is set',
+         ('test_reliability_stop_paths.py::'
+          'test_rpdo_deadline_fails_to_count_as_a_master_watch_when_the_drive_has_it_at_zero',
+          'test_reliability_stop_paths.py::'
+          'test_rpdo_deadline_succeeds_as_the_master_watch_when_read_back')),
+    Case('setpoint_before_enable', None,
+         'a setpoint or torque stored before the drives were enabled (a fault, '
+         '`~/reset_faults`, then `~/enable` with no setpoint since)',
+         'ignored: only setpoints and torques newer than the moment the drives were enabled '
+         'reach them; the rollers stay at rest until a fresh one comes',
+         'n/a (nothing moves)', None, '',
+         'nothing to tell: the drives hold zero, as commanded', 'the next setpoint drives',
+         ('test_reliability_stop_paths.py::'
+          'test_setpoint_older_than_the_enable_fails_to_reach_the_drive',)),
+    Case('torque_for_refused_velocity', None,
+         'a velocity setpoint refused (above `max_roller_speed`, non-finite, malformed) while '
+         'dynamics_node goes on sending its feedforward',
+         'zero velocity and zero torque offset; no torque offset goes out until a velocity '
+         'setpoint is accepted again',
+         'n/a: the refused setpoint\'s own RPDOs carry zero', None, '',
+         'WARN `setpoints refused (above max_roller_speed): …; commanding zero`, counted',
+         'the next valid setpoint (and torque after it)',
+         ('test_driver_node.py::test_torque_fails_to_follow_a_refused_velocity',)),
+    Case('late_control_loop', None,
+         'a drive loses power while the control loop is chronically late (each cycle 250 ms '
+         'late, the bus thread running)',
+         'as for a power loss: the other quick-stops; only time in which no frame at all was '
+         'received is excused as a stall of this process',
+         f'`heartbeat_timeout` + one late cycle + {M}: 0.35 + 0.26 s to the drive declared '
+         'lost', round(0.35 + 0.26 + SCHEDULING_MARGIN, 3), '',
+         'ERROR `stopping the drives: node 0x02 lost: no heartbeat for X s` with X the real '
+         'silence, not the excused one',
+         'as for a power loss',
+         ('test_reliability_stop_paths.py::'
+          'test_lost_drive_succeeds_being_found_on_time_under_a_late_control_loop',)),
+    Case('drive_range', None,
+         'roller setpoints beyond a drive\'s INTEGER32 target velocity (a 20-bit encoder, '
+         '100:1 gear: beyond 128.7 rad/s)',
+         '`max_roller_speed` beyond the range is refused when set; setpoints beyond it are '
+         'scaled down together, the direction of travel kept',
+         'n/a', None, '',
+         'WARN `setpoints … exceed the drives\' INTEGER32 target velocity: both scaled by …`; '
+         'the parameter set answers with the range',
+         'nothing to recover',
+         ('test_reliability_stop_paths.py::'
+          'test_setpoints_beyond_the_drive_range_succeed_scaled_together_keeping_the_direction',)),
+    Case('lost_drive_stop_frames', None,
+         'a drive declared lost (silent) that may still be listening',
+         'each cycle sends it RPDO1 quick stop with zero velocity, and RPDO2 zero, until the '
+         'supervisor tries to configure it again',
+         'n/a', None, '', 'as for a power loss', 'as for a power loss',
+         ('test_reliability_stop_paths.py::'
+          'test_lost_drive_succeeds_being_sent_a_quick_stop_and_zero_while_sync_goes_on',)),
     Case('bus_failure', 'bus error / bus-off / interface vanishes',
          'bus error / bus-off / interface vanishes',
          'error frames are counted; bus-off: the drives are re-configured with a quick stop; '

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 from pathlib import Path
+from typing import Callable
 
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
@@ -168,6 +169,40 @@ def test_node_fails_refusing_non_finite_and_too_fast_setpoints_with_counts(ros):
     probe.diagnostics.wait_for(counted, TIMEOUT, 'refusals counted in /diagnostics')
     with node.simulator.robot.locked():
         assert node.simulator.robot.drive(1).value(0x60FF) == 0
+
+
+def test_torque_fails_to_follow_a_refused_velocity(ros):
+    node = start_node(ros, max_roller_speed=50.0)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+    robot = node.simulator.robot
+
+    def offsets() -> tuple[int, int]:
+        with robot.locked():
+            return robot.drive(1).value(0x60B2), robot.drive(2).value(0x60B2)
+
+    def feeding(velocity) -> Callable[[], bool]:
+        def sent() -> bool:
+            probe.send(velocity=velocity, effort=[0.24, 0.24])
+            return True
+        return sent
+    # 1000 × 0.24 / 0.48 = 500 ‰ with an accepted velocity.
+    wait_for(lambda: feeding([4.0, 4.0])() and offsets() == (500, 500), TIMEOUT,
+             'the feedforward at the drives')
+    # 60 rad/s is above max_roller_speed: refused, and the feedforward that keeps coming
+    # (dynamics_node computed it for that refused motion) must not reach the drives.
+    wait_for(lambda: feeding([60.0, 4.0])() and offsets() == (0, 0), TIMEOUT,
+             'the torque offsets zeroed by the refusal')
+    seen = []
+    for _ in range(30):
+        feeding([60.0, 4.0])()
+        probe.joint_states.wait_for(lambda m, n=len(probe.joint_states.messages):
+                                    len(m) > n, TIMEOUT, 'the next joint_states')
+        seen.append(offsets())
+    assert set(seen) == {(0, 0)}, seen
+    # A velocity accepted again lets the next feedforward through.
+    wait_for(lambda: feeding([4.0, 4.0])() and offsets() == (500, 500), TIMEOUT,
+             'the feedforward back with an accepted velocity')
 
 
 def test_enable_service_fails_with_the_reason_and_reset_faults_recovers(ros):

@@ -20,7 +20,8 @@ import time
 
 import can
 
-from omniball_driver.bus_statistics import BusLoadMeter, PeriodJitterMeter, message_bits
+from omniball_driver.bus_statistics import (BusLoadMeter, PeriodJitterMeter, ReceiveGapMeter,
+                                            message_bits)
 from omniball_driver.can_frame_log import CanFrameLog
 from omniball_driver.controller_settings import ControllerSettings
 from omniball_driver.controller_status import BusStatus, LinkState
@@ -53,6 +54,8 @@ class BusHealth:
         self._load = BusLoadMeter(settings.bitrate)
         #: The SYNC periods: recorded by the control loop, restarted at each reconnect.
         self.sync_jitter = PeriodJitterMeter(1.0 / settings.control_rate)
+        #: How long this process went without receiving: read by the control loop.
+        self.receive_gaps = ReceiveGapMeter()
         self._frame_check = FrameCheck(settings.node_ids)
         self._rejected = {problem.value: 0 for problem in Problem}
         self._last_rejected: str | None = None
@@ -66,9 +69,11 @@ class BusHealth:
         """One frame sent (``msg.is_rx`` false) or received."""
         if self._frame_log is not None:
             self._frame_log.record(msg)
-        self._load.record(message_bits(msg), time.monotonic())
+        now = time.monotonic()
+        self._load.record(message_bits(msg), now)
         if not msg.is_rx:
             return
+        self.receive_gaps.record(now)
         if msg.is_error_frame:
             with self._table.lock:
                 self._error_frames += 1

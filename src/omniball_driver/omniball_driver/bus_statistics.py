@@ -1,4 +1,5 @@
-"""Bus load from the frames actually sent and received, and SYNC period jitter.
+"""Bus load from the frames actually sent and received, SYNC period jitter, and the gaps
+between received frames.
 
 Frame length with worst-case bit stuffing (Davis, Burns, Bril, Lukkien, "Controller Area
 Network (CAN) schedulability analysis: refuted, revisited and revised", 2007, Eq. 1):
@@ -130,3 +131,35 @@ class PeriodJitterMeter:
         variance = sum((d - mean) ** 2 for d in deviations) / count
         return JitterSummary(count, self.nominal_period + mean, math.sqrt(variance),
                              max(abs(d) for d in deviations))
+
+
+class ReceiveGapMeter:
+    """The longest time without a received frame, between two readings.
+
+    The control loop reads it once per cycle: a frame received shows that this process could
+    receive at that moment, so only a stretch without any can have hidden a drive's
+    heartbeat (a stall of the whole process, its frames queued or never sent). Recorded on
+    the bus notifier thread, read on the control thread; its own lock.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._last: float | None = None
+        self._longest = 0.0
+
+    def record(self, now: float) -> None:
+        """A frame was received at ``now`` (monotonic) [s]."""
+        with self._lock:
+            if self._last is not None:
+                self._longest = max(self._longest, now - self._last)
+            self._last = now
+
+    def take_longest(self, now: float) -> float:
+        """The longest gap since the last reading, the one still open at ``now`` included
+        (infinite before any frame); the next reading starts afresh."""
+        with self._lock:
+            if self._last is None:
+                return math.inf
+            longest = max(self._longest, now - self._last)
+            self._longest = 0.0
+            return longest

@@ -48,6 +48,12 @@ class Cia402Stepper:
         """The controlword chosen by the last step (quick stop before the first)."""
         return CONTROLWORDS[self._command]
 
+    @property
+    def holds_enabled(self) -> bool:
+        """The last step asked the drive to stay in (or go to) OPERATION ENABLED: a drive
+        leaving it then does so by itself."""
+        return self._command is Command.ENABLE_OPERATION
+
     def reset(self) -> None:
         """Forget the drive's history (it was re-configured): disabled, nothing pending."""
         self.target = Target.SWITCH_ON_DISABLED

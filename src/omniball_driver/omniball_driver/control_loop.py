@@ -14,8 +14,14 @@ caller never waits for the bus: python-can's ``send`` without a timeout does not
 bus failed as the cycle's does.
 
 A cycle later than its period by more than :data:`STALL_TOLERANCE` means this process
-stalled (a long garbage collection, a loaded machine): the heartbeat watch does not count
-that time, and one stall longer than ``master_timeout`` is logged as why the drives stopped.
+stalled (a long garbage collection, a loaded machine), or only its control thread did: the
+heartbeat watch does not count the part of that time in which no frame at all was received
+(frames received show the process was listening), and one stall longer than
+``master_timeout`` is logged as why the drives stopped. A drive the heartbeat watch declared
+lost is still sent a zero target and a quick stop each cycle until the supervisor tries it
+again. An unexpected exception in a cycle stops the drives with that exception as the
+reason (a cycle that fails may fail again, and the drives would then stop for a lost
+master, hiding why).
 
 Threads: the control thread runs :meth:`ControlLoop.cycle`; :meth:`set_setpoints` and the
 sends it makes run on the caller's thread. Each takes the table's lock to read and write
@@ -35,8 +41,8 @@ from typing import Sequence
 import can
 
 from omniball_driver.bus_health import BusHealth
-from omniball_driver.cia402_stepper import Target
 from omniball_driver.controller_settings import ControllerSettings
+from omniball_driver.controller_status import LinkState
 from omniball_driver.drive_link import NMT_OPERATIONAL
 from omniball_driver.drive_table import DriveTable, Link
 from omniball_driver.errors import UnexpectedErrors
@@ -44,8 +50,9 @@ from omniball_driver.feedback_assembly import FeedbackAssembly
 from omniball_driver.observed_network import ObservedNetwork
 from omniball_driver.realtime import request_for_this_thread
 from omniball_driver.stop_policy import StopPolicy
+from omniball_driver.units import INT32_MAX
 from omniball_driver.watchdogs import Watchdogs
-from omniball_kinematics.cia402 import HEARTBEAT_BASE, State
+from omniball_kinematics.cia402 import HEARTBEAT_BASE
 from omniball_kinematics.thread_names import show_to_os
 
 logger = logging.getLogger(__name__)
@@ -87,6 +94,8 @@ class ControlLoop:
         self._last_cycle: float | None = None
         self._errors = UnexpectedErrors('control loop', logger)
         self._setpoint_errors = UnexpectedErrors('setpoint send', logger)
+        #: The last velocity setpoints were scaled into the drives' range (lock held).
+        self._scaling = False
         #: What the system granted the thread (realtime.request_for_this_thread).
         self.priority = 'not started'
         self._thread = threading.Thread(target=self._run, name='control-loop', daemon=True)
@@ -117,6 +126,8 @@ class ControlLoop:
         if now is None:
             now = time.monotonic()
         with self._table.lock:
+            if not torque:
+                values = self._within_drive_range(values)
             for drive, value in zip(self._table.drives, values):
                 if value is None:
                     continue
@@ -126,6 +137,39 @@ class ControlLoop:
                 else:
                     drive.velocity_setpoint, drive.velocity_time = value, now
                     drive.velocity_pending = True
+                    drive.velocity_refused = False
+                    drive.setpoint_since_stop = True
+        self._send_now(now)
+
+    def refuse_setpoints(self, now: float | None = None) -> None:
+        """A velocity setpoint was refused: zero velocity and torque, and no torque offset
+        until a velocity setpoint is accepted again (any thread; never waits for the bus)."""
+        if now is None:
+            now = time.monotonic()
+        with self._table.lock:
+            for drive in self._table.drives:
+                drive.velocity_setpoint = drive.torque_setpoint = 0.0
+                drive.velocity_time = drive.torque_time = now
+                drive.velocity_pending = drive.torque_pending = True
+                drive.velocity_refused = True
+        self._send_now(now)
+
+    def _within_drive_range(self, speeds: Sequence[float | None]) -> list[float | None]:
+        """The speeds scaled together so that each drive's 0x60FF fits INTEGER32 (lock
+        held): clamping one alone would change the direction of travel."""
+        ratio = max((abs(speed) * drive.units.increments_per_radian / INT32_MAX
+                     for drive, speed in zip(self._table.drives, speeds) if speed is not None),
+                    default=0.0)
+        if ratio <= 1.0:
+            self._scaling = False
+            return list(speeds)
+        if not self._scaling:
+            logger.warning('setpoints %s exceed the drives\' INTEGER32 target velocity: '
+                           'both scaled by %.4f', list(speeds), 1.0 / ratio)
+        self._scaling = True
+        return [None if speed is None else speed / ratio for speed in speeds]
+
+    def _send_now(self, now: float) -> None:
         try:
             self._send_changed_setpoints(now)
         except Exception as error:  # noqa: BLE001 - stored already: the next cycle sends it
@@ -146,6 +190,9 @@ class ControlLoop:
                     self.cycle(now)
                 except Exception as error:  # noqa: BLE001 - SYNC must go on; drives watch it
                     self._errors.report(error)
+                    with self._table.lock:
+                        if not self._policy.held:
+                            self._policy.fault(f'control loop failed: {error!r}')
                 deadline += self._period
                 if deadline < now - self._period:
                     deadline = now + self._period  # fell behind (stalled): do not burst
@@ -161,6 +208,8 @@ class ControlLoop:
                 self._watchdogs.watch_heartbeats(now)
                 self._watchdogs.watch_setpoints(now)
                 frames = self._frames(now, step=True)
+                lost = [drive.link for drive in self._table.drives
+                        if drive.state is LinkState.LOST]
                 for drive in self._table.drives:
                     drive.velocity_pending = drive.torque_pending = False
                 for link, velocity, torque_offset in frames:
@@ -171,7 +220,7 @@ class ControlLoop:
                 heartbeat_due = now >= self._next_master_heartbeat
                 if heartbeat_due:
                     self._next_master_heartbeat = now + self._settings.heartbeat_period
-            transmitted = self._transmit(frames)
+            transmitted = self._transmit(frames, lost)
         if transmitted:
             try:
                 self._network.sync.transmit()
@@ -191,6 +240,8 @@ class ControlLoop:
         """Measure the time since the last cycle (lock held); beyond one period and the
         tolerance this process stalled, and the heartbeat watch is told to skip it."""
         last, self._last_cycle = self._last_cycle, now
+        # Read every cycle, so that a reading covers the time since the last cycle only.
+        quiet = self._health.receive_gaps.take_longest(now)
         if last is None:
             return
         silent = now - last
@@ -199,7 +250,14 @@ class ControlLoop:
             # The drives watching our heartbeat will have stopped; say why they did.
             logger.warning('control loop did not run for %.3f s (this process stalled), '
                            'longer than master_timeout %.3f s', silent, master_timeout)
-        unobserved = silent - self._period - STALL_TOLERANCE
+        late = silent - self._period - STALL_TOLERANCE
+        if late <= 0.0:
+            return
+        # Frames received meanwhile show that this process could receive: only the longest
+        # stretch without any, less one heartbeat period (the quiet a live drive leaves
+        # between its heartbeats), can have hidden a heartbeat. A control thread that is
+        # only late, its bus still heard, excuses nothing.
+        unobserved = min(late, quiet - self._settings.heartbeat_period)
         if unobserved > 0.0:
             self._watchdogs.excuse(unobserved, now)
 
@@ -238,17 +296,15 @@ class ControlLoop:
         target = self._policy.target()
         frames = []
         for drive in self._table.operational():
-            state = drive.cia402_state
             if step:
                 drive.stepper.target = target
                 standstill = (abs(drive.units.roller_speed(drive.velocity))
                               <= self._settings.standstill_speed)
-                controlword = drive.stepper.step(state, standstill, now)
+                controlword = drive.stepper.step(drive.cia402_state, standstill, now)
             else:
                 controlword = drive.stepper.controlword
-            running = target is Target.OPERATION_ENABLED and state is State.OPERATION_ENABLED
-            drive.velocity_command = drive.velocity_setpoint if running else 0.0
-            drive.torque_command = drive.torque_setpoint if running else 0.0
+            drive.velocity_command, drive.torque_command = self._policy.commands(
+                drive, target, now)
             feedforward = drive.setup is not None and drive.setup.rpdo2 is not None
             frames.append((drive.link,
                            (controlword, drive.units.target_velocity(drive.velocity_command)),
@@ -256,11 +312,14 @@ class ControlLoop:
                            else None))
         return frames
 
-    def _transmit(self, frames: list[Frames]) -> bool:
-        """Send the frames (lock not held); False if the bus refused one (it failed)."""
+    def _transmit(self, frames: list[Frames], stopping: Sequence[Link] = ()) -> bool:
+        """Send the frames, then the stop frames of each ``stopping`` (lost) drive (lock
+        not held); False if the bus refused one (it failed)."""
         try:
             for link, velocity, torque in frames:
                 link.transmit(velocity, torque)
+            for link in stopping:
+                link.transmit_stop()
         except (can.CanError, OSError, RuntimeError) as error:
             self._health.failed(f'send failed: {error}')
             return False

@@ -248,13 +248,14 @@ class DriveConfiguration:
         self._sdo.download(index, subindex, value.to_bytes(size, 'little'))
 
     def _rpdo_deadline(self, layout: PdoLayout) -> None:
-        """RPDO1's deadline (0x1400:05, CiA 301 event timer) set to ``master_timeout``, so
-        that the drive stops when the configured time says, not at its own default; left
-        as the drive has it where master_timeout is 0 (then it is the only watch)."""
+        """RPDO1's deadline (0x1400:05, CiA 301 event timer, UNSIGNED16) set to
+        ``master_timeout``, so that the drive stops when the configured time says, not at
+        its own default (a 250 ms default would stop a drive whose master is merely late);
+        by raw SDO, since many dictionaries (the generic one too) do not list sub-index 5.
+        Left as the drive has it where master_timeout is 0 (then it is the only watch)."""
         timeout_ms = self._settings.master_timeout_ms
-        record = self._node.object_dictionary.get(layout.communication)
-        if timeout_ms and record is not None and RPDO_DEADLINE_SUBINDEX in record:
-            self._try_write(layout.communication, timeout_ms, RPDO_DEADLINE_SUBINDEX)
+        if timeout_ms:
+            self._try_download(layout.communication, RPDO_DEADLINE_SUBINDEX, timeout_ms, 2)
 
     def _optional_pdo(self, layout: PdoLayout | None, feature: str) -> PdoLayout | None:
         if layout is None:
@@ -304,20 +305,24 @@ class DriveConfiguration:
             pass
 
     def _watch_master(self) -> tuple[MasterWatch, float]:
-        """0x1016 if the drive has it, else life guarding; (watch, guard request period)."""
+        """0x1016 if the drive has it, else life guarding; (watch, guard request period).
+        Each watch counts only as read back from the drive: one that takes a value and keeps
+        another (or 0, "not used") would leave it blind to a dead master."""
         settings = self._settings
         has = self._capabilities.has
         if not settings.master_timeout_ms:
             if cia402.CONSUMER_HEARTBEAT_TIME in has:
                 self._try_download(cia402.CONSUMER_HEARTBEAT_TIME, 1, 0, 4)  # no old watch
-            self._features['master watch'] = MasterWatch.RPDO_DEADLINE.value
-            return MasterWatch.RPDO_DEADLINE, 0.0
+            return self._rpdo_deadline_watch()
         tried = []
         for watch in self._capabilities.master_watches:
             try:
                 if watch is MasterWatch.HEARTBEAT:
-                    self._download(cia402.CONSUMER_HEARTBEAT_TIME, 1,
-                                   settings.master_node_id << 16 | settings.master_timeout_ms, 4)
+                    wanted = settings.master_node_id << 16 | settings.master_timeout_ms
+                    self._download(cia402.CONSUMER_HEARTBEAT_TIME, 1, wanted, 4)
+                    if self._upload_u32(cia402.CONSUMER_HEARTBEAT_TIME, 1) != wanted:
+                        tried.append(f'0x1016:01 reads back another value than 0x{wanted:08X}')
+                        continue
                     self._features['master watch'] = (
                         f'{watch.value}: master 0x{settings.master_node_id:02X}, '
                         f'{settings.master_timeout_ms} ms')
@@ -326,6 +331,10 @@ class DriveConfiguration:
                                                          settings.guard_time_ms)))
                 self._write(GUARD_TIME, settings.guard_time_ms)
                 self._write(LIFE_TIME_FACTOR, factor)
+                if (self._read(GUARD_TIME), self._read(LIFE_TIME_FACTOR)) != (
+                        settings.guard_time_ms, factor):
+                    tried.append('0x100C/0x100D read back other values than written')
+                    continue
                 self._features['master watch'] = (
                     f'{watch.value}: guard time {settings.guard_time_ms} ms × life time '
                     f'factor {factor}')
@@ -337,6 +346,32 @@ class DriveConfiguration:
         self._features['master watch'] = 'none: neither 0x1016 nor 0x100C/0x100D' + (
             f' ({"; ".join(tried)})' if tried else '')
         return MasterWatch.NONE, 0.0
+
+    def _rpdo_deadline_watch(self) -> tuple[MasterWatch, float]:
+        """With master_timeout 0 the drive's RPDO1 deadline (0x1400:05) is its only watch:
+        read back, whatever the dictionary says, since 0 there means "not used" (CiA 301)
+        and many drives power up so."""
+        rpdo1 = self._capabilities.rpdo1.communication
+        try:
+            deadline_ms = self._upload_u32(rpdo1, RPDO_DEADLINE_SUBINDEX) & 0xFFFF
+        except SdoAbort as error:
+            if not _absent(error):
+                raise
+            self._features['master watch'] = (f'none: master_timeout is 0 and the drive has '
+                                              f'no RPDO deadline ({error})')
+            return MasterWatch.NONE, 0.0
+        if not deadline_ms:
+            self._features['master watch'] = (
+                f'none: master_timeout is 0 and the RPDO deadline 0x{rpdo1:04X}:05 is 0 (not '
+                'used)')
+            return MasterWatch.NONE, 0.0
+        self._features['master watch'] = (f'{MasterWatch.RPDO_DEADLINE.value}: '
+                                          f'0x{rpdo1:04X}:05 = {deadline_ms} ms')
+        return MasterWatch.RPDO_DEADLINE, 0.0
+
+    def _upload_u32(self, index: int, subindex: int) -> int:
+        """An UNSIGNED32 (or shorter) object by raw SDO, whatever the dictionary lists."""
+        return int.from_bytes(self._sdo.upload(index, subindex)[:4], 'little')
 
     def _heartbeat_producer(self, guarded: bool) -> bool:
         """0x1017: the drive's heartbeat, or 0 when it is guarded (CiA 301: one or the

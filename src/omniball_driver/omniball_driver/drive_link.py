@@ -161,6 +161,9 @@ class DriveLink:
         network.subscribe(cia402.HEARTBEAT_BASE + node_id, self._heartbeat_received)
         self._tx_lock = threading.Lock()
         self._configured = False
+        #: Lost, not yet being configured again: only stop frames go out (guarded by the
+        #: transmit lock, like ``_configured``).
+        self._stopping = False
         #: What the last configuration set up (None before the first).
         self.setup: DriveSetup | None = None
         #: A boot-up came since the last configuration (power-up or our reset).
@@ -187,7 +190,8 @@ class DriveLink:
         :raises BootError: a drive that does not show the mode in time.
         """
         with self._tx_lock:
-            self._configured = False
+            # From here the PDO maps change: nothing may be sent with them.
+            self._configured = self._stopping = False
         try:
             offered: DriveCapabilities = capabilities(self.node.object_dictionary)
         except IncompatibleDrive as error:
@@ -236,10 +240,12 @@ class DriveLink:
         with self._tx_lock:
             self._configured = True
 
-    def suspend(self) -> None:
-        """Stop transmitting to this drive (it is lost or about to be re-configured)."""
+    def suspend(self, stopping: bool = False) -> None:
+        """Stop transmitting setpoints to this drive (it is lost or about to be configured
+        again); with ``stopping``, :meth:`transmit_stop` still sends until then."""
         with self._tx_lock:
             self._configured = False
+            self._stopping = stopping and self.setup is not None
 
     def enter_pre_operational(self) -> None:
         """NMT pre-operational: the drive stops exchanging PDOs (shutdown)."""
@@ -265,6 +271,25 @@ class DriveLink:
             if torque_offset is not None and self.setup.rpdo2 is not None:
                 rpdo2 = self.node.rpdo[2]
                 rpdo2[0].raw = torque_offset
+                rpdo2.transmit()
+        return True
+
+    def transmit_stop(self) -> bool:
+        """A lost drive may still listen: RPDO1 with quick stop and zero target velocity,
+        and a zero torque offset; False unless :meth:`suspend` asked for it.
+
+        :raises can.CanError: if the bus refuses the frames.
+        """
+        with self._tx_lock:
+            if not self._stopping:
+                return False
+            rpdo1 = self.node.rpdo[1]
+            rpdo1[0].raw = cia402.CONTROLWORDS[cia402.Command.QUICK_STOP]
+            rpdo1[1].raw = 0
+            rpdo1.transmit()
+            if self.setup.rpdo2 is not None:
+                rpdo2 = self.node.rpdo[2]
+                rpdo2[0].raw = 0
                 rpdo2.transmit()
         return True
 

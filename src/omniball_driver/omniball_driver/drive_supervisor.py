@@ -109,7 +109,7 @@ class DriveSupervisor:
         now = time.monotonic()
         with self._table.lock:
             drive = self._table.by_id(node_id)
-            drive.last_heartbeat = now
+            drive.heard(now)
             drive.nmt_state = nmt_state
             if self._policy.shutting_down:
                 return

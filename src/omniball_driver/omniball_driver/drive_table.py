@@ -48,12 +48,14 @@ class Link(Protocol):
 
     def start(self) -> None: ...
 
-    def suspend(self) -> None: ...
+    def suspend(self, stopping: bool = False) -> None: ...
 
     def enter_pre_operational(self) -> None: ...
 
     def transmit(self, velocity: tuple[int, int] | None, torque_offset: int | None) -> bool:
         ...
+
+    def transmit_stop(self) -> bool: ...
 
     def send_guard_request(self) -> bool: ...
 
@@ -95,7 +97,11 @@ class DriveRecord:
         self.position_sync = -1
         # -- whether it is alive: heartbeats (supervisor's callback), the heartbeat watch.
         self.nmt_state: int | None = None
+        #: When the heartbeat watch last counted it heard (moved on over stalls of this
+        #: process, :meth:`~omniball_driver.watchdogs.Watchdogs.excuse`).
         self.last_heartbeat = 0.0
+        #: When it was really last heard: what a log line about its silence quotes.
+        self.heard_at = 0.0
         # -- what stopped it: the stop policy.
         self.last_emcy: EmcyReport | None = None
         self.emcy_latched = False
@@ -114,6 +120,12 @@ class DriveRecord:
         self.torque_sent = -math.inf
         self.velocity_pending = False
         self.torque_pending = False
+        #: A velocity setpoint was refused, and none accepted since: no torque offset goes
+        #: out (a feedforward for a motion that was refused must not move the roller).
+        self.velocity_refused = False
+        #: A setpoint arrived since the drives were last stopped (``auto_enable`` waits for
+        #: one before it enables them again).
+        self.setpoint_since_stop = False
         #: The RPDO1 (controlword, 0x60FF) and RPDO2 (0x60B2) contents last sent, if known.
         self.sent_rpdo1: tuple[int, int] | None = None
         self.sent_rpdo2: int | None = None
@@ -136,6 +148,11 @@ class DriveRecord:
         """Configured without any way to notice a dead master."""
         return self.setup is not None and self.setup.master_watch is MasterWatch.NONE
 
+    def heard(self, now: float) -> None:
+        """The drive was heard from at ``now`` (heartbeat, guard response, or the TPDOs of
+        a drive with neither)."""
+        self.last_heartbeat = self.heard_at = now
+
     def forget_link(self) -> None:
         """The drive is (about to be) out of contact: nothing measured, nothing sent."""
         self.statusword = None
@@ -157,7 +174,8 @@ class DriveRecord:
         self.forget_link()
         self.fault_reported = False
         self.enabled_since_configured = False
-        self.started_at = self.last_heartbeat = now
+        self.started_at = now
+        self.heard(now)
         self.configurations += 1
         self.backoff.reset()
 

@@ -76,16 +76,17 @@ class FeedbackAssembly:
             drive = self._table.by_id(node_id)
             if drive.state is not LinkState.OPERATIONAL:
                 return
+            previous = drive.cia402_state
             drive.statusword = frame.statusword
             drive.velocity = frame.velocity
             drive.velocity_sync = self.sync
             setup = drive.setup
             if not setup.heartbeat and not setup.guard_time:
                 # Its TPDOs are all the heartbeat watch hears of it.
-                drive.last_heartbeat = time.monotonic()
+                drive.heard(time.monotonic())
             if not setup.carries(POSITION_ACTUAL):
                 self._integrate_position(drive)
-            self._policy.state_reported(drive)
+            self._policy.state_reported(drive, previous)
             complete = self._take_complete()
             self._table.changed.notify_all()
         self.deliver(complete)

@@ -1,11 +1,19 @@
 """When the drives may run, and what stops them: the controller's safety policy.
 
-A lost drive, a rebooted drive, an EMCY, a drive in FAULT or a bus failure stops both
-drives (zero velocity, quick stop, switch on disabled: :meth:`StopPolicy.target`) and drops
-the enable request (kept only with ``auto_enable``); the drives run again only once every
-one is configured, fault-free, and enabling is requested. The one EMCY that stops nothing
-is a drive's master watchdog firing before any drive has been enabled since its
-configuration: it is logged, not latched.
+A lost drive, a rebooted drive, an EMCY, a drive in FAULT, a bus failure, or a drive that
+leaves OPERATION ENABLED without being asked (its own quick-stop or enable input, STO, an
+internal reaction) stops both drives (zero velocity, quick stop, switch on disabled:
+:meth:`StopPolicy.target`), and the stop holds: the drives run again only once every one is
+configured, fault-free and watching the master, and either ``~/enable`` is asked, or, with
+``auto_enable``, the stop has run its course (every drive disabled), nothing blocks, and a
+setpoint newer than the stop has come for every drive. The one EMCY that stops nothing is
+a drive's master watchdog firing before any drive has been enabled since its configuration:
+it is logged, not latched.
+
+What reaches a running drive (:meth:`StopPolicy.commands`): a setpoint or torque only if it
+is newer than the moment the drives were last enabled, only while every drive is in
+OPERATION ENABLED (the robot never moves on one roller), and a torque offset only while the
+velocity setpoint was not refused.
 
 Threads: :meth:`StopPolicy.emcy_received` runs on the bus notifier; :meth:`request_enable`
 and :meth:`reset_faults` on the caller's thread; both take the table's lock. Every other
@@ -16,6 +24,7 @@ assembly, bus health or the supervisor. The lock guards the policy's own fields 
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 from omniball_driver.cia402_stepper import Target
@@ -44,6 +53,12 @@ class StopPolicy:
         self.shutting_down = False
         #: Why the drives were last stopped, kept until they run again.
         self.stop_reason: str | None = None
+        #: Stopped, and not released since (``~/enable``, or ``auto_enable``'s conditions).
+        self.held = False
+        #: When :meth:`target` last turned to OPERATION ENABLED (monotonic) [s]: what came
+        #: before it never reaches a drive.
+        self.enabled_at = -math.inf
+        self._last_target = Target.SWITCH_ON_DISABLED
 
     def fault(self, reason: str) -> None:
         """Stop both drives (lock held): the next cycles quick-stop and disable them.
@@ -54,22 +69,49 @@ class StopPolicy:
         logger.error('stopping the drives: %s', reason)
         if self.stop_reason is None:
             self.stop_reason = reason
+        self.held = True
+        for drive in self._table.drives:
+            drive.setpoint_since_stop = False
         if not self._settings.auto_enable:
             self.enable_wanted = False
 
     def target(self) -> Target:
-        """Where every drive is to go this cycle (lock held)."""
-        if not self.enable_wanted or self.shutting_down:
+        """Where every drive is to go this cycle (lock held). The same rule as
+        :meth:`request_enable`'s: no path enables a drive that it would refuse."""
+        if not self.enable_wanted or self.shutting_down or self.held or self.blockers():
             return Target.SWITCH_ON_DISABLED
-        for drive in self._table.drives:
-            if drive.state is not LinkState.OPERATIONAL or drive.emcy_latched or drive.in_fault:
-                return Target.SWITCH_ON_DISABLED
         return Target.OPERATION_ENABLED
 
+    def commands(self, drive: DriveRecord, target: Target, now: float) -> tuple[float, float]:
+        """The (velocity [rad/s], torque [N·m]) a drive is commanded this moment (lock
+        held); ``target`` is this moment's :meth:`target`, whose turn to OPERATION ENABLED
+        at ``now`` is noted here."""
+        if target is Target.OPERATION_ENABLED and self._last_target is not target:
+            self.enabled_at = now
+        self._last_target = target
+        if target is not Target.OPERATION_ENABLED or not self._table.all_enabled():
+            return 0.0, 0.0
+        velocity = drive.velocity_setpoint if drive.velocity_time >= self.enabled_at else 0.0
+        torque = (drive.torque_setpoint if drive.torque_time >= self.enabled_at
+                  and not drive.velocity_refused else 0.0)
+        return velocity, torque
+
     def note_cycle(self) -> None:
-        """Once every drive runs as wanted again, the stop reason is history (lock held)."""
+        """Once every drive runs as wanted again, the stop reason is history; with
+        ``auto_enable``, a stop is released once it has run its course (lock held)."""
         if self.target() is Target.OPERATION_ENABLED and self._table.all_enabled():
             self.stop_reason = None
+        if self.held and self._settings.auto_enable and self._stop_over():
+            logger.info('auto_enable: enabling again (%s is over; fresh setpoints came)',
+                        self.stop_reason or 'the stop')
+            self.held = False
+
+    def _stop_over(self) -> bool:
+        """Every drive disabled (the stop ran its course), nothing blocks enabling, and a
+        setpoint newer than the stop came for each drive (lock held)."""
+        return (not self.blockers() and not self.shutting_down and all(
+            drive.cia402_state is State.SWITCH_ON_DISABLED and drive.setpoint_since_stop
+            for drive in self._table.drives))
 
     def shut_down(self) -> None:
         """The controller stops (lock held): zero setpoints, the drives to be disabled."""
@@ -78,9 +120,11 @@ class StopPolicy:
         for drive in self._table.drives:
             drive.velocity_setpoint = drive.torque_setpoint = 0.0
 
-    def state_reported(self, drive: DriveRecord) -> None:
-        """An operational drive's new statusword (lock held): FAULT stops both, once per
-        time the drive enters it; OPERATION ENABLED counts for the master-loss rule."""
+    def state_reported(self, drive: DriveRecord, previous: State | None) -> None:
+        """An operational drive's new statusword (lock held), after ``previous``: FAULT
+        stops both, once per time the drive enters it; so does leaving OPERATION ENABLED
+        while the master holds it there (the drive stopped by itself). OPERATION ENABLED
+        counts for the master-loss rule."""
         state = drive.cia402_state
         if state is State.OPERATION_ENABLED:
             drive.enabled_since_configured = True
@@ -89,6 +133,12 @@ class StopPolicy:
             self.fault(f'{drive.name} reports {state.value}')
         elif not drive.in_fault:
             drive.fault_reported = False
+            # Not while a stop is under way: that stop is why (its reason is kept).
+            if (previous is State.OPERATION_ENABLED and state is not State.OPERATION_ENABLED
+                    and drive.stepper.holds_enabled and not self.held):
+                self.fault(f'{drive.name} left OPERATION ENABLED by itself for '
+                           f'{state.value} (its quick-stop or enable input, STO, or its own '
+                           'reaction; no EMCY)')
 
     def emcy_received(self, report: EmcyReport) -> None:
         """An EMCY of one drive (bus notifier thread): latched until :meth:`reset_faults`."""
@@ -125,6 +175,7 @@ class StopPolicy:
             if blockers:
                 return False, 'cannot enable: ' + '; '.join(blockers)
             self.enable_wanted = True
+            self.held = False
             self.stop_reason = None
             return True, 'enabling ' + ', '.join(d.name for d in self._table.drives)
 

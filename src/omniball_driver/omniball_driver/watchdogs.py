@@ -37,23 +37,29 @@ class Watchdogs:
         self.setpoint_timeouts = 0
 
     def excuse(self, unobserved: float, now: float) -> None:
-        """This process stalled for ``unobserved`` seconds: the heartbeat watch resumes
-        where it stood (lock held). The drives' heartbeats of that time wait in the receive
-        queue, or, with the drives emulated in this process, were not sent because they
-        stalled too: either way no silence was observed. A drive really gone is found one
-        heartbeat timeout later."""
+        """This process could not receive for ``unobserved`` seconds: the heartbeat watch
+        resumes where it stood (lock held). The drives' heartbeats of that time wait in the
+        receive queue, or, with the drives emulated in this process, were not sent because
+        they stalled too: either way no silence was observed. A drive really gone is found
+        one heartbeat timeout later. The caller excuses only time in which no frame at all
+        was received (:class:`~omniball_driver.bus_statistics.ReceiveGapMeter`): a control
+        thread that is merely late while frames come in excuses nothing."""
         for drive in self._table.drives:
             drive.last_heartbeat = min(now, drive.last_heartbeat + unobserved)
 
     def watch_heartbeats(self, now: float) -> None:
         """Declare each operational drive silent for over ``heartbeat_timeout`` lost: both
-        drives stop, and the supervisor tries it again after its back-off (lock held)."""
+        drives stop, and the supervisor tries it again after its back-off (lock held). Until
+        then the lost drive is still sent a zero target and a quick stop each cycle: one
+        whose transmitter died may still be listening."""
         for drive in self._table.operational():
             silent = now - drive.last_heartbeat
             if silent > self._settings.heartbeat_timeout:
                 drive.state = LinkState.LOST
-                drive.link.suspend()
-                drive.problem = drive.lost_reason = f'no heartbeat for {silent:.2f} s'
+                # The silence as it was, not as excused: that is what the user must know.
+                drive.problem = drive.lost_reason = \
+                    f'no heartbeat for {now - drive.heard_at:.2f} s'
+                drive.link.suspend(stopping=True)
                 drive.next_attempt = now + drive.backoff.next_delay()
                 drive.forget_link()
                 self._policy.fault(f'{drive.name} lost: {drive.problem}')

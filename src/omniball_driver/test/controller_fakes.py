@@ -32,7 +32,7 @@ GENERIC = capabilities(drive_dictionary('', 1))
 
 def settings(**changes: object) -> ControllerSettings:
     """The controller's defaults (100 Hz, heartbeat timeout 0.35 s, …) with ``changes``."""
-    return ControllerSettings(UNITS, **changes)
+    return ControllerSettings(**{'units': UNITS, **changes})
 
 
 def drive_setup(**changes: object) -> DriveSetup:
@@ -57,6 +57,8 @@ class FakeLink:
         self.journal = journal
         self.configured: DriveSetup | Exception = drive_setup()
         self.transmit_error: Exception | None = None
+        #: Suspended with stop frames still to go out (a lost drive).
+        self.stopping = False
 
     def reset_communication(self) -> None:
         self.journal.append(('reset communication', self.node_id))
@@ -70,8 +72,9 @@ class FakeLink:
     def start(self) -> None:
         self.journal.append(('start', self.node_id))
 
-    def suspend(self) -> None:
-        self.journal.append(('suspend', self.node_id))
+    def suspend(self, stopping: bool = False) -> None:
+        self.journal.append(('suspend', self.node_id) + (('stopping',) if stopping else ()))
+        self.stopping = stopping
 
     def enter_pre_operational(self) -> None:
         self.journal.append(('pre-operational', self.node_id))
@@ -80,6 +83,12 @@ class FakeLink:
         if self.transmit_error is not None:
             raise self.transmit_error
         self.journal.append(('RPDO', self.node_id, velocity, torque_offset))
+        return True
+
+    def transmit_stop(self) -> bool:
+        if not self.stopping:
+            return False
+        self.journal.append(('stop', self.node_id))
         return True
 
     def send_guard_request(self) -> bool:

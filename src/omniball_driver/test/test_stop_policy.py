@@ -32,8 +32,9 @@ class Rig(PolicyRig):
             make_operational(drive, 1.0, state)
 
     def report(self, drive, state: State) -> None:
+        previous = drive.cia402_state
         drive.statusword = statusword_for(state)
-        self.policy.state_reported(drive)
+        self.policy.state_reported(drive, previous)
 
 
 @pytest.fixture
@@ -49,7 +50,7 @@ def test_target_succeeds_enabling_only_when_wanted_and_every_drive_is_ready(rig)
     rig.second.state = LinkState.LOST
     assert rig.policy.target() is Target.SWITCH_ON_DISABLED          # one missing stops both
     rig.second.state = LinkState.OPERATIONAL
-    rig.second.emcy_latched = True
+    rig.second.emcy_latched, rig.second.last_emcy = True, emcy(2, OVER_CURRENT)
     assert rig.policy.target() is Target.SWITCH_ON_DISABLED
     rig.second.emcy_latched = False
     rig.second.statusword = statusword_for(State.FAULT_REACTION_ACTIVE)
@@ -74,14 +75,20 @@ def test_fault_succeeds_keeping_the_request_with_auto_enable():
     assert rig.policy.stop_reason == 'CAN bus failed: bus-off (error frame)'
 
 
-def test_note_cycle_succeeds_clearing_the_stop_reason_once_both_run_again(rig):
+def test_note_cycle_succeeds_clearing_the_stop_reason_once_both_run_again():
+    rig = Rig(auto_enable=True)
     rig.ready(State.OPERATION_ENABLED)
     rig.policy.fault('node 0x01 reports FAULT')
-    rig.policy.enable_wanted = True
-    rig.second.statusword = statusword_for(State.SWITCHED_ON)        # still on its way
-    rig.policy.note_cycle()
+    rig.report(rig.first, State.SWITCH_ON_DISABLED)                  # both stopped
+    rig.report(rig.second, State.SWITCH_ON_DISABLED)
+    for drive in rig.table.drives:
+        drive.setpoint_since_stop = True                             # fresh setpoints
+    rig.policy.note_cycle()                                          # the stop is over
+    assert rig.policy.target() is Target.OPERATION_ENABLED
+    rig.report(rig.first, State.OPERATION_ENABLED)
+    rig.policy.note_cycle()                                          # node 2 on its way
     assert rig.policy.stop_reason == 'node 0x01 reports FAULT'
-    rig.second.statusword = statusword_for(State.OPERATION_ENABLED)
+    rig.report(rig.second, State.OPERATION_ENABLED)
     rig.policy.note_cycle()
     assert rig.policy.stop_reason is None
 

@@ -32,7 +32,8 @@ def test_heartbeat_watch_succeeds_declaring_a_drive_lost_after_the_timeout_not_b
     assert rig.first.state is LinkState.LOST and rig.second.state is LinkState.OPERATIONAL
     assert rig.first.problem == rig.first.lost_reason == 'no heartbeat for 0.35 s'
     assert rig.first.statusword is None                      # nothing measured any more
-    assert rig.journal == [('suspend', 1)]                   # nothing sent to it either
+    # Only stop frames go to it from now on (quick stop, zero target), until retried.
+    assert rig.journal == [('suspend', 1, 'stopping')]
     # Tried again after the first back-off delay, retry_delay 0.2 s.
     assert rig.first.next_attempt == pytest.approx(10.551)
     assert rig.table.rescheduled.is_set()

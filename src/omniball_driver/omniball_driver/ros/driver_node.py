@@ -242,10 +242,10 @@ class DriverEndpoints:
         self.get_logger().warn(
             f'{topic} refused ({reason.value}): names {list(msg.name)}, values {values}; '
             'commanding zero', throttle_duration_sec=1.0)
-        zero = [0.0] * len(JOINT_NAMES)
         if topic == 'setpoints':
-            self.controller.set_velocity_setpoints(zero)
-        self.controller.set_torque_offsets(zero)
+            self.controller.refuse_setpoints()
+        else:
+            self.controller.set_torque_offsets([0.0] * len(JOINT_NAMES))
 
     def _on_setpoints(self, msg: JointState) -> None:
         if not self.taking_setpoints or self._closed:
