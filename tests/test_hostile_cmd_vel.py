@@ -168,14 +168,19 @@ def test_a_publisher_of_the_other_type_fails_being_ignored_without_a_warn(ros):
     # A second process: one participant cannot hold one topic with two types.
     teleop_context = SpunContext(ros.domain_id, 'test-teleop-executor')
     try:
-        teleop = teleop_context.add(Node('teleop', context=teleop_context.context))
+        # A 207-character node name (its services' names must stay within 247): the WARN
+        # quotes at most 200 characters of the names.
+        long_name = 'teleop_' + 'x' * 200
+        teleop = teleop_context.add(Node(long_name, context=teleop_context.context))
         stamped_publisher = teleop.create_publisher(TwistStamped, 'cmd_vel', 10)
 
         def ignored_warnings() -> list[str]:
             return logged(log, 'cmd_vel_node', Log.WARN, 'TwistStamped on /cmd_vel from')
         log.wait_for(lambda m: ignored_warnings(), 10.0, 'a WARN about the TwistStamped one')
         warning = ignored_warnings()[0]
-        assert "from ['/teleop'] is ignored" in warning
+        names = warning[warning.index(' from ') + 6:warning.index(' is ignored')]
+        assert names.startswith("['/teleop_xxx") and names.endswith('…] (1 items)')
+        assert len(names) <= 200
         assert 'this node takes geometry_msgs/msg/Twist there' in warning
         assert 'cmd_vel_type auto follows one type' in warning
         diagnostics.wait_for(lambda m: status_values(m, ': cmd_vel').get(
@@ -205,12 +210,17 @@ def test_yaw_joint_fails_being_a_roller_at_start_and_at_run_time(ros):
     log.wait_for(lambda m: logged(log, 'cmd_vel_node', Log.ERROR, 'parameter yaw_joint'), 5.0,
                  'the ERROR at start')
     assert 'is a roller joint' in logged(log, 'cmd_vel_node', Log.ERROR, 'parameter yaw_joint')[0]
-    for name in ('roller_2_joint', 'roller_1_joint\u200b', 'pan joint'):
+    for name in ('roller_2_joint', 'roller_1_joint\u200b', 'pan joint', '\u200b' * 10000):
         result = set_parameter_over_dds(probe, '/cmd_vel_node', 'yaw_joint', string(name))
         assert not result.successful, name
         assert result.reason.startswith('yaw_joint'), result.reason
     assert 'is a roller joint' in set_parameter_over_dds(
         probe, '/cmd_vel_node', 'yaw_joint', string('roller_2_joint')).reason
+    # The hidden character is shown, and a 10 000-character name quoted in 200 characters.
+    assert "'roller_1_joint\\u200b'" in set_parameter_over_dds(
+        probe, '/cmd_vel_node', 'yaw_joint', string('roller_1_joint\u200b')).reason
+    quoted = result.reason[len('yaw_joint '):result.reason.index(' has a space')]
+    assert len(quoted) <= 200 and quoted.endswith('…')   # the last try: 10 000 characters
     assert node.get_parameter('yaw_joint').value == ''
     # angular.z 100 now moves nothing: two joints, both at zero (the issue's 2.5 m/s).
     publisher = probe.create_publisher(Twist, 'cmd_vel', 10)
