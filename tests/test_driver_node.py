@@ -205,6 +205,28 @@ def test_torque_fails_to_follow_a_refused_velocity(ros):
              'the feedforward back with an accepted velocity')
 
 
+def test_node_fails_to_enable_when_a_unit_parameter_was_refused_at_start(ros):
+    # node_ids [1, 1] breaks a rule and falls back to [1, 2]; the valid gear ratio stays.
+    # A node id is a unit of the bus (which drive is which roller): never driven on a guess.
+    node = start_node(ros, gear_ratio=10.0, node_ids=[1, 1])
+    assert node.get_parameter('gear_ratio').value == 10.0
+    assert list(node.get_parameter('node_ids').value) == [1, 2]
+    probe = Probe(ros)
+    wait_for(lambda: all(d.link.value == 'operational' for d in node.controller.status().drives),
+             TIMEOUT, 'drives configured')
+    response = probe.enable()
+    assert not response.success
+    assert response.message.startswith('not enabling: node_ids refused at start')
+
+    def blocked(messages) -> bool:
+        values = probe.latest_status('CAN bus')
+        return (values.get('_level') == diagnostics.ERROR
+                and values.get('_message', '').startswith('not enabling: node_ids'))
+    probe.diagnostics.wait_for(blocked, TIMEOUT, 'CAN bus ERROR naming node_ids')
+    status = node.controller.status()
+    assert not status.enabled and not status.enable_requested
+
+
 def test_enable_service_fails_with_the_reason_and_reset_faults_recovers(ros):
     node = start_node(ros)
     probe = Probe(ros)

@@ -291,19 +291,19 @@ def test_setpoints_beyond_the_drive_range_succeed_scaled_together_keeping_the_di
     # A 20-bit encoder and a 100:1 gear: 2^20 × 100 / 2π = 16 688 814 increments per roller
     # radian, so INTEGER32 ends at 2 147 483 647 / 16 688 814 = 128.68 rad/s.
     units = DriveUnits(encoder_increments_per_rev=2 ** 20, gear_ratio=100.0, rated_torque=0.12)
-    rig = PolicyRig(units=units)
-    network = FakeNetwork(rig.journal)
-    policy = rig.policy
-    loop = ControlLoop(rig.table, rig.settings, network, policy,
-                       Watchdogs(rig.table, rig.settings, policy),
-                       FeedbackAssembly(rig.table, policy),
-                       BusHealth(rig.table, rig.settings, policy))
-    for drive in rig.table.drives:
+    parts = PolicyRig(units=units)
+    network = FakeNetwork(parts.journal)
+    policy = parts.policy
+    loop = ControlLoop(parts.table, parts.settings, network, policy,
+                       Watchdogs(parts.table, parts.settings, policy),
+                       FeedbackAssembly(parts.table, policy),
+                       BusHealth(parts.table, parts.settings, policy))
+    for drive in parts.table.drives:
         make_operational(drive, 1.0, State.OPERATION_ENABLED)
     policy.enable_wanted = True
     loop.set_setpoints([140.0, 70.0], torque=False, now=1.0)
     loop.cycle(1.01)
-    sent = {entry[1]: entry[2][1] for entry in rig.journal if entry[0] == 'RPDO'}
+    sent = {entry[1]: entry[2][1] for entry in parts.journal if entry[0] == 'RPDO'}
     # 140 rad/s is 2.3364e9 increments/s: both scaled by 2 147 483 647 / 2.3364e9 = 0.9191,
     # so (128.68, 64.34) rad/s; the ratio 2 : 1 (the direction of travel) kept.
     assert sent[1] == INT32_MAX

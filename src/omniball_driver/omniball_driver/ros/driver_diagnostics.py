@@ -55,16 +55,21 @@ def drive_status(prefix: str, joint: str, drive: DriveStatus, status: Controller
 
 
 def bus_status(prefix: str, status: ControllerStatus, simulated: bool, torques_clamped: int,
-               refused: dict[tuple[str, Enum], int]) -> DiagnosticStatus:
+               refused: dict[tuple[str, Enum], int],
+               enable_blocked: str | None = None) -> DiagnosticStatus:
     """The status of the bus and of the commands: load, SYNC timing, errors, refusals.
 
     :param simulated: the bus is the embedded simulator's.
     :param torques_clamped: feedforward torques clamped to the drives' limit so far.
     :param refused: messages refused so far, by topic and reason.
+    :param enable_blocked: why the node will not enable the drives at all (its start
+        parameters), or None.
     """
     bus = status.bus
     rejected_frames = sum(bus.rejected_frames.values())
-    if not bus.connected:
+    if enable_blocked:
+        level, message = diagnostics.ERROR, enable_blocked
+    elif not bus.connected:
         level, message = diagnostics.ERROR, f'disconnected: {bus.last_error}'
     elif rejected_frames or bus.error_frames:
         level = diagnostics.WARN

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import time
 from enum import Enum
 
@@ -40,6 +39,9 @@ from omniball_driver.errors import BusUnavailable, DriverError
 from omniball_driver.ros.driver_diagnostics import bus_status, drive_status
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS, cross_check
 from omniball_driver.units import DriveUnits
+from omniball_kinematics.joint_message import JointMessageFault, joint_values, quote
+from omniball_kinematics.parameter_spec import (DRIVE_TRAIN_PARAMETERS, GEOMETRY_PARAMETERS,
+                                                NODE_IDS)
 from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
                                                   IntraProcessSubscription)
@@ -90,15 +92,24 @@ class _ToNodeLogger(logging.Handler):
 
 
 class Rejected(Enum):
-    """Why a setpoint or torque message is refused.
+    """Why a setpoint or torque message is refused (each counted in /diagnostics).
 
-    A refused setpoint zeroes the velocity and torque commands; a refused torque zeroes the
-    torque offsets only (a bad feedforward need not stop the robot).
+    A refused setpoint zeroes the velocity and torque commands, and no torque offset goes
+    out until a setpoint is accepted again; a refused torque zeroes the torque offsets only
+    (a bad feedforward need not stop the robot). MALFORMED is any shape that
+    :func:`~omniball_kinematics.joint_message.joint_values` refuses (the log line names it).
     """
 
     NON_FINITE = 'non-finite'
     TOO_FAST = 'above max_roller_speed'
     MALFORMED = 'malformed'
+
+
+#: Parameters that say what a unit means on the bus (what one increment, per mille or
+#: node id is): one refused at start leaves the drives disabled, since the default could
+#: turn a roller at another speed than commanded (a 10:1 gear driven as 4:1, 2.5× fast).
+UNIT_PARAMETERS = frozenset(spec.name for spec in GEOMETRY_PARAMETERS + DRIVE_TRAIN_PARAMETERS
+                            + (NODE_IDS,))
 
 
 class DriverEndpoints:
@@ -118,6 +129,9 @@ class DriverEndpoints:
         self._rejected = {(topic, reason): 0 for topic in ('setpoints', 'torques')
                           for reason in Rejected}
         self._torque_clamped = 0
+        self._clamping = False
+        #: Why the drives must not be enabled (a unit parameter refused at start), or None.
+        self.unit_refusal = self._unit_refusal()
         self._closed = True
         #: Setpoints and torques go to the drives (a managed driver takes them when active).
         self.taking_setpoints = True
@@ -139,9 +153,21 @@ class DriverEndpoints:
         self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
         self.create_timer(1.0, self._publish_diagnostics)
 
+    def _unit_refusal(self) -> str | None:
+        refused = sorted(self._params.refused_at_start & UNIT_PARAMETERS)
+        if not refused:
+            return None
+        reasons = '; '.join(f'{name}: {self._params.start_refusals[name]}' for name in refused)
+        reason = (f'not enabling: {", ".join(refused)} refused at start, and the default '
+                  f'would change what a unit means ({reasons}); restart with valid values')
+        self.get_logger().error(reason)
+        return reason
+
     def open_driver(self, **overrides: object) -> None:
         """Open the bus (or start the simulator) and start the controller, which configures
         the drives; ``overrides`` replace ControllerSettings fields (enabling policy)."""
+        if self.unit_refusal:
+            overrides = {**overrides, 'enable_on_start': False, 'auto_enable': False}
         self.controller = self._build_controller(overrides)
         self._closed = False
         self.controller.start()
@@ -224,62 +250,68 @@ class DriverEndpoints:
             self._ground_truth_msg.child_frame_id = p['base_frame']
 
     # -- commands -------------------------------------------------------------------------
-    @staticmethod
-    def _matched(msg: JointState, values: list[float]) -> list[float | None] | Rejected:
-        """Values per joint in joint order (None: joint absent), or why the message is bad."""
-        if len(values) != len(msg.name):
-            return Rejected.MALFORMED
-        by_name = dict(zip(msg.name, values))
-        matched = [by_name.get(name) for name in JOINT_NAMES]
-        if all(value is None for value in matched):
-            return Rejected.MALFORMED
-        if any(value is not None and not math.isfinite(value) for value in matched):
-            return Rejected.NON_FINITE
-        return matched
-
-    def _refuse(self, topic: str, reason: Rejected, msg: JointState, values: list) -> None:
+    def _refuse(self, topic: str, reason: Rejected, detail: str, msg: JointState,
+                values) -> None:
         self._rejected[(topic, reason)] += 1
         self.get_logger().warn(
-            f'{topic} refused ({reason.value}): names {list(msg.name)}, values {values}; '
-            'commanding zero', throttle_duration_sec=1.0)
+            f'{topic} refused ({reason.value}{detail}): names {quote(msg.name)}, values '
+            f'{quote(values)}; commanding zero', throttle_duration_sec=1.0)
         if topic == 'setpoints':
             self.controller.refuse_setpoints()
         else:
             self.controller.set_torque_offsets([0.0] * len(JOINT_NAMES))
 
+    def _take(self, topic: str, msg: JointState, values) -> tuple[float, ...] | None:
+        """The message's values in joint order, or None after refusing it (the one rule of
+        every node: both joints, each once, exact names, finite values)."""
+        taken = joint_values(msg.name, values, JOINT_NAMES)
+        if isinstance(taken, JointMessageFault):
+            reason = Rejected.MALFORMED if taken.malformed else Rejected.NON_FINITE
+            detail = f': {taken.value}' if taken.malformed else ''
+            self._refuse(topic, reason, detail, msg, values)
+            return None
+        return taken
+
     def _on_setpoints(self, msg: JointState) -> None:
         if not self.taking_setpoints or self._closed:
             return
-        values = list(msg.velocity)
-        speeds = self._matched(msg, values)
-        limit = self._params['max_roller_speed']
-        if not isinstance(speeds, Rejected) and any(
-                speed is not None and abs(speed) > limit for speed in speeds):
-            speeds = Rejected.TOO_FAST
-        if isinstance(speeds, Rejected):
-            self._refuse('setpoints', speeds, msg, values)
+        speeds = self._take('setpoints', msg, msg.velocity)
+        if speeds is None:
             return
-        self.controller.set_velocity_setpoints(speeds)
+        limit = self._params['max_roller_speed']
+        if any(abs(speed) > limit for speed in speeds):
+            self._refuse('setpoints', Rejected.TOO_FAST, f' {limit} rad/s', msg, msg.velocity)
+            return
+        self.controller.set_velocity_setpoints(list(speeds))
 
     def _on_torques(self, msg: JointState) -> None:
         if not self.taking_setpoints or self._closed:
             return
-        values = list(msg.effort)
-        torques = self._matched(msg, values)
-        if isinstance(torques, Rejected):
-            self._refuse('torques', torques, msg, values)
+        torques = self._take('torques', msg, msg.effort)
+        if torques is None:
             return
         limit = self._units.max_roller_torque()
-        if any(torque is not None and abs(torque) > limit for torque in torques):
+        clamping = any(abs(torque) > limit for torque in torques)
+        if clamping:
             # Clamped in the conversion: a feedforward beyond the drives' peak is a model
-            # error, not a reason to stop.
+            # error, not a reason to stop; said once per episode, counted each time.
             self._torque_clamped += 1
-        self.controller.set_torque_offsets(torques)
+            if not self._clamping:
+                self.get_logger().warn(
+                    f'feedforward torque {quote(list(torques))} N·m beyond the drives\' '
+                    f'peak {limit:.3g} N·m: clamped (a model or parameter error; counted in '
+                    '/diagnostics as torques clamped)')
+        self._clamping = clamping
+        self.controller.set_torque_offsets(list(torques))
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response
                    ) -> SetBool.Response:
         if self._closed or not self.taking_setpoints:
             response.success, response.message = False, self.not_running()
+            return response
+        if request.data and self.unit_refusal:
+            response.success, response.message = False, self.unit_refusal
+            self.get_logger().warn(f'~/enable true: {response.message}')
             return response
         response.success, response.message = self.controller.request_enable(request.data)
         # rclpy ties one severity to each logging call site: two calls, not one.
@@ -345,7 +377,7 @@ class DriverEndpoints:
                                  self._params['require_master_watch'])
                     for name, drive in zip(JOINT_NAMES, status.drives)]
         statuses.append(bus_status(prefix, status, self.simulator is not None,
-                                   self._torque_clamped, self._rejected))
+                                   self._torque_clamped, self._rejected, self.unit_refusal))
         if self._odometry_check is not None:
             statuses.append(self._odometry_check.status(f'{prefix}: simulator'))
         self._diagnostics.publish(statuses)
