@@ -137,8 +137,10 @@ class ControlLoop:
                 else:
                     drive.velocity_setpoint, drive.velocity_time = value, now
                     drive.velocity_pending = True
-                    drive.velocity_refused = False
                     drive.setpoint_since_stop = True
+                    if drive.velocity_refused:
+                        drive.velocity_refused = False
+                        drive.torque_fresh_from = now
         self._send_now(now)
 
     def refuse_setpoints(self, now: float | None = None) -> None:

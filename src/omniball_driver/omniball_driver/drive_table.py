@@ -123,6 +123,9 @@ class DriveRecord:
         #: A velocity setpoint was refused, and none accepted since: no torque offset goes
         #: out (a feedforward for a motion that was refused must not move the roller).
         self.velocity_refused = False
+        #: When a velocity setpoint was accepted after a refusal: a torque from before
+        #: then was computed for the refused motion, and waits for a newer one.
+        self.torque_fresh_from = -math.inf
         #: A setpoint arrived since the drives were last stopped (``auto_enable`` waits for
         #: one before it enables them again).
         self.setpoint_since_stop = False

@@ -13,7 +13,8 @@ it is logged, not latched.
 What reaches a running drive (:meth:`StopPolicy.commands`): a setpoint or torque only if it
 is newer than the moment the drives were last enabled, only while every drive is in
 OPERATION ENABLED (the robot never moves on one roller), and a torque offset only while the
-velocity setpoint was not refused.
+velocity setpoint was not refused, and only one newer than the velocity accepted after a
+refusal.
 
 Threads: :meth:`StopPolicy.emcy_received` runs on the bus notifier; :meth:`request_enable`
 and :meth:`reset_faults` on the caller's thread; both take the table's lock. Every other
@@ -92,8 +93,9 @@ class StopPolicy:
         if target is not Target.OPERATION_ENABLED or not self._table.all_enabled():
             return 0.0, 0.0
         velocity = drive.velocity_setpoint if drive.velocity_time >= self.enabled_at else 0.0
-        torque = (drive.torque_setpoint if drive.torque_time >= self.enabled_at
-                  and not drive.velocity_refused else 0.0)
+        fresh_torque = drive.torque_time >= max(self.enabled_at, drive.torque_fresh_from)
+        torque = (drive.torque_setpoint if fresh_torque and not drive.velocity_refused
+                  else 0.0)
         return velocity, torque
 
     def note_cycle(self) -> None:

@@ -214,3 +214,30 @@ def test_setpoints_fail_when_not_finite_or_miscounted_changing_nothing(rig):
         rig.loop.set_setpoints([1.0], torque=True)
     assert all(d.velocity_setpoint == d.torque_setpoint == 0.0 for d in rig.table.drives)
     assert not any(d.velocity_pending or d.torque_pending for d in rig.table.drives)
+
+
+def test_cycle_fails_to_excuse_silence_while_frames_come_in(rig):
+    rig.running(0.9)                                  # last heard at 0.9
+    rig.loop.cycle(1.0)
+    for n in range(21):                               # the other drive heard every 50 ms
+        rig.health.receive_gaps.record(1.0 + 0.05 * n)
+    rig.loop.cycle(2.0)
+    # The cycle is 0.94 s late, but frames came at most 50 ms apart, less than a heartbeat
+    # period: the process was listening, so nothing is excused: 2.0 − 0.9 = 1.1 s > 0.35 s.
+    assert all(d.state is LinkState.LOST for d in rig.table.drives)
+    assert rig.first.problem == 'no heartbeat for 1.10 s'
+
+
+def test_run_succeeds_stopping_the_drives_naming_an_unexpected_exception(rig):
+    rig.running(time.monotonic())
+    rig.first.link.transmit_error = ZeroDivisionError('a drive table broke')
+    rig.loop.start()
+    try:
+        wait_for_reason = time.monotonic() + WAIT
+        while rig.policy.stop_reason is None and time.monotonic() < wait_for_reason:
+            time.sleep(0.001)
+    finally:
+        rig.loop.stop()
+    assert rig.policy.stop_reason == (
+        "control loop failed: ZeroDivisionError('a drive table broke')")
+    assert not rig.policy.enable_wanted and rig.policy.held

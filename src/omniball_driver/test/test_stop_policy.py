@@ -217,3 +217,91 @@ def test_request_enable_fails_once_shutting_down(rig):
         rig.policy.shut_down()
     assert rig.policy.request_enable(True) == (False, 'cannot enable: shutting down')
     assert not rig.policy.enable_wanted
+
+
+# -- issue 25: the stop paths, rule by rule -------------------------------------------------
+def running(rig: Rig, now: float = 1.0) -> None:
+    """Both drives enabled, wanted there, and held there by their steppers."""
+    rig.ready(State.OPERATION_ENABLED)
+    rig.policy.enable_wanted = True
+    for drive in rig.table.drives:
+        drive.stepper.target = Target.OPERATION_ENABLED
+        drive.stepper.step(State.OPERATION_ENABLED, True, now)
+
+
+def test_state_reported_succeeds_stopping_a_drive_that_leaves_enabled_by_itself(rig):
+    running(rig)
+    rig.report(rig.first, State.QUICK_STOP_ACTIVE)
+    assert rig.policy.stop_reason.startswith(
+        'node 0x01 left OPERATION ENABLED by itself for QUICK STOP ACTIVE')
+    assert rig.policy.held and rig.policy.target() is Target.SWITCH_ON_DISABLED
+
+
+def test_state_reported_fails_to_blame_a_drive_for_a_stop_the_master_asked_for(rig):
+    running(rig)
+    for drive in rig.table.drives:
+        drive.stepper.target = Target.SWITCH_ON_DISABLED
+        drive.stepper.step(State.OPERATION_ENABLED, False, 1.01)   # quick stop sent
+    rig.report(rig.first, State.QUICK_STOP_ACTIVE)
+    assert rig.policy.stop_reason is None and not rig.policy.held
+
+
+def test_target_fails_to_enable_an_unwatched_drive_on_any_path():
+    for changes in ({'enable_on_start': True}, {'auto_enable': True}):
+        rig = Rig(**changes)
+        rig.ready()
+        make_operational(rig.first, 1.0, State.SWITCH_ON_DISABLED,
+                         drive_setup(master_watch=MasterWatch.NONE))
+        assert rig.policy.enable_wanted
+        assert rig.policy.target() is Target.SWITCH_ON_DISABLED, changes
+
+
+def test_commands_succeed_only_with_setpoints_newer_than_the_enable(rig):
+    rig.ready(State.OPERATION_ENABLED)
+    rig.first.velocity_setpoint, rig.first.velocity_time = 9.4, 1.0      # before the enable
+    rig.first.torque_setpoint, rig.first.torque_time = 0.12, 1.0
+    rig.policy.enable_wanted = True
+    target = rig.policy.target()
+    assert rig.policy.commands(rig.first, target, 1.3) == (0.0, 0.0)    # enabled at 1.3
+    rig.first.velocity_setpoint, rig.first.velocity_time = 5.0, 1.31
+    assert rig.policy.commands(rig.first, target, 1.31) == (5.0, 0.0)
+
+
+def test_commands_fail_to_move_one_roller_while_the_other_is_not_enabled(rig):
+    rig.ready(State.OPERATION_ENABLED)
+    rig.policy.enable_wanted = True
+    target = rig.policy.target()
+    rig.policy.commands(rig.first, target, 1.0)                       # enabled at 1.0
+    rig.first.velocity_setpoint, rig.first.velocity_time = 5.0, 1.1
+    rig.second.statusword = statusword_for(State.SWITCHED_ON)          # still on its way
+    assert rig.policy.commands(rig.first, target, 1.1) == (0.0, 0.0)
+    rig.second.statusword = statusword_for(State.OPERATION_ENABLED)
+    assert rig.policy.commands(rig.first, target, 1.11) == (5.0, 0.0)
+
+
+def test_commands_fail_to_pass_a_torque_for_a_refused_velocity(rig):
+    rig.ready(State.OPERATION_ENABLED)
+    rig.policy.enable_wanted = True
+    target = rig.policy.target()
+    rig.policy.commands(rig.first, target, 1.0)
+    drive = rig.first
+    drive.velocity_refused = True
+    drive.torque_setpoint, drive.torque_time = 0.24, 1.2
+    assert rig.policy.commands(drive, target, 1.2) == (0.0, 0.0)
+    # Accepted again at 1.3: the torque of 1.2 was for the refused motion; one of 1.31 is not.
+    drive.velocity_refused, drive.torque_fresh_from = False, 1.3
+    drive.velocity_setpoint, drive.velocity_time = 2.0, 1.3
+    assert rig.policy.commands(drive, target, 1.3) == (2.0, 0.0)
+    drive.torque_time = 1.31
+    assert rig.policy.commands(drive, target, 1.31) == (2.0, 0.24)
+
+
+def test_auto_enable_fails_to_release_a_stop_without_a_fresh_setpoint():
+    rig = Rig(auto_enable=True)
+    rig.ready(State.SWITCH_ON_DISABLED)
+    rig.policy.fault('node 0x02 rebooted')
+    rig.policy.note_cycle()
+    assert rig.policy.held                                             # nobody commands
+    rig.first.setpoint_since_stop = rig.second.setpoint_since_stop = True
+    rig.policy.note_cycle()
+    assert not rig.policy.held and rig.policy.target() is Target.OPERATION_ENABLED
