@@ -102,8 +102,9 @@ CASES: tuple[Case, ...] = (
          'driver dies (killed), or its process stops while the drives run on',
          'each drive quick-stops by itself (0x6007 = quick stop)',
          f'`master_timeout` + {M} to both drives stopping (their EMCY sent): 0x1016 = 300 '
-         'ms, or first the RPDO deadline 0x1400:05 = 250 ms; the rollers at rest within the '
-         'bound + 0.3 s: the quick-stop ramp takes 0.18 s', round(0.3 + SCHEDULING_MARGIN, 3),
+         'ms, and the RPDO deadline 0x1400:05 the driver sets to it; the rollers at rest '
+         'within the bound + 0.3 s: the quick-stop ramp takes 0.18 s',
+         round(0.3 + SCHEDULING_MARGIN, 3),
          'drives stopping 0.23-0.38 s after the stall, 0.25-0.28 s after the kill, rollers at '
          'rest 0.42-0.46 s after it',
          'the drives send EMCY 0x8130 (master heartbeat lost) / 0x8250 (RPDO timeout); a driver '

@@ -51,7 +51,7 @@ UDP_ONLY = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}
 #: drives watch each other for 1 s (0x1016) instead of 0.35 s and 0.3 s. With the embedded
 #: simulator both share this process, and a loaded machine can hold one of its threads back
 #: longer than that while the others run (no stall of the whole process, which both ride
-#: through). The drives' own 250 ms RPDO deadline stays: no driver parameter sets it.
+#: through). The driver sets the drives' RPDO deadline 0x1400:05 to master_timeout too.
 LENIENT_WATCH = {'heartbeat_timeout': 1.0, 'master_timeout': 1.0}
 
 

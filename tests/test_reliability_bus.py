@@ -40,8 +40,8 @@ QUICK_STOP_RAMP = 0.3
 # relay can lag by a few hundred ms when the machine is loaded (the full suite on 2 cores);
 # the default heartbeat_timeout of 0.35 s would then, rightly, find a drive lost. These
 # tests are about the bus and the drives noticing a lost master, so the master is lenient.
-# The drives keep the default master_timeout (0x1016 = 300 ms) where a test checks its
-# bound, and always their own 250 ms RPDO deadline, which no driver parameter sets.
+# The drives keep the default master_timeout (0x1016 = 300 ms, and the RPDO deadline
+# 0x1400:05 the driver sets to it) where a test checks its bound.
 SOCKETCAND_DRIVER = {'can_interface': 'socketcand', 'can_channel': 'can0',
                      'fallback_to_sim': False, 'heartbeat_timeout': 1.0}
 
@@ -158,7 +158,7 @@ def test_driver_stalled_or_killed_fails_to_keep_the_drives_running(ros, drives, 
         with Stream(lambda: probe.setpoint(SPEED, SPEED)):
             wait_turning(d.roller_speeds, probe)
             # A stall of the driver's process while the drives run on (SIGSTOP) is a lost
-            # master for them: each quick-stops by itself (0x1016 300 ms, 0x1400:05 250 ms).
+            # master for them: each quick-stops by itself (0x1016 and 0x1400:05 300 ms).
             stalled = time.monotonic()
             os.kill(process.pid, signal.SIGSTOP)
             try:
@@ -263,7 +263,7 @@ def test_driver_stalled_while_starting_fails_to_hold_the_drives_off(ros, drives)
         stalled = time.monotonic()
         os.kill(process.pid, signal.SIGSTOP)
         try:
-            # Their watchdogs fire (0x1016 300 ms, RPDO deadline 250 ms), stopping nothing.
+            # Their watchdogs fire (0x1016 and the RPDO deadline 300 ms), stopping nothing.
             wait_for(lambda: all(MASTER_LOSS & emcy_codes(d.wire, n, stalled)
                                  for n in (1, 2)), 5.0, 'both drives reporting the master lost')
         finally:
