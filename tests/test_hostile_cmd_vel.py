@@ -67,6 +67,14 @@ def start_driver(ros, **overrides) -> DriverNode:
     return ros.add(DriverNode(context=ros.context, parameter_overrides=parameters))
 
 
+def matched(ros, node: CmdVelNode, publisher) -> None:
+    """Wait until the node under test knows ``publisher`` as well as it knows the node: a
+    first command sent before then may be lost."""
+    ros.wait_for_subscribers(publisher)
+    wait_for(lambda: node.count_publishers(publisher.topic_name) >= 1, 10.0,
+             f'{node.get_name()} to discover the publisher on {publisher.topic_name}')
+
+
 def logged(log: Inbox, node: str, level: int, text: str) -> list[str]:
     return [m.msg for m in list(log.messages)
             if m.name == node and m.level == level and text in m.msg]
@@ -89,7 +97,7 @@ class StampedRig:
         self.setpoints = Inbox(probe, JointState, 'roller_setpoints', 1000)
         self.log = Inbox(probe, Log, '/rosout', ROSOUT_QOS)
         self.diagnostics = Inbox(probe, DiagnosticArray, '/diagnostics')
-        ros.wait_for_subscribers(self.publisher)
+        matched(ros, node, self.publisher)
         ros.wait_for_publishers(self.setpoints.subscription)
 
     def now(self) -> TimeMsg:
@@ -146,8 +154,10 @@ def test_future_stamps_fail_defeating_the_stale_check(ros):
     rig.log.wait_for(lambda m: logged(rig.log, 'cmd_vel_node', Log.WARN, 'ahead'), 5.0,
                      'the WARN about the future stamp')
     warning = logged(rig.log, 'cmd_vel_node', Log.WARN, 'ahead')[0]
-    # 3600 s ahead, less the time the message took: "stamped 3599.9… s ahead".
-    assert 'cmd_vel rejected (future_stamp): TwistStamped is stamped 3599.' in warning
+    # 3600 s ahead, less the time the message took (under a second).
+    prefix = 'cmd_vel rejected (future_stamp): TwistStamped is stamped '
+    assert warning.startswith(prefix)
+    assert 3599.0 < float(warning[len(prefix):].split(' ')[0]) <= 3600.0
     # 0.1 s ahead is within the 0.25 s tolerance for clocks that agree: followed.
     soon = (node.get_clock().now() + Duration(seconds=0.1)).to_msg()
     rig.publisher.publish(stamped(0.5, soon.sec, soon.nanosec))
@@ -225,7 +235,7 @@ def test_yaw_joint_fails_being_a_roller_at_start_and_at_run_time(ros):
     # angular.z 100 now moves nothing: two joints, both at zero (the issue's 2.5 m/s).
     publisher = probe.create_publisher(Twist, 'cmd_vel', 10)
     setpoints = Inbox(probe, JointState, 'roller_setpoints', 1000)
-    ros.wait_for_subscribers(publisher)
+    matched(ros, node, publisher)
     publisher.publish(twist(0.0, 100.0))
     log.wait_for(lambda m: logged(log, 'cmd_vel_node', Log.WARN, 'angular.z=100 rad/s ignored'),
                  5.0, 'the ignored yaw rate')
@@ -234,13 +244,13 @@ def test_yaw_joint_fails_being_a_roller_at_start_and_at_run_time(ros):
 
 
 def test_yaw_axis_succeeds_within_its_own_rate_and_acceleration(ros):
-    start_cmd_vel(ros, yaw_joint='pan_joint', max_yaw_rate=1.0, max_yaw_accel=2.0,
-                  publish_rate=50.0, cmd_vel_timeout=HOLD)
+    node = start_cmd_vel(ros, yaw_joint='pan_joint', max_yaw_rate=1.0, max_yaw_accel=2.0,
+                         publish_rate=50.0, cmd_vel_timeout=HOLD)
     probe = ros.node('probe')
     publisher = probe.create_publisher(Twist, 'cmd_vel', 10)
     setpoints = Inbox(probe, JointState, 'roller_setpoints', 1000)
     diagnostics = Inbox(probe, DiagnosticArray, '/diagnostics')
-    ros.wait_for_subscribers(publisher)
+    matched(ros, node, publisher)
     ros.wait_for_publishers(setpoints.subscription)
     publisher.publish(twist(0.0, 5.0))
     # 5 rad/s asked, 1 rad/s allowed (5 is under the 10 × 1 rad/s of an absurd command).
