@@ -100,6 +100,19 @@ class SampleRejection(Enum):
     NO_HEADING = 'no_heading'
 
 
+class InvalidPose(ValueError):
+    """A pose :meth:`RollerOdometry.set_pose` refuses.
+
+    :ivar reason: the rule it breaks, one word to count it by: ``non_finite``,
+        ``impossible_position``, ``bad_shape``, ``impossible_variance``, ``not_symmetric``
+        or ``not_positive_semidefinite``.
+    """
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
 class StampGate:
     """The stamps of one stream: each after the last one taken, none from the future.
 
@@ -267,15 +280,15 @@ class RollerOdometry:
         new anchor, so motion between the call and that sample is lost, and the next IMU
         orientation is re-anchored to θ.
 
-        :raises ValueError: for a non-finite pose, one further than MAX_POSITION from the
-            origin, or a covariance that is not a symmetric positive semi-definite 3×3
-            matrix with variances up to MAX_VARIANCE.
+        :raises InvalidPose: for a non-finite pose, one further than MAX_POSITION from the
+            origin, or a covariance that is not a finite symmetric positive semi-definite
+            3×3 matrix with entries up to MAX_VARIANCE.
         """
         if not _finite(x, y, theta):
-            raise ValueError(f'pose ({x!r}, {y!r}, {theta!r}) is not finite')
+            raise InvalidPose('non_finite', f'pose ({x!r}, {y!r}, {theta!r}) is not finite')
         if max(abs(x), abs(y)) > MAX_POSITION:
-            raise ValueError(f'pose ({x:.6g}, {y:.6g}) m is further than {MAX_POSITION:g} m '
-                             'from the origin of odom')
+            raise InvalidPose('impossible_position', f'pose ({x:.6g}, {y:.6g}) m is further '
+                              f'than {MAX_POSITION:g} m from the origin of odom')
         covariance = self._pose_covariance(covariance)
         self._x, self._y = float(x), float(y)
         self._theta = wrap_angle(float(theta))
@@ -290,24 +303,29 @@ class RollerOdometry:
         self._last_yaw_rate = None
 
     def _pose_covariance(self, covariance: np.ndarray | None) -> np.ndarray:
-        """The covariance set_pose takes, its variances floored; ValueError if none can be."""
+        """The covariance set_pose takes, its variances floored; InvalidPose if none can be."""
         if covariance is None:
             return self.noise.minimum_variance * np.eye(3)
         covariance = np.array(covariance, dtype=float)
-        if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)):
-            raise ValueError('the pose covariance must be a finite 3×3 matrix over (x, y, θ)')
+        if covariance.shape != (3, 3):
+            raise InvalidPose('bad_shape', 'the pose covariance must be a 3×3 matrix over '
+                              '(x, y, θ)')
+        if not np.all(np.isfinite(covariance)):
+            raise InvalidPose('non_finite', 'the pose covariance is not finite')
         largest = float(np.max(np.abs(covariance)))
         if largest > MAX_VARIANCE:
-            raise ValueError(f'the pose covariance has an entry of {largest:.6g}, above '
-                             f'{MAX_VARIANCE:g}: no variance so large carries information')
+            raise InvalidPose('impossible_variance', f'the pose covariance has an entry of '
+                              f'{largest:.6g}, above {MAX_VARIANCE:g}: no variance so large '
+                              'carries information')
         # Rounding in the sender may leave ~1e-16 relative asymmetry or negative eigenvalues.
         tolerance = 1e-9 * max(largest, self.noise.minimum_variance)
         if np.max(np.abs(covariance - covariance.T)) > tolerance:
-            raise ValueError('the pose covariance is not symmetric')
+            raise InvalidPose('not_symmetric', 'the pose covariance is not symmetric')
         lowest = float(np.linalg.eigvalsh(covariance)[0])
         if lowest < -tolerance:
-            raise ValueError(f'the pose covariance is not positive semi-definite (eigenvalue '
-                             f'{lowest:.6g}): no distribution has it')
+            raise InvalidPose('not_positive_semidefinite', f'the pose covariance is not '
+                              f'positive semi-definite (eigenvalue {lowest:.6g}): no '
+                              'distribution has it')
         covariance = 0.5 * (covariance + covariance.T)
         np.fill_diagonal(covariance, np.maximum(np.diag(covariance),
                                                 self.noise.minimum_variance))

@@ -13,7 +13,7 @@ import pytest
 
 from omniball_dynamics.feedforward import SetpointFeedforward
 from omniball_dynamics.odometry import (FUTURE_STAMP_TOLERANCE_NS, MAX_POSITION, MAX_VARIANCE,
-                                        MAX_YAW_RATE, STAMP_REANCHOR_TIMEOUT_NS,
+                                        MAX_YAW_RATE, STAMP_REANCHOR_TIMEOUT_NS, InvalidPose,
                                         OdometryNoise, RollerOdometry, SampleRejection,
                                         StampGate)
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
@@ -171,22 +171,27 @@ def test_imu_succeeds_at_the_full_scale_of_a_gyro():
     assert odom.state.theta == pytest.approx(0.174533, abs=1e-6)
 
 
-@pytest.mark.parametrize('x, covariance, words', [
-    (1e300, None, 'further than'),
-    (MAX_POSITION * 1.001, None, 'further than'),
-    (0.0, np.diag([1e308, 1.0, 1.0]), 'above'),
-    (0.0, np.diag([MAX_VARIANCE * 1.001, 1.0, 1.0]), 'above'),
-    (0.0, np.diag([-0.01, 0.01, 0.01]), 'not positive semi-definite'),
+@pytest.mark.parametrize('x, covariance, reason, words', [
+    (1e300, None, 'impossible_position', 'further than'),
+    (MAX_POSITION * 1.001, None, 'impossible_position', 'further than'),
+    (math.inf, None, 'non_finite', 'not finite'),
+    (0.0, np.diag([1e308, 1.0, 1.0]), 'impossible_variance', 'above'),
+    (0.0, np.diag([MAX_VARIANCE * 1.001, 1.0, 1.0]), 'impossible_variance', 'above'),
+    (0.0, np.diag([-0.01, 0.01, 0.01]), 'not_positive_semidefinite',
+     'not positive semi-definite'),
     # Every variance positive, but a correlation of 2: not a covariance.
     (0.0, np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]]),
-     'not positive semi-definite'),
-    (0.0, np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), 'not symmetric'),
+     'not_positive_semidefinite', 'not positive semi-definite'),
+    (0.0, np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), 'not_symmetric',
+     'not symmetric'),
+    (0.0, np.eye(2), 'bad_shape', '3×3'),
 ])
-def test_set_pose_fails_what_no_robot_has(x, covariance, words):
+def test_set_pose_fails_what_no_robot_has(x, covariance, reason, words):
     odom = odometry()
     odom.set_pose(1.0, 2.0, 0.5)
-    with pytest.raises(ValueError, match=words):
+    with pytest.raises(InvalidPose, match=words) as refused:
         odom.set_pose(x, 0.0, 0.0, covariance)
+    assert refused.value.reason == reason
     state = odom.state
     assert (state.x, state.y, state.theta) == (1.0, 2.0, 0.5)
 

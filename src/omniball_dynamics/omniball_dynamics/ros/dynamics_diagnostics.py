@@ -32,6 +32,9 @@ IMU_REJECTIONS = TIMING_REJECTIONS + tuple(r.value for r in (
     SampleRejection.NO_HEADING, SampleRejection.IMPOSSIBLE_YAW_RATE,
     SampleRejection.IMPOSSIBLE_VARIANCE))
 SETPOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_SPEED.value, MALFORMED)
+#: dynamics_node's own (frame, orientation), then odometry.InvalidPose's reasons.
+SET_POSE_REJECTIONS = ('wrong_frame', 'bad_orientation', 'non_finite', 'impossible_position',
+                       'impossible_variance', 'not_symmetric', 'not_positive_semidefinite')
 
 
 def new_window() -> dict[str, float]:
@@ -84,6 +87,8 @@ def odometry_status(name: str, window: dict[str, float], elapsed: float,
         values.update({f'imu rejected {reason}': rejected['imu'][reason]
                        for reason in IMU_REJECTIONS})
     values['set_pose rejected'] = sum(rejected['set_pose'].values())
+    values.update({f'set_pose rejected {reason}': rejected['set_pose'][reason]
+                   for reason in SET_POSE_REJECTIONS})
     return diagnostics.status(f'{name}: odometry', level, message, values)
 
 

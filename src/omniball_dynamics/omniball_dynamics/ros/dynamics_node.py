@@ -39,13 +39,14 @@ from std_srvs.srv import Trigger
 from omniball_dynamics.feedforward import SetpointFeedforward
 from omniball_dynamics.odometry import (FUTURE_STAMP_TOLERANCE_NS, MAX_VARIANCE,
                                         NANOSECONDS, STAMP_REANCHOR_TIMEOUT_NS,
-                                        HeadingSource, OdometryNoise, RollerOdometry,
-                                        SampleRejection, yaw_from_quaternion)
+                                        HeadingSource, InvalidPose, OdometryNoise,
+                                        RollerOdometry, SampleRejection, yaw_from_quaternion)
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
 from omniball_dynamics.ros.dynamics_diagnostics import (BAD_STAMP, MALFORMED, new_window,
                                                         odometry_status, traction_status)
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS, cross_check
-from omniball_kinematics.joint_message import JointMessageFault, cut, joint_values, quote
+from omniball_kinematics.joint_message import (QUOTE_LIMIT, JointMessageFault, cut,
+                                               joint_values, quote)
 from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
@@ -114,7 +115,7 @@ class DynamicsNode(Node):
         self._feedforward = SetpointFeedforward(model,
                                                 self._params['feedforward_accel_time_constant'])
         self._rejected: dict[str, Counter[str]] = {source: Counter() for source in SOURCES}
-        self._warned_at: dict[tuple[str, str], float] = {}
+        self._warned_at: dict[tuple[str, str, str], float] = {}
         self._clamped = 0
         self._last_joint_time: float | None = None
         self._last_imu_time: float | None = None
@@ -211,22 +212,27 @@ class DynamicsNode(Node):
         return nanoseconds or now_ns
 
     # -- refusals ------------------------------------------------------------------------
-    def _refuse(self, source: str, reason: str, detail: str) -> None:
-        """Count a refused message of ``source`` and name it in a WARN (rate-limited)."""
+    def _refuse(self, source: str, reason: str, detail: str, variant: str = '') -> None:
+        """Count a refused message of ``source`` by ``reason`` and name it in a WARN, at most
+        one a second for each ``reason`` and ``variant`` (a kind of malformed message)."""
         self._rejected[source][reason] += 1
         self._window['setpoint rejections' if source == 'roller_setpoints'
                      else 'odometry rejections'] += 1
         now = time.monotonic()
-        if now - self._warned_at.get((source, reason), -math.inf) >= REJECTION_WARN_INTERVAL:
-            self._warned_at[(source, reason)] = now
-            self.get_logger().warn(f'{source} rejected ({reason}, '
-                                   f'{self._rejected[source][reason]} so far): {cut(detail)}')
+        key = (source, reason, variant)
+        if now - self._warned_at.get(key, -math.inf) >= REJECTION_WARN_INTERVAL:
+            self._warned_at[key] = now
+            what = source if source == 'set_pose' else f'{source} sample'
+            self.get_logger().warn(f'{what} rejected ({reason}): '
+                                   f'{cut(detail, 2 * QUOTE_LIMIT)} '
+                                   f'({self._rejected[source][reason]} so far)')
 
     def _refuse_joint_message(self, source: str, fault: JointMessageFault, msg: JointState,
                               field: str) -> None:
         self._refuse(source, MALFORMED if fault.malformed else SampleRejection.NON_FINITE.value,
-                     f'{fault.value}: names {quote(msg.name)}, {field} '
-                     f'{quote(getattr(msg, field))}; needs {", ".join(JOINT_NAMES)}')
+                     f'{fault.value}: names {quote(msg.name, QUOTE_LIMIT // 2)}, {field} '
+                     f'{quote(getattr(msg, field), QUOTE_LIMIT // 2)}; needs '
+                     f'{", ".join(JOINT_NAMES)}', fault.value)
 
     def _refuse_sample(self, source: str, reason: SampleRejection, stamp_ns: int,
                        now_ns: int, detail: str) -> None:
@@ -304,7 +310,8 @@ class DynamicsNode(Node):
                 self._odometry.heading_source is not HeadingSource.HELD and
                 time.monotonic() - self._last_imu_time > IMU_TIMEOUT):
             self._odometry.hold_heading()
-            self.get_logger().warn(f'imu silent for {IMU_TIMEOUT} s: holding the heading')
+            self.get_logger().warn(f'no imu sample taken for {IMU_TIMEOUT} s: holding the '
+                                   'heading')
         self._publish_odometry()
 
     def _publish_odometry(self) -> None:
@@ -360,8 +367,8 @@ class DynamicsNode(Node):
         planar = full[np.ix_((0, 1, 5), (0, 1, 5))]
         try:
             self._odometry.set_pose(pose.position.x, pose.position.y, yaw, planar)
-        except ValueError as error:
-            self._refuse('set_pose', 'impossible_pose', str(error))
+        except InvalidPose as error:
+            self._refuse('set_pose', error.reason, str(error))
             return
         self.get_logger().info(f'odometry set to x={pose.position.x:.3f} m, '
                                f'y={pose.position.y:.3f} m, yaw={yaw:.3f} rad')
