@@ -62,8 +62,8 @@ MAX_ROLLER_POSITION = 1e11
 #: common MEMS gyros, and the ball drive itself cannot turn the platform at all.
 MAX_YAW_RATE = math.radians(2000.0)
 #: No variance [m², rad², (rad/s)²] above this carries information: it is what /odom
-#: reports for what it does not observe (σ = 1 km, or a heading known to no turn). Larger
-#: ones are refused, as they would overflow to inf once propagated.
+#: reports for what it does not observe (σ = 1 km; on a heading, σ = 1000 rad is no
+#: knowledge at all). Larger ones are refused: propagated, 1e308 overflows to inf.
 MAX_VARIANCE = 1e6
 #: No pose [m] set in a planar odom frame is further than this from its origin: 1e7 m is
 #: a quarter of the Earth's meridian.
