@@ -16,6 +16,8 @@
     publish_rate: 50.0
     cmd_vel_type: auto
     yaw_joint: ""
+    max_yaw_rate: 1.0           # rad/s: the yaw axis's own limits, when yaw_joint is set
+    max_yaw_accel: 2.0          # rad/s^2
     # driver_node (DESIGN §1, §4)
     can_interface: socketcan    # python-can interface; "virtual" runs the embedded simulator
     can_channel: can0
