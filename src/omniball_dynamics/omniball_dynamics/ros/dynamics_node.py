@@ -12,7 +12,7 @@ is importable and ``publish_tf`` is set, and /diagnostics once a second. Service
 
 Every message is checked before it is used, and a refused one is counted by source and
 reason (/diagnostics lists the counts) and named in a WARN, at most one a second per
-source and reason, that quotes a bounded part of it. No field of a message, however
+source, reason and kind of malformed message, that quotes a bounded part of it. No field of a message, however
 hostile, can raise in a callback: stamps before 1970 or with nanosec ≥ 10⁹ are refused,
 joint messages follow :mod:`omniball_kinematics.joint_message`, and every number has the
 bound of :mod:`omniball_dynamics.odometry`.
