@@ -43,6 +43,8 @@
     traction_coefficient: 0.8
     active_wheel_load_share: 0.5
     inertia_form: rolling
+    roller_viscous_friction: 0.0  # N·m·s/rad
+    roller_coulomb_friction: 0.0  # N·m
     # Embedded simulator: DC motors and the drives' velocity loop
     motor_resistance: 0.3       # ohm
     motor_inductance: 8.0e-05   # H

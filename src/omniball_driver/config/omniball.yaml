@@ -54,6 +54,8 @@
     traction_coefficient: 0.8
     active_wheel_load_share: 0.5
     inertia_form: rolling
+    roller_viscous_friction: 0.0  # N·m·s/rad: drive-train friction b w at each roller
+    roller_coulomb_friction: 0.0  # N·m: c tanh(w / 0.5 rad/s) at each roller
     # dynamics_node
     odom_frame: odom
     base_frame: base_link

@@ -19,6 +19,8 @@
     traction_coefficient: 0.8   # μ_T (assumption: dry rubber on concrete)
     active_wheel_load_share: 0.5  # λ (assumption)
     inertia_form: rolling       # rolling | paper_eq22
+    roller_viscous_friction: 0.0  # N·m·s/rad, b: drive-train friction b w at each roller
+    roller_coulomb_friction: 0.0  # N·m, c: c tanh(w / 0.5 rad/s) at each roller
     # Odometry
     odom_frame: odom
     base_frame: base_link

@@ -9,14 +9,18 @@ because the ball rolls on the floor at |v| / r. The paper's Eq. 22 instead attac
 the yaw rate, which this drive cannot produce, so its I_M drops out (M_eff = M); that form
 is kept selectable (``inertia_form='paper_eq22'``) for comparison.
 
-External generalised forces enter through the resisting force the drive must supply::
+External generalised forces enter through the resisting force the drive must supply, and
+each roller's drive train loses a friction torque of its own (DESIGN §3a)::
 
     F_res = M g sin β · u + C_rr M g cos β · v̂          (base_link, N)
-    τ     = H ẇ + Jᵀ F_res                               (inverse dynamics, N·m per roller)
-    ẇ     = H⁻¹ (τ − Jᵀ F_res)                           (forward dynamics)
+    τ_f   = b w + c σ(w)                                 (per roller, N·m)
+    τ     = H ẇ + Jᵀ F_res + τ_f                         (inverse dynamics, N·m per roller)
+    ẇ     = H⁻¹ (τ − Jᵀ F_res − τ_f)                     (forward dynamics)
 
-with u the uphill unit vector in base_link. The floor must pass F_f = M a + F_res through
-the ball, which grips up to μ_T λ M g cos β.
+with u the uphill unit vector in base_link, b and c the viscous and Coulomb friction of a
+roller and its drive train at the roller, and σ the sign of w made smooth through rest
+(:func:`smooth_sign`). The floor must pass F_f = M a + F_res through the ball, which grips
+up to μ_T λ M g cos β; τ_f is lost inside the drive train and never reaches the floor.
 """
 
 from __future__ import annotations
@@ -33,6 +37,15 @@ GRAVITY = 9.80665
 #: Below this speed [m/s] the rolling-resistance direction fades out linearly, so the
 #: force is continuous through rest instead of flipping sign at every zero crossing.
 ROLLING_RESISTANCE_SPEED_EPSILON = 1e-3
+#: Roller speed w_s [rad/s] over which the Coulomb friction's sign turns: σ = tanh(w / w_s).
+#: A true sign would flip the feedforward by 2c at every setpoint through zero and make the
+#: plant's equations discontinuous, so a fixed step would chatter about w = 0. 0.5 rad/s is
+#: R w_s = 12.5 mm/s at a roller's rim: at the 2 m/s² acceleration limit (57 rad/s² at a
+#: roller) σ goes from −0.76 to 0.76 in about two 100 Hz control periods instead of one
+#: jump; one encoder increment per period at rest (0.04 rad/s) moves σ by under 0.08; and
+#: from 2.5 rad/s on σ is within 0.01 % of ±1. The price: at rest σ is a damping c / w_s,
+#: so a torque below c creeps instead of sticking, at under w_s atanh(τ / c).
+COULOMB_SMOOTHING_SPEED = 0.5
 INERTIA_FORMS = ('rolling', 'paper_eq22')
 #: Table 1 gives 15 kg for the robot; §5.2 computes with 10.1 + 0.5 + 0.4 = 11 kg.
 TABLE1_TOTAL_MASS = 15.0
@@ -61,6 +74,12 @@ PLATFORM_PARAMETERS: tuple[ParameterSpec, ...] = (
                   0.01, 3.0, runtime=True),
     ParameterSpec('active_wheel_load_share', 0.5,
                   'share λ of the normal load carried by the active ball', '', 0.01, 1.0),
+    ParameterSpec('roller_viscous_friction', 0.0, 'viscous friction b of each roller and its '
+                  'drive train, at the roller: b w of its torque is lost', 'N*m*s/rad', 0.0, 1.0),
+    ParameterSpec('roller_coulomb_friction', 0.0, 'Coulomb friction c of each roller and its '
+                  'drive train, at the roller: c tanh(w / w_s) of its torque is lost, w_s = '
+                  f'{COULOMB_SMOOTHING_SPEED} rad/s',
+                  'N*m', 0.0, 10.0),
     ParameterSpec('inertia_form', 'rolling',
                   'rolling: ball inertia as it rolls (M + I_M/r²); paper_eq22: as printed', '',
                   choices=INERTIA_FORMS),
@@ -77,6 +96,7 @@ class PlatformParameters:
     The paper leaves C_rr, μ_T, λ and the slope unstated; the defaults here are assumptions:
     C_rr = 0.02 (rubber on concrete), μ_T = 0.8 (dry rubber on concrete), λ = 0.5 (the
     shock absorber presses the ball with half the weight; the casters carry the rest).
+    The paper's model has no drive-train friction: b = c = 0 by default.
     The inertias are the paper's placeholders (0.0125 kg·m² fits no 0.5 kg ball of this size).
     """
 
@@ -92,6 +112,8 @@ class PlatformParameters:
     rolling_resistance: float = _DEFAULTS['rolling_resistance']
     traction_coefficient: float = _DEFAULTS['traction_coefficient']
     active_wheel_load_share: float = _DEFAULTS['active_wheel_load_share']
+    roller_viscous_friction: float = _DEFAULTS['roller_viscous_friction']
+    roller_coulomb_friction: float = _DEFAULTS['roller_coulomb_friction']
     inertia_form: str = _DEFAULTS['inertia_form']
 
     @property
@@ -127,7 +149,8 @@ def reason_invalid(parameters: PlatformParameters) -> str | None:
         if not math.isfinite(value):
             return f'{name} must be finite, got {value!r}'
     for name in ('mass_platform', 'mass_active_wheel', 'mass_passive_wheels', 'inertia_robot',
-                 'inertia_ball', 'inertia_roller', 'rolling_resistance'):
+                 'inertia_ball', 'inertia_roller', 'rolling_resistance',
+                 'roller_viscous_friction', 'roller_coulomb_friction'):
         if numbers[name] < 0.0:
             return f'{name} must not be negative, got {numbers[name]!r}'
     for name in ('ball_radius', 'traction_coefficient', 'active_wheel_load_share'):
@@ -139,6 +162,14 @@ def reason_invalid(parameters: PlatformParameters) -> str | None:
     if abs(p.slope_angle) >= math.pi / 2:
         return f'|slope_angle| must be below π/2 (a wall is no floor), got {p.slope_angle!r}'
     return None
+
+
+def smooth_sign(roller_speeds: np.ndarray) -> np.ndarray:
+    """σ(w) = tanh(w / :data:`COULOMB_SMOOTHING_SPEED`): the sign of w, smooth through rest.
+
+    Odd, |σ| < 1 and σ(w) w ≥ 0, so the Coulomb term never feeds energy in.
+    """
+    return np.tanh(np.asarray(roller_speeds, dtype=float) / COULOMB_SMOOTHING_SPEED)
 
 
 @dataclass(frozen=True)
@@ -187,20 +218,33 @@ class PlatformModel:
         return (self.gravity_force * self.uphill_direction(heading) +
                 self.parameters.rolling_resistance * self.normal_force * rolling_direction)
 
+    def friction_torque(self, roller_speeds: np.ndarray) -> np.ndarray:
+        """τ_f = b w + c σ(w): what each roller's drive train loses [N·m at the roller]."""
+        w = np.asarray(roller_speeds, dtype=float)
+        p = self.parameters
+        return p.roller_viscous_friction * w + p.roller_coulomb_friction * smooth_sign(w)
+
     def inverse_dynamics(self, roller_speeds: np.ndarray, roller_accelerations: np.ndarray,
                          heading: float = 0.0) -> np.ndarray:
-        """τ = H ẇ + Jᵀ F_res: the torque at each roller [N·m] for the desired motion."""
+        """τ = H ẇ + Jᵀ F_res + τ_f: the torque at each roller [N·m] for the desired motion."""
         body_velocity = self.kinematics.body_velocity(roller_speeds)
         return (self.inertia_matrix @ np.asarray(roller_accelerations, dtype=float) +
-                self.kinematics.jacobian.T @ self.resisting_force(body_velocity, heading))
+                self.kinematics.jacobian.T @ self.resisting_force(body_velocity, heading) +
+                self.friction_torque(roller_speeds))
 
     def forward_dynamics(self, roller_torques: np.ndarray, roller_speeds: np.ndarray,
                          heading: float = 0.0) -> np.ndarray:
-        """ẇ = H⁻¹ (τ − Jᵀ F_res): roller accelerations [rad/s²] under the given torques."""
+        """ẇ = H⁻¹ (τ − Jᵀ F_res − τ_f): roller accelerations [rad/s²] under the torques."""
         body_velocity = self.kinematics.body_velocity(roller_speeds)
         generalised = (np.asarray(roller_torques, dtype=float) -
-                       self.kinematics.jacobian.T @ self.resisting_force(body_velocity, heading))
+                       self.kinematics.jacobian.T @ self.resisting_force(body_velocity, heading) -
+                       self.friction_torque(roller_speeds))
         return self.inverse_inertia_matrix @ generalised
+
+    def dissipated_power(self, roller_speeds: np.ndarray) -> float:
+        """Σ τ_f w = Σ (b w² + c σ(w) w) [W]: the drive trains' loss, never negative."""
+        w = np.asarray(roller_speeds, dtype=float)
+        return float(self.friction_torque(w) @ w)
 
     def kinetic_energy(self, roller_speeds: np.ndarray) -> float:
         """K = ½ wᵀ H w [J]."""

@@ -32,6 +32,8 @@
     traction_coefficient: 0.8   # μ_T
     active_wheel_load_share: 0.5  # λ
     inertia_form: rolling       # rolling | paper_eq22
+    roller_viscous_friction: 0.0  # N·m·s/rad, b: drive-train friction b w at each roller
+    roller_coulomb_friction: 0.0  # N·m, c: c tanh(w / 0.5 rad/s) at each roller
     # Drive train (shared with driver_node).
     gear_ratio: 4.0             # motor turns per roller turn
     encoder_increments_per_rev: 4096  # per motor revolution
