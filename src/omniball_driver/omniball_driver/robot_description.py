@@ -9,11 +9,17 @@ which is the column of J for that roller (DESIGN §2): roller 1 drives along
 turned by −α and +α. The file shipped in share/omniball_driver/urdf is this module's output
 for the defaults; a launch with another parameter file makes its own.
 
-    python -m omniball_driver.robot_description [PARAMETER_FILE] > omniball.urdf
+    robot_description [PARAMETER_FILE] > omniball.urdf
+
+A geometry value the nodes would refuse (out of its range, not finite, not a floating-point
+number) is refused here too, with the same reason: a description drawn from it would show
+a robot other than the one the nodes drive. Exit status 2 for such a value, or for a file
+that cannot be read or is no ROS parameter file.
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 from dataclasses import dataclass, field
@@ -22,7 +28,7 @@ from xml.etree import ElementTree
 
 import yaml
 
-from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, defaults
+from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, ParameterSpec, defaults
 from omniball_kinematics.sheth_uicker_frames import CASTER_LAYOUT, PlatformGeometry
 
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
@@ -36,6 +42,64 @@ ROLLER_WIDTH = 0.03
 ROLLER_TURN = {1: -1.0, 2: +1.0}
 
 
+EXIT_REFUSED = 2
+
+
+class ParameterFileError(ValueError):
+    """A parameter file that gives no description: unreadable, no ROS parameter file, or a
+    geometry value out of its spec. The message is one line, for the user."""
+
+
+def _range(spec: ParameterSpec) -> str:
+    return f'[{spec.minimum:g}, {spec.maximum:g}] {spec.unit}'.rstrip()
+
+
+def _reason_refused(spec: ParameterSpec, value: object) -> str | None:
+    """Why a node would refuse ``value`` for the floating-point parameter ``spec``.
+
+    rclpy types a parameter by its default and refuses an override of another type, an
+    integer included: ``roller_radius: 1`` leaves the nodes on the default.
+    """
+    if type(value) is int:
+        return f'{value} is an integer, and the nodes take a floating-point number ' \
+            f'(write {value}.0)'
+    if type(value) is not float:
+        return f'{value!r} is not a number'
+    return spec.reason_invalid(value)
+
+
+def _parameters_in(path: Path) -> dict[str, object]:
+    """Every ``ros__parameters`` entry of the file, later sections overriding earlier ones.
+
+    :raises ParameterFileError: the file cannot be read, does not parse, or is shaped
+        otherwise than ``<node or /**>: {ros__parameters: {name: value}}``.
+    """
+    try:
+        document = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ParameterFileError(f'{path}: {error.strerror}') from error
+    except UnicodeDecodeError as error:
+        raise ParameterFileError(f'{path}: not a text file ({error.reason})') from error
+    except yaml.MarkedYAMLError as error:
+        # Its str() spans several lines with a quote of the file; the problem and where are
+        # the one line the user needs.
+        raise ParameterFileError(f'{path}: not YAML: line {error.problem_mark.line + 1}: '
+                                 f'{error.problem}') from error
+    if document is None:
+        return {}
+    if not isinstance(document, dict):
+        raise ParameterFileError(f'{path}: not a ROS parameter file: its top level is a '
+                                 f'{type(document).__name__}, not node names (such as /**)')
+    values = {}
+    for node, section in document.items():
+        parameters = section.get('ros__parameters', {}) if isinstance(section, dict) else None
+        if not isinstance(parameters, dict):
+            raise ParameterFileError(f'{path}: not a ROS parameter file: {node} holds no '
+                                     'ros__parameters mapping')
+        values.update(parameters)
+    return values
+
+
 @dataclass(frozen=True)
 class Dimensions:
     """What the description is drawn from: the geometry parameters and Fig. 6's frames."""
@@ -47,13 +111,23 @@ class Dimensions:
 
     @classmethod
     def from_parameter_file(cls, path: str | Path) -> Dimensions:
-        """The geometry parameters of a ROS parameter file (its ``/**`` section)."""
-        document = yaml.safe_load(Path(path).read_text()) or {}
-        values = {}
-        for section in document.values():
-            values.update((section or {}).get('ros__parameters', {}))
-        names = {spec.name for spec in GEOMETRY_PARAMETERS}
-        return cls(**{name: float(values[name]) for name in names if name in values})
+        """The geometry parameters of a ROS parameter file; those it does not set keep
+        their defaults.
+
+        :raises ParameterFileError: see :func:`_parameters_in`, or a geometry value the
+            nodes would refuse, named with its value and range.
+        """
+        values = _parameters_in(Path(path))
+        chosen = {}
+        for spec in GEOMETRY_PARAMETERS:
+            if spec.name not in values:
+                continue
+            reason = _reason_refused(spec, values[spec.name])
+            if reason:
+                raise ParameterFileError(f'{path}: {spec.name} refused: {reason}; its range '
+                                         f'is {_range(spec)}')
+            chosen[spec.name] = values[spec.name]
+        return cls(**chosen)
 
 
 def _vector(*values: float) -> str:
@@ -123,12 +197,25 @@ def robot_description(dimensions: Dimensions = Dimensions(),
 
 
 def main(argv: list[str] | None = None) -> int:
-    arguments = sys.argv[1:] if argv is None else argv
-    if arguments:
-        sys.stdout.write(robot_description(Dimensions.from_parameter_file(arguments[0]),
-                                           Path(arguments[0]).name))
-    else:
+    parser = argparse.ArgumentParser(
+        prog='robot_description',
+        description='Write the URDF of the platform, sized by the geometry parameters '
+        f'({", ".join(spec.name for spec in GEOMETRY_PARAMETERS)}) of a ROS parameter file, '
+        'to stdout.',
+        epilog='exit status: 0 written, 2 an argument, the file or a value in it refused')
+    parser.add_argument('parameter_file', nargs='?', type=Path,
+                        help="a ROS parameter file (as omniball.yaml); without it, the "
+                        "parameters' defaults")
+    args = parser.parse_args(argv)
+    if args.parameter_file is None:
         sys.stdout.write(robot_description())
+        return 0
+    try:
+        dimensions = Dimensions.from_parameter_file(args.parameter_file)
+    except ParameterFileError as error:
+        print(f'robot_description: {error}', file=sys.stderr)
+        return EXIT_REFUSED
+    sys.stdout.write(robot_description(dimensions, args.parameter_file.name))
     return 0
 
 

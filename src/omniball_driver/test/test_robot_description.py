@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from urdf_parser_py.urdf import URDF
 
-from omniball_driver.robot_description import Dimensions, robot_description
+from omniball_driver.robot_description import (Dimensions, ParameterFileError, main,
+                                              robot_description)
 from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, defaults
 from omniball_kinematics.roller_kinematics import roller_jacobian
 from omniball_kinematics.sheth_uicker_frames import PlatformGeometry
@@ -81,3 +82,71 @@ def test_parameter_file_succeeds_resizing_the_description(tmp_path):
     robot = URDF.from_xml_string(robot_description(Dimensions.from_parameter_file(config)))
     assert links(robot)['roller_1'].visual.geometry.radius == pytest.approx(0.03)
     assert joints(robot)['roller_2_joint'].origin.rpy[2] == pytest.approx(0.6)
+
+
+@pytest.mark.parametrize('flag', ['-h', '--help'])
+def test_help_succeeds_printing_the_usage(flag, capsys):
+    # Before argparse, '--help' was opened as the parameter file: FileNotFoundError.
+    with pytest.raises(SystemExit) as stopped:
+        main([flag])
+    assert stopped.value.code == 0
+    assert capsys.readouterr().out.startswith('usage: robot_description [-h] [parameter_file]')
+
+
+def parameter_file(tmp_path: Path, parameters: str) -> Path:
+    path = tmp_path / 'robot.yaml'
+    path.write_text(f'/**:\n  ros__parameters:\n{parameters}')
+    return path
+
+
+# Each case: the file's text (None: no such file), and what the one line must say. Ranges
+# are the specs': roller_radius [0.001, 1] m, roller_angle [0.05, π/2 − 0.05] rad.
+REFUSED_FILES = {
+    'negative_radius': ('    roller_radius: -0.03\n', 'roller_radius refused: -0.03 is below '
+                        'the minimum 0.001; its range is [0.001, 1] m'),
+    'text_for_radius': ('    roller_radius: abc\n', "roller_radius refused: 'abc' is not a "
+                        'number; its range is [0.001, 1] m'),
+    # rclpy refuses an INTEGER override of a DOUBLE parameter: the nodes would keep 0.025.
+    'integer_radius': ('    roller_radius: 1\n', 'roller_radius refused: 1 is an integer'),
+    'angle_past_its_maximum': ('    roller_angle: 1.6\n', 'roller_angle refused: 1.6 is above '
+                               'the maximum'),
+    'nan_ball': ('    ball_radius: .nan\n', 'ball_radius refused: nan is not a finite number'),
+}
+
+
+@pytest.mark.parametrize('case', REFUSED_FILES)
+def test_value_fails_refused_in_one_line_naming_it(case, tmp_path, capsys):
+    parameters, expected = REFUSED_FILES[case]
+    path = parameter_file(tmp_path, parameters)
+    assert main([str(path)]) == 2
+    output = capsys.readouterr()
+    assert output.out == ''
+    assert output.err.startswith(f'robot_description: {path}: {expected}')
+    assert output.err.count('\n') == 1
+    # The launch file reads the same way, and is refused the same way.
+    with pytest.raises(ParameterFileError, match='refused'):
+        Dimensions.from_parameter_file(path)
+
+
+@pytest.mark.parametrize('text, expected', [
+    (None, 'No such file or directory'),
+    ('- roller_radius\n- 0.03\n', 'not a ROS parameter file: its top level is a list'),
+    ('/**:\n  - 1\n', 'not a ROS parameter file: /** holds no ros__parameters mapping'),
+    ('/**: [1\n', "not YAML: line 2: expected ',' or ']'"),
+])
+def test_file_fails_refused_in_one_line(text, expected, tmp_path, capsys):
+    path = tmp_path / 'robot.yaml'
+    if text is not None:
+        path.write_text(text)
+    assert main([str(path)]) == 2
+    output = capsys.readouterr()
+    assert output.out == ''
+    assert output.err.startswith(f'robot_description: {path}: {expected}')
+    assert output.err.count('\n') == 1
+
+
+def test_parameter_file_succeeds_written_to_stdout(tmp_path, capsys):
+    path = parameter_file(tmp_path, '    roller_radius: 0.03\n')
+    assert main([str(path)]) == 0
+    robot = URDF.from_xml_string(capsys.readouterr().out)
+    assert links(robot)['roller_1'].visual.geometry.radius == pytest.approx(0.03)
