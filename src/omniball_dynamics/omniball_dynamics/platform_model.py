@@ -200,6 +200,8 @@ class PlatformModel:
         self.inertia_matrix = self.effective_mass * jacobian.T @ jacobian + \
             p.inertia_roller * np.eye(2)
         self.inverse_inertia_matrix = np.linalg.inv(self.inertia_matrix)
+        #: Whether the drive trains lose anything (b or c above 0).
+        self.has_friction = p.roller_viscous_friction > 0.0 or p.roller_coulomb_friction > 0.0
         weight = p.total_mass * GRAVITY
         self.gravity_force = weight * math.sin(p.slope_angle)
         self.normal_force = weight * math.cos(p.slope_angle)
@@ -220,9 +222,16 @@ class PlatformModel:
 
     def friction_torque(self, roller_speeds: np.ndarray) -> np.ndarray:
         """τ_f = b w + c σ(w): what each roller's drive train loses [N·m at the roller]."""
+        return self.friction_with_slope(roller_speeds)[0]
+
+    def friction_with_slope(self, roller_speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(τ_f, ∂τ_f/∂w) per roller [N·m, N·m·s/rad], ∂τ_f/∂w = b + c (1 − σ²) / w_s:
+        what an implicit integrator of τ_f needs, σ evaluated once for both."""
         w = np.asarray(roller_speeds, dtype=float)
-        p = self.parameters
-        return p.roller_viscous_friction * w + p.roller_coulomb_friction * smooth_sign(w)
+        sign = smooth_sign(w)
+        b = self.parameters.roller_viscous_friction
+        c = self.parameters.roller_coulomb_friction
+        return b * w + c * sign, b + c * (1.0 - sign * sign) / COULOMB_SMOOTHING_SPEED
 
     def inverse_dynamics(self, roller_speeds: np.ndarray, roller_accelerations: np.ndarray,
                          heading: float = 0.0) -> np.ndarray:
@@ -240,11 +249,6 @@ class PlatformModel:
                        self.kinematics.jacobian.T @ self.resisting_force(body_velocity, heading) -
                        self.friction_torque(roller_speeds))
         return self.inverse_inertia_matrix @ generalised
-
-    def dissipated_power(self, roller_speeds: np.ndarray) -> float:
-        """Σ τ_f w = Σ (b w² + c σ(w) w) [W]: the drive trains' loss, never negative."""
-        w = np.asarray(roller_speeds, dtype=float)
-        return float(self.friction_torque(w) @ w)
 
     def kinetic_energy(self, roller_speeds: np.ndarray) -> float:
         """K = ½ wᵀ H w [J]."""

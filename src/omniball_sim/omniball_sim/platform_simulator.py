@@ -5,17 +5,24 @@ Per step, for each drive: the velocity loop (or a commanded voltage) sets the te
 voltage, the armature current advances exactly over the step (:mod:`omniball_sim.dc_motor`),
 and k_t × gear × (mean current) is the torque at the roller. The rollers and the platform
 then move by DESIGN §3's forward dynamics (:class:`PlatformModel`), with the rotor
-inertia reflected to the roller (gear² J_rotor added to I_W):
+inertia reflected to the roller (gear² J_rotor added to I_W), and each roller's drive train
+losing τ_f = b w + c σ(w) (DESIGN §3a) of the motor's torque at the roller:
 
-- **rolling** (the ball grips): ẇ = H⁻¹ (τ − Jᵀ F_res), v = J w. The floor must pass
+- **rolling** (the ball grips): ẇ = H⁻¹ (τ − Jᵀ F_res − τ_f), v = J w. The floor must pass
   F_f = M J ẇ + F_res through the ball; while |F_f| ≤ μ_T λ M g cos β it does.
 - **slipping** (it does not): the ball spins against kinetic friction of magnitude
   μ_T λ M g cos β opposing the contact's slip velocity s = v − J w, and the platform moves
-  on its own: H_s ẇ = τ − Jᵀ F_f with H_s = H − M JᵀJ (rollers, rotors and the ball's
-  spin), M v̇ = F_f − F_res. When s reverses the ball grips again: the step ends with the
-  generalised momentum H_s w + M Jᵀ v conserved on the rolling manifold v = J w.
+  on its own: H_s ẇ = τ − Jᵀ F_f − τ_f with H_s = H − M JᵀJ (rollers, rotors and the
+  ball's spin), M v̇ = F_f − F_res. When s reverses the ball grips again: the step ends
+  with the generalised momentum H_s w + M Jᵀ v conserved on the rolling manifold v = J w.
 - **stuck** (rollers blocked, an injected fault): w = 0; the platform, if moving, slides on
   the blocked ball until friction stops it.
+
+The drive-train friction is stepped linearised backward Euler, (H + dt D) ẇ = τ − … − τ_f(w)
+with D = ∂τ_f/∂w = b + c σ'(w): at rest the smoothed Coulomb term is a damping c / w_s,
+and once dt c / (w_s H) passes 1 (c of a few N·m on the light spinning rollers) a plain
+forward step would overshoot through w = 0 and ring; this one is stable for any b, c ≥ 0.
+The motors report the torque they produce, friction included, as a real drive's 0x6077.
 
 The ball drive produces no yaw torque, so the heading stays where it starts; the pose
 (x, y, yaw) in odom integrates Rot(yaw) v.
@@ -272,16 +279,40 @@ class PlatformSimulator:
         self.y += (s * vx + c * vy) * dt
         self.time += dt
 
-    def _rolling_floor_force(self, torques: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _accelerations(self, inertia: np.ndarray, inverse: np.ndarray,
+                       generalised: np.ndarray, dt: float) -> np.ndarray:
+        """ẇ from H ẇ = Q − τ_f with the friction taken at the step's end (linearised:
+        (H + dt D) ẇ = Q − τ_f(w)); ``inverse`` = H⁻¹ serves when there is no friction.
+
+        :param inertia: H (rolling) or H_s (slipping) [kg·m²].
+        :param generalised: Q, every other generalised force at the rollers [N·m].
+        """
+        model = self.model
+        if not model.has_friction:
+            return inverse @ generalised
+        friction, slope = model.friction_with_slope(self.roller_speeds)
+        q1, q2 = generalised - friction
+        # Cramer's rule on the 2×2 (H + dt D): a tenth of np.linalg.solve's time here.
+        h11 = float(inertia[0, 0] + dt * slope[0])
+        h22 = float(inertia[1, 1] + dt * slope[1])
+        h12, h21 = float(inertia[0, 1]), float(inertia[1, 0])
+        determinant = h11 * h22 - h12 * h21
+        return np.array([(h22 * q1 - h12 * q2) / determinant,
+                         (h11 * q2 - h21 * q1) / determinant])
+
+    def _rolling_floor_force(self, torques: np.ndarray,
+                             dt: float) -> tuple[np.ndarray, np.ndarray]:
         """(ẇ, F_f) if the ball grips: forward dynamics and the floor force they need.
 
-        The same as ``model.forward_dynamics`` and ``model.traction(...).floor_force``,
-        computing F_res once for both (this runs a thousand times a second per robot).
+        ``model.forward_dynamics`` and ``model.traction(...).floor_force`` computing F_res
+        once for both (this runs a thousand times a second per robot), the friction taken
+        at the step's end (:meth:`_accelerations`); without friction exactly the model's.
         """
         model = self.model
         jacobian = self._jacobian
         resisting = model.resisting_force(jacobian @ self.roller_speeds, self.yaw)
-        accelerations = model.inverse_inertia_matrix @ (torques - jacobian.T @ resisting)
+        accelerations = self._accelerations(model.inertia_matrix, model.inverse_inertia_matrix,
+                                            torques - jacobian.T @ resisting, dt)
         return accelerations, self._mass * (jacobian @ accelerations) + resisting
 
     def _margin(self, floor_force: np.ndarray) -> float:
@@ -292,7 +323,7 @@ class PlatformSimulator:
         return 1.0 - needed / grip
 
     def _step_free(self, torques: np.ndarray, dt: float) -> None:
-        accelerations, needed = self._rolling_floor_force(torques)
+        accelerations, needed = self._rolling_floor_force(torques, dt)
         self.traction_margin = self._margin(needed)
         if self.mode is ContactMode.SLIPPING:
             # Sliding, the ball passes all the friction it can: no margin left.
@@ -311,7 +342,8 @@ class PlatformSimulator:
             slip_direction = slip / speed if speed > 0.0 else -needed / max(
                 float(np.hypot(*needed)), 1e-12)
         friction = -self.grip_limit * slip_direction
-        spin_accelerations = self._inverse_spin_inertia @ (torques - self._jacobian.T @ friction)
+        spin_accelerations = self._accelerations(self._spin_inertia, self._inverse_spin_inertia,
+                                                 torques - self._jacobian.T @ friction, dt)
         resisting = self.model.resisting_force(self.platform_velocity, self.yaw)
         self.roller_speeds = self.roller_speeds + spin_accelerations * dt
         self.platform_velocity = self.platform_velocity + (friction - resisting) / self._mass * dt
