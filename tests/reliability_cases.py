@@ -347,6 +347,138 @@ CASES: tuple[Case, ...] = (
          '`~/set_pose` or `~/reset_odometry`, then OK `odometry follows the ground truth`',
          ('test_reliability_drives.py::test_acceleration_beyond_traction_fails_to_hide_the_slip',
           'test_reliability_drives.py::test_slope_beyond_traction_fails_to_hide_the_slide')),
+    Case('bad_stamps', None,
+         'a stamp that is no time (sec < 0, nanosec ≥ 10⁹) on /cmd_vel (TwistStamped), '
+         'roller_setpoints, joint_states or imu; a TwistStamped stamped over 0.25 s ahead',
+         'refused, never a crash: cmd_vel_node ramps to zero at `max_linear_accel`, '
+         'dynamics_node drops the sample; every node keeps running',
+         'the stop from 0.5 m/s at 2 m/s²: 0.25 s', None,
+         'to a zero setpoint 0.259-0.261 s (10 runs)',
+         'WARN `cmd_vel rejected (malformed_stamp): TwistStamped header.stamp sec=-1 '
+         'nanosec=0 is no time …; stopping`, `cmd_vel rejected (future_stamp): TwistStamped '
+         'is stamped 3599.9 s ahead …`, `roller_setpoints sample rejected (bad_stamp): …`; '
+         'each counted in /diagnostics',
+         'the next well-stamped message is used',
+         ('test_hostile_cmd_vel.py::test_malformed_stamps_fail_killing_the_node_and_stop_the_rollers',
+          'test_hostile_cmd_vel.py::test_future_stamps_fail_defeating_the_stale_check',
+          'test_hostile_dynamics.py::test_stamps_that_are_no_time_fail_to_end_the_executable')),
+    Case('other_cmd_vel_type', None,
+         'a Twist and a TwistStamped publisher on one /cmd_vel',
+         'the type not followed is ignored, said once per publisher',
+         'n/a', None, '',
+         'WARN `geometry_msgs/msg/TwistStamped on /cmd_vel from [\'/teleop\'] is ignored: this '
+         'node takes geometry_msgs/msg/Twist there (…; set cmd_vel_type to choose)`; '
+         '`publishers of another type ignored` counted',
+         'set `cmd_vel_type`, or one publisher',
+         ('test_hostile_cmd_vel.py::test_a_publisher_of_the_other_type_fails_being_ignored_without_a_warn',)),
+    Case('yaw_joint_roller', None,
+         '`yaw_joint` set to a roller\'s name or a name with a hidden character; angular.z '
+         'beyond the yaw limits',
+         'refused (at start `\'\'` is used: angular.z reported and ignored); the yaw axis '
+         'keeps its own `max_yaw_rate` and `max_yaw_accel`, 10 × beyond refused as absurd',
+         'n/a', None, '',
+         'the SetParameters answer / ERROR at start `yaw_joint \'roller_1_joint\' is a roller '
+         'joint: the yaw rate would drive that roller directly, past every roller and platform '
+         'limit; …`',
+         'name the yaw axis\'s own joint',
+         ('test_hostile_cmd_vel.py::test_yaw_joint_fails_being_a_roller_at_start_and_at_run_time',
+          'test_hostile_cmd_vel.py::test_yaw_axis_succeeds_within_its_own_rate_and_acceleration')),
+    Case('stop_defeating_changes', None,
+         'run-time `max_linear_accel 0.01` (a stop from 3 m/s in 300 s), `publish_rate 1`, '
+         '`cmd_vel_timeout 0`',
+         'the first two refused (every stop from the speed limit within 5 s; setpoints at '
+         '≥ 5 Hz, 2.5 within the driver\'s `setpoint_timeout`); a timeout of 0 is taken, with '
+         'a WARN saying what it costs',
+         'n/a', None, '',
+         'the SetParameters answer `max_linear_accel 0.01 m/s^2: a stop from max_linear_speed '
+         '3.0 m/s would take 300 s, more than 5.0 s (raise max_linear_accel to at least 0.6 '
+         'm/s^2 …)`; WARN once `cmd_vel_timeout 0: the watchdog is off … (now 0.50 m/s) …`, '
+         'cmd_vel status `watchdog timeout [s]: off`',
+         'a valid value',
+         ('test_hostile_cmd_vel.py::test_run_time_changes_fail_defeating_a_stop',)),
+    Case('one_bad_override', None,
+         'one invalid override beside valid ones at start (`gear_ratio:=10.0 '
+         '"node_ids:=[1,1]"`), or `max_roller_speed` beyond the drives\' INTEGER32 at the '
+         'configured gear and encoder',
+         'only the overrides a broken rule names fall back to their defaults, the valid ones '
+         'are kept; one that sets what a unit means (gear ratio, encoder, radii, node ids) '
+         'leaves the drives disabled until restarted with valid values',
+         'n/a (nothing moves)', None, '',
+         'ERROR `parameter node_ids: override [1, 1] refused (node_ids must differ, got [1, '
+         '1]); using the default [1, 2]` and `not enabling: node_ids refused at start, and '
+         'the default would change what a unit means …`; bus status ERROR with that '
+         'message; `~/enable` answers it; `max_roller_speed 128.7 rad/s needs a target '
+         'velocity 0x60FF of 2147823510 increments/s, beyond INTEGER32 … at most 128.6 rad/s`',
+         'restart with valid values',
+         ('test_hostile_cmd_vel.py::test_driver_start_succeeds_keeping_gear_ratio_beside_duplicate_node_ids',
+          'test_driver_node.py::'
+          'test_node_fails_to_enable_when_a_unit_parameter_was_refused_at_start',
+          'test_hostile_cmd_vel.py::test_start_overrides_succeed_kept_beside_refused_ones',
+          'test_hostile_cmd_vel.py::test_declared_parameters_succeed_defaulting_only_what_a_broken_rule_names',
+          'test_hostile_cmd_vel.py::test_driver_max_roller_speed_fails_beyond_the_int32_target_velocity',
+          'test_hostile_cmd_vel.py::test_driver_max_roller_speed_fails_at_start_holding_the_unit_changes_back',
+          'test_hostile_cmd_vel.py::test_driver_frames_fail_empty_at_start_and_at_run_time',
+          'test_hostile_cmd_vel.py::test_tables_succeed_with_their_defaults_breaking_no_rule')),
+    Case('ambiguous_joint_messages', None,
+         'an ambiguous joint message (a duplicate name, one roller only, a name with a '
+         'zero-width space, a length mismatch, 1000 entries) on roller_setpoints, '
+         'feedforward_torque or joint_states',
+         'one rule for every reader (`joint_message.py`): refused, the driver commands zero, '
+         'dynamics_node gives no torque and the odometry does not move; a log line quotes at '
+         'most 200 characters a field',
+         'n/a', None, '',
+         'WARN `setpoints refused (malformed: duplicate name): names […], values […]; '
+         'commanding zero` (cut, `(1000 items)`), `roller_setpoints sample rejected '
+         '(malformed): duplicate name: …`; counted',
+         'the next well-formed message is used',
+         ('test_driver_node.py::test_node_fails_taking_ambiguous_setpoints_and_says_why',
+          'test_hostile_dynamics.py::test_ambiguous_setpoints_fail_to_give_torque_and_the_warn_says_why',
+          'test_hostile_dynamics.py::test_ambiguous_joint_states_fail_to_move_the_odometry_and_are_counted')),
+    Case('stamps_ahead', None,
+         'joint_states, imu or setpoints stamped ahead of the node\'s clock (one joint_states '
+         'an hour ahead with a 1e5 rad jump), or a sender whose clock jumps',
+         'a sample over 0.1 s ahead is refused and real samples keep integrating (the '
+         'odometry never jumps); a stream refused for its stamps for 1 s is taken again from '
+         'its next sample, without moving; `~/reset_odometry` and `~/set_pose` forget the '
+         'last stamp',
+         'n/a', None, '',
+         'WARN `joint_states sample rejected (future_stamp): stamped 3599.99 s ahead of this '
+         'node\'s clock …`; after 1 s ERROR `joint_states: every sample refused for its stamp '
+         'for 1 s; taking the stream again …`, odometry status ERROR for that second',
+         'automatic after 1 s; at once with `~/reset_odometry` or `~/set_pose`',
+         ('test_hostile_dynamics.py::test_joint_states_from_an_hour_ahead_fail_to_ruin_the_odometry',
+          'test_hostile_dynamics.py::test_reset_and_set_pose_succeed_forgetting_a_stamp_the_stream_went_back_from',
+          'test_hostile_dynamics.py::test_joint_states_refused_for_a_second_are_taken_again_with_an_error',
+          'test_hostile_dynamics.py::test_imu_from_an_hour_ahead_fails_to_freeze_the_heading')),
+    Case('absurd_finite_values', None,
+         'absurd but finite values: an IMU yaw rate of 1e300, `set_pose` x = 1e300, a '
+         'covariance of 1e308 or one that is not positive semi-definite; a 1000 N·m '
+         'feedforward at rest',
+         'refused by what a robot could produce (yaw rate ≤ 2000 °/s, variance ≤ 1e6, '
+         'position ≤ 1e7 m, covariance symmetric PSD): heading, pose and /odom stay finite; the '
+         'feedforward is clamped to the drives\' peak (2000 ‰), said once',
+         'n/a', None, '',
+         'WARN `imu sample rejected (impossible_yaw_rate): … 1e+300`, `set_pose rejected '
+         '(impossible_position): …`, `(not_positive_semidefinite)`, each counted; WARN once '
+         '`feedforward torque [1000.0, 1000.0] N·m beyond the drives\' peak 0.96 N·m: clamped '
+         '…`, `torques clamped` counted',
+         'the next valid message is used',
+         ('test_hostile_dynamics.py::test_imu_yaw_rate_of_1e300_fails_to_turn_the_heading',
+          'test_hostile_dynamics.py::test_set_pose_fails_on_absurd_values_and_odom_stays_finite',
+          'test_driver_node.py::test_node_fails_taking_ambiguous_setpoints_and_says_why')),
+    Case('check_drives_bad_input', None,
+         'check_drives given a dictionary or argument it cannot use: an object of a wrong or '
+         'unknown data type (0x60FF `DataType=0x7FFFFFFF`), an empty EDS, a directory, node '
+         'ids outside 1..127, a bit rate outside 10 kbit/s..1 Mbit/s',
+         'nothing sent: arguments are parsed and dictionaries read before any bus is opened',
+         'n/a', None, '',
+         '`0x60FF target velocity: in the dictionary, data type DOMAIN (or one canopen does '
+         'not know); the driver needs INTEGER32`, exit 1; `drive EDS \'…\' is a directory, not '
+         'an EDS or DCF file` / `… holds no object …` / argparse\'s `argument --node-ids: 0 is '
+         'outside 1..127 …`, exit 2 (every case in src/omniball_driver/test/'
+         'test_check_drives.py)',
+         'correct the EDS or the argument',
+         ('test_driver_dictionaries.py::test_check_drives_fails_naming_what_the_drive_refuses',)),
     Case('random_inputs', None,
          'random CAN frames at the driver, random Twists through cmd_vel_node, random setpoint '
          'and torque messages at the driver (hypothesis)',

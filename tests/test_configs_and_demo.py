@@ -92,6 +92,28 @@ def test_readme_succeeds_listing_every_parameter():
         name: 'yes' if spec.runtime else 'no' for name, spec in specs.items()}
 
 
+def test_readme_ranges_succeed_as_values_the_nodes_take():
+    # A range printed rounded outwards (π/3 as 1.0472) names a bound the node refuses: every
+    # printed end must itself be accepted by the parameter's spec.
+    readme = (REPO / 'README.md').read_text()
+    table = readme[readme.index(PARAMETER_TABLE_HEADER):].split('\n\n')[0].splitlines()[2:]
+    specs = {spec.name: spec for table in TABLES.values() for spec in table}
+    checked = 0
+    for row in table:
+        cells = [cell.strip() for cell in re.split(r'(?<!\\)\|', row)[1:-1]]
+        bounds = re.fullmatch(r'\[(\S+), (\S+)\]', cells[3])
+        if not bounds:
+            continue
+        spec = specs[cells[0].strip('`')]
+        for end in bounds.groups():
+            value = float(end) if isinstance(spec.default, float) else int(float(end))
+            if isinstance(spec.default, list):
+                value = [value] * (spec.length or 1)
+            assert spec.reason_invalid(value) is None, (spec.name, cells[3])
+            checked += 1
+    assert checked > 40
+
+
 def test_nodes_succeed_keeping_one_run_time_rule(ros):
     # Every node takes a set of each run-time parameter it declares (its current value: the
     # node reapplies it) and refuses every other one with the same reason.

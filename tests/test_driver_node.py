@@ -227,6 +227,38 @@ def test_node_fails_to_enable_when_a_unit_parameter_was_refused_at_start(ros):
     assert not status.enabled and not status.enable_requested
 
 
+def test_node_fails_taking_ambiguous_setpoints_and_says_why(ros, capfd):
+    node = start_node(ros)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+    # dynamics_node's rule, shared: both rollers, each once, exact names, one value each.
+    probe.send(velocity=[9.0] * 1000, names=[f'joint_{n}' for n in range(1000)])
+    probe.send(velocity=[1.0, 2.0, 9.0], names=JOINTS + ['roller_1_joint'])   # duplicate
+    probe.send(velocity=[9.0], names=['roller_1_joint'])                      # one roller
+    probe.send(velocity=[9.0, 9.0], names=['roller_1_joint', 'roller_2\u200b_joint'])
+
+    def counted(messages) -> bool:
+        return probe.latest_status('CAN bus').get('setpoints refused: malformed') == '4'
+    probe.diagnostics.wait_for(counted, TIMEOUT, 'four malformed setpoints counted')
+    with node.simulator.robot.locked():
+        assert [node.simulator.robot.drive(n).value(0x60FF) for n in (1, 2)] == [0, 0]
+    # A feedforward far beyond the drives' peak (2000 ‰ of 0.48 N·m = 0.96 N·m) is clamped,
+    # said once and counted each time.
+    probe.send(velocity=[0.0, 0.0], effort=[1000.0, 1000.0])
+    probe.send(velocity=[0.0, 0.0], effort=[1000.0, 1000.0])
+
+    def clamped(messages) -> bool:
+        return probe.latest_status('CAN bus').get('torques clamped') == '2'
+    probe.diagnostics.wait_for(clamped, TIMEOUT, 'two clamped torques counted')
+    err = capfd.readouterr().err
+    # The first refusal is logged (the rest within the second are throttled), naming its
+    # fault, the 1000-entry message quoted within 200 characters a field (it was 14 kB).
+    refusal = next(line for line in err.splitlines() if 'setpoints refused' in line)
+    assert 'setpoints refused (malformed: unknown name)' in refusal
+    assert len(refusal) < 600 and '(1000 items)' in refusal
+    assert err.count("beyond the drives' peak 0.96 N·m: clamped") == 1
+
+
 def test_enable_service_fails_with_the_reason_and_reset_faults_recovers(ros):
     node = start_node(ros)
     probe = Probe(ros)
