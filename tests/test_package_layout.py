@@ -8,6 +8,7 @@ from __future__ import annotations
 import ast
 import subprocess
 import sys
+from xml.etree import ElementTree
 
 import pytest
 from support import REPO
@@ -96,3 +97,65 @@ def test_package_tests_succeed_without_the_system_tests_modules(package):
         if names & system_modules:
             used[path.name] = sorted(names & system_modules)
     assert used == {}
+
+
+#: The rosdep key of every module the packages import that is not of the standard library
+#: nor of the package itself: ROS packages by their own name, Python libraries by the key
+#: rosdistro gives them (canopen has only a pip key; urdf_parser_py is ROS's urdfdom_py). A
+#: new import fails the test below until its key is entered here and in package.xml.
+ROSDEP_KEYS = {
+    **{name: name for name in (
+        'rclpy', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'std_srvs',
+        'geometry_msgs', 'sensor_msgs', 'nav_msgs', 'diagnostic_msgs', 'tf2_ros', 'launch',
+        'launch_ros', 'ament_index_python', *PACKAGES)},
+    'numpy': 'python3-numpy',
+    'yaml': 'python3-yaml',
+    'matplotlib': 'python3-matplotlib',
+    'can': 'python3-can',
+    'canopen': 'canopen-pip',
+    'pytest': 'python3-pytest',
+    'urdf_parser_py': 'urdfdom_py',
+}
+
+
+def third_party_imports(paths) -> set[str]:
+    """Top-level modules imported by ``paths``, without the standard library's and modules
+    beside the importing file (a test's own helpers)."""
+    names = set()
+    for path in paths:
+        tree = ast.parse(path.read_text())
+        found = {alias.name for node in ast.walk(tree) if isinstance(node, ast.Import)
+                 for alias in node.names}
+        found |= {node.module for node in ast.walk(tree)
+                  if isinstance(node, ast.ImportFrom) and node.module and not node.level}
+        local = {sibling.stem for sibling in path.parent.glob('*.py')}
+        names |= {name.split('.')[0] for name in found} - local
+    return names - set(sys.stdlib_module_names)
+
+
+def declared(package_xml, tags: tuple[str, ...]) -> set[str]:
+    root = ElementTree.parse(package_xml).getroot()
+    return {element.text.strip() for tag in tags for element in root.iter(tag)}
+
+
+@pytest.mark.parametrize('package', PACKAGES)
+def test_package_xml_succeeds_declaring_exactly_what_the_package_imports(package):
+    root = REPO / 'src' / package
+    # setup.py is the build's own: ament_python brings setuptools.
+    sources = [path for path in sorted(root.rglob('*.py')) if path.name != 'setup.py']
+    tests = [path for path in sources if path.parent == root / 'test']
+    imports = third_party_imports(set(sources) - set(tests)) - {package}
+    test_imports = third_party_imports(tests) - {package}
+    unknown = (imports | test_imports) - ROSDEP_KEYS.keys()
+    assert unknown == set(), f'no rosdep key in ROSDEP_KEYS for {sorted(unknown)}'
+    needed = {ROSDEP_KEYS[name] for name in imports}
+    needed_by_tests = {ROSDEP_KEYS[name] for name in test_imports}
+    run = declared(root / 'package.xml', ('depend', 'exec_depend'))
+    test = declared(root / 'package.xml', ('test_depend',))
+    # A module imported at run time (nodes, launch files) must be there at run time; one the
+    # tests alone import is a test dependency. A declaration nothing imports is a dependency
+    # no test keeps true.
+    assert sorted(needed - run) == [], f'{package}: imported, not an exec_depend'
+    assert sorted(needed_by_tests - run - test) == [], f'{package}: tests import, undeclared'
+    assert sorted(run - needed) == [], f'{package}: exec_depend that nothing imports'
+    assert sorted(test - needed_by_tests) == [], f'{package}: test_depend no test imports'

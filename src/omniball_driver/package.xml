@@ -12,13 +12,20 @@
   <exec_depend>omniball_dynamics</exec_depend>
   <exec_depend>omniball_sim</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-can</exec_depend>
   <!-- canopen is not packaged for Ubuntu 24.04: rosdep installs it with pip -->
   <exec_depend>canopen-pip</exec_depend>
+  <!-- launch/omniball*.launch.py, and the installed shared config's path -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>urdfdom_py</test_depend>

@@ -14,6 +14,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
   <!-- Optional at run time: without it the node logs once and publishes no /tf. -->
   <exec_depend>tf2_ros</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
