@@ -33,8 +33,11 @@ class Watchdogs:
         self._table = table
         self._settings = settings
         self._policy = policy
-        #: Times a setpoint went stale and was replaced by zero.
+        #: Times a setpoint stream was lost (went stale while moving) and zero replaced it.
         self.setpoint_timeouts = 0
+        #: The velocity_time of the setpoint this watch zeroed last, per node id: a stale
+        #: torque behind it belongs to a lost stream, not to a stop.
+        self._zeroed_velocity: dict[int, float] = {}
 
     def excuse(self, unobserved: float, now: float) -> None:
         """This process could not receive for ``unobserved`` seconds: the heartbeat watch
@@ -67,17 +70,32 @@ class Watchdogs:
 
     def watch_setpoints(self, now: float) -> None:
         """Replace each setpoint older than ``setpoint_timeout`` by zero (lock held); the
-        drives stay enabled, holding the rollers at rest."""
+        drives stay enabled, holding the rollers at rest.
+
+        A velocity stream lost while non-zero is a fault the user must see: a WARN, counted
+        in ``setpoint_timeouts``. A stream whose last velocity was zero ended at a stop (the
+        commander stopped the robot, then went quiet): only the torque offset computed for
+        that stop is left, and it is zeroed with an INFO, not counted.
+        """
         timeout = self._settings.setpoint_timeout
         for drive in self._table.drives:
-            stale = False
+            lost = False
             if drive.velocity_setpoint != 0.0 and now - drive.velocity_time > timeout:
                 drive.velocity_setpoint = 0.0
-                stale = True
+                self._zeroed_velocity[drive.node_id] = drive.velocity_time
+                lost = True
             if drive.torque_setpoint != 0.0 and now - drive.torque_time > timeout:
-                drive.torque_setpoint = 0.0
-                stale = True
-            if stale:
+                torque, drive.torque_setpoint = drive.torque_setpoint, 0.0
+                # At a stop: the last velocity received was zero (not one zeroed here).
+                stopped = (drive.velocity_setpoint == 0.0 and
+                           self._zeroed_velocity.get(drive.node_id) != drive.velocity_time)
+                if stopped and not lost:
+                    logger.info('node 0x%02X: setpoints ended at zero velocity: torque offset '
+                                '%.3g N·m zeroed after %.2f s (a stop, not a lost stream)',
+                                drive.node_id, torque, timeout)
+                else:
+                    lost = True
+            if lost:
                 self.setpoint_timeouts += 1
                 logger.warning('node 0x%02X: no setpoint for %.2f s: commanding zero',
                                drive.node_id, timeout)

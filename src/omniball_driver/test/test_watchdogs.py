@@ -72,3 +72,29 @@ def test_setpoint_watch_succeeds_counting_a_drive_once_per_cycle(rig):
     assert rig.watchdogs.setpoint_timeouts == 2       # one per drive, not per value
     rig.watchdogs.watch_setpoints(2.0)                # zero is never stale
     assert rig.watchdogs.setpoint_timeouts == 2
+
+
+def test_setpoint_watch_succeeds_taking_a_stream_ended_at_zero_for_a_stop(rig, caplog):
+    # The demo's end: the last setpoint was zero velocity, with the feedforward's small
+    # residue of torque (its filtered ẇ decays, never reaching 0) at 1.0 s, then silence.
+    rig.first.velocity_setpoint, rig.first.velocity_time = 0.0, 1.0
+    rig.first.torque_setpoint, rig.first.torque_time = 1e-6, 1.0
+    with caplog.at_level('INFO', logger='omniball_driver.watchdogs'):
+        rig.watchdogs.watch_setpoints(1.51)           # 0.51 s > setpoint_timeout 0.5 s
+    assert rig.first.torque_setpoint == 0.0           # zeroed all the same
+    assert rig.watchdogs.setpoint_timeouts == 0       # a stop is not a lost stream
+    assert [(r.levelname, r.getMessage()) for r in caplog.records] == [
+        ('INFO', 'node 0x01: setpoints ended at zero velocity: torque offset 1e-06 N·m '
+                 'zeroed after 0.50 s (a stop, not a lost stream)')]
+
+
+def test_setpoint_watch_fails_a_stream_lost_while_moving_with_a_warn(rig, caplog):
+    rig.first.velocity_setpoint, rig.first.velocity_time = 2.0, 1.0
+    rig.first.torque_setpoint, rig.first.torque_time = 0.05, 1.2
+    with caplog.at_level('INFO', logger='omniball_driver.watchdogs'):
+        rig.watchdogs.watch_setpoints(1.51)           # the velocity 0.51 s old
+        rig.watchdogs.watch_setpoints(1.71)           # the torque 0.51 s old, behind it
+    # Both the lost velocity and the torque left behind it are the lost stream: WARN.
+    assert [(r.levelname, r.getMessage()) for r in caplog.records] == [
+        ('WARNING', 'node 0x01: no setpoint for 0.50 s: commanding zero')] * 2
+    assert rig.watchdogs.setpoint_timeouts == 2
