@@ -17,6 +17,7 @@
   <!-- canopen is not packaged for Ubuntu 24.04: rosdep installs it with pip -->
   <exec_depend>canopen-pip</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

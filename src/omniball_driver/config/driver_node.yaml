@@ -14,7 +14,7 @@
     gear_ratio: 4.0             # motor : roller turns
     rated_torque: 0.12          # N·m at the motor shaft (0x6076); torques are ‰ of it
     can_log_file: ""            # e.g. /tmp/omniball.asc (.log .asc .blf .csv); empty: off
-    fallback_to_sim: true       # no bus → embedded simulator (one WARN line)
+    fallback_to_sim: true       # no bus → embedded simulator, loudly (sim:=auto; false: wait for it)
     setpoint_timeout: 0.5       # s: older setpoints → zero
     enable_on_start: true       # enable once both drives are up after start-up
     auto_enable: false          # true: enable whenever ready, also after recovery
@@ -54,4 +54,5 @@
     velocity_loop_kp: 3.5       # A·s/rad
     velocity_loop_ki: 56.0      # A/rad
     max_current: 15.0           # A
+    plant_params_file: ""       # platform values of the simulated robot alone; "": these
     use_intra_process_comms: true  # hand messages to nodes of this process directly

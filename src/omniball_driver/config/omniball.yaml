@@ -28,7 +28,7 @@
     gear_ratio: 4.0             # motor : roller turns
     rated_torque: 0.12          # N·m at the motor shaft (0x6076)
     can_log_file: ""            # .log .asc .blf .csv; empty: off
-    fallback_to_sim: true       # no bus → embedded simulator (one WARN line)
+    fallback_to_sim: true       # no bus → embedded simulator, loudly (sim:=auto; false: wait for it)
     setpoint_timeout: 0.5       # s
     enable_on_start: true       # enable once both drives are up after start-up
     auto_enable: false          # after a fault or lost drive: wait for ~/enable
@@ -75,3 +75,4 @@
     velocity_loop_kp: 3.5       # A·s/rad
     velocity_loop_ki: 56.0      # A/rad
     max_current: 15.0           # A
+    plant_params_file: ""       # platform values of the simulated robot alone; "": these

@@ -47,3 +47,6 @@
     velocity_loop_kp: 3.5       # A·s/rad at the motor
     velocity_loop_ki: 56.0      # A/rad at the motor
     max_current: 15.0           # A, peak
+    # A plant that differs from the model the suite is given: a parameter file whose platform
+    # values override the ones above, e.g. config/plant_table1_friction.yaml; "": these.
+    plant_params_file: ""
