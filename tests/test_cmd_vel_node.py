@@ -249,10 +249,45 @@ def test_explicit_zero_succeeds_stopping_without_a_warn(ros):
                        > 1.0, 5.0, 'a second of setpoints')
     assert all(abs(v) < 1e-12 for m in setpoints.messages for v in m.velocity)
     assert warnings_of(log, 'no cmd_vel') == []
-    # A moving command left alone still warns.
-    publisher.publish(twist(0.2))
-    log.wait_for(lambda m: warnings_of(log, 'no cmd_vel'), 5.0, 'the watchdog WARN')
     assert node.get_name() == 'cmd_vel_node'
+
+
+def infos_of(log: Inbox, text: str) -> list[str]:
+    return [m.msg for m in log.messages if m.name == 'cmd_vel_node' and m.level == Log.INFO
+            and text in m.msg]
+
+
+def test_watchdog_succeeds_telling_an_ended_command_from_a_lost_stream(ros):
+    # 1 s: the stream below is published every 0.05 s, and only a gap of 1 s between two of
+    # its commands (a stall of this process) would split it into two short ones.
+    timeout = 1.0
+    start_node(ros, cmd_vel_timeout=timeout)
+    probe = ros.node('probe')
+    log = Inbox(probe, Log, '/rosout', ROSOUT_QOS)
+    publisher = probe.create_publisher(Twist, 'cmd_vel', 10)
+    ros.wait_for_subscribers(publisher)
+    # One command, as one key press of teleop_twist_keyboard sends: the stop it gets after
+    # the timeout is what it asked for, an INFO (it was a WARN "no cmd_vel for 1.0x s").
+    publisher.publish(twist(0.2))
+    log.wait_for(lambda m: infos_of(log, 'cmd_vel ended'), 5.0, 'the INFO of an ended command')
+    assert 'cmd_vel ended (1 command over 0.00 s, shorter than cmd_vel_timeout 1.0 s)' in \
+        infos_of(log, 'cmd_vel ended')[0]
+    assert warnings_of(log, 'no cmd_vel') == []
+    # A stream that had been arriving for longer than the timeout, then nothing while
+    # moving: lost, a WARN. 0.05 s apart until 1.5 s have passed: at least 30 commands
+    # spanning at least 1.45 s, whatever the pace of this thread.
+    started = time.monotonic()
+    sent = 0
+    while time.monotonic() - started < 1.5:
+        publisher.publish(twist(0.2))
+        sent += 1
+        time.sleep(0.05)
+    log.wait_for(lambda m: warnings_of(log, 'no cmd_vel'), 5.0, 'the WARN of a lost stream')
+    warning = warnings_of(log, 'no cmd_vel')[0]
+    assert ': stopping the rollers (the stream had ' in warning
+    commands, lasted = warning.split('(the stream had ')[1].split(' commands over ')
+    assert 2 <= int(commands) <= sent and float(lasted.split(' s)')[0]) >= timeout
+    assert len(infos_of(log, 'cmd_vel ended')) == 1
 
 
 def test_auto_type_succeeds_following_a_twist_stamped_publisher(ros):

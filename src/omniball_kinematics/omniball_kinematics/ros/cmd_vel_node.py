@@ -5,6 +5,16 @@ rad/s at each roller) on every accepted command (at most one per
 :data:`SETPOINT_INHIBIT_TIME`) and at ``publish_rate``, and /diagnostics once a second.
 All names are relative, so ``__ns`` and remapping apply.
 
+The watchdog stops the rollers when no command arrives for ``cmd_vel_timeout``, and tells a
+lost stream from one that ended. A *stream* is the run of commands each of which came
+within ``cmd_vel_timeout`` of the one before; it is *lost* when it had been arriving for at
+least ``cmd_vel_timeout`` (first to last command) and then fell silent while moving: a
+sender that had kept the rollers going for that long and stopped without a zero has
+failed or been cut off, a WARN. A stream shorter than that (a single command, as
+``ros2 topic pub --once`` or one key press of teleop_twist_keyboard sends; a short burst)
+*ended*: the stop it gets is what it asked for, an INFO. A stream that ends with a zero
+command needs no stop, and is not logged.
+
 Run-time changes that would weaken a stop are handled per parameter:
 
 - ``max_linear_accel`` / ``max_linear_speed`` (and ``max_yaw_accel`` / ``max_yaw_rate``):
@@ -124,10 +134,14 @@ class CmdVelNode(Node):
         self._last_step_time = now
         self._last_command_step = now - SETPOINT_INHIBIT_TIME
         self._timed_out = True
+        #: When the current stream's first command came, and how many it has had.
+        self._stream_start = now
+        self._stream_commands = 0
         self._counts = {reason: 0 for reason in RejectReason}
         self._accepted = 0
         self._saturated = 0
         self._timeouts = 0
+        self._ended = 0
         self._yaw_ignored = 0
         #: Publishers warned about for zero-stamped commands, by endpoint GID.
         self._unstamped: dict[bytes, str] = {}
@@ -311,10 +325,16 @@ class CmdVelNode(Node):
                 '(set yaw_joint to forward it to a yaw axis)', throttle_duration_sec=5.0)
         self._accepted += 1
         self._report['accepted'] += 1
-        self._last_command_time = time.monotonic()
+        now = time.monotonic()
+        timeout = self._params['cmd_vel_timeout']
+        # A gap past the timeout that the tick has not seen yet starts a new stream too.
+        if self._timed_out or (timeout > 0.0 and now - self._last_command_time > timeout):
+            self._stream_start = now
+            self._stream_commands = 0
+        self._stream_commands += 1
+        self._last_command_time = now
         self._timed_out = False
         self._target = (vx, vy, wz)
-        now = time.monotonic()
         if now - self._last_command_step >= SETPOINT_INHIBIT_TIME:
             self._last_command_step = now
             self._step()
@@ -325,14 +345,28 @@ class CmdVelNode(Node):
         silent_for = time.monotonic() - self._last_command_time
         if timeout > 0.0 and not self._timed_out and silent_for > timeout:
             self._timed_out = True
-            # After an explicit zero the rollers are already stopping: nothing to warn of.
+            # After an explicit zero the rollers are already stopping: nothing to report.
             if any(self._target):
-                self._timeouts += 1
-                self._report['events'].add('watchdog')
                 self._target = (0.0, 0.0, 0.0)
-                self.get_logger().warn(
-                    f'no cmd_vel for {silent_for:.2f} s: stopping the rollers')
+                self._report_silence(silent_for, timeout)
         self._step()
+
+    def _report_silence(self, silent_for: float, timeout: float) -> None:
+        """The stop for silence: a WARN for a lost stream, an INFO for one that ended (the
+        module's docstring says which is which)."""
+        lasted = self._last_command_time - self._stream_start
+        stream = (f'{self._stream_commands} command{"s" if self._stream_commands > 1 else ""} '
+                  f'over {lasted:.2f} s')
+        if lasted >= timeout:
+            self._timeouts += 1
+            self._report['events'].add('watchdog')
+            self.get_logger().warn(f'no cmd_vel for {silent_for:.2f} s: stopping the rollers '
+                                   f'(the stream had {stream})')
+        else:
+            self._ended += 1
+            self.get_logger().info(
+                f'cmd_vel ended ({stream}, shorter than cmd_vel_timeout {timeout} s): '
+                'stopping the rollers; to drive on, keep publishing (hold the teleop key)')
 
     def _step(self) -> None:
         now = time.monotonic()
@@ -384,6 +418,7 @@ class CmdVelNode(Node):
             'command rate [Hz]': rate,
             'commands accepted': self._accepted,
             'watchdog timeouts': self._timeouts,
+            'short commands ended by the watchdog': self._ended,
             'saturated outputs': self._saturated,
             'angular.z ignored': self._yaw_ignored,
             'publishers of another type ignored': len(self._ignored_publishers),
