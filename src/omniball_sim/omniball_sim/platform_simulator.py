@@ -18,10 +18,9 @@ losing τ_f = b w + c σ(w) (DESIGN §3a) of the motor's torque at the roller:
 - **stuck** (rollers blocked, an injected fault): w = 0; the platform, if moving, slides on
   the blocked ball until friction stops it.
 
-The drive-train friction is stepped linearised backward Euler, (H + dt D) ẇ = τ − … − τ_f(w)
-with D = ∂τ_f/∂w = b + c σ'(w): at rest the smoothed Coulomb term is a damping c / w_s,
-and once dt c / (w_s H) passes 1 (c of a few N·m on the light spinning rollers) a plain
-forward step would overshoot through w = 0 and ring; this one is stable for any b, c ≥ 0.
+The drive-train friction is stepped implicitly (linearised backward Euler, in substeps
+where it is stiff): at rest the smoothed Coulomb term is a damping c / w_s, and once
+dt c / (w_s H) passes 1 a plain forward step would overshoot through w = 0 and ring.
 The motors report the torque they produce, friction included, as a real drive's 0x6077.
 
 The ball drive produces no yaw torque, so the heading stays where it starts; the pose
@@ -36,7 +35,8 @@ from enum import Enum
 
 import numpy as np
 
-from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
+from omniball_dynamics.platform_model import (COULOMB_SMOOTHING_SPEED, PlatformModel,
+                                              PlatformParameters)
 from omniball_kinematics.parameter_spec import (ENCODER_INCREMENTS_PER_REV, GEAR_RATIO,
                                                 RATED_TORQUE, ROLLER_ANGLE, ROLLER_RADIUS)
 from omniball_kinematics.roller_kinematics import RollerKinematics
@@ -166,6 +166,13 @@ class PlatformSimulator:
         self._spin_inertia = self.model.inertia_matrix - \
             self._mass * self._jacobian.T @ self._jacobian
         self._inverse_spin_inertia = np.linalg.inv(self._spin_inertia)
+        # The fastest rate [1/s] at which the drive-train friction alone changes a speed:
+        # its steepest slope (at rest: b + c / w_s) over the lightest mode of each inertia.
+        steepest = platform.roller_viscous_friction + \
+            platform.roller_coulomb_friction / COULOMB_SMOOTHING_SPEED
+        self._rolling_friction_rate = steepest / float(
+            np.linalg.eigvalsh(self.model.inertia_matrix)[0])
+        self._spin_friction_rate = steepest / float(np.linalg.eigvalsh(self._spin_inertia)[0])
         self._traction_coefficient = platform.traction_coefficient
 
     # -- inputs ---------------------------------------------------------------------------
@@ -279,26 +286,38 @@ class PlatformSimulator:
         self.y += (s * vx + c * vy) * dt
         self.time += dt
 
-    def _accelerations(self, inertia: np.ndarray, inverse: np.ndarray,
+    def _accelerations(self, inertia: np.ndarray, inverse: np.ndarray, friction_rate: float,
                        generalised: np.ndarray, dt: float) -> np.ndarray:
-        """ẇ from H ẇ = Q − τ_f with the friction taken at the step's end (linearised:
-        (H + dt D) ẇ = Q − τ_f(w)); ``inverse`` = H⁻¹ serves when there is no friction.
+        """Mean ẇ over the step from H ẇ = Q − τ_f(w); ``inverse`` = H⁻¹ serves alone when
+        there is no friction.
+
+        The friction is stepped linearised backward Euler, (H + h D) ẇ = Q − τ_f(w) with
+        D = ∂τ_f/∂w, in substeps h short enough that h × ``friction_rate`` ≤ 1: there the
+        step damps without overshooting w = 0, where a longer one (a heavy Coulomb term on
+        light rollers, or a 10 ms step) could jump across it and grow. Q stays as given.
 
         :param inertia: H (rolling) or H_s (slipping) [kg·m²].
+        :param friction_rate: the friction's steepest slope over H's smallest eigenvalue [1/s].
         :param generalised: Q, every other generalised force at the rollers [N·m].
         """
         model = self.model
         if not model.has_friction:
             return inverse @ generalised
-        friction, slope = model.friction_with_slope(self.roller_speeds)
-        q1, q2 = generalised - friction
-        # Cramer's rule on the 2×2 (H + dt D): a tenth of np.linalg.solve's time here.
-        h11 = float(inertia[0, 0] + dt * slope[0])
-        h22 = float(inertia[1, 1] + dt * slope[1])
+        substeps = max(1, math.ceil(dt * friction_rate))
+        h = dt / substeps
         h12, h21 = float(inertia[0, 1]), float(inertia[1, 0])
-        determinant = h11 * h22 - h12 * h21
-        return np.array([(h22 * q1 - h12 * q2) / determinant,
-                         (h11 * q2 - h21 * q1) / determinant])
+        start = self.roller_speeds
+        w = start
+        for _ in range(substeps):
+            friction, slope = model.friction_with_slope(w)
+            q1, q2 = generalised - friction
+            # Cramer's rule on the 2×2 (H + h D): a tenth of np.linalg.solve's time here.
+            h11 = float(inertia[0, 0] + h * slope[0])
+            h22 = float(inertia[1, 1] + h * slope[1])
+            determinant = h11 * h22 - h12 * h21
+            w = w + h * np.array([(h22 * q1 - h12 * q2) / determinant,
+                                  (h11 * q2 - h21 * q1) / determinant])
+        return (w - start) / dt
 
     def _rolling_floor_force(self, torques: np.ndarray,
                              dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -312,6 +331,7 @@ class PlatformSimulator:
         jacobian = self._jacobian
         resisting = model.resisting_force(jacobian @ self.roller_speeds, self.yaw)
         accelerations = self._accelerations(model.inertia_matrix, model.inverse_inertia_matrix,
+                                            self._rolling_friction_rate,
                                             torques - jacobian.T @ resisting, dt)
         return accelerations, self._mass * (jacobian @ accelerations) + resisting
 
@@ -343,6 +363,7 @@ class PlatformSimulator:
                 float(np.hypot(*needed)), 1e-12)
         friction = -self.grip_limit * slip_direction
         spin_accelerations = self._accelerations(self._spin_inertia, self._inverse_spin_inertia,
+                                                 self._spin_friction_rate,
                                                  torques - self._jacobian.T @ friction, dt)
         resisting = self.model.resisting_force(self.platform_velocity, self.yaw)
         self.roller_speeds = self.roller_speeds + spin_accelerations * dt
