@@ -11,11 +11,14 @@ import time
 
 import pytest
 
+from omniball_driver.ros.driver_node import DriverNode
+from omniball_driver.shared_config import shared_config_path
+from omniball_dynamics.ros.dynamics_node import DynamicsNode
 from omniball_kinematics.cia402 import State
 from omniball_sim.malformed_frames import frames_towards_drives
 from omniball_sim.position_counter import wrap_int32
 from sim_support import TIMEOUT, enable, make_rig, send_rpdo1, tpdo1
-from support import FrameRecorder, wait_for
+from support import REPO, FrameRecorder, wait_for
 
 #: 1 rad/s at the roller in increments/s at the motor: 4 × 4096 / 2π.
 INCREMENTS_PER_ROLLER_RADIAN = 4.0 * 4096 / (2 * math.pi)
@@ -167,3 +170,25 @@ def test_fault_injection_fails_for_unknown_drives_and_codes(rig):
         rig.robot.inject_fault(9, 0x2310)
     with pytest.raises(ValueError, match='EMCY code'):
         rig.robot.inject_fault(1, 0)
+
+
+def test_plant_params_file_succeeds_in_the_embedded_simulator_and_not_in_dynamics_node(ros):
+    # As bringup starts them: the shared configuration (11 kg, no friction) for both nodes,
+    # and the shipped plant file on the command line for both. The embedded simulator's
+    # plant takes it (Table 1's 14.1 + 0.5 + 0.4 = 15 kg, b = 0.001, c = 0.04); dynamics_node
+    # does not declare plant_params_file, so its model stays the configured one.
+    plant_file = REPO / 'src/omniball_sim/config/plant_table1_friction.yaml'
+    cli_args = ['--ros-args', '--params-file', str(shared_config_path()),
+                '-p', 'can_interface:=virtual', '-p', f'plant_params_file:={plant_file}']
+    driver = ros.add(DriverNode(context=ros.context, cli_args=cli_args))
+    dynamics = ros.add(DynamicsNode(context=ros.context, cli_args=cli_args))
+    wait_for(lambda: driver.simulator is not None, TIMEOUT, 'the embedded simulator')
+    plant = driver.simulator.robot.simulator.model.parameters
+    assert (plant.mass_platform, plant.mass_active_wheel, plant.mass_passive_wheels) == \
+        (14.1, 0.5, 0.4)
+    assert (plant.roller_viscous_friction, plant.roller_coulomb_friction) == (0.001, 0.04)
+    assert driver.get_parameter('mass_platform').value == 10.1   # the node's own value
+    model = dynamics._feedforward.model.parameters
+    assert model.total_mass == pytest.approx(11.0)
+    assert (model.roller_viscous_friction, model.roller_coulomb_friction) == (0.0, 0.0)
+    assert not dynamics.has_parameter('plant_params_file')
