@@ -416,7 +416,9 @@ def test_executable_succeeds_falling_back_to_the_simulator_without_socketcan(ros
         output = stop_process(process)
     assert process.returncode == 0, output
     warnings = [line for line in output.splitlines() if '[WARN]' in line]
-    fallback = [line for line in warnings if 'cannot open socketcan can0' in line]
-    assert len(fallback) == 1, output
-    assert 'running the embedded simulator' in fallback[0]
+    # Said at start, then every 10 s while it lasts.
+    fallback = [line for line in warnings if 'SIMULATED: no bus on can0 (cannot open '
+                'socketcan can0' in line]
+    assert fallback and 'the embedded simulator runs in place of the robot (virtual CAN ' \
+        'channel omniball-sim-' in fallback[0], output
     assert os.path.getsize(log) > 0

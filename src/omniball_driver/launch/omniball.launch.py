@@ -1,13 +1,17 @@
 """The omniball suite, one process per node, as a full ROS 2 Jazzy install runs it.
 
-    ros2 launch omniball_driver omniball.launch.py                       # CAN bus can0
+    ros2 launch omniball_driver omniball.launch.py sim:=false            # CAN bus can0
     ros2 launch omniball_driver omniball.launch.py sim:=true             # the simulator
-    ros2 launch omniball_driver omniball.launch.py can_channel:=can1 namespace:=robot1
+    ros2 launch omniball_driver omniball.launch.py sim:=false can_channel:=can1 namespace:=robot1
     ros2 launch omniball_driver omniball.launch.py config:=/path/to/my_robot.yaml
     ros2 launch omniball_driver omniball.launch.py sim:=true managed:=true  # lifecycle driver
 
-Where robot_state_publisher is installed it runs too, with the robot description made from
-the same parameter file (roller and ball sizes, roller angle).
+``sim`` says what the driver runs on: ``false`` the CAN bus only (no bus: ERROR, retried
+until it opens), ``true`` the embedded simulator on purpose, ``auto`` (the default) the bus,
+or the simulator when the bus does not open, loudly (a WARN every 10 s, every driver status
+WARN "SIMULATED: no bus on can0 (reason)"). Where robot_state_publisher is installed it
+runs too, with the robot description made from the same parameter file (roller and ball
+sizes, roller angle).
 """
 
 import os
@@ -20,6 +24,13 @@ from launch_ros.actions import Node
 
 from omniball_driver.robot_description import Dimensions, robot_description
 
+#: The driver's parameters for each ``sim`` choice: ``true`` selects the simulator's
+#: interface; ``auto`` and ``false`` keep the bus, with or without the fallback.
+SIM_OVERRIDES = {
+    'auto': {'fallback_to_sim': True},
+    'true': {'can_interface': 'virtual'},
+    'false': {'fallback_to_sim': False},
+}
 #: The driver as a managed node (``managed:=true``): brought up by lifecycle transitions.
 MANAGED_DRIVER = 'driver_lifecycle_node'
 #: (package, executable) of every node the suite runs; the tests read this table.
@@ -37,9 +48,7 @@ def _nodes(context):
     def flag(name):
         return argument(name).lower() in ('true', '1', 'yes')
 
-    overrides = {'can_channel': argument('can_channel')}
-    if flag('sim'):
-        overrides['can_interface'] = 'virtual'
+    overrides = {'can_channel': argument('can_channel'), **SIM_OVERRIDES[argument('sim')]}
     nodes = [
         Node(package=package, name=executable,
              executable=MANAGED_DRIVER if flag('managed') and executable == 'driver_node'
@@ -67,9 +76,10 @@ def generate_launch_description():
                               description='parameter file shared by every node'),
         DeclareLaunchArgument('can_channel', default_value='can0',
                               description='SocketCAN channel of the two drives'),
-        DeclareLaunchArgument('sim', default_value='false',
-                              description='true: drive the embedded simulator instead of CAN '
-                              '(the driver also falls back to it when no bus opens)'),
+        DeclareLaunchArgument('sim', default_value='auto', choices=list(SIM_OVERRIDES),
+                              description='false: the CAN bus only, retried until it opens; '
+                              'true: the embedded simulator; auto: the bus, or the simulator '
+                              'when it does not open (a WARN every 10 s, diagnostics WARN)'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace for every node and topic'),
         DeclareLaunchArgument('managed', default_value='false',

@@ -12,6 +12,14 @@ from omniball_driver.drive_controller import UNWATCHED
 from omniball_kinematics.ros import diagnostics
 
 
+def marked(status: DiagnosticStatus, level: bytes, prefix: str) -> DiagnosticStatus:
+    """``status`` raised to ``level`` at least, ``prefix`` leading its message: what holds
+    for the whole node (no bus; the simulator in place of it) read first in every status."""
+    status.level = max(status.level, level)
+    status.message = f'{prefix}; {status.message}'
+    return status
+
+
 def drive_status(prefix: str, joint: str, drive: DriveStatus, status: ControllerStatus,
                  require_master_watch: bool) -> DiagnosticStatus:
     """The status of one drive: its link, CiA 402 state, commands and what it lacks."""

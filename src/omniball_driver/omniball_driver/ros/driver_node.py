@@ -1,9 +1,19 @@
 """driver_node: roller setpoints → two CiA 402 drives over CAN → joint states.
 
-Opens ``can_interface`` / ``can_channel`` (default SocketCAN can0). When that bus cannot be
-opened and ``fallback_to_sim`` is set, one WARN line gives the reason and the node drives
-the embedded simulator on an in-process virtual CAN channel instead (``can_interface:
-virtual`` selects it directly); the driver code is the same either way.
+Opens ``can_interface`` / ``can_channel`` (default SocketCAN can0). ``can_interface:
+virtual`` runs the embedded simulator on purpose (launch ``sim:=true``), on an in-process
+virtual CAN channel; the driver code is the same either way. When the bus cannot be opened:
+
+- ``fallback_to_sim`` true (launch ``sim:=auto``): the simulator runs instead, and that must
+  not pass for a robot. A WARN gives the reason before the emulated drives boot, repeats
+  every 10 s, and every status of the node in /diagnostics is at least WARN, its message
+  starting ``SIMULATED: no bus on can0 (reason)``. The topics keep their standard shape
+  (frames are TF frames, not flags): joint_states and ``sim/ground_truth`` are marked by
+  those statuses, among them the ``simulator`` status that compares odometry with the
+  ground truth.
+- ``fallback_to_sim`` false (``sim:=false``): each drive's status is ERROR ``no bus on can0
+  (reason)``, the bus is retried with back-off, and the drives are configured and enabled
+  once it opens.
 
 Subscribes ``roller_setpoints`` (velocity) and ``feedforward_torque`` (effort), JointState
 matched by joint name; publishes ``joint_states`` once per SYNC (position, velocity, effort
@@ -19,13 +29,15 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import threading
 import time
 from enum import Enum
+from typing import Callable
 
-from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.publisher import Publisher
+from rclpy.time import Time
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -36,7 +48,7 @@ from omniball_driver.controller_settings import ControllerSettings
 from omniball_driver.drive_controller import DriveController
 from omniball_driver.embedded_simulator import EmbeddedSimulator, master_dictionary_file
 from omniball_driver.errors import BusUnavailable, DriverError
-from omniball_driver.ros.driver_diagnostics import bus_status, drive_status
+from omniball_driver.ros.driver_diagnostics import bus_status, drive_status, marked
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS, cross_check
 from omniball_driver.units import DriveUnits
 from omniball_kinematics.joint_message import JointMessageFault, joint_values, quote
@@ -54,6 +66,74 @@ from omniball_sim.sim_parameters import PLATFORM_NAMES, simulator_config_from
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 #: The python-can interface that selects the embedded simulator.
 VIRTUAL_INTERFACE = 'virtual'
+#: How often the log repeats that the simulator runs in place of the bus [s].
+SIMULATED_WARN_PERIOD = 10.0
+#: A ROS-time read bracketed by monotonic reads further apart than this was interrupted
+#: (the thread descheduled between them): it does not set the clock offset [s].
+TIGHT_READ = 0.5e-3
+#: Attempts at a tight read before the first offset is taken from the tightest.
+FIRST_READ_TRIES = 5
+#: ROS time going back by more than this is a jump (the system clock set back, a
+#: simulation restarted), which the stamps follow [s]; less is an offset re-measured a
+#: little lower, or /clock paused, and the stamps go on increasing.
+CLOCK_JUMP_BACK = 1.0
+
+
+class SyncStamps:
+    """joint_states stamps: the ROS time of the SYNC at which the drives sampled each set.
+
+    The controller times a SYNC on the monotonic clock; ROS time (the system clock, or
+    /clock under use_sim_time) is that plus an offset. Reading the two clocks one after the
+    other and subtracting puts whatever delay falls between the reads into the stamp: a
+    thread descheduled there stamps a set before the one published ahead of it. So the
+    offset is measured from a ROS-time read between two monotonic reads, and kept only from
+    reads close together (:data:`TIGHT_READ`); a stamp is the SYNC's monotonic time plus
+    the offset. A stamp that would not come after the last one (the offset re-measured
+    lower, /clock advancing in steps or paused) is 1 ns after it, so each stamp strictly
+    increases with its SYNC; only a jump of ROS time back by over :data:`CLOCK_JUMP_BACK`
+    takes the stamps back with it, as it does every node's clock.
+
+    Thread-safe: sets come from the bus notifier and from the control thread.
+
+    :param ros_now: ROS time [ns].
+    :param monotonic: the controller's clock [s].
+    """
+
+    def __init__(self, ros_now: Callable[[], int],
+                 monotonic: Callable[[], float] = time.monotonic) -> None:
+        self._ros_now = ros_now
+        self._monotonic = monotonic
+        self._offset: int | None = None
+        self._last: int | None = None
+        self._lock = threading.Lock()
+
+    def stamp(self, sync_time: float) -> int:
+        """The stamp [ns of ROS time] of a set sampled at the SYNC sent at ``sync_time``
+        (monotonic) [s]."""
+        with self._lock:
+            self._measure()
+            stamp = max(0, round(sync_time * 1e9) + self._offset)
+            if self._last is not None and self._last - 1e9 * CLOCK_JUMP_BACK <= stamp \
+                    <= self._last:
+                stamp = self._last + 1
+            self._last = stamp
+            return stamp
+
+    def _measure(self) -> None:
+        """Re-measure the offset from a tight read; the first from the tightest of a few."""
+        tries = FIRST_READ_TRIES if self._offset is None else 1
+        best: tuple[float, int] | None = None
+        for _ in range(tries):
+            before = self._monotonic()
+            ros = self._ros_now()
+            after = self._monotonic()
+            spread = after - before
+            if best is None or spread < best[0]:
+                best = (spread, ros - round((before + after) * 0.5e9))
+            if spread <= TIGHT_READ:
+                break
+        if self._offset is None or best[0] <= TIGHT_READ:
+            self._offset = best[1]
 
 
 class _ToNodeLogger(logging.Handler):
@@ -135,6 +215,13 @@ class DriverEndpoints:
         self._closed = True
         #: Setpoints and torques go to the drives (a managed driver takes them when active).
         self.taking_setpoints = True
+        #: ``SIMULATED: no bus on <channel> (reason)`` while the simulator runs because the
+        #: bus did not open (fallback_to_sim), else None.
+        self.fallback_reason: str | None = None
+        self._next_fallback_warning = 0.0
+        #: Why the bus did not open at start, until the controller has a reason of its own.
+        self._open_error: str | None = None
+        self._stamps = SyncStamps(lambda: self.get_clock().now().nanoseconds)
 
         intra_process = p['use_intra_process_comms']
         self._joint_states = IntraProcessPublisher(self, JointState, 'joint_states',
@@ -177,21 +264,29 @@ class DriverEndpoints:
         p = self._params
         requested = BusSettings(p['can_interface'], p['can_channel'], p['can_bitrate'])
         bus = None
+        self.fallback_reason = self._open_error = None
         if requested.interface == VIRTUAL_INTERFACE:
             self.get_logger().info('can_interface is virtual: running the embedded simulator')
-            description = self._start_simulator()
+            description = self._make_simulator()
+            self.simulator.start()
         else:
             description = str(requested)
             try:
                 bus = open_bus(requested)
             except BusUnavailable as error:
+                self._open_error = str(error)
                 if not p['fallback_to_sim']:
-                    self.get_logger().error(f'{error}; retrying with back-off '
-                                            '(fallback_to_sim is false)')
+                    self.get_logger().error(
+                        f'no bus on {requested.channel} ({error}); retrying with back-off, '
+                        'the drives are configured once it opens (fallback_to_sim is false)')
                 else:
-                    description = self._start_simulator()
-                    self.get_logger().warn(f'{error}; running the embedded simulator on '
-                                           f'virtual CAN channel {self.simulator.channel}')
+                    self.fallback_reason = f'SIMULATED: no bus on {requested.channel} ({error})'
+                    description = self._make_simulator()
+                    # Said before the emulated drives boot and log it: why comes first.
+                    self.get_logger().warn(self._fallback_warning(
+                        f' (virtual CAN channel {self.simulator.channel})'))
+                    self._next_fallback_warning = time.monotonic() + SIMULATED_WARN_PERIOD
+                    self.simulator.start()
         if self.simulator is not None:
             reopen = self.simulator.open_bus
             bus = reopen()
@@ -207,11 +302,16 @@ class DriverEndpoints:
             return DriveController(bus, reopen, dataclasses.replace(settings, can_log_file=''),
                                    self._on_feedback)
 
-    def _start_simulator(self) -> str:
+    def _fallback_warning(self, where: str = '') -> str:
+        return (f'{self.fallback_reason}: the embedded simulator runs in place of the robot'
+                f'{where}; launch with sim:=false to wait for the bus, sim:=true to simulate '
+                'on purpose')
+
+    def _make_simulator(self) -> str:
+        """The embedded simulator, its drives not yet powered up (``simulator.start()``)."""
         p = self._params
         self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config_from(p.values),
                                            p['drive_eds'])
-        self.simulator.start()
         # Published with each joint_states set (no timer of its own: one executor task per
         # SYNC, and truth and measurement share their instants).
         if self._ground_truth is None:
@@ -341,8 +441,8 @@ class DriverEndpoints:
             return
         # Stamped when the drives sampled it, at its SYNC: a set completed late (the
         # process was descheduled) still says when the rollers stood where it says.
-        stamp = self.get_clock().now() - Duration(
-            nanoseconds=round(1e9 * max(0.0, time.monotonic() - feedback.sync_time)))
+        stamp = Time(nanoseconds=self._stamps.stamp(feedback.sync_time),
+                     clock_type=self.get_clock().clock_type)
         present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
                    if joint is not None]
         if present:
@@ -376,10 +476,21 @@ class DriverEndpoints:
         statuses = [drive_status(prefix, name, drive, status,
                                  self._params['require_master_watch'])
                     for name, drive in zip(JOINT_NAMES, status.drives)]
+        if not status.bus.connected:
+            reason = status.bus.last_error or self._open_error or 'not opened yet'
+            no_bus = f'no bus on {self._params["can_channel"]} ({reason})'
+            statuses = [marked(drive, diagnostics.ERROR, no_bus) for drive in statuses]
         statuses.append(bus_status(prefix, status, self.simulator is not None,
                                    self._torque_clamped, self._rejected, self.unit_refusal))
         if self._odometry_check is not None:
             statuses.append(self._odometry_check.status(f'{prefix}: simulator'))
+        if self.fallback_reason:
+            statuses = [marked(each, diagnostics.WARN, self.fallback_reason)
+                        for each in statuses]
+            now = time.monotonic()
+            if now >= self._next_fallback_warning:
+                self.get_logger().warn(self._fallback_warning())
+                self._next_fallback_warning = now + SIMULATED_WARN_PERIOD
         self._diagnostics.publish(statuses)
 
     def close_driver(self) -> None:
@@ -387,6 +498,7 @@ class DriverEndpoints:
         if self._closed:
             return
         self._closed = True
+        self.fallback_reason = None
         self.controller.stop()
         if self.simulator is not None:
             self.simulator.stop()
