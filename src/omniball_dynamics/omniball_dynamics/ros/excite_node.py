@@ -1,0 +1,135 @@
+"""excite: drive the running suite through ``cmd_vel`` with an exciting trajectory, and
+record what it does into a rosbag2 (``identify excite``; DESIGN §3a).
+
+Waits until ``joint_states`` flows (the drives are up), then publishes Twist on
+``cmd_vel`` at :data:`COMMAND_RATE` along :class:`~omniball_dynamics.identification.
+excitation.Excitation`, scaled to the limits this node is given (the suite's parameter
+file: speed, acceleration, roller speed, traction), stops, and closes the bag. Every message
+of the recorded topics is written as it arrives, still serialised (``raw=True``), stamped
+with its receive time as ``ros2 bag record`` does; a topic nobody publishes (``imu`` on a
+robot without one) is simply absent from the bag. Ctrl-C stops the robot and keeps the bag.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.task import Future
+from sensor_msgs.msg import Imu, JointState
+
+from omniball_dynamics.identification.bag_io import BagRecorder
+from omniball_dynamics.identification.excitation import Excitation, Limits
+from omniball_dynamics.platform_model import PLATFORM_PARAMETERS, PlatformParameters
+from omniball_kinematics.command_limiter import MAX_LINEAR_ACCEL, MAX_LINEAR_SPEED
+from omniball_kinematics.parameter_spec import (GEOMETRY_PARAMETERS, MAX_ROLLER_SPEED,
+                                                ParameterSpec)
+from omniball_kinematics.roller_kinematics import RollerKinematics
+from omniball_kinematics.ros.parameters import DeclaredParameters
+
+COMMAND_RATE = 50.0
+#: (relative topic, type, ROS type name, sensor-data QoS): what the bag holds.
+RECORDED = (
+    ('joint_states', JointState, 'sensor_msgs/msg/JointState', False),
+    ('roller_setpoints', JointState, 'sensor_msgs/msg/JointState', False),
+    ('feedforward_torque', JointState, 'sensor_msgs/msg/JointState', False),
+    ('cmd_vel', Twist, 'geometry_msgs/msg/Twist', False),
+    ('odom', Odometry, 'nav_msgs/msg/Odometry', False),
+    ('imu', Imu, 'sensor_msgs/msg/Imu', True),
+)
+
+EXCITE_PARAMETERS: tuple[ParameterSpec, ...] = (
+    MAX_LINEAR_SPEED, MAX_LINEAR_ACCEL, MAX_ROLLER_SPEED, *GEOMETRY_PARAMETERS,
+    *PLATFORM_PARAMETERS,
+    ParameterSpec('excite_traction_margin', 0.3, 'traction margin the excitation keeps', '',
+                  0.0, 0.95),
+    ParameterSpec('excite_start_timeout', 30.0, 'give up when joint_states does not flow by '
+                  'then', 's', 1.0, 600.0),
+)
+
+
+class ExciteNode(Node):
+    """Records, waits for the drives, drives the excitation, stops; ``finished`` is set
+    with True when the bag is complete, False when the drives never came up.
+
+    :param duration: [s] of motion; output: the bag directory; storage: 'mcap' or 'sqlite3'.
+    """
+
+    def __init__(self, duration: float, output: Path, storage: str = 'mcap',
+                 speed_share: float = 0.6, accel_share: float = 0.6, **kwargs) -> None:
+        super().__init__('identify_excite', **kwargs)
+        p = DeclaredParameters(self, EXCITE_PARAMETERS)
+        kinematics = RollerKinematics(p['roller_radius'], p['roller_angle'])
+        limits = Limits(p['max_linear_speed'], p['max_linear_accel'], p['max_roller_speed'],
+                        p['excite_traction_margin'])
+        self.excitation = Excitation(duration, limits, PlatformParameters.from_values(p.values),
+                                     kinematics, speed_share, accel_share)
+        self._start_timeout = p['excite_start_timeout']
+        self.finished = Future()
+        self.output = output
+        self.recorder = BagRecorder(output, storage)
+        self._cmd_vel = self.create_publisher(Twist, 'cmd_vel', QoSProfile(depth=10))
+        self._twist = Twist()
+        self._joints_seen = False
+        for topic, msg_type, type_name, sensor in RECORDED:
+            qos = qos_profile_sensor_data if sensor else QoSProfile(depth=100)
+            self.create_subscription(msg_type, topic, self._recorder_for(
+                self.resolve_topic_name(topic), type_name), qos, raw=True)
+        self._created = time.monotonic()
+        self._start: float | None = None
+        self.create_timer(1.0 / COMMAND_RATE, self._on_tick)
+        e = self.excitation
+        self.get_logger().info(
+            f'excitation: {e.duration:.0f} s + {e.stop:.0f} s stop, peak {e.peak_speed:.2f} '
+            f'm/s, {e.peak_accel:.2f} m/s², roller {e.peak_roller_speed:.1f} rad/s; '
+            f'recording to {output}; waiting for joint_states')
+
+    def _recorder_for(self, topic: str, type_name: str):
+        def record(raw: bytes) -> None:
+            if topic not in self.recorder.counts:
+                self.recorder.add_topic(topic, type_name)
+            self.recorder.write(topic, self.get_clock().now().nanoseconds, raw)
+            if topic.endswith('joint_states'):
+                self._joints_seen = True
+        return record
+
+    def _on_tick(self) -> None:
+        if self.finished.done():
+            return
+        now = time.monotonic()
+        if self._start is None:
+            if self._joints_seen:
+                self._start = now
+                self.get_logger().info('joint_states flowing: driving the excitation')
+            elif now - self._created > self._start_timeout:
+                self.get_logger().error(f'no joint_states within {self._start_timeout:.0f} s:'
+                                        f' is the suite running?')
+                self._finish(False)
+            return
+        t = now - self._start
+        if t >= self.excitation.total:
+            self._finish(True)
+            return
+        vx, vy = self.excitation.velocity(t)
+        self._send(float(vx), float(vy))
+
+    def _send(self, vx: float, vy: float) -> None:
+        self._twist.linear.x = vx
+        self._twist.linear.y = vy
+        self._cmd_vel.publish(self._twist)
+
+    def _finish(self, complete: bool) -> None:
+        self._send(0.0, 0.0)
+        self.recorder.close()
+        counts = ', '.join(f'{topic} {count}' for topic, count in self.recorder.counts.items())
+        self.get_logger().info(f'bag {self.output}: {counts or "no messages"}')
+        self.finished.set_result(complete)
+
+    def stop_safely(self) -> None:
+        """Zero command and a complete bag, whatever ended the run."""
+        self._send(0.0, 0.0)
+        self.recorder.close()
