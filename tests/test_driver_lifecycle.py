@@ -118,3 +118,25 @@ def test_configure_fails_when_no_drive_answers(ros, monkeypatch):
     finally:
         node.stop_safely()
         server.close()
+
+
+def test_enable_fails_naming_the_next_transition_from_each_state(ros):
+    node = managed_driver(ros, Parameter('can_interface', value='virtual'))
+    probe = Probe(ros)
+    lifecycle = Lifecycle(probe)
+    unconfigured = ('unconfigured (lifecycle): configure the node next (`ros2 lifecycle set '
+                    '/driver_node configure`), then activate it')
+    try:
+        # Unconfigured, the next step is configure: ~/enable and the diagnostics say so.
+        response = probe.enable()
+        assert not response.success and response.message == unconfigured
+        status = probe.wait_status('driver_node: CAN bus', lambda v: bool(v), 'bus status')
+        assert status['_message'] == unconfigured
+        # Configured (inactive), it is activate.
+        assert lifecycle.change(Transition.TRANSITION_CONFIGURE)
+        response = probe.enable()
+        assert not response.success and response.message == (
+            'inactive (lifecycle): activate the node next (`ros2 lifecycle set /driver_node '
+            'activate`)')
+    finally:
+        node.stop_safely()

@@ -35,7 +35,18 @@ class DriverLifecycleNode(DriverEndpoints, LifecycleNode):
         self.taking_setpoints = False
 
     def not_running(self) -> str:
-        return 'not active (lifecycle): activate the node first'
+        """The lifecycle state and the transition that leads on from it."""
+        # rclpy has no public getter of the state; its own trigger_shutdown reads this one.
+        state = self._state_machine.current_state[1]
+        command = f'ros2 lifecycle set {self.get_fully_qualified_name()}'
+        if state == 'unconfigured':
+            return (f'unconfigured (lifecycle): configure the node next (`{command} '
+                    'configure`), then activate it')
+        if state == 'inactive':
+            return f'inactive (lifecycle): activate the node next (`{command} activate`)'
+        if state == 'finalized':
+            return 'finalized (lifecycle): the node has shut down; start it again'
+        return f'{state} (lifecycle): wait for the transition to end'
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         # Enabling is the activate transition's alone.
