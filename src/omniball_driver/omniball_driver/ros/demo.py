@@ -11,11 +11,15 @@ process (as `bringup` does), plus the ``demo`` node, which
 4. stops, prints a summary and writes a PNG of commanded path, odometry and ground truth.
 
 Ctrl-C at any point stops everything: zero command, drives disabled.
+
+    demo [--ros-args -p demo_path_length:=5.0 -p demo_output:=out/run.png]
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
+import textwrap
 import time
 from enum import Enum
 from pathlib import Path
@@ -23,9 +27,11 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
+from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
@@ -216,8 +222,36 @@ class DemoCommander(Node):
         self.finished.set_result(True)
 
 
+def checked_arguments(args: list[str]) -> list[str]:
+    """``args`` (``sys.argv``'s shape) once ``--help`` is answered and what rclpy would refuse
+    is ruled out, before anything starts: a typo costs one line and exit status 2 (argparse's
+    ``error``), not an rclpy traceback after the nodes began to come up.
+
+    rclpy takes any argument before ``--ros-args`` and ignores it, so ``demo --help`` would
+    start the suite; those are the ones argparse sees, and there are none but ``-h``.
+    """
+    parser = argparse.ArgumentParser(
+        prog='demo', description=__doc__.splitlines()[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog='ROS arguments follow --ros-args: -p NAME:=VALUE, --params-file FILE (instead of\n'
+        'the shared omniball.yaml), -r __ns:=/robot1. The demo\'s own parameters:\n'
+        + '\n'.join(textwrap.fill(f'{spec.name} (default {spec.default!r}): {spec.summary()}',
+                                  width=88, initial_indent='  ', subsequent_indent='      ')
+                    for spec in DEMO_PARAMETERS))
+    try:
+        plain = remove_ros_args(args)
+    except rclpy_implementation.UnknownROSArgsError as error:
+        parser.error(f'unknown ROS arguments {error}')
+    except rclpy_implementation.RCLInvalidROSArgsError as error:
+        # rcl appends the C source lines it passed through (", at …/arguments.c:415").
+        parser.error(str(error).split(', at ')[0])
+    parser.parse_args(plain[1:])
+    return args
+
+
 def main(args: list[str] | None = None) -> None:
-    run_nodes((*SUITE, DemoCommander), with_shared_config(sys.argv if args is None else args))
+    arguments = checked_arguments(sys.argv if args is None else args)
+    run_nodes((*SUITE, DemoCommander), with_shared_config(arguments))
 
 
 if __name__ == '__main__':
