@@ -101,7 +101,7 @@ def test_package_tests_succeed_without_the_system_tests_modules(package):
 
 #: The rosdep key of every module the packages import that is not of the standard library
 #: nor of the package itself: ROS packages by their own name, Python libraries by the key
-#: rosdistro gives them (canopen has only a pip key; urdf_parser_py is ROS's urdfdom_py). A
+#: rosdistro gives them (canopen and rosbags have pip keys; urdf_parser_py is ROS's urdfdom_py). A
 #: new import fails the test below until its key is entered here and in package.xml.
 ROSDEP_KEYS = {
     **{name: name for name in (
@@ -113,6 +113,7 @@ ROSDEP_KEYS = {
     'matplotlib': 'python3-matplotlib',
     'can': 'python3-can',
     'canopen': 'canopen-pip',
+    'rosbags': 'python3-rosbags-pip',
     'pytest': 'python3-pytest',
     'urdf_parser_py': 'urdfdom_py',
 }
