@@ -13,7 +13,8 @@ from support import VENV_BIN
 G = 9.80665
 R = 0.025
 M = 11.0
-FIGURES = ('fig8_path.png', 'fig9_displacement.png', 'fig12_slope_torque.png', 'congruence.png')
+FIGURES = ('fig8_path.png', 'fig9_displacement.png', 'fig12_slope_torque.png', 'congruence.png',
+           'friction.png')
 #: Bound of one `validate` run [s]; pytest-timeout counts the module fixture's run into the
 #: first test, so its backstop must outlast a run and the test after it.
 VALIDATE_TIMEOUT = 300
@@ -41,7 +42,9 @@ def test_validate_succeeds_writing_every_figure_and_the_report(report):
     markdown = (output / 'report.md').read_text()
     for figure in FIGURES:
         assert f']({figure})' in markdown
-    for where in ('Eq. 5–8', 'Eq. 7', 'Eq. 10', 'Eq. 17', 'Eq. 22', '§5.2 τ_i', 'Table 1'):
+    for where in ('Eq. 5–8', 'Eq. 7', 'Eq. 10', 'Eq. 17', 'Eq. 22', '§5.2 τ_i', 'Table 1',
+                  '| drive-train friction b, c | 0 N·m·s/rad, 0 N·m |',
+                  'Drive-train friction: a plant unlike the model'):
         assert where in markdown
 
 
@@ -76,6 +79,27 @@ def test_congruence_succeeds_rolling_and_shows_the_slip(report):
     # 0.5 m/s. Over that 0.25 s ramp the rollers roll 0.5 · 0.25 / 2 = 0.0625 m while the
     # platform moves at most 0.49 · 0.25² / 2 = 0.0153 m: odometry is ahead by ≥ 0.047 m.
     assert numbers['slippery_odometry_error_max'] > 0.047
+
+
+def test_friction_numbers_succeed_against_hand_derivation(report):
+    _, numbers = report
+    # The shipped plant: 14.1 + 0.5 + 0.4 kg, b = 0.001 N·m·s/rad, c = 0.04 N·m.
+    assert numbers['plant_params_file'].endswith('plant_table1_friction.yaml')
+    assert numbers['plant_total_mass'] == pytest.approx(15.0)
+    assert (numbers['plant_viscous_friction'], numbers['plant_coulomb_friction']) == \
+        (0.001, 0.04)
+    # 1 m/s straight ahead: w = 1 / (√2 R) = 28.2843 rad/s; b w + c tanh(w / 0.5)
+    # = 0.0282843 + 0.04 · 1 = 0.0682843 N·m.
+    assert numbers['plant_friction_torque'] == pytest.approx(0.0682843, abs=1e-7)
+    # Cruising at 0.5 m/s straight ahead (w = 14.1421 rad/s): the plant needs
+    # C_rr · 15 kg · g · R cos α = 0.02 · 15 · 9.80665 · 0.0176777 = 0.0520076 N·m plus its
+    # friction 0.0141421 + 0.04 = 0.0541421: 0.1061497 N·m; the configured model (11 kg, no
+    # friction) feeds 0.02 · 11 · 9.80665 · 0.0176777 = 0.0381389: 0.0680108 N·m missing,
+    # which the loops' integrators supply. The plant's own model misses nothing.
+    assert numbers['cruise_torque_error_configured'] == pytest.approx([0.0680108] * 2,
+                                                                        abs=1e-5)
+    assert numbers['cruise_torque_error_plant_model'] == pytest.approx([0.0, 0.0], abs=1e-6)
+    assert numbers['torque_error_rms_plant_model'] < numbers['torque_error_rms_configured']
 
 
 def test_errata_succeed_against_hand_derivation(report):
@@ -118,6 +142,14 @@ def test_validate_succeeds_with_table1_mass(tmp_path):
     assert numbers['total_mass'] == pytest.approx(15.0)
     # 15 kg at 20°: 0.70711 · 0.025 · 15 · 9.80665 · 0.34202 = 0.88938 N·m.
     assert numbers['holding_torque_at_max_slope'] == pytest.approx(0.88938, abs=1e-5)
+
+
+def test_validate_fails_clearly_on_a_plant_file_it_cannot_take(tmp_path):
+    plant = tmp_path / 'plant.yaml'
+    plant.write_text('/**:\n  ros__parameters:\n    roller_viscous_friction: -1.0\n')
+    result = run_validate('--output-dir', str(tmp_path), '--plant-params-file', str(plant))
+    assert result.returncode == 2
+    assert 'roller_viscous_friction: -1.0 is below the minimum 0.0' in result.stderr
 
 
 def test_validate_fails_clearly_on_an_impossible_slope(tmp_path):

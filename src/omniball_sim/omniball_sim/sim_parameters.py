@@ -62,6 +62,26 @@ DRIVE_EDS_PARAMETER = DriveEdsSpec(
     'the generic CiA 402 dictionary')
 
 
+#: The plant omniball_sim ships (config/): Table 1's 15 kg with drive-train friction.
+TABLE1_FRICTION_PLANT = 'plant_table1_friction.yaml'
+
+
+def shipped_config_file(name: str) -> Path:
+    """share/omniball_sim/config/``name`` from the ament index (colcon install), else the
+    copy beside the sources (an editable install)."""
+    try:
+        from ament_index_python.packages import (PackageNotFoundError,
+                                                 get_package_share_directory)
+    except ImportError:
+        pass
+    else:
+        try:
+            return Path(get_package_share_directory('omniball_sim')) / 'config' / name
+        except (PackageNotFoundError, OSError):  # OSError: no AMENT_PREFIX_PATH at all
+            pass
+    return Path(__file__).resolve().parents[1] / 'config' / name
+
+
 class PlantFileError(ValueError):
     """A ``plant_params_file`` the plant cannot take, with the reason."""
 

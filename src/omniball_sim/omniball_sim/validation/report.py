@@ -4,6 +4,7 @@ Writes PNG figures, ``report.md`` and ``validation.json`` (the report's numbers,
 tools and tests) to the output directory.
 
     validate --output-dir out/validation [--slope-max-deg 30] [--mass-model paper|table1]
+             [--plant-params-file FILE]
 """
 
 from __future__ import annotations
@@ -21,13 +22,15 @@ matplotlib.use('Agg')  # files only: no display on a robot or a CI machine
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from omniball_dynamics.platform_model import GRAVITY, PlatformParameters  # noqa: E402
+from omniball_dynamics.platform_model import (COULOMB_SMOOTHING_SPEED, GRAVITY,  # noqa: E402
+                                              PlatformModel, PlatformParameters)
 from omniball_dynamics.slope_torque import slope_torque_curve  # noqa: E402
 from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, defaults  # noqa: E402
 from omniball_kinematics.roller_kinematics import RollerKinematics  # noqa: E402
 from omniball_kinematics.sheth_uicker_frames import PlatformGeometry  # noqa: E402
 from omniball_kinematics.reference_path import PAPER_FIG8_PATH, path_length  # noqa: E402
-from omniball_sim.sim_parameters import simulator_config_from  # noqa: E402
+from omniball_sim.sim_parameters import (PLANT_PARAMS_FILE, TABLE1_FRICTION_PLANT,  # noqa: E402
+                                         shipped_config_file, simulator_config_from)
 from omniball_sim.validation.congruence import Congruence, run_congruence  # noqa: E402
 from omniball_sim.validation.errata import Erratum, compute_errata  # noqa: E402
 from omniball_sim.validation.kinematic_validation import (KinematicValidation,  # noqa: E402
@@ -38,6 +41,11 @@ ERRATA_SLOPE_DEG = 10.0
 #: A floor too slippery for cmd_vel_node's default 2 m/s²: grip μ_T λ g = 0.49 m/s²
 #: with the default λ.
 SLIPPERY_TRACTION = 0.1
+#: The speed straight ahead at which the report states the plant's friction torque [m/s].
+FRICTION_REPORT_SPEED = 1.0
+#: The cruise of the path's first segment (0.5 m/s straight ahead, from 0 to 4 s) on which
+#: the report states the torque the configured feedforward misses [s]: its last second.
+CRUISE_WINDOW = (3.0, 4.0)
 
 
 def plot_path(validation: KinematicValidation, path: Path) -> None:
@@ -129,6 +137,31 @@ def plot_congruence(rolling: Congruence, slipping: Congruence, path: Path) -> No
     plt.close(figure)
 
 
+def plot_friction(configured: Congruence, plant: Congruence, path: Path) -> None:
+    figure, (torque, speed) = plt.subplots(1, 2, figsize=(12, 4.5))
+    torque.plot(configured.roller_times, configured.roller_torques[:, 0], 'k-', linewidth=2,
+                alpha=0.4, label='delivered by the motor (plant), per period')
+    torque.plot(configured.roller_times, configured.feedforward[:, 0], 'r--',
+                label='feedforward, configured model')
+    torque.plot(plant.roller_times, plant.feedforward[:, 0], 'b:',
+                label="feedforward, plant's model")
+    torque.set(xlabel='time [s]', ylabel='roller 1 torque [N·m]',
+               title='Drive-train friction: torque at roller 1')
+    torque.grid(True)
+    torque.legend(fontsize=8)
+    for run, style, label in ((configured, 'r-', 'configured model'),
+                              (plant, 'b-', "plant's model")):
+        speed.plot(run.roller_times, run.roller_setpoints[:, 0] - run.roller_speeds[:, 0], style,
+                   label=f'feedforward from the {label}')
+    speed.set(xlabel='time [s]', ylabel='setpoint − speed [rad/s]',
+              title='Roller 1 velocity tracking error')
+    speed.grid(True)
+    speed.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path, dpi=110)
+    plt.close(figure)
+
+
 def errata_table(errata: list[Erratum]) -> str:
     rows = ['| where | printed | used instead | check | printed gives | corrected gives |',
             '|---|---|---|---|---|---|']
@@ -141,8 +174,14 @@ def errata_table(errata: list[Erratum]) -> str:
     return '\n'.join(rows)
 
 
-def build_report(output: Path, slope_max_deg: float, parameters: PlatformParameters) -> dict:
-    """Write every figure and the report; return the numbers the report states."""
+def build_report(output: Path, slope_max_deg: float, parameters: PlatformParameters,
+                 plant_file: Path | None = None) -> dict:
+    """Write every figure and the report; return the numbers the report states.
+
+    :param plant_file: a plant parameter file (``plant_params_file``) for the friction
+        section; None: the one omniball_sim ships (Table 1's 15 kg with friction).
+    """
+    plant_file = plant_file or shipped_config_file(TABLE1_FRICTION_PLANT)
     output.mkdir(parents=True, exist_ok=True)
     geometry_defaults = defaults(GEOMETRY_PARAMETERS)
     kinematics = RollerKinematics(geometry_defaults['roller_radius'],
@@ -163,6 +202,18 @@ def build_report(output: Path, slope_max_deg: float, parameters: PlatformParamet
     slipping = run_congruence(PAPER_FIG8_PATH, config, traction_coefficient=SLIPPERY_TRACTION)
     plot_congruence(rolling, slipping, output / 'congruence.png')
 
+    # The same path on a plant unlike the model: the feedforward of the configured model (as
+    # dynamics_node computes it, without the rotors it does not know) against the plant's.
+    plant_config = simulator_config_from({**geometry_defaults, **asdict(parameters),
+                                          PLANT_PARAMS_FILE.name: str(plant_file)})
+    configured = run_congruence(PAPER_FIG8_PATH, plant_config,
+                                feedforward_model=PlatformModel(kinematics, parameters))
+    matched = run_congruence(PAPER_FIG8_PATH, plant_config)
+    plot_friction(configured, matched, output / 'friction.png')
+    plant = plant_config.platform
+    plant_model = PlatformModel(kinematics, plant)
+    ahead = kinematics.roller_speeds(np.array([FRICTION_REPORT_SPEED, 0.0]))
+
     errata = compute_errata(kinematics, parameters, geometry, math.radians(ERRATA_SLOPE_DEG))
     numbers = {
         'roller_radius': kinematics.roller_radius,
@@ -181,6 +232,19 @@ def build_report(output: Path, slope_max_deg: float, parameters: PlatformParamet
         'slippery_traction': SLIPPERY_TRACTION,
         'slippery_odometry_error_max': float(slipping.model_error.max()),
         'slippery_odometry_error_final': float(slipping.model_error[-1]),
+        'plant_params_file': str(plant_file),
+        'plant_total_mass': plant.total_mass,
+        'plant_viscous_friction': plant.roller_viscous_friction,
+        'plant_coulomb_friction': plant.roller_coulomb_friction,
+        'friction_report_speed': FRICTION_REPORT_SPEED,
+        'plant_friction_torque': float(plant_model.friction_torque(ahead)[0]),
+        'speed_error_rms_configured': configured.speed_error_rms,
+        'speed_error_rms_plant_model': matched.speed_error_rms,
+        'torque_error_rms_configured': configured.torque_error_rms,
+        'torque_error_rms_plant_model': matched.torque_error_rms,
+        'cruise_window': list(CRUISE_WINDOW),
+        'cruise_torque_error_configured': configured.torque_error_between(*CRUISE_WINDOW).tolist(),
+        'cruise_torque_error_plant_model': matched.torque_error_between(*CRUISE_WINDOW).tolist(),
         'errata': [asdict(e) for e in errata],
     }
     (output / 'validation.json').write_text(json.dumps(numbers, indent=2))
@@ -191,6 +255,9 @@ def build_report(output: Path, slope_max_deg: float, parameters: PlatformParamet
 def render_markdown(numbers: dict, parameters: PlatformParameters,
                     errata: list[Erratum]) -> str:
     p = parameters
+    cruise = numbers['cruise_window']
+    configured_cruise = float(np.mean(numbers['cruise_torque_error_configured']))
+    plant_cruise = float(np.mean(numbers['cruise_torque_error_plant_model']))
     slip = (f'the ball slips from β = {numbers["slip_from_deg"]:.1f}° on (traction margin < 0)'
             if numbers['slip_from_deg'] is not None else
             f'the ball grips over the whole range up to {numbers["slope_max_deg"]:.0f}°')
@@ -213,6 +280,8 @@ the corrected model of DESIGN §2–3. Generated by `validate`; every number bel
 {p.inertia_roller:.4g} kg·m² | paper §5.2 (placeholders) |
 | C_rr, μ_T, λ | {p.rolling_resistance:.3g}, {p.traction_coefficient:.3g}, \
 {p.active_wheel_load_share:.3g} | assumptions |
+| drive-train friction b, c | {p.roller_viscous_friction:.3g} N·m·s/rad, \
+{p.roller_coulomb_friction:.3g} N·m | DESIGN §3a (0: the paper's model has none) |
 | inertia form | {p.inertia_form} | DESIGN §3 (ball rolls at \\|v\\|/r) |
 
 ## Fig. 8 and Fig. 9: kinematics (§5.1)
@@ -234,7 +303,8 @@ Holding the platform straight uphill on {numbers['slope_max_deg']:.0f}° takes
 {numbers['holding_torque_at_max_slope']:.4f} N·m per roller: the printed gravity term,
 {numbers['printed_gravity_term_at_max_slope']:.3f} N, times the lever arm R that the printed
 formula lacks. The printed μ_T F_n is the grip limit of the ball, not a load; with it,
-{slip}.
+{slip}. At rest the drive-train friction adds nothing (its smooth sign σ(0) = 0); climbing at
+a speed it adds b w + c σ(w) per roller (next section).
 
 ## Kinematic–dynamic congruence
 
@@ -253,6 +323,28 @@ dynamic model moves the platform exactly as Eq. 9–12 say. On a floor with
 {numbers['slippery_odometry_error_max']:.3f} m ({numbers['slippery_odometry_error_final']:.3f} m
 at the end) — the error the traction margin warns about.
 
+## Drive-train friction: a plant unlike the model (DESIGN §3a)
+
+![friction](friction.png)
+
+Each roller and its drive train lose τ_f = b w + c σ(w), σ(w) = tanh(w / \
+{COULOMB_SMOOTHING_SPEED} rad/s), which the feedforward adds to τ = H ẇ + Jᵀ F_res. The same
+path drives a plant that is not the configured model:
+`{Path(numbers['plant_params_file']).name}` (M = {numbers['plant_total_mass']:.4g} kg,
+b = {numbers['plant_viscous_friction']:.3g} N·m·s/rad, \
+c = {numbers['plant_coulomb_friction']:.3g} N·m), whose drive trains alone take \
+{numbers['plant_friction_torque']:.4f} N·m per roller at \
+{numbers['friction_report_speed']:.3g} m/s straight ahead. Cruising at 0.5 m/s straight ahead
+({cruise[0]:.0f}–{cruise[1]:.0f} s), the configured model's feedforward misses \
+{configured_cruise:.4f} N·m per roller, which the velocity loops' integrators make up; the plant's
+own model (its masses, friction and rotor inertia) misses {plant_cruise:.4f} N·m. Over the
+whole path, with its starts and stops, the torque the loops add is \
+{numbers['torque_error_rms_configured']:.4f} N·m RMS against \
+{numbers['torque_error_rms_plant_model']:.4f} N·m, and the rollers miss their setpoints by \
+{numbers['speed_error_rms_configured']:.4f} against {numbers['speed_error_rms_plant_model']:.4f}
+rad/s RMS: that error is the loops' lag behind a setpoint that steps every 10 ms, which the
+feedforward barely changes here. `identify fit` finds the plant's model from a recorded run.
+
 ## Errata
 
 {errata_table(errata)}
@@ -267,6 +359,10 @@ def main(argv: list[str] | None = None) -> None:
                         help='largest inclination of Fig. 12 [deg]')
     parser.add_argument('--mass-model', choices=('paper', 'table1'), default='paper',
                         help='paper: 11 kg as §5.2 computes; table1: the 15 kg of Table 1')
+    parser.add_argument('--plant-params-file', type=Path, default=None,
+                        help='the plant of the friction section, a parameter file as '
+                             f'plant_params_file takes (default: omniball_sim\'s '
+                             f'{TABLE1_FRICTION_PLANT})')
     args = parser.parse_args(argv)
     if not 0.0 < args.slope_max_deg < 89.0:
         parser.error('--slope-max-deg must lie in (0, 89) degrees')
@@ -279,10 +375,15 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f'--output-dir {args.output_dir}: {error.strerror}')
     if not os.access(args.output_dir, os.W_OK | os.X_OK):
         parser.error(f'--output-dir {args.output_dir}: not writable')
+    if args.plant_params_file is not None:
+        reason = PLANT_PARAMS_FILE.reason_invalid(str(args.plant_params_file))
+        if reason:
+            parser.error(f'--plant-params-file: {reason}')
     parameters = PlatformParameters.table1() if args.mass_model == 'table1' else \
         PlatformParameters()
     parameters = replace(parameters, ball_radius=defaults(GEOMETRY_PARAMETERS)['ball_radius'])
-    numbers = build_report(args.output_dir, args.slope_max_deg, parameters)
+    numbers = build_report(args.output_dir, args.slope_max_deg, parameters,
+                           args.plant_params_file)
     print(f'validation report: {args.output_dir / "report.md"} '
           f'(path reconstructed to {numbers["path_deviation_corrected"]:.1e} m, '
           f'{len(numbers["errata"])} errata checked)')
