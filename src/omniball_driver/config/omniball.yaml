@@ -66,6 +66,17 @@
     position_variance_per_metre: 0.0001
     heading_variance_per_metre: 0.0001
     feedforward_accel_time_constant: 0.02
+    # The IMU at imu_link (dynamics_node; its errors: a TDK ICM-42688-P) and slip
+    imu_x: 0.1                  # m, imu_link in base_link
+    imu_y: 0.0                  # m
+    imu_z: 0.11                 # m
+    imu_yaw: 0.0                # rad
+    imu_accel_noise_density: 0.0006865  # m/s²/√Hz (70 µg/√Hz)
+    imu_accel_bias: 0.1961      # m/s², bound at start (zero-g offset ±20 mg)
+    imu_accel_bias_random_walk: 0.001  # m/s²/√s (an assumption)
+    slip_gate: 4.0              # σ of the rollers' and the imu's disagreement
+    slip_time: 0.1              # s it must last
+    roller_velocity_noise: 0.02  # m/s, J w as a measurement of the platform's velocity
     # Embedded simulator: DC motors and the drives' velocity loop
     motor_resistance: 0.3       # ohm
     motor_inductance: 8.0e-05   # H

@@ -33,6 +33,21 @@
     # stamps for 1 s is taken again, with an ERROR.
     position_variance_per_metre: 0.0001  # m²/m
     heading_variance_per_metre: 0.0001   # rad²/m while the heading is held
+    # The IMU at imu_link (read once at start): where it is, and its accelerometer's
+    # errors (defaults: a TDK ICM-42688-P, datasheet DS-000347).
+    imu_x: 0.1                  # m, imu_link in base_link
+    imu_y: 0.0                  # m
+    imu_z: 0.11                 # m (the top of the body plate)
+    imu_yaw: 0.0                # rad
+    imu_accel_noise_density: 0.0006865  # m/s²/√Hz (70 µg/√Hz), when imu gives no covariance
+    imu_accel_bias: 0.1961      # m/s², bound at start (zero-g offset ±20 mg)
+    imu_accel_bias_random_walk: 0.001  # m/s²/√s (an assumption: no datasheet gives it)
+    # Slip, measured with use_imu: the rollers' velocity against the imu's accelerations.
+    # 4σ: a 2-DOF innovation passes it by chance with 3e-4 per sample; 0.1 s (10 samples
+    # at 100 Hz) of it leaves 0.2 s of the 0.3 s a slip must be reported within.
+    slip_gate: 4.0              # σ
+    slip_time: 0.1              # s
+    roller_velocity_noise: 0.02  # m/s: 2 m/s² × 10 ms of stamp skew between the sensors
     # Feedforward
     feedforward_accel_time_constant: 0.02  # s, filter on the setpoint derivative; 0 = off
     use_intra_process_comms: true  # hand messages to nodes of this process directly

@@ -26,10 +26,11 @@ from omniball_kinematics.parameter_spec import ParameterSpec
 
 from omniball_dynamics.platform_model import GRAVITY
 
-#: ICM-42688-P accelerometer noise spectral density, 70 µg/√Hz, in m/s²/√Hz.
-ICM42688_ACCEL_NOISE_DENSITY = 70e-6 * GRAVITY
+#: ICM-42688-P accelerometer noise spectral density, 70 µg/√Hz = 70e-6 g, in m/s²/√Hz
+#: (rounded to 4 digits: the default a user reads in the README and the YAML files).
+ICM42688_ACCEL_NOISE_DENSITY = 6.865e-4
 #: ICM-42688-P accelerometer zero-g offset, ±20 mg, in m/s².
-ICM42688_ACCEL_OFFSET = 20e-3 * GRAVITY
+ICM42688_ACCEL_OFFSET = 0.1961
 
 IMU_MOUNTING_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('imu_x', 0.1, 'x of imu_link in base_link', 'm', -1.0, 1.0),

@@ -18,6 +18,13 @@ when the IMU was first anchored); an integrated yaw rate adds σ_ω² dt² per I
 The twist variance is not accumulated — a velocity error does not add up — but scales
 with speed (slip is proportional to speed), on top of a floor.
 
+While the ball slips (:mod:`omniball_dynamics.slip_detector`), the rollers' motion is not
+the platform's: a step then moves by the fused velocity times the step's time
+(:class:`FusedMotion`), and the twist is that velocity with its variance. Its error is a
+velocity error that persists from step to step, so the position's standard deviation is
+taken to grow by σ_v Δt at each step (the steps' errors fully correlated: an upper bound)
+on x and y, from the slip's start; with grip back, the rollers' motion is integrated again.
+
 Samples that could not come from a working robot are refused with a reason: a stamp not
 after the last one (out of order or duplicate) or ahead of the reader's clock, a NaN or
 infinity, a value beyond what any robot or sensor produces (see the bounds below), a
@@ -199,6 +206,18 @@ class OdometryNoise:
 
 
 @dataclass(frozen=True)
+class FusedMotion:
+    """The platform's velocity from elsewhere than the rollers (the slip detector's).
+
+    :param velocity: (v_x, v_y) in base_link [m/s].
+    :param variance: of each component [m²/s²].
+    """
+
+    velocity: tuple[float, float]
+    variance: float
+
+
+@dataclass(frozen=True)
 class OdometryState:
     """Pose in odom, twist in base_link, their 3×3 covariances over (x, y, θ), (vx, vy, ω).
 
@@ -296,6 +315,10 @@ class RollerOdometry:
         self._covariance = covariance
         self._vx = self._vy = 0.0
         self._distance = 0.0
+        #: While fused motion is integrated: the position's standard deviation it added [m]
+        #: and the fused velocity's variance [m²/s²] (None: the rollers' motion).
+        self._fused_sigma = 0.0
+        self._fused_variance: float | None = None
         self._orientation_offset = None
         self._last_positions = None
         self._joint_stamps.clear()
@@ -334,7 +357,8 @@ class RollerOdometry:
     # -- roller samples ------------------------------------------------------------------
     def update(self, stamp_ns: int, positions: tuple[float, float],
                velocities: tuple[float, float] | None = None,
-               now_ns: int | None = None) -> SampleRejection | None:
+               now_ns: int | None = None,
+               fused: FusedMotion | None = None) -> SampleRejection | None:
         """Integrate one roller sample; returns why it was refused, or None.
 
         :param stamp_ns: sample time [ns]; must increase from sample to sample.
@@ -343,6 +367,8 @@ class RollerOdometry:
             is Δφ/Δt.
         :param now_ns: the reader's clock [ns], which no stamp may lead (see
             :class:`StampGate`); None for an offline replay.
+        :param fused: while the ball slips, the platform's velocity to integrate instead
+            of the rollers' (the roller sample still anchors the next step).
         :returns: None, or the reason; after IMPOSSIBLE_JUMP and REANCHORED the sample is
             the new anchor (the pose has not moved).
         """
@@ -363,13 +389,26 @@ class RollerOdometry:
         dt = self._dt(stamp_ns)
         d1 = positions[0] - self._last_positions[0]
         d2 = positions[1] - self._last_positions[1]
-        self._step(*self.kinematics.body_velocity_scalar(d1, d2))
-        if velocities is not None:
-            self._vx, self._vy = self.kinematics.body_velocity_scalar(*velocities)
+        if fused is not None:
+            self._step_fused(fused, dt)
         else:
-            self._vx, self._vy = self.kinematics.body_velocity_scalar(d1 / dt, d2 / dt)
+            self._fused_sigma, self._fused_variance = 0.0, None
+            self._step(*self.kinematics.body_velocity_scalar(d1, d2))
+            if velocities is not None:
+                self._vx, self._vy = self.kinematics.body_velocity_scalar(*velocities)
+            else:
+                self._vx, self._vy = self.kinematics.body_velocity_scalar(d1 / dt, d2 / dt)
         self._anchor(stamp_ns, positions)
         return None
+
+    def _step_fused(self, fused: FusedMotion, dt: float) -> None:
+        vx, vy = fused.velocity
+        sigma = math.sqrt(max(fused.variance, 0.0))
+        grown = self._fused_sigma + sigma * dt
+        self._step(vx * dt, vy * dt, grown * grown - self._fused_sigma ** 2)
+        self._fused_sigma = grown
+        self._vx, self._vy = float(vx), float(vy)
+        self._fused_variance = float(fused.variance)
 
     def _check_sample(self, stamp_ns: int, positions: tuple[float, float],
                       velocities: tuple[float, float] | None,
@@ -403,8 +442,9 @@ class RollerOdometry:
         self._joint_stamps.take(stamp_ns)
         self._theta_at_last_sample = self._theta
 
-    def _step(self, body_dx: float, body_dy: float) -> None:
-        """Move by the body displacement with the midpoint heading; propagate P."""
+    def _step(self, body_dx: float, body_dy: float, fused_growth: float = 0.0) -> None:
+        """Move by the body displacement with the midpoint heading; propagate P, adding
+        ``fused_growth`` [m²] on x and y for a displacement not measured by the rollers."""
         previous = self._theta_at_last_sample
         midpoint = previous + 0.5 * wrap_angle(self._theta - previous)
         c, s = math.cos(midpoint), math.sin(midpoint)
@@ -416,7 +456,8 @@ class RollerOdometry:
         self._distance += length
         jacobian = np.array([[1.0, 0.0, -dy], [0.0, 1.0, dx], [0.0, 0.0, 1.0]])
         growth = np.zeros((3, 3))
-        growth[0, 0] = growth[1, 1] = self.noise.position_variance_per_metre * length
+        growth[0, 0] = growth[1, 1] = (self.noise.position_variance_per_metre * length +
+                                       fused_growth)
         if self._source is HeadingSource.HELD:
             growth[2, 2] = self.noise.heading_variance_per_metre * length
         self._covariance = jacobian @ self._covariance @ jacobian.T + growth
@@ -524,7 +565,9 @@ class RollerOdometry:
         speed_squared = self._vx * self._vx + self._vy * self._vy
         twist_covariance = np.zeros((3, 3))
         twist_covariance[0, 0] = twist_covariance[1, 1] = (
-            noise.minimum_variance + noise.speed_variance_ratio * speed_squared)
+            noise.minimum_variance + noise.speed_variance_ratio * speed_squared
+            if self._fused_variance is None else
+            max(self._fused_variance, noise.minimum_variance))
         held = self._source is HeadingSource.HELD
         twist_covariance[2, 2] = (max(noise.yaw_rate_variance, noise.minimum_variance)
                                   if held else self._yaw_rate_variance)

@@ -50,3 +50,23 @@
     # A plant that differs from the model the suite is given: a parameter file whose platform
     # values override the ones above, e.g. config/plant_table1_friction.yaml; "": these.
     plant_params_file: ""
+    # The platform's IMU (REP 145) at imu_link; noise and biases of a TDK ICM-42688-P.
+    imu_rate: 200.0             # Hz, imu
+    imu_frame: imu_link
+    imu_x: 0.1                  # m, imu_link in base_link
+    imu_y: 0.0                  # m
+    imu_z: 0.11                 # m (the top of the body plate)
+    imu_yaw: 0.0                # rad
+    imu_accel_noise_density: 0.0006865  # m/s²/√Hz (70 µg/√Hz)
+    imu_accel_bias: 0.1961      # m/s², bound at start (zero-g offset ±20 mg)
+    imu_accel_bias_random_walk: 0.001  # m/s²/√s (an assumption)
+    imu_gyro_noise_density: 0.00004887  # rad/s/√Hz (0.0028 °/s/√Hz)
+    imu_gyro_bias: 0.008727     # rad/s, bound at start (zero-rate offset ±0.5 °/s)
+    imu_gyro_bias_random_walk: 0.00001  # rad/s/√s (an assumption)
+    imu_seed: 0
+    # Slip on purpose: a wall across odom's x, and a low-friction band (0 / equal: none).
+    obstacle_x: 0.0             # m
+    obstacle_hold_time: 3.0     # s, then it gives way (0: never)
+    patch_start_x: 0.0          # m
+    patch_end_x: 0.0            # m
+    patch_traction: 0.05        # μ_T on the patch

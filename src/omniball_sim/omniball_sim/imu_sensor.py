@@ -32,10 +32,10 @@ from omniball_dynamics.imu_frame import IMU_ACCEL_PARAMETERS, IMU_MOUNTING_PARAM
 from omniball_dynamics.platform_model import GRAVITY
 from omniball_kinematics.parameter_spec import ParameterSpec, defaults
 
-#: ICM-42688-P gyro rate noise spectral density, 0.0028 °/s/√Hz, in rad/s/√Hz.
-ICM42688_GYRO_NOISE_DENSITY = math.radians(0.0028)
-#: ICM-42688-P gyro zero-rate offset, ±0.5 °/s, in rad/s.
-ICM42688_GYRO_OFFSET = math.radians(0.5)
+#: ICM-42688-P gyro rate noise spectral density, 0.0028 °/s/√Hz, in rad/s/√Hz (rounded).
+ICM42688_GYRO_NOISE_DENSITY = 4.887e-5
+#: ICM-42688-P gyro zero-rate offset, ±0.5 °/s, in rad/s (rounded).
+ICM42688_GYRO_OFFSET = 0.008727
 
 #: What only the simulated IMU needs, besides its mounting and accelerometer errors.
 IMU_SENSOR_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (

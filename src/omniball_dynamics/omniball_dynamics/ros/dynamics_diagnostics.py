@@ -11,6 +11,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from collections import Counter
 
 from omniball_dynamics.odometry import HeadingSource, RollerOdometry, SampleRejection
+from omniball_dynamics.slip_detector import ImuFault, SlipState, SlipStatus
 from omniball_kinematics.ros import diagnostics
 
 #: joint_states silent for this long make the odometry stale in /diagnostics.
@@ -30,7 +31,7 @@ JOINT_REJECTIONS = TIMING_REJECTIONS + tuple(r.value for r in (
     SampleRejection.IMPOSSIBLE_POSITION)) + (MALFORMED,)
 IMU_REJECTIONS = TIMING_REJECTIONS + tuple(r.value for r in (
     SampleRejection.NO_HEADING, SampleRejection.IMPOSSIBLE_YAW_RATE,
-    SampleRejection.IMPOSSIBLE_VARIANCE))
+    SampleRejection.IMPOSSIBLE_VARIANCE)) + (ImuFault.FROZEN.value,)
 SETPOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_SPEED.value, MALFORMED)
 #: dynamics_node's own (frame, orientation), then odometry.InvalidPose's reasons.
 SET_POSE_REJECTIONS = ('wrong_frame', 'bad_orientation', 'non_finite', 'impossible_position',
@@ -93,14 +94,17 @@ def odometry_status(name: str, window: dict[str, float], elapsed: float,
 
 
 def traction_status(name: str, window: dict[str, float], elapsed: float, margin: float,
-                    torque: tuple[float, float], clamped: int,
-                    rejected: Counter[str]) -> DiagnosticStatus:
-    """How close the demanded motion comes to slipping, and the feedforward it gives.
+                    torque: tuple[float, float], clamped: int, rejected: Counter[str],
+                    slip: SlipStatus | None = None, imu_silences: int = 0) -> DiagnosticStatus:
+    """How close the demanded motion comes to slipping, whether the ball slips (measured),
+    and the feedforward it gives.
 
     :param margin: the traction margin of the last setpoint.
     :param torque: the last feedforward torques [N·m].
     :param clamped: accelerations clamped to the grip so far.
     :param rejected: refused roller_setpoints by reason.
+    :param slip: the slip detector's status; None without an IMU (use_imu false).
+    :param imu_silences: times the IMU fell silent so far.
     """
     lowest = window['min_margin']
     # lowest is +inf without setpoints, so the first two tests need none.
@@ -109,6 +113,10 @@ def traction_status(name: str, window: dict[str, float], elapsed: float, margin:
     if window['setpoints reanchored']:
         level = diagnostics.ERROR
         message = 'setpoint stamps refused for long: the stream was taken again'
+    elif slip is not None and slip.slipping:
+        level = diagnostics.WARN
+        message = (f'slip: the ball slips at {slip.slip_speed:.2f} m/s (measured); odometry '
+                   'follows the imu')
     elif lowest < 0.0:
         level = diagnostics.WARN
         message = 'ball slips: the demanded floor force exceeds the grip'
@@ -116,6 +124,8 @@ def traction_status(name: str, window: dict[str, float], elapsed: float, margin:
         level, message = diagnostics.WARN, 'close to slipping'
     elif window['setpoint rejections']:
         level, message = diagnostics.WARN, 'setpoints rejected'
+    elif slip is not None and slip.state is SlipState.NOT_MEASURED:
+        level, message = diagnostics.WARN, f'slip cannot be measured: {slip.reason}'
     elif not window['setpoints']:
         level, message = diagnostics.OK, 'no setpoints'
     else:
@@ -128,6 +138,27 @@ def traction_status(name: str, window: dict[str, float], elapsed: float, margin:
         'roller_2 torque [N*m]': torque[1],
         'accelerations clamped to grip': clamped,
     }
+    if slip is None:
+        values['slipping'] = SlipState.NOT_MEASURED.value
+        values['slip measurement'] = 'no imu (use_imu is false)'
+    else:
+        values['slipping'] = slip.state.value
+        values['slip measurement'] = slip.reason or 'imu accelerations against the rollers'
+    values.update({
+        'slip speed [m/s]': 0.0 if slip is None else slip.slip_speed,
+        'slip events': 0 if slip is None else slip.events,
+        'slip time [s]': 0.0 if slip is None else slip.slip_duration,
+        'last slip duration [s]': 0.0 if slip is None else slip.last_duration,
+    })
+    if slip is not None:
+        values.update({
+            'slip innovation [sigma]': slip.innovation,
+            'fused velocity x [m/s]': slip.velocity[0],
+            'fused velocity y [m/s]': slip.velocity[1],
+            'accelerometer bias x [m/s^2]': slip.bias[0],
+            'accelerometer bias y [m/s^2]': slip.bias[1],
+            'imu silences': imu_silences,
+        })
     values.update({f'roller_setpoints rejected {reason}': rejected[reason]
                    for reason in SETPOINT_REJECTIONS})
     return diagnostics.status(f'{name}: traction', level, message, values)

@@ -1,7 +1,10 @@
 """dynamics_node: roller motion → odometry; roller setpoints → feedforward torque.
 
 Subscribes ``joint_states`` (measured roller positions and velocities, matched by joint
-name), ``roller_setpoints`` (desired roller speeds) and, with ``use_imu``, ``imu``.
+name), ``roller_setpoints`` (desired roller speeds) and, with ``use_imu``, ``imu``: its
+yaw steers the heading, and its accelerations, fused with the rollers' velocity, measure
+slip (:mod:`omniball_dynamics.slip_detector`). While the ball slips the odometry integrates
+the fused velocity instead of the rollers', and the traction status says so (WARN).
 Publishes ``odom`` (nav_msgs/Odometry, ``odom_frame`` → ``base_frame``) at ``odom_rate``,
 ``feedforward_torque`` (sensor_msgs/JointState effort [N·m]) and ``traction_margin``
 (std_msgs/Float64) on every setpoint, the odom → base_link transform on /tf when tf2_ros
@@ -37,14 +40,17 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from omniball_dynamics.feedforward import SetpointFeedforward
+from omniball_dynamics.imu_frame import ImuMounting, base_specific_force, planar_gravity
 from omniball_dynamics.odometry import (FUTURE_STAMP_TOLERANCE_NS, MAX_VARIANCE,
-                                        NANOSECONDS, STAMP_REANCHOR_TIMEOUT_NS,
+                                        NANOSECONDS, STAMP_REANCHOR_TIMEOUT_NS, FusedMotion,
                                         HeadingSource, InvalidPose, OdometryNoise,
                                         RollerOdometry, SampleRejection, yaw_from_quaternion)
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
 from omniball_dynamics.ros.dynamics_diagnostics import (BAD_STAMP, MALFORMED, new_window,
                                                         odometry_status, traction_status)
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS, cross_check
+from omniball_dynamics.slip_detector import (IMU_SILENT_AFTER, SlipConfig, SlipDetector,
+                                             SlipState)
 from omniball_kinematics.joint_message import (QUOTE_LIMIT, JointMessageFault, cut,
                                                joint_values, quote)
 from omniball_kinematics.roller_kinematics import RollerKinematics
@@ -114,6 +120,13 @@ class DynamicsNode(Node):
                                         noise)
         self._feedforward = SetpointFeedforward(model,
                                                 self._params['feedforward_accel_time_constant'])
+        self._detector = SlipDetector(SlipConfig.from_values(self._params.values))
+        self._mounting = ImuMounting.from_values(self._params.values)
+        self._kinematics = kinematics
+        #: The last IMU yaw rate taken and its stamp, for the yaw acceleration.
+        self._last_imu_rate: tuple[int, float] | None = None
+        self._slip_logged = SlipState.NOT_MEASURED
+        self._imu_silences = 0
         self._rejected: dict[str, Counter[str]] = {source: Counter() for source in SOURCES}
         self._warned_at: dict[tuple[str, str, str], float] = {}
         self._clamped = 0
@@ -165,8 +178,10 @@ class DynamicsNode(Node):
 
     def _reconfigure(self, changed: set[str]) -> None:
         kinematics, model, noise = self._build()
+        self._kinematics = kinematics
         self._odometry.configure(kinematics, self._params['max_measured_roller_speed'], noise)
         self._feedforward.configure(model, self._params['feedforward_accel_time_constant'])
+        self._detector.configure(SlipConfig.from_values(self._params.values))
         if 'odom_rate' in changed:
             self.destroy_timer(self._odom_timer)
             self._odom_timer = self.create_timer(1.0 / self._params['odom_rate'],
@@ -184,6 +199,7 @@ class DynamicsNode(Node):
             self.destroy_subscription(self._imu_subscription)
             self._imu_subscription = None
             self._odometry.hold_heading()
+            self._detector.cannot_measure('use_imu is false')
 
     def _setup_tf(self) -> None:
         if not self._params['publish_tf']:
@@ -276,7 +292,11 @@ class DynamicsNode(Node):
         stamp_ns = self._stamp('joint_states', msg.header.stamp, now_ns)
         if stamp_ns is None:
             return
-        reason = self._odometry.update(stamp_ns, positions, velocities, now_ns)
+        # The decision of the samples so far: a slip found now applies from the next one.
+        slip = self._detector.status
+        fused = (FusedMotion(slip.velocity, float(np.max(np.diag(slip.velocity_covariance))))
+                 if slip.slipping else None)
+        reason = self._odometry.update(stamp_ns, positions, velocities, now_ns, fused)
         if reason is not None:
             self._refuse_sample('joint_states', reason, stamp_ns, now_ns,
                                 f'positions {quote(positions)}, velocities '
@@ -284,25 +304,99 @@ class DynamicsNode(Node):
             return
         self._last_joint_time = time.monotonic()
         self._window['joints'] += 1
+        if self._params['use_imu'] and velocities is not None:
+            self._detector.update_rollers(
+                stamp_ns, self._kinematics.body_velocity_scalar(*velocities))
+            self._note_slip_state()
 
     def _on_imu(self, msg: Imu) -> None:
         yaw = (quaternion_yaw(msg.orientation) if msg.orientation_covariance[0] != -1.0
                else None)
         rate = msg.angular_velocity.z if msg.angular_velocity_covariance[0] != -1.0 else None
+        force, turn = msg.linear_acceleration, msg.angular_velocity
+        # REP 145 marks absent accelerations with covariance[0] = -1; a message that leaves
+        # them all at exactly 0 carries none either (an accelerometer always reads gravity).
+        measures_force = (msg.linear_acceleration_covariance[0] != -1.0 and
+                          (force.x, force.y, force.z) != (0.0, 0.0, 0.0))
+        if measures_force:
+            # Before the heading takes it: a frozen gyro must not steer it either.
+            fault = self._detector.check_imu((force.x, force.y, force.z,
+                                              turn.x, turn.y, turn.z))
+            if fault is not None:
+                self._refuse('imu', fault.value, f'{self._detector.status.reason}: '
+                             f'linear_acceleration {quote((force.x, force.y, force.z))}, '
+                             f'angular_velocity {quote((turn.x, turn.y, turn.z))}')
+                self._note_slip_state()
+                return
+        else:
+            self._detector.cannot_measure('imu reports no linear acceleration')
         now_ns = self.get_clock().now().nanoseconds
         stamp_ns = self._stamp('imu', msg.header.stamp, now_ns)
         if stamp_ns is None:
+            self._detector.cannot_measure('imu stamp is no time')
+            self._note_slip_state()
             return
         yaw_variance = None if yaw is None else msg.orientation_covariance[8]
         rate_variance = None if rate is None else msg.angular_velocity_covariance[8]
         reason = self._odometry.update_imu(stamp_ns, yaw, yaw_variance, rate, rate_variance,
                                            now_ns)
         if reason is not None:
+            self._detector.cannot_measure(f'imu sample refused ({reason.value})')
             self._refuse_sample('imu', reason, stamp_ns, now_ns,
                                 f'yaw {yaw!r} (variance {yaw_variance!r}), yaw rate {rate!r} '
                                 f'(variance {rate_variance!r}) at {seconds(stamp_ns)}')
+            self._note_slip_state()
             return
         self._last_imu_time = time.monotonic()
+        if measures_force:
+            self._fuse_imu(stamp_ns, msg, 0.0 if rate is None else rate)
+
+    def _fuse_imu(self, stamp_ns: int, msg: Imu, rate: float) -> None:
+        """The IMU's in-plane specific force at base_link's origin into the slip detector."""
+        variance = msg.linear_acceleration_covariance[0]
+        variance = variance if math.isfinite(variance) and 0.0 < variance <= MAX_VARIANCE \
+            else None
+        yaw_acceleration = 0.0
+        last = self._last_imu_rate
+        if last is not None and 0 < stamp_ns - last[0] <= IMU_SILENT_AFTER / NANOSECONDS:
+            dt = (stamp_ns - last[0]) * NANOSECONDS
+            yaw_acceleration = (rate - last[1]) / dt
+            rate_variance = msg.angular_velocity_covariance[8]
+            if variance is not None and math.isfinite(rate_variance) and \
+                    0.0 < rate_variance <= MAX_VARIANCE:
+                # The lever arm's tangential term differentiates two gyro samples: their
+                # noise, 2 σ_ω² / Δt² times r², adds to the force's.
+                arm = self._mounting.x ** 2 + self._mounting.y ** 2
+                variance += 2.0 * rate_variance / (dt * dt) * arm
+        self._last_imu_rate = (stamp_ns, rate)
+        force = base_specific_force((msg.linear_acceleration.x, msg.linear_acceleration.y),
+                                    rate, yaw_acceleration, self._mounting)
+        p = self._params
+        gravity = planar_gravity(p['slope_angle'], p['slope_direction'], self._odometry.heading)
+        fault = self._detector.update_imu(stamp_ns, force, gravity, variance)
+        if fault is not None:
+            self._refuse('imu', fault.value, f'{self._detector.status.reason} at '
+                         f'{seconds(stamp_ns)}')
+        self._note_slip_state()
+
+    def _note_slip_state(self) -> None:
+        """Say when the ball starts or stops slipping, and when slip cannot be measured."""
+        status = self._detector.status
+        if status.state is self._slip_logged:
+            return
+        previous, self._slip_logged = self._slip_logged, status.state
+        log = self.get_logger()
+        if status.state is SlipState.SLIPPING:
+            log.warn(f'slip: the ball slips at {status.slip_speed:.2f} m/s (rollers and imu '
+                     f'disagree by {status.innovation:.1f} sigma); odometry follows the imu')
+        elif status.state is SlipState.GRIP and previous is SlipState.SLIPPING:
+            log.info(f'grip again after {status.last_duration:.2f} s of slip; odometry '
+                     'follows the rollers')
+        elif status.state is SlipState.NOT_MEASURED and self._params['use_imu']:
+            if 'silent' in status.reason:
+                self._imu_silences += 1
+            log.warn(f'slip cannot be measured: {status.reason}; odometry follows the rollers',
+                     throttle_duration_sec=REJECTION_WARN_INTERVAL)
 
     # -- odometry output -----------------------------------------------------------------
     def _on_tick(self) -> None:
@@ -430,7 +524,9 @@ class DynamicsNode(Node):
             odometry_status(name, window, elapsed, self._odometry, joints_silent_for,
                             self._params['use_imu'], self._tf_status, self._rejected),
             traction_status(name, window, elapsed, self._margin, self._torque, self._clamped,
-                            self._rejected['roller_setpoints'])])
+                            self._rejected['roller_setpoints'],
+                            self._detector.status if self._params['use_imu'] else None,
+                            self._imu_silences)])
         self._window = new_window()
 
 

@@ -1,16 +1,18 @@
 """dynamics_node's parameter table and the rules between its parameters.
 
-The table gathers the geometry every node shares, the platform the model needs, and the
-odometry's and feedforward's own; :func:`cross_check` is the one place for rules that
+The table gathers the geometry every node shares, the platform the model needs, the
+odometry's and feedforward's own, and the IMU's mounting and the slip detector's; :func:`cross_check` is the one place for rules that
 involve several of them, its reasons what the node logs at start and ``ros2 param set``
 answers.
 """
 
 from __future__ import annotations
 
+from omniball_dynamics.imu_frame import IMU_MOUNTING_PARAMETERS
 from omniball_dynamics.odometry import ODOMETRY_NOISE_PARAMETERS
 from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformParameters,
                                               reason_invalid)
+from omniball_dynamics.slip_detector import SLIP_DETECTOR_PARAMETERS
 from omniball_kinematics.parameter_spec import (BALL_RADIUS, FRAME_PARAMETERS,
                                                 GEOMETRY_PARAMETERS, ROLLER_ANGLE,
                                                 ROLLER_RADIUS, USE_INTRA_PROCESS_COMMS,
@@ -21,7 +23,8 @@ from omniball_kinematics.roller_kinematics import KinematicsError, RollerKinemat
 DYNAMICS_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('use_imu', False,
                   'take the heading from imu: its orientation when given, else its yaw rate; '
-                  'without it the heading is held (the ball drive cannot turn)', runtime=True),
+                  'without it the heading is held (the ball drive cannot turn); and measure '
+                  'slip from its accelerations', runtime=True),
     ParameterSpec('publish_tf', True, 'broadcast odom_frame → base_frame on /tf '
                   '(needs tf2_ros)', runtime=True),
     ParameterSpec('odom_rate', 50.0, 'rate of odom (and /tf)', 'Hz', 1.0, 1000.0,
@@ -38,7 +41,9 @@ DYNAMICS_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
 
 DYNAMICS_PARAMETERS: tuple[ParameterSpec, ...] = (GEOMETRY_PARAMETERS + PLATFORM_PARAMETERS +
                                                   FRAME_PARAMETERS + DYNAMICS_ONLY_PARAMETERS +
-                                                  ODOMETRY_NOISE_PARAMETERS)
+                                                  ODOMETRY_NOISE_PARAMETERS +
+                                                  IMU_MOUNTING_PARAMETERS +
+                                                  SLIP_DETECTOR_PARAMETERS)
 
 
 #: What a model built from the parameters depends on: a refusal of it names them all.
