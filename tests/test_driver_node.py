@@ -97,7 +97,9 @@ def test_node_succeeds_tracking_setpoints_and_publishing_joint_states(ros):
 
     def keep_sending(messages) -> bool:
         probe.send(velocity=[6.0, -3.0])
-        return velocities_near([6.0, -3.0])(messages)
+        # 20 sets of both joints to compare with (a busy machine can get there in fewer).
+        return velocities_near([6.0, -3.0])(messages) and len(messages) > 20 and \
+            list(messages[-20].name) == JOINTS
     probe.joint_states.wait_for(keep_sending, TIMEOUT, 'joint_states at (6, -3) rad/s')
     last = probe.joint_states.last()
     assert len(last.position) == 2 and len(last.effort) == 2

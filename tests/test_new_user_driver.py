@@ -59,8 +59,8 @@ def test_stamps_succeed_following_the_sync_whatever_delays_the_reads():
     # The spread 40 ms > 0.5 ms: the offset is kept, stamp 5.010 + 1000 = 1005.010 s.
     clocks = ScriptedClocks([5.0101, 5.0103, 5.020, 5.060], [1005.0102, 1005.040])
     stamps = SyncStamps(clocks.ros_now, clocks.monotonic)
-    assert stamps.stamp(5.000) == pytest.approx(1005.000e9, abs=2)
-    assert stamps.stamp(5.010) == pytest.approx(1005.010e9, abs=2)
+    assert stamps.stamp(1, 5.000) == pytest.approx(1005.000e9, abs=2)
+    assert stamps.stamp(2, 5.010) == pytest.approx(1005.010e9, abs=2)
 
 
 def test_stamps_succeed_increasing_through_a_small_step_back_and_following_a_jump():
@@ -72,10 +72,20 @@ def test_stamps_succeed_increasing_through_a_small_step_back_and_following_a_jum
     clocks = ScriptedClocks([5.0001, 5.0003, 5.0101, 5.0103, 5.0201, 5.0203],
                             [1005.0002, 1004.8102, 1000.0202])
     stamps = SyncStamps(clocks.ros_now, clocks.monotonic)
-    first = stamps.stamp(5.000)
+    first = stamps.stamp(1, 5.000)
     assert first == pytest.approx(1005.000e9, abs=2)
-    assert stamps.stamp(5.010) == first + 1
-    assert stamps.stamp(5.020) == pytest.approx(1000.020e9, abs=2)
+    assert stamps.stamp(2, 5.010) == first + 1
+    assert stamps.stamp(3, 5.020) == pytest.approx(1000.020e9, abs=2)
+
+
+def test_stamps_fail_to_stamp_a_set_overtaken_by_a_newer_one():
+    # SYNC 8's set (incomplete, handed over late) comes after SYNC 9's: no stamp, and no
+    # clock read either; SYNC 10 goes on from SYNC 9 (offset 1000 s: 1005.020 s).
+    clocks = ScriptedClocks([5.0101, 5.0103, 5.0201, 5.0203], [1005.0102, 1005.0202])
+    stamps = SyncStamps(clocks.ros_now, clocks.monotonic)
+    assert stamps.stamp(9, 5.010) == pytest.approx(1005.010e9, abs=2)
+    assert stamps.stamp(8, 5.000) is None
+    assert stamps.stamp(10, 5.020) == pytest.approx(1005.020e9, abs=2)
 
 
 #: Every fourth ROS-time read made while a set is stamped is delayed by 40 ms, half before

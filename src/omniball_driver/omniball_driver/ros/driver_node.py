@@ -91,7 +91,8 @@ class SyncStamps:
     the offset. A stamp that would not come after the last one (the offset re-measured
     lower, /clock advancing in steps or paused) is 1 ns after it, so each stamp strictly
     increases with its SYNC; only a jump of ROS time back by over :data:`CLOCK_JUMP_BACK`
-    takes the stamps back with it, as it does every node's clock.
+    takes the stamps back with it, as it does every node's clock. A set of an earlier SYNC
+    than one already stamped gets no stamp: published, it would go out of order.
 
     Thread-safe: sets come from the bus notifier and from the control thread.
 
@@ -105,12 +106,16 @@ class SyncStamps:
         self._monotonic = monotonic
         self._offset: int | None = None
         self._last: int | None = None
+        self._last_sync = -1
         self._lock = threading.Lock()
 
-    def stamp(self, sync_time: float) -> int:
-        """The stamp [ns of ROS time] of a set sampled at the SYNC sent at ``sync_time``
-        (monotonic) [s]."""
+    def stamp(self, sync: int, sync_time: float) -> int | None:
+        """The stamp [ns of ROS time] of the set of SYNC number ``sync``, sent at
+        ``sync_time`` (monotonic) [s]; None for one older than the last stamped."""
         with self._lock:
+            if sync <= self._last_sync:
+                return None
+            self._last_sync = sync
             self._measure()
             stamp = max(0, round(sync_time * 1e9) + self._offset)
             if self._last is not None and self._last - 1e9 * CLOCK_JUMP_BACK <= stamp \
@@ -221,7 +226,9 @@ class DriverEndpoints:
         self._next_fallback_warning = 0.0
         #: Why the bus did not open at start, until the controller has a reason of its own.
         self._open_error: str | None = None
-        self._stamps = SyncStamps(lambda: self.get_clock().now().nanoseconds)
+        self._stamps: SyncStamps | None = None
+        #: One set stamped and published at a time, so that they go out in stamp order.
+        self._publishing = threading.Lock()
 
         intra_process = p['use_intra_process_comms']
         self._joint_states = IntraProcessPublisher(self, JointState, 'joint_states',
@@ -256,6 +263,8 @@ class DriverEndpoints:
         if self.unit_refusal:
             overrides = {**overrides, 'enable_on_start': False, 'auto_enable': False}
         self.controller = self._build_controller(overrides)
+        # Each controller counts its SYNCs from 0.
+        self._stamps = SyncStamps(lambda: self.get_clock().now().nanoseconds)
         self._closed = False
         self.controller.start()
 
@@ -439,21 +448,30 @@ class DriverEndpoints:
         """
         if self._closed:
             return
-        # Stamped when the drives sampled it, at its SYNC: a set completed late (the
-        # process was descheduled) still says when the rollers stood where it says.
-        stamp = Time(nanoseconds=self._stamps.stamp(feedback.sync_time),
-                     clock_type=self.get_clock().clock_type)
-        present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
-                   if joint is not None]
-        if present:
-            # A lost drive leaves its joint out rather than reporting a stale value. A new
-            # message each time: the dynamics node of this process is handed this object.
-            msg = JointState(name=[name for name, _ in present])
-            msg.header.stamp = stamp.to_msg()
-            msg.position = [joint.position for _, joint in present]
-            msg.velocity = [joint.velocity for _, joint in present]
-            msg.effort = [joint.effort for _, joint in present]
-            self._joint_states.publish(msg)
+        with self._publishing:
+            # Stamped when the drives sampled it, at its SYNC: a set completed late (the
+            # process was descheduled) still says when the rollers stood where it says.
+            stamp = self._stamps.stamp(feedback.sync, feedback.sync_time)
+            if stamp is None:
+                # The control thread hands over an incomplete set after sending the next
+                # SYNC; descheduled there, the next set can overtake it. The newer positions
+                # already went out: this one would take them back in time.
+                self.get_logger().warn(
+                    f'joint_states: the set of SYNC {feedback.sync} came after a newer one: '
+                    'not published (it would go out of order)', throttle_duration_sec=1.0)
+                return
+            present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
+                       if joint is not None]
+            if present:
+                # A lost drive leaves its joint out rather than reporting a stale value. A new
+                # message each time: the dynamics node of this process is handed this object.
+                msg = JointState(name=[name for name, _ in present])
+                msg.header.stamp = Time(nanoseconds=stamp,
+                                        clock_type=self.get_clock().clock_type).to_msg()
+                msg.position = [joint.position for _, joint in present]
+                msg.velocity = [joint.velocity for _, joint in present]
+                msg.effort = [joint.effort for _, joint in present]
+                self._joint_states.publish(msg)
         # Built only for a listener: the truth is a test and demo aid, not for the robot.
         if self._ground_truth is not None and self._ground_truth.get_subscription_count():
             truth = self._ground_truth_msg
