@@ -79,8 +79,10 @@ NANOSECONDS_PER_SECOND = 1_000_000_000
 
 CMD_VEL_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + COMMAND_LIMIT_PARAMETERS + (
     ParameterSpec('cmd_vel_timeout', 0.5,
-                  'stop when no command arrives for this long; TwistStamped older than this '
-                  'are dropped; 0 disables both', 's', 0.0, 60.0, runtime=True),
+                  'stop when no command arrives for this long (a WARN when commands had been '
+                  'arriving for at least this long, an INFO after a single command or a '
+                  'shorter burst); TwistStamped older than this are dropped; 0 disables both',
+                  's', 0.0, 60.0, runtime=True),
     ParameterSpec('publish_rate', 50.0, 'rate of roller_setpoints while no command arrives; '
                   'at least 5 Hz, so that the driver (setpoint_timeout 0.5 s by default) sees '
                   'a setpoint 2.5 times within its timeout', 'Hz', 5.0, 1000.0, runtime=True),
