@@ -13,7 +13,7 @@ bracket is m g ∂h/∂X1 = (√2/2) m g |sin β| sign(X1 + X2): a force [N], li
 printed τ adds N to N·m, the square root loses the sign of β (a downhill pull reads as a
 load), and μ_T F_n is the most the floor can grip, not a resistance the motor overcomes.
 
-The corrected curve is the model's inverse dynamics τ = H ẇ + Jᵀ F_res (PlatformModel):
+The corrected curve is the model's inverse dynamics τ = H ẇ + Jᵀ F_res + τ_f (PlatformModel):
 holding straight uphill at α = π/4 gives τ1 = τ2 = (√2/2) R M g sin β, the printed gravity
 term times the lever arm R it lacks. Everything is returned as arrays over β for plotting.
 """
@@ -102,8 +102,9 @@ def slope_torque_curve(slope_angles: np.ndarray, kinematics: RollerKinematics,
 
     The platform moves along ``climb_direction`` (in base_link; 0 is straight ahead) which is
     also the uphill direction, at ``speed`` [m/s] and ``acceleration`` [m/s²] along it. With
-    speed 0 the curve is the torque that holds the platform on the slope; with a speed it
-    includes the rolling resistance. The printed formula is evaluated for the same roller
+    speed 0 the curve is the torque that holds the platform on the slope (the drive-train
+    friction's smooth sign is 0 at rest); with a speed it includes the rolling resistance
+    and the drive-train friction b w + c σ(w). The printed formula is evaluated for the same roller
     acceleration and a displacement along the climb.
 
     :param slope_angles: β [rad]; each must satisfy the model (|β| < π/2).
