@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from omniball_dynamics.feedforward import SetpointFeedforward
+from omniball_dynamics.slope_torque import slope_torque_curve
 from omniball_dynamics.platform_model import (COULOMB_SMOOTHING_SPEED, PlatformModel,
                                               PlatformParameters, reason_invalid, smooth_sign)
 from omniball_kinematics.roller_kinematics import RollerKinematics
@@ -92,6 +93,17 @@ def test_inverse_dynamics_succeeds_adding_friction_to_rolling_resistance_and_slo
     hold = model(slope_angle=0.1, rolling_resistance=0.0).inverse_dynamics(
         np.zeros(2), np.zeros(2))
     assert hold == pytest.approx([0.190377, 0.190377], abs=1e-6)
+
+
+def test_slope_torque_curve_succeeds_with_friction_when_climbing_at_a_speed():
+    # 0.5 m/s straight up β = 0.1: w = 0.5 / (√2 R) = 14.1421 rad/s; the slope and rolling
+    # part 0.228325 N·m (above) + b w + c σ(w) = 0.0282843 + 0.05 tanh(28.28) = 0.0782843:
+    # 0.306609 N·m. Held at rest the curve is the frictionless one (σ(0) = 0).
+    parameters = PlatformParameters(roller_viscous_friction=B, roller_coulomb_friction=C)
+    moving = slope_torque_curve(np.array([0.1]), KINEMATICS, parameters, speed=0.5)
+    assert moving.torque[0] == pytest.approx([0.306609, 0.306609], abs=1e-6)
+    held = slope_torque_curve(np.array([0.1]), KINEMATICS, parameters)
+    assert held.torque[0] == pytest.approx([0.190377, 0.190377], abs=1e-6)
 
 
 def test_feedforward_succeeds_carrying_the_friction_torque():
