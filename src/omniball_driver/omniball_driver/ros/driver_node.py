@@ -496,7 +496,8 @@ class DriverEndpoints:
                     for name, drive in zip(JOINT_NAMES, status.drives)]
         if not status.bus.connected:
             reason = status.bus.last_error or self._open_error or 'not opened yet'
-            no_bus = f'no bus on {self._params["can_channel"]} ({reason})'
+            channel = self.simulator.channel if self.simulator else self._params['can_channel']
+            no_bus = f'no bus on {channel} ({reason})'
             statuses = [marked(drive, diagnostics.ERROR, no_bus) for drive in statuses]
         statuses.append(bus_status(prefix, status, self.simulator is not None,
                                    self._torque_clamped, self._rejected, self.unit_refusal))
