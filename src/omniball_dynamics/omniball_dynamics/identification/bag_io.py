@@ -1,7 +1,7 @@
 """rosbag2 bags through ``rosbags`` (no ROS needed): /joint_states in, recorded topics out.
 
 Reading takes any rosbag2 directory (MCAP, as ``ros2 bag record`` writes on Jazzy, or
-SQLite 3) or a single ``.mcap`` file, whoever wrote it. Writing stores messages already
+SQLite 3), whoever wrote it. Writing stores messages already
 serialised as CDR (what an rclpy subscription with ``raw=True`` hands over), so recording
 costs no decode and re-encode; the connections carry Jazzy's message definitions, which
 ``ros2 bag info`` / ``play`` and Foxglove need to decode MCAP.
@@ -41,7 +41,8 @@ class JointStateRead:
 
 
 def read_joint_states(path: str | Path, topic: str = '/joint_states',
-                      joints: tuple[str, str] = JOINT_NAMES) -> JointStateRead:
+                      joints: tuple[str, str] = JOINT_NAMES,
+                      require_effort: bool = True) -> JointStateRead:
     """Position, velocity and effort of both rollers from every ``topic`` message.
 
     Joints are matched by name, in any order and among other joints. A message's time is
@@ -50,9 +51,9 @@ def read_joint_states(path: str | Path, topic: str = '/joint_states',
     :raises BagUnreadable: the path is no bag rosbags can open, or a message cannot be
         decoded.
     :raises IdentificationError: no such topic of type JointState, no message naming both
-        joints, or no effort at all.
+        joints, or (``require_effort``) no effort at all.
     """
-    from rosbags.highlevel import AnyReader
+    from rosbags.rosbag2 import Reader
     bag = Path(path)
     if not bag.exists():
         raise BagUnreadable(f'{bag}: no such file or directory')
@@ -62,7 +63,11 @@ def read_joint_states(path: str | Path, topic: str = '/joint_states',
     names_seen: set[tuple[str, ...]] = set()
     messages = 0
     try:
-        with AnyReader([bag], default_typestore=_typestore()) as reader:
+        store = _typestore()
+        # rosbags' rosbag2 reader itself: its AnyReader would take a directory named
+        # `*.bag` for a ROS 1 bag file. sensor_msgs/JointState is the same in every ROS 2
+        # distribution, so Jazzy's definition decodes whoever recorded it.
+        with Reader(bag) as reader:
             connections = [c for c in reader.connections if c.topic == topic]
             if not connections:
                 found = sorted({c.topic for c in reader.connections})
@@ -74,7 +79,7 @@ def read_joint_states(path: str | Path, topic: str = '/joint_states',
                                           f'{JOINT_STATE_TYPE}')
             for connection, received_ns, raw in reader.messages(connections=connections):
                 messages += 1
-                msg = reader.deserialize(raw, connection.msgtype)
+                msg = store.deserialize_cdr(raw, connection.msgtype)
                 row = _roller_values(msg, joints)
                 if isinstance(row, str):
                     skipped[row] += 1
@@ -99,7 +104,7 @@ def read_joint_states(path: str | Path, topic: str = '/joint_states',
                                   f'({messages} messages: {dict(skipped) or "none"})')
     array = np.array(values, dtype=float)
     efforts = array[:, 4:6]
-    if not np.any(np.isfinite(efforts)):
+    if require_effort and not np.any(np.isfinite(efforts)):
         raise IdentificationError(
             f'every effort in {topic} is NaN or missing ({len(values)} messages): the drives '
             f'report no torque actual (0x6077), so there is no torque to fit')
@@ -109,7 +114,8 @@ def read_joint_states(path: str | Path, topic: str = '/joint_states',
 
 
 def _roller_values(msg, joints: tuple[str, str]) -> tuple[float, ...] | str:
-    """(p1, p2, w1, w2, τ1, τ2) of a JointState, or the reason it has none."""
+    """(p1, p2, w1, w2, τ1, τ2) of a JointState (NaN for a field left empty, as REP 103's
+    "unknown"), or the reason it has none."""
     names = list(msg.name)
     try:
         index = [names.index(joint) for joint in joints]
@@ -119,8 +125,8 @@ def _roller_values(msg, joints: tuple[str, str]) -> tuple[float, ...] | str:
     row = []
     for field_name in ('position', 'velocity', 'effort'):
         array = getattr(msg, field_name)
-        if len(array) == 0 and field_name == 'effort':
-            row.extend((math.nan, math.nan))   # no effort: NaN, counted with the NaNs later
+        if len(array) == 0:
+            row.extend((math.nan, math.nan))
             continue
         if len(array) != count:
             return f'{field_name} length differs from name'

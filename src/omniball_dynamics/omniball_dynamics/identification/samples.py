@@ -2,7 +2,7 @@
 
 What reaches the fit is only what survives, in this order (each drop is counted):
 
-1. a sample with a non-finite position, velocity or effort is dropped;
+1. a sample with a non-finite velocity or effort is dropped (the fit needs no position);
 2. a sample whose stamp equals the last kept one is a duplicate, one before it is out of
    order: both are dropped (a stream is not re-sorted: a stamp that goes back means a
    clock or a publisher that cannot be trusted for that sample);
@@ -104,7 +104,7 @@ def prepare(samples: JointSamples, cutoff: float = zero_phase.DEFAULT_CUTOFF,
     """
     dropped: Counter = Counter()
     stamps = np.asarray(samples.stamps_ns, dtype=np.int64)
-    values = np.concatenate((samples.positions, samples.velocities, samples.efforts), axis=1)
+    values = np.concatenate((samples.velocities, samples.efforts), axis=1)
     finite = np.all(np.isfinite(values), axis=1)
     dropped['non-finite'] = int(np.count_nonzero(~finite))
     # Each kept sample must be later than the last kept one: a running maximum of the

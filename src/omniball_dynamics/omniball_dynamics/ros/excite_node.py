@@ -1,7 +1,7 @@
 """excite: drive the running suite through ``cmd_vel`` with an exciting trajectory, and
 record what it does into a rosbag2 (``identify excite``; DESIGN §3a).
 
-Waits until ``joint_states`` flows (the drives are up), then publishes Twist on
+Waits until ``joint_states`` carries both rollers (both drives are up), then publishes Twist on
 ``cmd_vel`` at :data:`COMMAND_RATE` along :class:`~omniball_dynamics.identification.
 excitation.Excitation`, scaled to the limits this node is given (the suite's parameter
 file: speed, acceleration, roller speed, traction), stops, and closes the bag. Every message
@@ -19,10 +19,11 @@ from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import Imu, JointState
 
-from omniball_dynamics.identification.bag_io import BagRecorder
+from omniball_dynamics.identification.bag_io import JOINT_NAMES, BagRecorder
 from omniball_dynamics.identification.excitation import Excitation, Limits
 from omniball_dynamics.platform_model import PLATFORM_PARAMETERS, PlatformParameters
 from omniball_kinematics.command_limiter import MAX_LINEAR_ACCEL, MAX_LINEAR_SPEED
@@ -47,8 +48,8 @@ EXCITE_PARAMETERS: tuple[ParameterSpec, ...] = (
     *PLATFORM_PARAMETERS,
     ParameterSpec('excite_traction_margin', 0.3, 'traction margin the excitation keeps', '',
                   0.0, 0.95),
-    ParameterSpec('excite_start_timeout', 30.0, 'give up when joint_states does not flow by '
-                  'then', 's', 1.0, 600.0),
+    ParameterSpec('excite_start_timeout', 30.0, 'give up when joint_states of both rollers '
+                  'does not flow by then', 's', 1.0, 600.0),
 )
 
 
@@ -74,7 +75,7 @@ class ExciteNode(Node):
         self.recorder = BagRecorder(output, storage)
         self._cmd_vel = self.create_publisher(Twist, 'cmd_vel', QoSProfile(depth=10))
         self._twist = Twist()
-        self._joints_seen = False
+        self._both_rollers = False
         for topic, msg_type, type_name, sensor in RECORDED:
             qos = qos_profile_sensor_data if sensor else QoSProfile(depth=100)
             self.create_subscription(msg_type, topic, self._recorder_for(
@@ -93,8 +94,9 @@ class ExciteNode(Node):
             if topic not in self.recorder.counts:
                 self.recorder.add_topic(topic, type_name)
             self.recorder.write(topic, self.get_clock().now().nanoseconds, raw)
-            if topic.endswith('joint_states'):
-                self._joints_seen = True
+            if not self._both_rollers and topic.endswith('/joint_states'):
+                names = deserialize_message(raw, JointState).name
+                self._both_rollers = all(joint in names for joint in JOINT_NAMES)
         return record
 
     def _on_tick(self) -> None:
@@ -102,12 +104,13 @@ class ExciteNode(Node):
             return
         now = time.monotonic()
         if self._start is None:
-            if self._joints_seen:
+            if self._both_rollers:
                 self._start = now
-                self.get_logger().info('joint_states flowing: driving the excitation')
+                self.get_logger().info('joint_states has both rollers: driving the excitation')
             elif now - self._created > self._start_timeout:
-                self.get_logger().error(f'no joint_states within {self._start_timeout:.0f} s:'
-                                        f' is the suite running?')
+                self.get_logger().error(f'no joint_states of both rollers within '
+                                        f'{self._start_timeout:.0f} s: is the suite running, '
+                                        f'are both drives up?')
                 self._finish(False)
             return
         t = now - self._start

@@ -1,0 +1,253 @@
+"""``make identify``: identify a simulated robot that is not the configured model, and show
+that the identified model serves it better (issue 21). Also the fit's speed for ``make
+bench``.
+
+1. The suite (bringup, embedded simulator) runs with the configured model (the paper's
+   11 kg, no friction) on a plant that differs: ``plant_table1_friction.yaml`` (Table 1's
+   15 kg and drive-train friction) as the simulator's ``plant_params_file``.
+2. ``identify excite`` drives and records it; ``identify fit --mass 15`` identifies it, and
+   its values are printed beside the plant's true ones.
+3. The suite runs again on the same plant with the identified parameter file, and the same
+   excitation is recorded again.
+4. For both runs: the RMS of the velocity tracking error (each measured roller speed of
+   ``joint_states`` against the setpoint in force at its stamp) and of the torque
+   prediction error (measured effort against the feedforward in force), the latter also
+   after the fit's zero-phase filter (what the velocity loops add above its cut-off, their
+   answer to each setpoint step, is no model's to predict).
+
+    .venv/bin/python -m benchmarks.identify [--duration 90] [--workdir out/identify]
+    .venv/bin/python -m benchmarks.identify --fit-speed     # the 10-minute bag alone
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from omniball_driver.shared_config import shared_config_path
+from omniball_dynamics.identification import zero_phase
+from omniball_dynamics.identification.bag_io import read_joint_states
+from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
+from omniball_kinematics.roller_kinematics import RollerKinematics
+
+from benchmarks.ros_probe import REPO, DomainLease
+from benchmarks.suite import Layout, Suite
+
+VENV_BIN = Path(sys.executable).parent
+PLANT_FILE = REPO / 'src/omniball_sim/config/plant_table1_friction.yaml'
+#: The plant's weighed mass: Table 1's 15 kg.
+PLANT_MASS = 15.0
+EXCITE_TIMEOUT_MARGIN = 60.0
+#: The round trip waits (up to QUIET_WAIT seconds) for the load average to fall below one
+#: per core: the suite's 100 Hz loop on a machine busy with more starves, and drops samples.
+QUIET_WAIT = 300.0
+
+
+def wait_for_quiet() -> None:
+    cores = os.cpu_count() or 1
+    deadline = time.monotonic() + QUIET_WAIT
+    while os.getloadavg()[0] >= cores and time.monotonic() < deadline:
+        print(f'[identify] load average {os.getloadavg()[0]:.1f} ≥ {cores} cores: waiting',
+              flush=True)
+        time.sleep(15.0)
+
+
+def _env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.pop('ROS_STATIC_PEERS', None)
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def excite_on_plant(bag: Path, duration: float, overrides: dict[str, object],
+                    workdir: Path) -> None:
+    """One run of the suite on the plant, with ``overrides`` over the shared file."""
+    wait_for_quiet()
+    lease = DomainLease()
+    env = _env(lease.domain_id)
+    workdir.mkdir(parents=True, exist_ok=True)
+    suite = Suite(Layout.ONE_PROCESS, env, {'plant_params_file': str(PLANT_FILE),
+                                             **overrides}, workdir)
+    try:
+        result = subprocess.run(
+            [str(VENV_BIN / 'identify'), 'excite', '--duration', str(duration), '--output',
+             str(bag), '--ros-args', '--params-file', str(shared_config_path())],
+            env=env, cwd=REPO, capture_output=True, text=True,
+            timeout=duration + EXCITE_TIMEOUT_MARGIN)
+        (workdir / 'excite.out').write_text(result.stdout + result.stderr)
+        if result.returncode != 0:
+            print(suite.output_tail())
+            raise RuntimeError(f'identify excite failed ({result.returncode}):\n'
+                               f'{result.stdout}{result.stderr}')
+    finally:
+        suite.stop()
+        lease.release()
+
+
+def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """The value of ``values`` in force at each of ``stamps`` (the latest one not after)."""
+    index = np.searchsorted(source_stamps, stamps, side='right') - 1
+    held = values[np.clip(index, 0, None)]
+    held[index < 0] = np.nan
+    return held
+
+
+def tracking_figures(bag: Path, cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
+    """RMS [rad/s] of setpoint − measured speed and [N·m] of measured − feedforward
+    torque over the excitation (from the first setpoint on), both rollers."""
+    joints = read_joint_states(bag).samples
+    setpoints = read_joint_states(bag, '/roller_setpoints', require_effort=False).samples
+    feedforward = read_joint_states(bag, '/feedforward_torque', require_effort=False).samples
+    t = joints.stamps_ns
+    moving = t >= setpoints.stamps_ns[0]
+    speed_error = _held(t, setpoints.stamps_ns, setpoints.velocities) - joints.velocities
+    torque_error = joints.efforts - _held(t, feedforward.stamps_ns, feedforward.efforts)
+    keep = moving & np.all(np.isfinite(speed_error), axis=1) & \
+        np.all(np.isfinite(torque_error), axis=1)
+    period = float(np.median(np.diff(t[keep]))) * 1e-9
+    filtered = zero_phase.low_pass(torque_error[keep], 1.0 / period, cutoff)
+    return {
+        'velocity_rms': float(np.sqrt(np.mean(speed_error[keep] ** 2))),
+        'torque_rms': float(np.sqrt(np.mean(torque_error[keep] ** 2))),
+        'torque_rms_filtered': float(np.sqrt(np.mean(filtered ** 2))),
+        'samples': int(np.count_nonzero(keep)),
+    }
+
+
+def plant_truth() -> dict[str, float]:
+    """The identifiable quantities of the simulator's plant, from the plant file and the
+    suite's shared file as the simulator combines them (rotor inertia reflected to the
+    roller: gear² J_rotor added to I_W)."""
+    shared = yaml.safe_load(shared_config_path().read_text())['/**']['ros__parameters']
+    plant = yaml.safe_load(PLANT_FILE.read_text())['/**']['ros__parameters']
+    values = {**shared, **plant}
+    reflected = values['gear_ratio'] ** 2 * values['motor_rotor_inertia']
+    parameters = PlatformParameters.from_values(
+        {**values, 'inertia_roller': values['inertia_roller'] + reflected})
+    model = PlatformModel(RollerKinematics(values['roller_radius'], values['roller_angle']),
+                          parameters)
+    return {'roller_inertia': float(model.inertia_matrix[0, 0]),
+            'rolling_force': parameters.rolling_resistance * model.total_mass * 9.80665,
+            'viscous_friction': parameters.roller_viscous_friction,
+            'coulomb_friction': parameters.roller_coulomb_friction}
+
+
+def round_trip(duration: float, workdir: Path) -> dict[str, object]:
+    """Steps 1-4 of the module docstring; prints as it goes, returns the figures."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    first, second = workdir / 'configured.bag', workdir / 'identified.bag'
+    identified = workdir / 'identified.yaml'
+    for path in (first, second):
+        if path.exists():
+            subprocess.run(['rm', '-r', str(path)], check=True)
+    print(f'[identify] run 1: configured model on the plant {PLANT_FILE.name}, '
+          f'{duration:.0f} s excitation', flush=True)
+    excite_on_plant(first, duration, {}, workdir / 'run1')
+    fit = subprocess.run([str(VENV_BIN / 'identify'), 'fit', str(first), '--mass',
+                          str(PLANT_MASS), '--output', str(identified), '--report',
+                          str(workdir / 'report'), '--params-file',
+                          str(shared_config_path())],
+                         capture_output=True, text=True, cwd=REPO)
+    print(fit.stdout + fit.stderr, flush=True)
+    if fit.returncode != 0:
+        raise RuntimeError(f'identify fit failed ({fit.returncode})')
+    truth = plant_truth()
+    print('[identify] plant (true) values: ' + ', '.join(
+        f'{name} {value:.5g}' for name, value in truth.items()))
+    values = yaml.safe_load(identified.read_text())['/**']['ros__parameters']
+    print(f'[identify] run 2: identified model ({identified}) on the same plant', flush=True)
+    excite_on_plant(second, duration, values, workdir / 'run2')
+    figures = {'configured': tracking_figures(first), 'identified': tracking_figures(second)}
+    c, i = figures['configured'], figures['identified']
+    print(f'{"":<34}{"configured":>12}{"identified":>12}{"ratio":>8}')
+    for key, label, unit in (('velocity_rms', 'velocity tracking error RMS', 'rad/s'),
+                             ('torque_rms', 'torque prediction error RMS', 'N*m'),
+                             ('torque_rms_filtered',
+                              f'  same, {zero_phase.DEFAULT_CUTOFF:g} Hz zero-phase', 'N*m')):
+        print(f'{label + " [" + unit + "]":<34}{c[key]:>12.4f}{i[key]:>12.4f}'
+              f'{i[key] / c[key]:>8.2f}')
+    halved = i['velocity_rms'] <= 0.5 * c['velocity_rms'] and \
+        i['torque_rms'] <= 0.5 * c['torque_rms']
+    print(f'[identify] both halved: {"yes" if halved else "NO"}')
+    return {'truth': truth, 'figures': figures, 'halved': halved, 'fit_output': fit.stdout}
+
+
+def fit_speed(workdir: Path, minutes: float = 10.0, rate: float = 100.0) -> dict[str, float]:
+    """Seconds and peak memory of ``identify fit`` on a bag of ``minutes`` at ``rate``,
+    written by rosbags (MCAP) from the model's inverse dynamics, in a process of its own."""
+    bag = workdir / f'fit_speed_{minutes:g}min.bag'
+    if not bag.exists():
+        _write_speed_bag(bag, minutes, rate)
+    started = time.monotonic()
+    result = subprocess.run([str(VENV_BIN / 'identify'), 'fit', str(bag)],
+                            capture_output=True, text=True)
+    seconds = time.monotonic() - started
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    if result.returncode != 0:
+        raise RuntimeError(result.stdout + result.stderr)
+    return {'seconds': seconds, 'peak_rss_mib': usage.ru_maxrss / 1024.0,
+            'messages': int(minutes * 60 * rate)}
+
+
+def _write_speed_bag(bag: Path, minutes: float, rate: float) -> None:
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from omniball_dynamics.identification.excitation import Excitation, Limits
+    store = get_typestore(Stores.ROS2_JAZZY)
+    joint_state = store.types['sensor_msgs/msg/JointState']
+    header, stamp = store.types['std_msgs/msg/Header'], store.types['builtin_interfaces/msg/Time']
+    kinematics = RollerKinematics(0.025, math.pi / 4)
+    plant = PlatformModel(kinematics, PlatformParameters.table1(
+        roller_viscous_friction=0.001, roller_coulomb_friction=0.04))
+    duration = minutes * 60.0
+    t = np.arange(int(duration * rate)) / rate
+    excitation = Excitation(duration, Limits(3.0, 2.0, 150.0, 0.3), PlatformParameters(),
+                            kinematics)
+    w = kinematics.roller_speeds(excitation.velocity(t))
+    dw = np.gradient(w, 1.0 / rate, axis=0)
+    tau = np.array([plant.inverse_dynamics(a, b) for a, b in zip(w, dw)])
+    tau += np.random.default_rng(0).normal(0.0, 0.02, tau.shape)
+    position = np.cumsum(w, axis=0) / rate
+    with Writer(bag, version=8, storage_plugin=StoragePlugin.MCAP) as writer:
+        connection = writer.add_connection('/joint_states', joint_state.__msgtype__,
+                                           typestore=store)
+        for k in range(len(t)):
+            ns = 1_700_000_000_000_000_000 + int(round(t[k] * 1e9))
+            msg = joint_state(header=header(stamp=stamp(sec=ns // 10**9, nanosec=ns % 10**9),
+                                            frame_id=''),
+                              name=['roller_1_joint', 'roller_2_joint'],
+                              position=position[k], velocity=w[k], effort=tau[k])
+            writer.write(connection, ns, store.serialize_cdr(msg, joint_state.__msgtype__))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    parser.add_argument('--duration', type=float, default=90.0, help='[s] per excitation')
+    parser.add_argument('--workdir', type=Path, default=REPO / 'out' / 'identify')
+    parser.add_argument('--fit-speed', action='store_true',
+                        help='only time the fit of a 10-minute 100 Hz bag')
+    options = parser.parse_args()
+    if options.fit_speed:
+        options.workdir.mkdir(parents=True, exist_ok=True)
+        speed = fit_speed(options.workdir)
+        print(f'identify fit, 10 min at 100 Hz ({speed["messages"]} messages): '
+              f'{speed["seconds"]:.1f} s, peak RSS {speed["peak_rss_mib"]:.0f} MiB')
+        return 0
+    result = round_trip(options.duration, options.workdir)
+    return 0 if result['halved'] else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())
