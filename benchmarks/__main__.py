@@ -24,14 +24,14 @@ from pathlib import Path
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 
-from benchmarks import (bus, dds_hop, latency, log_timestamps, machine,  # noqa: E402
-                        odometry, offline, pictures, resources, stress)
+from benchmarks import (bus, dds_hop, identify, latency, log_timestamps,  # noqa: E402
+                        machine, odometry, offline, pictures, resources, stress)
 from benchmarks.report import Row, markdown_table, ms, percent, text_table  # noqa: E402
 from benchmarks.suite import Layout  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ('offline', 'method', 'hop', 'latency', 'bus', 'resources', 'odometry',
-             'stress')
+             'stress', 'identify')
 RATES = (100.0, 200.0, 500.0)
 QUIET_WAIT = 600.0
 #: Where each latency layout's Twist comes from, and its target (issue 13) [ms].
@@ -48,10 +48,12 @@ def _plan(quick: bool) -> dict[str, float]:
     if quick:
         return {'runs': 1, 'hop_messages': 200, 'latency_s': 6.0, 'bus_runs': 1,
                 'bus_s': 5.0, 'method_s': 2.0, 'resource_runs': 1, 'driving_s': 5.0,
-                'odometry_runs': 1, 'offline_runs': 2, 'rtf_s': 0.5, 'stress_s': 10.0}
+                'odometry_runs': 1, 'offline_runs': 2, 'rtf_s': 0.5, 'stress_s': 10.0,
+                'identify_s': 20.0}
     return {'runs': 3, 'hop_messages': 2000, 'latency_s': 20.0, 'bus_runs': 2,
             'bus_s': 12.0, 'method_s': 4.0, 'resource_runs': 2, 'driving_s': 15.0,
-            'odometry_runs': 2, 'offline_runs': 7, 'rtf_s': 1.0, 'stress_s': 60.0}
+            'odometry_runs': 2, 'offline_runs': 7, 'rtf_s': 1.0, 'stress_s': 60.0,
+            'identify_s': 60.0}
 
 
 def wait_for_quiet(load: float, timeout: float) -> None:
@@ -92,6 +94,10 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
         elif name == 'odometry':
             results[name] = odometry.run((None, odometry.SLIPPERY_TRACTION),
                                          int(plan['odometry_runs']), workdir)
+        elif name == 'identify':
+            results[name] = {'fit': identify.fit_speed(workdir),
+                             'round_trip': identify.round_trip(plan['identify_s'],
+                                                               workdir / 'identify')}
         results[name]['load_average_start'] = load
         results[name]['seconds'] = time.monotonic() - started
     return results
@@ -216,6 +222,21 @@ def rows_from(results: dict[str, object]) -> list[Row]:
                             f'{reached} of {loaded["twists"]}; p50 {ms(immediate["p50"])}, '
                             f'p99 {ms(immediate["p99"])}', 'every one',
                             loaded['twists_missed'] == 0))
+    if 'identify' in results:
+        fit = results['identify']['fit']
+        rows.append(Row('identify fit speed', f'10 min at 100 Hz ({fit["messages"]} '
+                        'messages), MCAP, its own process', f'{fit["seconds"]:.1f} s, peak '
+                        f'RSS {fit["peak_rss_mib"]:.0f} MiB', '≤ 10 s', fit['seconds'] <= 10.0))
+        trip = results['identify']['round_trip']
+        figures = trip['figures']
+        for key, label, unit in (('velocity_rms', 'velocity tracking error RMS', 'rad/s'),
+                                 ('torque_rms', 'torque prediction error RMS', 'N·m')):
+            configured, identified = (figures[m][key] for m in ('configured', 'identified'))
+            rows.append(Row(f'{label}, identified vs configured model', 'make identify: '
+                            'Table 1 plant with friction, bringup, the same excitation',
+                            f'{identified:.4f} vs {configured:.4f} {unit} '
+                            f'({identified / configured:.2f}×)', '≤ 0.5×',
+                            identified <= 0.5 * configured))
     if 'offline' in results:
         kinematics = results['offline']['kinematics']
         inverse = kinematics['inverse_per_s']

@@ -26,11 +26,11 @@ from sensor_msgs.msg import JointState
 
 from omniball_dynamics.identification.excitation import Excitation, Limits
 from omniball_dynamics.identification.parameter_file import write_parameter_file
-from omniball_dynamics.platform_model import PlatformParameters
+from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
 from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_sim.platform_simulator import PlatformSimulator
 from omniball_sim.sim_parameters import plant_overrides, simulator_config_from
-from support import (REPO, Inbox, start_executable, stop_process, wait_for)
+from support import REPO, Inbox, start_executable, stop_process, wait_for
 
 PLANT_FILE = REPO / 'src/omniball_sim/config/plant_table1_friction.yaml'
 SHARED_CONFIG = REPO / 'src/omniball_driver/config/omniball.yaml'
@@ -82,11 +82,26 @@ def simulated_plant_run(duration: float) -> tuple[np.ndarray, np.ndarray, np.nda
             w = simulator.kinematics.roller_speeds(excitation.velocity(n / RATE + k * 1e-3))
             simulator.set_roller_speed_targets(float(w[0]), float(w[1]))
             simulator.step(1e-3)
-        gear = config.gear_ratio
-        rows.append((simulator.time, *simulator.roller_speeds,
-                     gear * simulator.motor_state(0).torque, gear * simulator.motor_state(1).torque))
+        # The drives' torque actual is the motor's k_t ī; at the roller, gear times that.
+        torques = [config.gear_ratio * simulator.motor_state(axis).torque for axis in (0, 1)]
+        rows.append((simulator.time, *simulator.roller_speeds, *torques))
     data = np.array(rows)
     return data[:, 0], data[:, 1:3], data[:, 3:5]
+
+
+def model_run(duration: float, velocity: np.ndarray | None = None):
+    """(t, w, τ): the plant by the model's inverse dynamics (a quick stand-in for the
+    simulator where only the input's shape matters), with 0.01 N·m of noise."""
+    plant = PlatformModel(QUARTER, PlatformParameters.table1(roller_viscous_friction=0.001,
+                                                             roller_coulomb_friction=0.04))
+    t = np.arange(int(duration * RATE)) / RATE
+    if velocity is None:
+        velocity = Excitation(duration, Limits(3.0, 2.0, 150.0, 0.3), PlatformParameters(),
+                              QUARTER).velocity(t)
+    w = QUARTER.roller_speeds(velocity)
+    dw = np.gradient(w, 1.0 / RATE, axis=0)
+    tau = np.array([plant.inverse_dynamics(a, b) for a, b in zip(w, dw)])
+    return t, w, tau + np.random.default_rng(2).normal(0.0, 0.01, tau.shape)
 
 
 def table_values(output: str) -> dict[str, tuple[float, float]]:
@@ -143,22 +158,6 @@ def test_fit_succeeds_on_bags_rosbags_wrote(tmp_path, storage):
     assert result.returncode == 0, result.stderr
     assert f'{len(t)} /joint_states messages' in result.stdout
     assert 'mass configured: 11 kg' in result.stdout
-
-
-def model_run(duration: float, velocity: np.ndarray | None = None):
-    """(t, w, τ): the plant by the model's inverse dynamics (a quick stand-in for the
-    simulator where only the input's shape matters), with 0.01 N·m of noise."""
-    from omniball_dynamics.platform_model import PlatformModel
-    plant = PlatformModel(QUARTER, PlatformParameters.table1(roller_viscous_friction=0.001,
-                                                             roller_coulomb_friction=0.04))
-    t = np.arange(int(duration * RATE)) / RATE
-    if velocity is None:
-        velocity = Excitation(duration, Limits(3.0, 2.0, 150.0, 0.3), PlatformParameters(),
-                              QUARTER).velocity(t)
-    w = QUARTER.roller_speeds(velocity)
-    dw = np.gradient(w, 1.0 / RATE, axis=0)
-    tau = np.array([plant.inverse_dynamics(a, b) for a, b in zip(w, dw)])
-    return t, w, tau + np.random.default_rng(2).normal(0.0, 0.01, tau.shape)
 
 
 def bad_bags(root: Path) -> dict[str, tuple[Path, int, str]]:

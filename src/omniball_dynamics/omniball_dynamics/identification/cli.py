@@ -10,7 +10,6 @@ cannot be read, or the command line is wrong. Nothing is written unless the fit 
 from __future__ import annotations
 
 import argparse
-import functools
 import sys
 from pathlib import Path
 
@@ -91,7 +90,7 @@ def _excite(options: argparse.Namespace, ros_arguments: list[str]) -> int:
                           options.speed_share, options.accel_share)
         created.append(node)
         return node
-    run_nodes((functools.partial(factory),), ['identify', *ros_arguments])
+    run_nodes((factory,), ['identify', *ros_arguments])
     complete = bool(created) and created[0].finished.done() and created[0].finished.result()
     return 0 if complete else 1
 
