@@ -16,6 +16,7 @@ from pathlib import Path
 from omniball_dynamics.identification import zero_phase
 from omniball_dynamics.identification.bag_io import JOINT_NAMES, STORAGES, read_joint_states
 from omniball_dynamics.identification.errors import BagUnreadable, IdentificationError
+from omniball_dynamics.identification.excitation import MIN_DURATION
 from omniball_dynamics.identification.fit import identify, split, table
 from omniball_dynamics.identification.parameter_file import (configured_model_inputs,
                                                              configured_values,
@@ -24,17 +25,35 @@ from omniball_dynamics.identification.samples import prepare
 from omniball_dynamics.platform_model import PlatformModel
 
 
+def _share(text: str) -> float:
+    """A share of a limit: a number in (0, 1]."""
+    value = float(text)
+    if not 0.0 < value <= 1.0:
+        raise argparse.ArgumentTypeError(f'{text} is not in (0, 1]')
+    return value
+
+
+def _duration(text: str) -> float:
+    """[s] of motion: at least the two ramps and a second between them."""
+    value = float(text)
+    if not value >= MIN_DURATION:
+        raise argparse.ArgumentTypeError(f'{text} s is shorter than the {MIN_DURATION:g} s '
+                                         f'the excitation needs')
+    return value
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='identify', description=__doc__.split('\n')[0])
     commands = parser.add_subparsers(dest='command', required=True)
     excite = commands.add_parser('excite', help='drive the running suite and record a bag')
-    excite.add_argument('--duration', type=float, required=True, help='[s] of motion')
+    excite.add_argument('--duration', type=_duration, required=True,
+                        help=f'[s] of motion (at least {MIN_DURATION:g})')
     excite.add_argument('--output', type=Path, required=True,
                         help='bag directory to create')
     excite.add_argument('--storage', choices=STORAGES, default='mcap')
-    excite.add_argument('--speed-share', type=float, default=0.6,
+    excite.add_argument('--speed-share', type=_share, default=0.6,
                         help='share of the speed limits used (default 0.6)')
-    excite.add_argument('--accel-share', type=float, default=0.6,
+    excite.add_argument('--accel-share', type=_share, default=0.6,
                         help='share of the acceleration limits used (default 0.6)')
     fit = commands.add_parser('fit', help='fit the model to /joint_states of a bag')
     fit.add_argument('bag', type=Path, help='rosbag2 directory (MCAP or SQLite 3)')

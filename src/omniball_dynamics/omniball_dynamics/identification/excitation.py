@@ -31,6 +31,11 @@ FREQUENCIES_X = (0.11, 0.23, 0.47, 0.89, 1.73)
 FREQUENCIES_Y = (0.13, 0.29, 0.53, 1.07, 1.91)
 #: Rate [Hz] at which the scaling checks the trajectory.
 CHECK_RATE = 200.0
+#: Fade-in and fade-out [s], and the stop at the end [s].
+RAMP = 3.0
+STOP = 2.0
+#: The shortest motion [s]: both ramps and a second between them.
+MIN_DURATION = 2.0 * RAMP + 1.0
 
 
 @dataclass(frozen=True)
@@ -60,7 +65,7 @@ class Excitation:
 
     def __init__(self, duration: float, limits: Limits, platform: PlatformParameters,
                  kinematics: RollerKinematics, speed_share: float = 0.6,
-                 accel_share: float = 0.6, ramp: float = 3.0, stop: float = 2.0) -> None:
+                 accel_share: float = 0.6, ramp: float = RAMP, stop: float = STOP) -> None:
         if duration < 2.0 * ramp + 1.0:
             raise ValueError(f'the excitation needs at least {2.0 * ramp + 1.0:g} s '
                              f'(two {ramp:g} s ramps), got {duration:g} s')
