@@ -163,18 +163,19 @@ def _fit_or_raise(options: argparse.Namespace) -> int:
     print(f'written values (mass {values_split.mass_source}: '
           f'{values_split.parameters.total_mass:g} kg):')
     for name, how in values_split.derived.items():
-        print(f'  {name} = {getattr(values_split.parameters, name):.4g}  ({how})')
+        print(f'  {name} = {getattr(values_split.parameters, name)!r}  ({how})')
     for name in ('roller_viscous_friction', 'roller_coulomb_friction'):
         if name not in values_split.derived:
-            print(f'  {name} = {getattr(values_split.parameters, name):.4g}  (identified)')
+            print(f'  {name} = {getattr(values_split.parameters, name)!r}  (identified)')
     if options.report is not None:
         from omniball_dynamics.identification.report import write_report
         print(f'report: {write_report(options.report, prepared, result, configured)}')
     if options.output is not None:
         write_parameter_file(options.output, kinematics, values_split.parameters, [
             f'identify fit {options.bag}: the model identified from {options.topic}',
-            f'mass {values_split.mass_source}; ' + '; '.join(
-                f'{name}: {how}' for name, how in values_split.derived.items())])
+            f'total mass {values_split.parameters.total_mass:g} kg '
+            f'({values_split.mass_source})',
+            *(f'{name}: {how}' for name, how in values_split.derived.items())])
         print(f'parameter file: {options.output}')
     return 0
 

@@ -162,7 +162,9 @@ def split(result: Identification, configured: PlatformParameters,
     (α = π/4), I_M stays configured and I_W = H_ii − (M + I_M/r²) R²; where the effective
     mass is identified too, I_W = H_ii − M_eff R² and I_M = (M_eff − M) r².
     C_rr = (C_rr M g) / (M g). A friction value whose interval reaches below 0 but whose
-    value is not significantly negative is written as 0.
+    value is not significantly negative is written as 0. Each value is rounded to the digit
+    of its standard error's second figure (:func:`significant`), in the output as in the
+    file: the data determine no more.
 
     :raises IdentificationError: when the products cannot come from any valid parameters
         (a mass too large for the identified inertia, significant negative friction).
@@ -173,6 +175,7 @@ def split(result: Identification, configured: PlatformParameters,
     source = 'configured' if mass is None else 'weighed'
     derived: dict[str, str] = {}
     values: dict[str, float] = {'mass_platform': total - wheels}
+    errors: dict[str, float] = {}
     if values['mass_platform'] < _RANGES['mass_platform'][0]:
         raise IdentificationError(
             f'--mass {total} kg leaves {total - wheels:.3f} kg for mass_platform once the '
@@ -183,13 +186,20 @@ def split(result: Identification, configured: PlatformParameters,
         ball = p.inertia_ball / p.ball_radius ** 2 if p.inertia_form == 'rolling' else 0.0
         effective = total + ball
         values['inertia_roller'] = inertia.value - effective * radius ** 2
+        errors['inertia_roller'] = inertia.standard_error
         derived['inertia_roller'] = (
             f'H_ii - (M + I_M/r^2) R^2 with M = {total:g} kg ({source}) and I_M = '
             f'{p.inertia_ball:g} kg*m^2 (configured)')
     else:
-        effective = result.estimate('effective_mass').value
+        mass_estimate = result.estimate('effective_mass')
+        effective = mass_estimate.value
         values['inertia_roller'] = inertia.value - effective * radius ** 2
         values['inertia_ball'] = (effective - total) * p.ball_radius ** 2
+        # Their errors added, not in quadrature: H_ii and M_eff are correlated, and this
+        # bound is never the smaller.
+        errors['inertia_roller'] = inertia.standard_error + \
+            mass_estimate.standard_error * radius ** 2
+        errors['inertia_ball'] = mass_estimate.standard_error * p.ball_radius ** 2
         derived['inertia_roller'] = 'H_ii - M_eff R^2'
         derived['inertia_ball'] = f'(M_eff - M) r^2 with M = {total:g} kg ({source})'
     if values['inertia_roller'] < _RANGES['inertia_roller'][0]:
@@ -204,6 +214,7 @@ def split(result: Identification, configured: PlatformParameters,
                                     ('roller_coulomb_friction', 'coulomb_friction', 1.0)):
         estimate = result.estimate(quantity)
         values[name] = estimate.value / divisor
+        errors[name] = estimate.standard_error / divisor
         if estimate.value < 0.0:
             if estimate.interval[1] < 0.0:
                 raise IdentificationError(
@@ -212,6 +223,8 @@ def split(result: Identification, configured: PlatformParameters,
                     f'loses energy (a torque sign or the joint order swapped?)')
             values[name] = 0.0
             derived[name] = 'not distinguishable from 0: written as 0'
+    for name, error in errors.items():
+        values[name] = float(significant(values[name], error))
     parameters = replace(p, **values)
     reason = reason_invalid(parameters)
     if reason:
