@@ -156,11 +156,14 @@ def test_split_succeeds_summing_to_the_weighed_mass():
     assert kept.total_mass == pytest.approx(11.0)
     # The 4 kg not weighed go to I_W: 0.0127 + 4 · 6.25e-4 = 0.0152; C_rr M is kept.
     assert kept.inertia_roller == pytest.approx(0.0152, rel=0.02)
-    assert kept.rolling_resistance * 11.0 == pytest.approx(weighed.rolling_resistance * 15.0)
+    # Equal up to the rounding of each value to its standard error's second digit (its
+    # relative size here: under 1e-4).
+    assert kept.rolling_resistance * 11.0 == pytest.approx(weighed.rolling_resistance * 15.0,
+                                                           rel=1e-4)
     # Both give one feedforward: the products are what the torques need.
     w, dw = np.array([12.0, -5.0]), np.array([30.0, 10.0])
     assert PlatformModel(QUARTER, kept).inverse_dynamics(w, dw) == pytest.approx(
-        PlatformModel(QUARTER, weighed).inverse_dynamics(w, dw), rel=1e-9)
+        PlatformModel(QUARTER, weighed).inverse_dynamics(w, dw), rel=1e-4)
 
 
 def test_split_fails_on_a_mass_the_inertia_cannot_hold():
