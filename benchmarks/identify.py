@@ -9,11 +9,9 @@ bench``.
    its values are printed beside the plant's true ones.
 3. The suite runs again on the same plant with the identified parameter file, and the same
    excitation is recorded again.
-4. For both runs: the RMS of the velocity tracking error (each measured roller speed of
-   ``joint_states`` against the setpoint in force at its stamp) and of the torque
-   prediction error (measured effort against the feedforward in force), the latter also
-   after the fit's zero-phase filter (what the velocity loops add above its cut-off, their
-   answer to each setpoint step, is no model's to predict).
+4. For both runs (:func:`tracking_figures`): the RMS of the velocity tracking error, of
+   the torque prediction error of the run's model, and of the torque the velocity loops
+   add to the feedforward.
 
     .venv/bin/python -m benchmarks.identify [--duration 90] [--workdir out/identify]
     .venv/bin/python -m benchmarks.identify --fit-speed     # the 10-minute bag alone
@@ -36,6 +34,9 @@ import yaml
 from omniball_driver.shared_config import shared_config_path
 from omniball_dynamics.identification import zero_phase
 from omniball_dynamics.identification.bag_io import read_joint_states
+from omniball_dynamics.identification.fit import stacked
+from omniball_dynamics.identification.regressor import Regressor
+from omniball_dynamics.identification.samples import JointSamples, prepare
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
@@ -103,26 +104,46 @@ def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> 
     return held
 
 
-def tracking_figures(bag: Path, cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
-    """RMS [rad/s] of setpoint − measured speed and [N·m] of measured − feedforward
-    torque over the excitation (from the first setpoint on), both rollers."""
+def tracking_figures(bag: Path, model: PlatformModel,
+                     cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
+    """A run's errors, both rollers, from its first setpoint on:
+
+    - ``velocity_rms`` [rad/s]: setpoint in force at each joint_states stamp − measured;
+    - ``torque_rms`` [N·m]: measured torque − what ``model`` (the one the run used)
+      predicts from the measured motion, both filtered alike as the fit does;
+    - ``feedforward_rms`` [N·m]: measured torque − the feedforward in force, raw: that is
+      the torque the drives' velocity loops add, which also answers the setpoint steps
+      and the feedforward's timing, whatever the model.
+    """
     joints = read_joint_states(bag).samples
     setpoints = read_joint_states(bag, '/roller_setpoints', require_effort=False).samples
     feedforward = read_joint_states(bag, '/feedforward_torque', require_effort=False).samples
     t = joints.stamps_ns
     moving = t >= setpoints.stamps_ns[0]
     speed_error = _held(t, setpoints.stamps_ns, setpoints.velocities) - joints.velocities
-    torque_error = joints.efforts - _held(t, feedforward.stamps_ns, feedforward.efforts)
+    loop_torque = joints.efforts - _held(t, feedforward.stamps_ns, feedforward.efforts)
     keep = moving & np.all(np.isfinite(speed_error), axis=1) & \
-        np.all(np.isfinite(torque_error), axis=1)
-    period = float(np.median(np.diff(t[keep]))) * 1e-9
-    filtered = zero_phase.low_pass(torque_error[keep], 1.0 / period, cutoff)
+        np.all(np.isfinite(loop_torque), axis=1)
+    prepared = prepare(JointSamples(t[moving], joints.positions[moving],
+                                    joints.velocities[moving], joints.efforts[moving]),
+                       cutoff)
+    regressor = Regressor(model.kinematics)
+    _, rows, torques = stacked(regressor, prepared)
+    prediction_error = torques - rows @ regressor.parameters_of(model)
     return {
         'velocity_rms': float(np.sqrt(np.mean(speed_error[keep] ** 2))),
-        'torque_rms': float(np.sqrt(np.mean(torque_error[keep] ** 2))),
-        'torque_rms_filtered': float(np.sqrt(np.mean(filtered ** 2))),
+        'torque_rms': float(np.sqrt(np.mean(prediction_error ** 2))),
+        'feedforward_rms': float(np.sqrt(np.mean(loop_torque[keep] ** 2))),
         'samples': int(np.count_nonzero(keep)),
     }
+
+
+def model_from(path: Path, overrides: dict[str, object] | None = None) -> PlatformModel:
+    """The model a parameter file (and overrides over it) gives the suite."""
+    values = yaml.safe_load(path.read_text())['/**']['ros__parameters']
+    values = {**values, **(overrides or {})}
+    return PlatformModel(RollerKinematics(values['roller_radius'], values['roller_angle']),
+                         PlatformParameters.from_values(values))
 
 
 def plant_truth() -> dict[str, float]:
@@ -168,14 +189,15 @@ def round_trip(duration: float, workdir: Path) -> dict[str, object]:
     values = yaml.safe_load(identified.read_text())['/**']['ros__parameters']
     print(f'[identify] run 2: identified model ({identified}) on the same plant', flush=True)
     excite_on_plant(second, duration, values, workdir / 'run2')
-    figures = {'configured': tracking_figures(first), 'identified': tracking_figures(second)}
+    shared = shared_config_path()
+    figures = {'configured': tracking_figures(first, model_from(shared)),
+               'identified': tracking_figures(second, model_from(shared, values))}
     c, i = figures['configured'], figures['identified']
-    print(f'{"":<34}{"configured":>12}{"identified":>12}{"ratio":>8}')
+    print(f'{"":<44}{"configured":>12}{"identified":>12}{"ratio":>8}')
     for key, label, unit in (('velocity_rms', 'velocity tracking error RMS', 'rad/s'),
-                             ('torque_rms', 'torque prediction error RMS', 'N*m'),
-                             ('torque_rms_filtered',
-                              f'  same, {zero_phase.DEFAULT_CUTOFF:g} Hz zero-phase', 'N*m')):
-        print(f'{label + " [" + unit + "]":<34}{c[key]:>12.4f}{i[key]:>12.4f}'
+                             ('torque_rms', 'torque prediction error RMS (model)', 'N*m'),
+                             ('feedforward_rms', 'measured − feedforward RMS (loop)', 'N*m')):
+        print(f'{label + " [" + unit + "]":<44}{c[key]:>12.4f}{i[key]:>12.4f}'
               f'{i[key] / c[key]:>8.2f}')
     halved = i['velocity_rms'] <= 0.5 * c['velocity_rms'] and \
         i['torque_rms'] <= 0.5 * c['torque_rms']
