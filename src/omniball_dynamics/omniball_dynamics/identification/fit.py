@@ -20,8 +20,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from omniball_dynamics.identification.errors import IdentificationError
-from omniball_dynamics.identification.regressor import (QUANTITIES, Excitation, Regressor,
-                                                        excitation)
+from omniball_dynamics.identification.regressor import (QUANTITIES, ExcitationCheck,
+                                                        Regressor, check_excitation)
 from omniball_dynamics.identification.samples import Prepared
 from omniball_dynamics.platform_model import (GRAVITY, PLATFORM_PARAMETERS, PlatformModel,
                                               PlatformParameters, reason_invalid)
@@ -67,7 +67,7 @@ class Identification:
     condition_number: float
     residual_rms: float
     held_out_rms: dict[str, float]
-    excitation: Excitation
+    excitation: ExcitationCheck
     fit_rows: int
     held_out_rows: int
 
@@ -111,7 +111,7 @@ def identify(prepared: Prepared, configured: PlatformModel) -> Identification:
     split = times[0] + (1.0 - HELD_OUT_SHARE) * (times[-1] - times[0])
     fitted = times < split
     y_fit, tau_fit = rows[fitted], torques[fitted]
-    run = excitation(regressor.names, y_fit)
+    run = check_excitation(regressor.names, y_fit)
     shortfalls = run.shortfalls()
     if shortfalls:
         raise IdentificationError('too little excitation to identify:\n  ' +

@@ -140,7 +140,7 @@ class Regressor:
 
 
 @dataclass(frozen=True)
-class Excitation:
+class ExcitationCheck:
     """How well a run excites each column: RMS in the column's unit, and the share of
     it that the other columns do not explain (1 = orthogonal to them, 0 = collinear)."""
 
@@ -164,7 +164,7 @@ class Excitation:
         return reasons
 
 
-def excitation(names: tuple[str, ...], rows: np.ndarray) -> Excitation:
+def check_excitation(names: tuple[str, ...], rows: np.ndarray) -> ExcitationCheck:
     """Column RMS and independence of a stacked regressor ``rows`` (n, p).
 
     The independence of column k is ‖(I − P₋ₖ) y_k‖ / ‖y_k‖, P₋ₖ the projection on the
@@ -183,4 +183,5 @@ def excitation(names: tuple[str, ...], rows: np.ndarray) -> Excitation:
             continue
         fit, *_ = np.linalg.lstsq(others, column, rcond=None)
         independence[k] = float(np.linalg.norm(column - others @ fit))
-    return Excitation(dict(zip(names, rms.tolist())), dict(zip(names, independence.tolist())))
+    return ExcitationCheck(dict(zip(names, rms.tolist())),
+                           dict(zip(names, independence.tolist())))
