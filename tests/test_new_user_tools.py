@@ -118,3 +118,24 @@ def test_tools_succeed_being_every_console_script_but_the_nodes():
                     if '=' in line}
     nodes = {name for name in scripts if name.endswith('node') or name == 'bringup'}
     assert scripts - nodes == set(TOOLS)
+
+
+#: The node executables: ROS arguments only, checked before a node starts.
+NODES = ('cmd_vel_node', 'driver_node', 'dynamics_node', 'sim_node', 'driver_lifecycle_node',
+         'bringup')
+
+
+@pytest.mark.parametrize('node', NODES)
+def test_node_executables_succeed_answering_help_and_fail_in_one_line_on_bad_ros_arguments(
+        node, tmp_path, domain_id):
+    # Before, --help started the node (bringup: UnknownROSArgsError) and a bad ROS argument
+    # ended in an rclpy traceback once the node began to come up.
+    result = run(node, '--help', domain_id=domain_id)
+    assert result.returncode == 0 and result.stdout.startswith(f'usage: {node} '), result
+    for arguments, reason in ((['--ros-args', '--bogus'], "unknown ROS arguments ['--bogus']"),
+                              (['--ros-args', '--params-file', str(tmp_path / 'missing.yaml')],
+                               "Couldn't parse params file")):
+        result = run(node, *arguments, domain_id=domain_id)
+        assert result.returncode == 2 and 'Traceback' not in result.stderr, result.stderr
+        last = result.stderr.splitlines()[-1]
+        assert last.startswith(f'{node}: error: ') and reason in last, result.stderr

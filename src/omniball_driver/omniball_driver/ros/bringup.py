@@ -17,13 +17,18 @@ from omniball_driver.ros.driver_node import DriverNode
 from omniball_driver.shared_config import with_shared_config
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
 from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
-from omniball_kinematics.ros.process import run_nodes
+from omniball_kinematics.ros.process import checked_arguments, run_nodes
 
 SUITE = (CmdVelNode, DriverNode, DynamicsNode)
 
 
 def main(args: list[str] | None = None) -> None:
-    run_nodes(SUITE, with_shared_config(sys.argv if args is None else args))
+    # Checked before the shared config is put in, which would hide --help after --ros-args.
+    arguments = checked_arguments(sys.argv if args is None else args,
+                                  'bringup: cmd_vel_node, driver_node and dynamics_node in one '
+                                  'process',
+                                  'Without --params-file, the shared omniball.yaml.')
+    run_nodes(SUITE, with_shared_config(arguments))
 
 
 if __name__ == '__main__':

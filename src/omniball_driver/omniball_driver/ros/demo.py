@@ -17,7 +17,6 @@ Ctrl-C at any point stops everything: zero command, drives disabled.
 
 from __future__ import annotations
 
-import argparse
 import sys
 import textwrap
 import time
@@ -27,11 +26,9 @@ from pathlib import Path
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
-from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.task import Future
-from rclpy.utilities import remove_ros_args
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
@@ -40,7 +37,7 @@ from omniball_driver.ros.bringup import SUITE
 from omniball_driver.shared_config import with_shared_config
 from omniball_kinematics.parameter_spec import ParameterSpec
 from omniball_kinematics.ros.parameters import DeclaredParameters
-from omniball_kinematics.ros.process import run_nodes
+from omniball_kinematics.ros.process import checked_arguments, run_nodes
 from omniball_kinematics.reference_path import PAPER_FIG8_PATH, command_at, duration, scaled
 
 COMMAND_RATE = 20.0
@@ -222,35 +219,14 @@ class DemoCommander(Node):
         self.finished.set_result(True)
 
 
-def checked_arguments(args: list[str]) -> list[str]:
-    """``args`` (``sys.argv``'s shape) once ``--help`` is answered and what rclpy would refuse
-    is ruled out, before anything starts: a typo costs one line and exit status 2 (argparse's
-    ``error``), not an rclpy traceback after the nodes began to come up.
-
-    rclpy takes any argument before ``--ros-args`` and ignores it, so ``demo --help`` would
-    start the suite; those are the ones argparse sees, and there are none but ``-h``.
-    """
-    parser = argparse.ArgumentParser(
-        prog='demo', description=__doc__.splitlines()[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog='ROS arguments follow --ros-args: -p NAME:=VALUE, --params-file FILE (instead of\n'
-        'the shared omniball.yaml), -r __ns:=/robot1. The demo\'s own parameters:\n'
+def main(args: list[str] | None = None) -> None:
+    # Checked before the shared config is put in, which would hide --help after --ros-args.
+    arguments = checked_arguments(
+        sys.argv if args is None else args, __doc__.splitlines()[0],
+        'Without --params-file, the shared omniball.yaml. The demo\'s own parameters:\n'
         + '\n'.join(textwrap.fill(f'{spec.name} (default {spec.default!r}): {spec.summary()}',
                                   width=88, initial_indent='  ', subsequent_indent='      ')
                     for spec in DEMO_PARAMETERS))
-    try:
-        plain = remove_ros_args(args)
-    except rclpy_implementation.UnknownROSArgsError as error:
-        parser.error(f'unknown ROS arguments {error}')
-    except rclpy_implementation.RCLInvalidROSArgsError as error:
-        # rcl appends the C source lines it passed through (", at …/arguments.c:415").
-        parser.error(str(error).split(', at ')[0])
-    parser.parse_args(plain[1:])
-    return args
-
-
-def main(args: list[str] | None = None) -> None:
-    arguments = checked_arguments(sys.argv if args is None else args)
     run_nodes((*SUITE, DemoCommander), with_shared_config(arguments))
 
 

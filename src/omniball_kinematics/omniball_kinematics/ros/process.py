@@ -6,6 +6,10 @@ not installed; SIGINT and SIGTERM (installed explicitly: a process started in th
 background by a shell inherits SIGINT ignored) ask the spin loop to end, and each node's
 ``stop_safely()`` runs while the context is still alive.
 
+Arguments are checked before anything starts (:func:`checked_arguments`): ``--help`` is
+answered and a typo costs one line and exit status 2, not an rclpy traceback after the nodes
+began to come up.
+
 The handlers only set a flag and wake the executor; they do not raise KeyboardInterrupt.
 An exception raised from a signal handler surfaces in whatever Python code runs at that
 instant, and when that is the message constructor rclpy calls inside ``take_message``,
@@ -15,6 +19,8 @@ pybind11 turns it into a RuntimeError ("Unable to convert call argument") that n
 
 from __future__ import annotations
 
+import argparse
+import os
 import signal
 import sys
 import threading
@@ -22,8 +28,10 @@ from typing import Callable, Sequence
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
+from rclpy.impl.implementation_singleton import rclpy_implementation
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
+from rclpy.utilities import remove_ros_args
 
 from omniball_kinematics.ros.executor import make_executor
 
@@ -36,6 +44,36 @@ from omniball_kinematics.ros.executor import make_executor
 #: that, 0.5 ms took it from 2.32 / 6.02 to 1.50 / 4.06 ms, p50 / p99). 0.1 ms tried: no
 #: better than 0.5 ms.
 SWITCH_INTERVAL = 0.0005
+
+
+#: What every executable's ``--help`` says of the ROS arguments.
+ROS_ARGUMENTS_HELP = ('ROS arguments follow --ros-args: -p NAME:=VALUE, --params-file FILE, '
+                      '-r __ns:=/robot1, -r cmd_vel:=other/cmd_vel.')
+
+
+def checked_arguments(args: list[str], description: str, epilog: str = '') -> list[str]:
+    """``args`` (``sys.argv``'s shape) once ``--help`` is answered and what rclpy would refuse
+    is ruled out (argparse's ``error``: one line, exit status 2).
+
+    rclpy takes any argument before ``--ros-args`` and ignores it, so ``driver_node --help``
+    would start the node; those are the ones argparse sees, and there are none but ``-h``.
+
+    :param description: the executable's one line for ``--help``.
+    :param epilog: more for ``--help`` (ROS arguments are described in any case).
+    """
+    parser = argparse.ArgumentParser(
+        prog=os.path.basename(args[0]) if args else None, description=description,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=f'{ROS_ARGUMENTS_HELP}\n{epilog}'.rstrip())
+    try:
+        plain = remove_ros_args(args)
+    except rclpy_implementation.UnknownROSArgsError as error:
+        parser.error(f'unknown ROS arguments {error}')
+    except rclpy_implementation.RCLInvalidROSArgsError as error:
+        # rcl appends the C source lines it passed through (", at …/arguments.c:415").
+        parser.error(str(error).split(', at ')[0])
+    parser.parse_args(plain[1:])
+    return args
 
 
 def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = None) -> None:
@@ -54,6 +92,10 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
     A node with a ``finished`` future (a demo, a scripted run) ends the run when that
     future completes.
     """
+    # The first node's module says what the executable is (its docstring's first line).
+    module_doc = sys.modules[factories[0].__module__].__doc__ or ''
+    args = checked_arguments(sys.argv if args is None else args,
+                             module_doc.strip().splitlines()[0] if module_doc.strip() else '')
     sys.setswitchinterval(SWITCH_INTERVAL)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     nodes: list[Node] = []
