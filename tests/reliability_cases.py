@@ -222,12 +222,14 @@ CASES: tuple[Case, ...] = (
          ('test_reliability_stop_paths.py::'
           'test_setpoint_older_than_the_enable_fails_to_reach_the_drive',)),
     Case('torque_for_refused_velocity', None,
-         'a velocity setpoint refused (above `max_roller_speed`, non-finite, malformed) while '
+         'a velocity setpoint refused (beyond any `max_roller_speed`, non-finite, malformed) '
+         'while '
          'dynamics_node goes on sending its feedforward',
          'zero velocity and zero torque offset; no torque offset goes out until a velocity '
          'setpoint is accepted again',
          'n/a: the refused setpoint\'s own RPDOs carry zero', None, '',
-         'WARN `setpoints refused (above max_roller_speed): …; commanding zero`, counted',
+         'WARN `setpoints refused (beyond any max_roller_speed 5000 rad/s): …; commanding zero`, '
+         'counted',
          'the next valid setpoint (and torque after it)',
          ('test_driver_node.py::test_torque_fails_to_follow_a_refused_velocity',)),
     Case('late_control_loop', None,

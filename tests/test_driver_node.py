@@ -158,14 +158,14 @@ def test_node_fails_refusing_non_finite_and_too_fast_setpoints_with_counts(ros):
     probe.joint_states.wait_for(running, TIMEOUT, 'running at 4 rad/s')
     probe.send(velocity=[math.nan, 4.0])
     probe.joint_states.wait_for(velocities_near([0.0, 0.0]), TIMEOUT, 'stopped after NaN')
-    probe.send(velocity=[60.0, 0.0])                  # above max_roller_speed = 50 rad/s
+    probe.send(velocity=[6000.0, 0.0])                # beyond any max_roller_speed
     probe.send(velocity=[1.0], names=JOINTS)          # two names, one value
     probe.send(effort=[math.inf, 0.0])
 
     def counted(messages) -> bool:
         values = probe.latest_status('CAN bus')
         return (values.get('setpoints refused: non-finite') == '1'
-                and values.get('setpoints refused: above max_roller_speed') == '1'
+                and values.get('setpoints refused: beyond any max_roller_speed') == '1'
                 and values.get('setpoints refused: malformed') == '1'
                 and values.get('torques refused: non-finite') == '1')
     probe.diagnostics.wait_for(counted, TIMEOUT, 'refusals counted in /diagnostics')
@@ -191,13 +191,13 @@ def test_torque_fails_to_follow_a_refused_velocity(ros):
     # 1000 × 0.24 / 0.48 = 500 ‰ with an accepted velocity.
     wait_for(lambda: feeding([4.0, 4.0])() and offsets() == (500, 500), TIMEOUT,
              'the feedforward at the drives')
-    # 60 rad/s is above max_roller_speed: refused, and the feedforward that keeps coming
-    # (dynamics_node computed it for that refused motion) must not reach the drives.
-    wait_for(lambda: feeding([60.0, 4.0])() and offsets() == (0, 0), TIMEOUT,
+    # 6000 rad/s is beyond any max_roller_speed: refused, and the feedforward that keeps
+    # coming (dynamics_node computed it for that refused motion) must not reach the drives.
+    wait_for(lambda: feeding([6000.0, 4.0])() and offsets() == (0, 0), TIMEOUT,
              'the torque offsets zeroed by the refusal')
     seen = []
     for _ in range(30):
-        feeding([60.0, 4.0])()
+        feeding([6000.0, 4.0])()
         probe.joint_states.wait_for(lambda m, n=len(probe.joint_states.messages):
                                     len(m) > n, TIMEOUT, 'the next joint_states')
         seen.append(offsets())
@@ -205,6 +205,22 @@ def test_torque_fails_to_follow_a_refused_velocity(ros):
     # A velocity accepted again lets the next feedforward through.
     wait_for(lambda: feeding([4.0, 4.0])() and offsets() == (500, 500), TIMEOUT,
              'the feedforward back with an accepted velocity')
+
+
+def test_node_succeeds_scaling_setpoints_above_its_own_limit_together(ros, capfd):
+    node = start_node(ros, max_roller_speed=50.0, setpoint_timeout=10.0)
+    probe = Probe(ros)
+    wait_enabled(node, probe)
+    robot = node.simulator.robot
+
+    def targets() -> tuple[int, int]:
+        with robot.locked():
+            return robot.drive(1).value(0x60FF), robot.drive(2).value(0x60FF)
+    # (60, 24) above 50 rad/s: both × 50/60, (50, 20) rad/s, the direction kept; at
+    # 2607.5946 increments/rad: round(130379.73) = 130380 and round(52151.89) = 52152.
+    wait_for(lambda: probe.send(velocity=[60.0, 24.0]) or targets() == (130380, 52152),
+             TIMEOUT, 'both setpoints scaled by 5/6')
+    assert capfd.readouterr().err.count('above max_roller_speed 50.0 rad/s: both scaled') == 1
 
 
 def test_node_fails_to_enable_when_a_unit_parameter_was_refused_at_start(ros):

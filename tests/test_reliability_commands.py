@@ -118,7 +118,7 @@ def test_non_finite_and_absurd_inputs_fail_to_reach_can_or_odom(ros, capfd):
         probe.wait_status(': cmd_vel', lambda v: v.get('rejected non_finite') == '3'
                           and v.get('rejected absurd') == '1', 'cmd_vel refusals')
         probe.wait_status('CAN bus', lambda v: v.get('setpoints refused: non-finite') == '2'
-                          and v.get('setpoints refused: above max_roller_speed') == '1'
+                          and v.get('setpoints refused: beyond any max_roller_speed') == '1'
                           and v.get('torques refused: non-finite') == '1', 'driver refusals')
         probe.wait_status(': odometry', lambda v: v.get('joint_states rejected non_finite') == '2'
                           and v.get('joint_states rejected impossible_speed') == '1'

@@ -222,6 +222,9 @@ class ControlLoop:
                 heartbeat_due = now >= self._next_master_heartbeat
                 if heartbeat_due:
                     self._next_master_heartbeat = now + self._settings.heartbeat_period
+            # The set the last SYNC left incomplete goes out before the next SYNC does: once
+            # that is sent, the set it completes on the bus thread could overtake this one.
+            self._feedback.deliver(partial)
             transmitted = self._transmit(frames, lost)
         if transmitted:
             try:
@@ -236,7 +239,6 @@ class ControlLoop:
                         drive.link.send_guard_request()
             except (can.CanError, OSError, RuntimeError) as error:
                 self._health.failed(f'send failed: {error}')
-        self._feedback.deliver(partial)
 
     def _excuse_stall(self, now: float) -> None:
         """Measure the time since the last cycle (lock held); beyond one period and the

@@ -16,6 +16,7 @@ from controller_fakes import FakeNetwork, PolicyRig, drive_setup, make_operation
 from omniball_driver.bus_health import BusHealth
 from omniball_driver.control_loop import ControlLoop
 from omniball_driver.controller_status import LinkState
+from omniball_driver.drive_link import PositionFeedback, VelocityFeedback
 from omniball_driver.feedback_assembly import FeedbackAssembly
 from omniball_driver.watchdogs import Watchdogs
 from omniball_kinematics.cia402 import State
@@ -241,3 +242,18 @@ def test_run_succeeds_stopping_the_drives_naming_an_unexpected_exception(rig):
     assert rig.policy.stop_reason == (
         "control loop failed: ZeroDivisionError('a drive table broke')")
     assert not rig.policy.enable_wanted and rig.policy.held
+
+
+def test_cycle_succeeds_handing_over_an_incomplete_set_before_the_next_sync(rig):
+    # Issue 20: a set the last SYNC left incomplete, delivered only after the next SYNC,
+    # could be overtaken on the bus thread by the set that SYNC completes (out of order).
+    for drive in rig.table.drives:
+        make_operational(drive, 1.0, State.SWITCH_ON_DISABLED)
+    rig.feedback._on_feedback = lambda feedback: rig.journal.append(('set', feedback.sync))
+    rig.loop.cycle(1.0)                                # SYNC 1
+    rig.feedback.velocity_received(1, VelocityFeedback(0x0240, 0))
+    rig.feedback.position_received(1, PositionFeedback(0, 0))   # node 2 never answers
+    rig.sent()
+    rig.loop.cycle(1.01)
+    sent = rig.sent()
+    assert ('set', 1) in sent and sent.index(('set', 1)) < sent.index(('SYNC',))

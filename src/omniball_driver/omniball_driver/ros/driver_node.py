@@ -50,6 +50,7 @@ from omniball_driver.embedded_simulator import EmbeddedSimulator, master_diction
 from omniball_driver.errors import BusUnavailable, DriverError
 from omniball_driver.ros.driver_diagnostics import bus_status, drive_status, marked
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS, cross_check
+from omniball_driver.speed_limit import REFUSED_ABOVE, RollerSpeedLimit
 from omniball_driver.units import DriveUnits
 from omniball_kinematics.joint_message import JointMessageFault, joint_values, quote
 from omniball_kinematics.parameter_spec import (DRIVE_TRAIN_PARAMETERS, GEOMETRY_PARAMETERS,
@@ -186,7 +187,7 @@ class Rejected(Enum):
     """
 
     NON_FINITE = 'non-finite'
-    TOO_FAST = 'above max_roller_speed'
+    TOO_FAST = 'beyond any max_roller_speed'
     MALFORMED = 'malformed'
 
 
@@ -214,6 +215,7 @@ class DriverEndpoints:
         self._rejected = {(topic, reason): 0 for topic in ('setpoints', 'torques')
                           for reason in Rejected}
         self._torque_clamped = 0
+        self._speed_limit = RollerSpeedLimit()
         self._clamping = False
         #: Why the drives must not be enabled (a unit parameter refused at start), or None.
         self.unit_refusal = self._unit_refusal()
@@ -387,11 +389,17 @@ class DriverEndpoints:
         speeds = self._take('setpoints', msg, msg.velocity)
         if speeds is None:
             return
+        # Above this node's max_roller_speed, both rollers are scaled down together (the
+        # direction kept); only a speed no node could have been allowed is refused.
         limit = self._params['max_roller_speed']
-        if any(abs(speed) > limit for speed in speeds):
-            self._refuse('setpoints', Rejected.TOO_FAST, f' {limit} rad/s', msg, msg.velocity)
+        limited = self._speed_limit.apply(speeds, limit)
+        if limited is None:
+            self._refuse('setpoints', Rejected.TOO_FAST, f' {REFUSED_ABOVE:g} rad/s', msg,
+                         msg.velocity)
             return
-        self.controller.set_velocity_setpoints(list(speeds))
+        if limited.announce:
+            self.get_logger().warn(limited.message(speeds, limit))
+        self.controller.set_velocity_setpoints(list(limited.speeds))
 
     def _on_torques(self, msg: JointState) -> None:
         if not self.taking_setpoints or self._closed:
