@@ -43,11 +43,11 @@ $(STAMP): requirements.txt $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/se
 # DRIVE_EDS=minimal (or vendor, or an EDS path): the simulated drives and the driver on it.
 DRIVE_EDS ?=
 run: setup
-	$(BIN)/demo --ros-args --params-file $(SHARED_CONFIG) -p demo_output:=out/demo_path.png \
-		$(if $(DRIVE_EDS),-p 'drive_eds:=[$(DRIVE_EDS)]')
+	$(BIN)/demo --ros-args --params-file $(SHARED_CONFIG) -p can_interface:=virtual \
+		-p demo_output:=out/demo_path.png $(if $(DRIVE_EDS),-p 'drive_eds:=[$(DRIVE_EDS)]')
 
 bringup: setup
-	$(BIN)/bringup --ros-args --params-file $(SHARED_CONFIG)
+	$(BIN)/bringup --ros-args --params-file $(SHARED_CONFIG) -p can_interface:=virtual
 
 validate: setup
 	$(BIN)/validate --output-dir out/validation

@@ -123,8 +123,8 @@ GEOMETRY_PARAMETERS: tuple[ParameterSpec, ...] = (ROLLER_RADIUS, ROLLER_ANGLE, B
 #: cmd_vel_node limits its setpoints to it; driver_node refuses faster ones.
 MAX_ROLLER_SPEED = ParameterSpec('max_roller_speed', 150.0,
                                  'speed limit of each roller: cmd_vel_node limits its setpoints '
-                                 'to it, driver_node refuses faster ones', 'rad/s', 0.1, 5000.0,
-                                 runtime=True)
+                                 'to it, driver_node scales faster ones down to it, both rollers '
+                                 'together', 'rad/s', 0.1, 5000.0, runtime=True)
 
 #: The frames (REP 105) of the odometry and of the simulator's ground truth.
 ODOM_FRAME = ParameterSpec('odom_frame', 'odom',
