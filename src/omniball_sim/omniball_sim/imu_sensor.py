@@ -55,8 +55,8 @@ IMU_SENSOR_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'repeats exactly', '', 0, 2 ** 31 - 1),
 )
 #: Everything the simulated IMU reads.
-IMU_SENSOR_PARAMETERS: tuple[ParameterSpec, ...] = (IMU_MOUNTING_PARAMETERS + IMU_ACCEL_PARAMETERS +
-                                                    IMU_SENSOR_ONLY_PARAMETERS)
+IMU_SENSOR_PARAMETERS: tuple[ParameterSpec, ...] = (
+    IMU_MOUNTING_PARAMETERS + IMU_ACCEL_PARAMETERS + IMU_SENSOR_ONLY_PARAMETERS)
 
 
 @dataclass(frozen=True)

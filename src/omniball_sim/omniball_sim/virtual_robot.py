@@ -41,6 +41,7 @@ from omniball_kinematics.parameter_spec import NODE_IDS
 from omniball_kinematics.thread_names import show_to_os
 from omniball_sim.drive_eds import eds_paths_for
 from omniball_sim.emulated_drive import EmulatedDrive
+from omniball_sim.floor_features import Floor, FloorLayout
 from omniball_sim.frame_faults import FrameFault
 from omniball_sim.malformed_frames import MalformedFrame, frames_towards_master
 from omniball_sim.nmt_protocol import NMT_COMMANDS
@@ -97,6 +98,7 @@ class VirtualRobot:
                         for node_id, eds in zip(ids, eds_paths_for(drive_eds, len(ids)))}
         self._physics_step = physics_step
         self._service_period = service_period
+        self._floor = Floor()
         self._lock = threading.RLock()
         self._rejected: Counter[str] = Counter()
         self._physics_time = 0.0
@@ -202,6 +204,16 @@ class VirtualRobot:
             self._advance(time.monotonic())
             self.simulator.set_platform(platform)
 
+    def set_floor(self, layout: FloorLayout) -> None:
+        """An obstacle and a low-friction patch on the floor from now on
+        (:mod:`omniball_sim.floor_features`); ``FloorLayout()``: neither."""
+        with self._lock:
+            if self._running:
+                self._advance(time.monotonic())
+            self._floor.release(self.simulator)
+            self._floor = Floor(layout)
+            self._floor.after_step(self.simulator)
+
     def send_frames(self, frames: Iterable[can.Message]) -> None:
         """Send frames from the robot's side of the bus (e.g. malformed ones at a master)."""
         for frame in frames:
@@ -234,6 +246,16 @@ class VirtualRobot:
             if self._running:
                 self._advance(time.monotonic())
             return self.simulator.ground_truth()
+
+    def imu_truth(self) -> tuple[GroundTruth, float, float] | None:
+        """What an IMU on the platform measures from, brought up to now: the ground truth,
+        the slope angle and the slope's uphill heading [rad]; None while powered down."""
+        with self._lock:
+            if not self._running:
+                return None
+            self._advance(time.monotonic())
+            platform = self.simulator.model.parameters
+            return self.simulator.ground_truth(), platform.slope_angle, platform.slope_direction
 
     def nmt_state(self, node_id: int) -> str:
         with self._lock:
@@ -284,6 +306,7 @@ class VirtualRobot:
             for axis, drive in enumerate(drives):
                 simulator.set_drive_command(axis, *drive.power_stage(dt))
             simulator.step(dt)
+            self._floor.after_step(simulator)
             for axis, drive in enumerate(drives):
                 state = simulator.motor_state(axis)
                 drive.set_feedback(state.angle, state.velocity, state.torque,

@@ -4,13 +4,15 @@ Opens ``can_interface``/``can_channel`` (e.g. socketcan vcan0) and puts the emul
 on it, so that driver_node can run against them in another process as against hardware.
 Each drive loads the EDS ``drive_eds`` names for it (a shipped dictionary or a file).
 Publishes ``sim/ground_truth`` (nav_msgs/Odometry, ``odom_frame`` → ``base_frame``) at
-``ground_truth_rate`` and /diagnostics once a second. If the bus cannot be opened, or the
+``ground_truth_rate``, the platform's IMU on ``imu`` (sensor_msgs/Imu, REP 145) at
+``imu_rate``, and /diagnostics once a second. An obstacle and a low-friction patch make the
+ball slip on purpose (:mod:`omniball_sim.floor_features`). If the bus cannot be opened, or the
 emulated drives cannot run a dictionary ``drive_eds`` names, the node stays up, reports why,
 and retries every :data:`BUS_RETRY_PERIOD` seconds.
 
-The floor under the robot (slope, rolling resistance, traction), ``ground_truth_rate`` and
-the frames may change at run time, as their specs say; every other parameter is read once at
-start, and a change is refused with the reason.
+The floor under the robot (slope, rolling resistance, traction, obstacle and patch),
+``ground_truth_rate`` and the frames may change at run time, as their specs say; every
+other parameter is read once at start, and a change is refused with the reason.
 """
 
 from __future__ import annotations
@@ -25,13 +27,21 @@ from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 
 from omniball_sim.drive_eds import DriveEdsError
+from omniball_sim.floor_features import FLOOR_FEATURE_PARAMETERS, FloorLayout
+from omniball_sim.imu_sensor import IMU_SENSOR_PARAMETERS
 from omniball_sim.platform_simulator import GroundTruth
 from omniball_sim.ros.ground_truth import GroundTruthPublisher
-from omniball_sim.sim_parameters import PLATFORM_NAMES, SIM_NODE_PARAMETERS, simulator_config_from
+from omniball_sim.ros.imu_publisher import ImuPublisher
+from omniball_sim.sim_parameters import SIM_NODE_PARAMETERS as BUS_AND_PHYSICS_PARAMETERS
+from omniball_sim.sim_parameters import PLATFORM_NAMES, simulator_config_from
 from omniball_sim.virtual_robot import VirtualRobot
 
 #: Seconds between attempts to open a bus that would not open.
 BUS_RETRY_PERIOD = 2.0
+#: sim_node's table: the bus and the physics, then the IMU and the floor's features.
+SIM_NODE_PARAMETERS = (BUS_AND_PHYSICS_PARAMETERS + IMU_SENSOR_PARAMETERS +
+                       FLOOR_FEATURE_PARAMETERS)
+FLOOR_NAMES = frozenset(spec.name for spec in FLOOR_FEATURE_PARAMETERS)
 
 
 class SimNode(Node):
@@ -46,6 +56,7 @@ class SimNode(Node):
         p = self._params
         self._ground_truth = GroundTruthPublisher(self, self._truth, p['ground_truth_rate'],
                                                   p['odom_frame'], p['base_frame'])
+        self._imu = ImuPublisher(self, self._imu_truth, p.values)
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self._retry_timer = self.create_timer(BUS_RETRY_PERIOD, self._open_bus)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -78,6 +89,7 @@ class SimNode(Node):
                 self.get_logger().error(f'{reason}; retrying every {BUS_RETRY_PERIOD} s')
             self._bus_error = reason
             return
+        robot.set_floor(FloorLayout.from_values(p.values))
         robot.start()
         self._bus, self._robot = bus, robot
         self._bus_error = ''
@@ -87,11 +99,15 @@ class SimNode(Node):
         self.get_logger().info(
             f'emulated drives {tuple(p["node_ids"])} ({dictionaries}) on '
             f'{p["can_interface"]} {p["can_channel"]}; ground truth on '
-            f'{self._ground_truth.topic}')
+            f'{self._ground_truth.topic}, imu on {self._imu.topic} at {p["imu_rate"]} Hz')
 
     def _truth(self) -> GroundTruth | None:
         robot = self._robot
         return robot.ground_truth() if robot is not None else None
+
+    def _imu_truth(self) -> tuple[GroundTruth, float, float] | None:
+        robot = self._robot
+        return robot.imu_truth() if robot is not None else None
 
     @property
     def robot(self) -> VirtualRobot | None:
@@ -103,6 +119,8 @@ class SimNode(Node):
         p = self._params
         if changed & PLATFORM_NAMES and self._robot is not None:
             self._robot.set_platform(simulator_config_from(p.values).platform)
+        if changed & FLOOR_NAMES and self._robot is not None:
+            self._robot.set_floor(FloorLayout.from_values(p.values))
         if 'ground_truth_rate' in changed:
             self._ground_truth.set_rate(p['ground_truth_rate'])
         if changed & {'odom_frame', 'base_frame'}:
