@@ -48,6 +48,9 @@
     slip_gate: 4.0              # σ
     slip_time: 0.1              # s
     roller_velocity_noise: 0.02  # m/s: 2 m/s² × 10 ms of stamp skew between the sensors
+    # A joint_states stamp up to slip_gate × 0.1 s = 0.4 s late passes while the rollers
+    # accelerate (0.23 s measured on a loaded 2-core machine).
+    roller_stamp_uncertainty: 0.1  # s
     # Feedforward
     feedforward_accel_time_constant: 0.02  # s, filter on the setpoint derivative; 0 = off
     use_intra_process_comms: true  # hand messages to nodes of this process directly

@@ -4,24 +4,32 @@
 Model: a linear Kalman filter in base_link, stepped at every IMU sample and corrected by
 every roller sample.
 
-- State x = (v_x, v_y, b_x, b_y): the platform's velocity [m/s] and the accelerometer's
-  in-plane bias [m/s²], covariance P.
-- Process, over Δt from one IMU sample to the next: v ← v + (f − g − b) Δt, b ← b, with
+- State x = (v_x, v_y, b_x, b_y): the platform's velocity [m/s] and what the IMU reads in
+  the plane at rest [m/s²]: the accelerometer's bias plus the slope's share of gravity,
+  g sin β u (:func:`omniball_dynamics.imu_frame.planar_gravity`). One state for both: the
+  ball drive cannot turn the platform, so gravity stays put in base_link, whereas a heading
+  integrated from a gyro drifts with its bias (±0.5 °/s uncalibrated, on a 10° slope
+  0.015 m/s² more error each second if gravity were turned with it). Covariance P.
+- Process, over Δt from one IMU sample to the next: v ← v + (f − b) Δt, b ← b, with
   f the in-plane specific force at base_link's origin (the IMU's reading turned into
-  base_link, lever arm taken off: :func:`omniball_dynamics.imu_frame.base_specific_force`)
-  and g = g sin β u(θ) what the known slope adds to it
-  (:func:`omniball_dynamics.imu_frame.planar_gravity`). Its noise: Var w_v = σ_f² Δt² per
+  base_link, lever arm taken off: :func:`omniball_dynamics.imu_frame.base_specific_force`).
+  Its noise: Var w_v = σ_f² Δt² per
   axis, σ_f² the accelerometer's white-noise variance per sample (as the message reports
   it, else N²/Δt from the noise density N), and Var w_b = q_b² Δt (the bias random walk).
   So F = [[I, −Δt I], [0, I]] and P ← F P Fᵀ + Q.
-- Measurement, at each roller sample: z = J w = v + n, Var n = σ_r² I (``roller_velocity_
-  noise``: what the rollers' velocity and the platform's differ by while gripping, mostly
-  the skew between the two sensors' stamps times the acceleration). z is first brought to
-  the filter's time with the last acceleration (z + a (t_imu − t_roller)).
-- Start: v = the first roller velocity (variance σ_r²), b = 0 with the bias bound squared
-  (``imu_accel_bias``) per axis.
+- Measurement, at each roller sample: z = J w = v + n, Var n = (σ_r² + Δ²) I. σ_r
+  (``roller_velocity_noise``) is what the rollers' velocity and the platform's differ by
+  while gripping. Δ is the most the rollers' velocity changed within the last τ
+  (``roller_stamp_uncertainty``): a roller sample stamped τ away from when it was taken
+  (the driver stamps joint_states when it has the drives' PDOs, which a loaded machine
+  delays) is off by that much while the rollers accelerate, and not at all while they
+  turn steadily, so a block at a steady speed keeps the sharpest gate. z is first brought
+  to the filter's time with the last acceleration (z + a (t_imu − t_roller)).
+- Start: v = the first roller velocity (variance σ_r² + Δ²), b = g sin β u from the slope
+  parameters and the heading then, with the bias bound squared (``imu_accel_bias``) per
+  axis. A later restart (after bad IMU input) keeps b and its variance.
 
-Slip is a disagreement beyond the noise: the innovation y = z − v, S = P_vv + σ_r² I, and
+Slip is a disagreement beyond the noise: the innovation y = z − v, S = P_vv + Var n, and
 d = √(yᵀ S⁻¹ y) in σ. While gripping, a sample with d above ``slip_gate`` is not applied
 (an outlier must not drag the estimate); once d has stayed above the gate for ``slip_time``
 the ball slips, from the first such sample on. While slipping no roller sample is applied:
@@ -39,6 +47,7 @@ afresh: the velocity from the next roller sample, the bias estimate kept.
 
 from __future__ import annotations
 
+import collections
 import math
 from dataclasses import dataclass
 from enum import Enum
@@ -55,12 +64,15 @@ NANOSECONDS = 1e-9
 #: (±2000 °/s) on each gyro axis: two successive samples agree on all six axes with a
 #: chance near 2e-4, five in a row near 1e-15.
 FROZEN_SAMPLES = 5
-#: An IMU silent for this long [s] leaves the detector unable to measure: within the
-#: 0.3 s in which a slip must be reported, the velocity cannot be dead-reckoned across it.
-IMU_SILENT_AFTER = 0.1
-#: A roller sample further than this [s] from the filter's time is not compared (the
-#: alignment by the last acceleration would be a guess).
-MAX_ALIGNMENT = 0.1
+#: An IMU silent for this long [s] leaves the detector unable to measure. A shorter gap
+#: (a late sample: an IMU driver's FIFO read in a burst, a busy executor) is integrated
+#: with the sample's acceleration; this one would swallow most of the 0.3 s in which a slip
+#: must be reported.
+IMU_SILENT_AFTER = 0.25
+#: A roller sample further than this [s] from the filter's time is not compared: the
+#: alignment by the last acceleration would be a guess (at the 2 m/s² limit, 0.05 s of it
+#: is already 0.1 m/s, five times the rollers' noise).
+MAX_ALIGNMENT = 0.05
 
 SLIP_GATE = ParameterSpec(
     'slip_gate', 4.0,
@@ -70,13 +82,19 @@ SLIP_GATE = ParameterSpec(
 SLIP_TIME = ParameterSpec(
     'slip_time', 0.1, 'how long the disagreement must last before slip is reported (and '
     'the agreement before grip is)', 's', 0.01, 5.0, runtime=True)
+ROLLER_STAMP_UNCERTAINTY = ParameterSpec(
+    'roller_stamp_uncertainty', 0.1,
+    'how far a joint_states stamp may be from when its velocities were sampled: the '
+    'change of the rollers\' velocity within it widens the gate', 's', 0.0, 1.0,
+    runtime=True)
 ROLLER_VELOCITY_NOISE = ParameterSpec(
     'roller_velocity_noise', 0.02,
     'standard deviation of the rollers\' velocity J w as a measurement of the platform\'s '
     'while the ball grips', 'm/s', 1e-4, 1.0, runtime=True)
 #: What dynamics_node declares for the detector; the accelerometer's errors are the IMU's.
 SLIP_DETECTOR_PARAMETERS: tuple[ParameterSpec, ...] = (
-    (SLIP_GATE, SLIP_TIME, ROLLER_VELOCITY_NOISE) + IMU_ACCEL_PARAMETERS)
+    (SLIP_GATE, SLIP_TIME, ROLLER_VELOCITY_NOISE, ROLLER_STAMP_UNCERTAINTY) +
+    IMU_ACCEL_PARAMETERS)
 
 
 class SlipState(Enum):
@@ -102,6 +120,7 @@ class SlipConfig:
     gate: float = SLIP_GATE.default
     time: float = SLIP_TIME.default
     roller_velocity_noise: float = ROLLER_VELOCITY_NOISE.default
+    roller_stamp_uncertainty: float = ROLLER_STAMP_UNCERTAINTY.default
     accel_noise_density: float = IMU_ACCEL_PARAMETERS[0].default
     accel_bias: float = IMU_ACCEL_PARAMETERS[1].default
     accel_bias_random_walk: float = IMU_ACCEL_PARAMETERS[2].default
@@ -118,7 +137,7 @@ class SlipStatus:
     :ivar reason: why slip cannot be measured ('' while it can).
     :ivar velocity: the fused platform velocity in base_link [m/s].
     :ivar velocity_covariance: its 2×2 covariance [m²/s²].
-    :ivar bias: the accelerometer bias estimate in base_link [m/s²].
+    :ivar bias: b, the in-plane reading at rest (accelerometer bias + slope) [m/s², base_link].
     :ivar slip_speed: |J w − v| at the last roller sample [m/s] (0 when not measured).
     :ivar innovation: d of the last roller sample [σ].
     :ivar events: slip events so far.
@@ -187,6 +206,10 @@ class SlipDetector:
         self._reason = 'no imu sample yet'
         self._slip_speed = 0.0
         self._innovation = 0.0
+        #: The roller samples of the last roller_stamp_uncertainty: (stamp [ns], J w).
+        self._recent: collections.deque[tuple[int, np.ndarray]] = collections.deque()
+        #: b has been started from the slope's gravity (it is kept from then on).
+        self._started = False
 
     def configure(self, config: SlipConfig) -> None:
         """New gate, time or noise model; the estimate is kept."""
@@ -229,18 +252,20 @@ class SlipDetector:
         self._events.outside_since_ns = self._events.inside_since_ns = None
 
     def update_imu(self, stamp_ns: int, force: tuple[float, float],
-                   gravity: tuple[float, float],
+                   gravity: tuple[float, float] = (0.0, 0.0),
                    force_variance: float | None = None) -> ImuFault | None:
         """Step the filter to one IMU sample that passed :meth:`check_imu`.
 
         :param force: in-plane specific force at base_link's origin [m/s²].
-        :param gravity: what the slope adds to it [m/s²] (planar_gravity).
+        :param gravity: what the slope adds to it [m/s²] (planar_gravity): the start of b.
         :param force_variance: its white-noise variance per sample [(m/s²)²]; None or ≤ 0:
             from the noise density.
         :returns: OUT_OF_ORDER (refused, counted, the detector cannot measure) for a stamp
             not after the last one, else None.
         """
-        acceleration = np.array(force, dtype=float) - np.array(gravity, dtype=float)
+        acceleration = np.array(force, dtype=float)
+        if not self._started:
+            self._x[2:] = gravity
         if self._imu_ns is not None and stamp_ns <= self._imu_ns:
             return self._refuse(ImuFault.OUT_OF_ORDER, 'imu stamp not after the last one')
         if self._imu_ns is None:
@@ -249,7 +274,7 @@ class SlipDetector:
         dt = (stamp_ns - self._imu_ns) * NANOSECONDS
         if dt > IMU_SILENT_AFTER:
             self.cannot_measure(f'imu silent for {dt:.3f} s')
-            self._start_imu(stamp_ns, acceleration)
+            self._imu_ns, self._acceleration = stamp_ns, acceleration
             return None
         self._imu_ns = stamp_ns
         self._acceleration = acceleration
@@ -284,16 +309,17 @@ class SlipDetector:
             self.cannot_measure(f'imu silent for {-skew:.3f} s')
             return self.status
         if abs(skew) > MAX_ALIGNMENT:
+            # The IMU is late (or the rollers are): this sample is not compared.
             return self.status
+        r = self.config.roller_velocity_noise ** 2 + self._roller_change(stamp_ns, z) ** 2
         # The roller sample at the filter's time, by the last acceleration.
         z = z + (self._acceleration - self._x[2:]) * skew
-        r = self.config.roller_velocity_noise ** 2
         if not self._initialised:
             self._x[:2] = z
             self._p[:2, :] = 0.0
             self._p[:, :2] = 0.0
             self._p[0, 0] = self._p[1, 1] = r
-            self._initialised = True
+            self._initialised = self._started = True
             self._reason = ''
             return self.status
         events.latest_ns = stamp_ns
@@ -314,24 +340,33 @@ class SlipDetector:
                     events.inside_since_ns = None
             else:
                 events.outside_since_ns = None
-                self._correct(innovation, s)
+                self._correct(innovation, s, r)
         elif outside:
             events.inside_since_ns = None
         else:
             if events.inside_since_ns is None:
                 events.inside_since_ns = stamp_ns
-            self._correct(innovation, s)
+            self._correct(innovation, s, r)
             if stamp_ns - events.inside_since_ns >= slip_ns:
                 self._end_event(events.inside_since_ns)
         return self.status
 
-    def _correct(self, innovation: np.ndarray, s: np.ndarray) -> None:
+    def _roller_change(self, stamp_ns: int, z: np.ndarray) -> float:
+        """Δ: how much J w changed within the last roller_stamp_uncertainty [m/s]."""
+        recent = self._recent
+        window = round(self.config.roller_stamp_uncertainty / NANOSECONDS)
+        while recent and (recent[0][0] < stamp_ns - window or recent[0][0] > stamp_ns):
+            recent.popleft()
+        change = max((float(np.hypot(*(z - earlier))) for _, earlier in recent), default=0.0)
+        recent.append((stamp_ns, z))
+        return change
+
+    def _correct(self, innovation: np.ndarray, s: np.ndarray, r: float) -> None:
         gain = self._p[:, :2] @ np.linalg.inv(s)
         self._x = self._x + gain @ innovation
         # Joseph form: P stays symmetric and positive definite over many updates.
         keep = np.eye(4)
         keep[:, :2] -= gain
-        r = self.config.roller_velocity_noise ** 2
         self._p = keep @ self._p @ keep.T + r * gain @ gain.T
 
     def _end_event(self, end_ns: int) -> None:

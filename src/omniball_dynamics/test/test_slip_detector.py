@@ -113,8 +113,8 @@ def test_detector_fails_to_report_slip_on_noisy_biased_data(slope, motion):
     status = rig.detector.status
     assert status.events == 0, rig.events
     assert status.state is SlipState.GRIP
-    # The bias is learnt: within 0.02 m/s² of the truth after a minute.
-    assert np.allclose(status.bias, rig.bias, atol=0.02)
+    # The reading at rest is learnt, bias and slope: within 0.02 m/s² after a minute.
+    assert np.allclose(status.bias, rig.bias + np.array(rig.gravity), atol=0.02)
 
 
 def blocked_after(t_block: float, t_free: float):

@@ -155,8 +155,8 @@ def traction_status(name: str, window: dict[str, float], elapsed: float, margin:
             'slip innovation [sigma]': slip.innovation,
             'fused velocity x [m/s]': slip.velocity[0],
             'fused velocity y [m/s]': slip.velocity[1],
-            'accelerometer bias x [m/s^2]': slip.bias[0],
-            'accelerometer bias y [m/s^2]': slip.bias[1],
+            'imu at rest x [m/s^2]': slip.bias[0],
+            'imu at rest y [m/s^2]': slip.bias[1],
             'imu silences': imu_silences,
         })
     values.update({f'roller_setpoints rejected {reason}': rejected[reason]

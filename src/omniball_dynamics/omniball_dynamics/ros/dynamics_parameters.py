@@ -1,9 +1,9 @@
 """dynamics_node's parameter table and the rules between its parameters.
 
 The table gathers the geometry every node shares, the platform the model needs, the
-odometry's and feedforward's own, and the IMU's mounting and the slip detector's; :func:`cross_check` is the one place for rules that
-involve several of them, its reasons what the node logs at start and ``ros2 param set``
-answers.
+odometry's and feedforward's own, and the IMU's mounting and the slip detector's;
+:func:`cross_check` is the one place for rules that involve several of them, its reasons
+what the node logs at start and ``ros2 param set`` answers.
 """
 
 from __future__ import annotations
