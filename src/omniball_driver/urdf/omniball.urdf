@@ -150,4 +150,10 @@
     <child link="caster_4" />
     <origin xyz="-0.3 0.225 -0.08" rpy="0 0 -2.35619" />
   </joint>
+  <link name="imu_link" />
+  <joint name="imu_joint" type="fixed">
+    <parent link="base_link" />
+    <child link="imu_link" />
+    <origin xyz="0.1 0 0.11" rpy="0 0 0" />
+  </joint>
 </robot>
