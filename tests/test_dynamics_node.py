@@ -413,3 +413,16 @@ def test_joint_states_of_one_roller_fail_moving_the_odometry_without_a_warning(r
     assert values['joint_states rejected malformed'] == '0'
     assert values['samples accepted'] == '0'
     assert 'rejected' not in capfd.readouterr().err
+
+
+def test_slip_fails_to_be_measured_without_an_imu_and_says_so(ros):
+    start_node(ros)
+    rig = Rig(ros)
+    values = rig.diagnostic_values(': traction', lambda v: 'slipping' in v,
+                                   'the traction status')
+    assert values['slipping'] == 'cannot be measured'
+    assert values['slip measurement'] == 'no imu (use_imu is false)'
+    assert values['slip events'] == '0'
+    # Nothing else changes: no setpoints yet, so the status is OK as before.
+    assert values['_level'] == DiagnosticStatus.OK
+

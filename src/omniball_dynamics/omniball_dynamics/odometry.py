@@ -18,8 +18,8 @@ when the IMU was first anchored); an integrated yaw rate adds σ_ω² dt² per I
 The twist variance is not accumulated — a velocity error does not add up — but scales
 with speed (slip is proportional to speed), on top of a floor.
 
-While the ball slips (:mod:`omniball_dynamics.slip_detector`), the rollers' motion is not
-the platform's: a step then moves by the fused velocity times the step's time
+While the ball slips, or the slip detector refuses the rollers' velocity before it is
+sure (:mod:`omniball_dynamics.slip_detector`), the rollers' motion is not the platform's: a step then moves by the fused velocity times the step's time
 (:class:`FusedMotion`), and the twist is that velocity with its variance. Its error is a
 velocity error that persists from step to step, so the position's standard deviation is
 taken to grow by σ_v Δt at each step (the steps' errors fully correlated: an upper bound)

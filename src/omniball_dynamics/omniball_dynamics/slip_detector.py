@@ -143,6 +143,8 @@ class SlipStatus:
     :ivar events: slip events so far.
     :ivar slip_duration: total time slipping so far, the current event included [s].
     :ivar last_duration: length of the last event that ended [s], 0 before one.
+    :ivar rollers_refused: the last roller sample was outside the gate (or the ball slips):
+        the fused velocity is then the better one to integrate.
     """
 
     state: SlipState
@@ -155,6 +157,7 @@ class SlipStatus:
     events: int
     slip_duration: float
     last_duration: float
+    rollers_refused: bool
 
     @property
     def slipping(self) -> bool:
@@ -206,6 +209,7 @@ class SlipDetector:
         self._reason = 'no imu sample yet'
         self._slip_speed = 0.0
         self._innovation = 0.0
+        self._outside = False
         #: The roller samples of the last roller_stamp_uncertainty: (stamp [ns], J w).
         self._recent: collections.deque[tuple[int, np.ndarray]] = collections.deque()
         #: b has been started from the slope's gravity (it is kept from then on).
@@ -245,7 +249,7 @@ class SlipDetector:
         until a good sample and a roller sample start the filter again."""
         if self._events.started_ns is not None:
             self._end_event(self._events.latest_ns)
-        self._initialised = False
+        self._initialised = self._outside = False
         self._imu_ns = None
         self._reason = reason
         self._slip_speed = 0.0
@@ -328,7 +332,7 @@ class SlipDetector:
         d = math.sqrt(max(float(innovation @ np.linalg.solve(s, innovation)), 0.0))
         self._innovation = d
         self._slip_speed = float(np.hypot(*innovation))
-        outside = d > self.config.gate
+        outside = self._outside = d > self.config.gate
         slip_ns = round(self.config.time / NANOSECONDS)
         if events.started_ns is None:
             if outside:
@@ -392,4 +396,5 @@ class SlipDetector:
                           self._p[:2, :2].copy(), (float(self._x[2]), float(self._x[3])),
                           self._slip_speed if self._initialised else 0.0, self._innovation,
                           events.count, events.finished_duration + events.current(),
-                          events.last_duration)
+                          events.last_duration,
+                          self._initialised and (self._outside or state is SlipState.SLIPPING))

@@ -128,7 +128,13 @@ def test_detector_succeeds_finding_a_blocked_platform_within_0_3_s():
     rig = Rig(blocked_after(2.0, 5.0), rollers=lambda t: (0.5, 0.0))
     rig.run(2.0)
     assert rig.detector.status.state is SlipState.GRIP
-    rig.run(0.3)
+    assert not rig.detector.status.rollers_refused
+    rig.run(0.03)
+    # Outside the gate from the block's first roller sample on: the rollers are refused
+    # (the odometry follows the fused velocity) before slip is sure.
+    status = rig.detector.status
+    assert status.rollers_refused and not status.slipping
+    rig.run(0.27)
     status = rig.detector.status
     assert status.slipping, rig.events
     detected = next(t for t, state in rig.events if state is SlipState.SLIPPING)

@@ -292,10 +292,12 @@ class DynamicsNode(Node):
         stamp_ns = self._stamp('joint_states', msg.header.stamp, now_ns)
         if stamp_ns is None:
             return
-        # The decision of the samples so far: a slip found now applies from the next one.
+        # The detector's word on the samples so far: while it refuses the rollers (the ball
+        # slips, or they disagree with the imu beyond the gate and slip is not yet sure),
+        # the fused velocity is integrated, from the next sample on.
         slip = self._detector.status
         fused = (FusedMotion(slip.velocity, float(np.max(np.diag(slip.velocity_covariance))))
-                 if slip.slipping else None)
+                 if slip.rollers_refused else None)
         reason = self._odometry.update(stamp_ns, positions, velocities, now_ns, fused)
         if reason is not None:
             self._refuse_sample('joint_states', reason, stamp_ns, now_ns,
