@@ -306,3 +306,9 @@ def test_parameter_file_succeeds_as_a_params_file_for_every_node(tmp_path):
     assert values['mass_platform'] == 14.1 and values['roller_coulomb_friction'] == 0.04
     assert values['roller_radius'] == R and values['inertia_form'] == 'rolling'
     assert PlatformParameters.from_values(configured_values(path)) == PLANT
+    # A small value in exponent form stays a float for YAML 1.1 readers (PyYAML, ROS 2):
+    # 5e-05 without a point would be read back as a string.
+    tiny = PlatformParameters(roller_viscous_friction=5e-05, inertia_roller=1e-05)
+    write_parameter_file(path, QUARTER, tiny, [])
+    values = yaml.safe_load(path.read_text())['/**']['ros__parameters']
+    assert values['roller_viscous_friction'] == 5e-05 and values['inertia_roller'] == 1e-05
