@@ -35,6 +35,7 @@ from omniball_driver.shared_config import shared_config_path
 from omniball_dynamics.identification import zero_phase
 from omniball_dynamics.identification.bag_io import read_joint_states
 from omniball_dynamics.identification.fit import stacked
+from omniball_dynamics.identification.parameter_file import yaml_float
 from omniball_dynamics.identification.regressor import Regressor
 from omniball_dynamics.identification.samples import JointSamples, prepare
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
@@ -188,7 +189,10 @@ def round_trip(duration: float, workdir: Path) -> dict[str, object]:
         f'{name} {value:.5g}' for name, value in truth.items()))
     values = yaml.safe_load(identified.read_text())['/**']['ros__parameters']
     print(f'[identify] run 2: identified model ({identified}) on the same plant', flush=True)
-    excite_on_plant(second, duration, values, workdir / 'run2')
+    # As `-p name:=value`, which ROS 2 reads as YAML: a float keeps its point.
+    overrides = {name: yaml_float(value) if isinstance(value, float) else value
+                 for name, value in values.items()}
+    excite_on_plant(second, duration, overrides, workdir / 'run2')
     shared = shared_config_path()
     figures = {'configured': tracking_figures(first, model_from(shared)),
                'identified': tracking_figures(second, model_from(shared, values))}

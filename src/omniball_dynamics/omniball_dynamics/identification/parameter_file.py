@@ -65,7 +65,7 @@ def configured_model_inputs(values: dict[str, Value]) -> tuple[RollerKinematics,
     return kinematics, PlatformParameters.from_values(values)
 
 
-def _yaml_float(value: float) -> str:
+def yaml_float(value: float) -> str:
     """``value`` as a YAML 1.1 float: PyYAML and ROS 2's parameter parser take ``5e-05``
     for a string, so the mantissa always has a point (``5.0e-05``)."""
     text = repr(value)
@@ -93,7 +93,7 @@ def write_parameter_file(path: str | Path, kinematics: RollerKinematics,
         if isinstance(value, float):
             if not math.isfinite(value):
                 raise IdentificationError(f'{name} is not finite: no parameter file written')
-            text = _yaml_float(value)
+            text = yaml_float(value)
         else:
             text = str(value)
         unit = _UNITS.get(name, '')
