@@ -220,7 +220,9 @@ def test_bringup_succeeds_following_twist_in_one_process(ros):
     finally:
         output = stop_process(process, timeout=15.0)
     assert process.returncode == 0, output
-    assert 'running the embedded simulator' in output
+    # No bus here: the fallback to the simulator is said loudly (issue 20).
+    assert 'SIMULATED: no bus on can0' in output
+    assert 'the embedded simulator runs in place of the robot' in output
 
 
 def test_launch_nodes_succeed_following_twist_stamped_in_separate_processes(ros):

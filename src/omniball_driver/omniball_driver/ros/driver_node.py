@@ -216,7 +216,6 @@ class DriverEndpoints:
                           for reason in Rejected}
         self._torque_clamped = 0
         self._speed_limit = RollerSpeedLimit()
-        self._clamping = False
         #: Why the drives must not be enabled (a unit parameter refused at start), or None.
         self.unit_refusal = self._unit_refusal()
         self._closed = True
@@ -408,17 +407,16 @@ class DriverEndpoints:
         if torques is None:
             return
         limit = self._units.max_roller_torque()
-        clamping = any(abs(torque) > limit for torque in torques)
-        if clamping:
+        if any(abs(torque) > limit for torque in torques):
             # Clamped in the conversion: a feedforward beyond the drives' peak is a model
-            # error, not a reason to stop; said once per episode, counted each time.
+            # error, not a reason to stop; said once (a hard acceleration can reach it each
+            # time, and a WARN per ramp would bury the others), counted each time.
             self._torque_clamped += 1
-            if not self._clamping:
+            if self._torque_clamped == 1:
                 self.get_logger().warn(
                     f'feedforward torque {quote(list(torques))} N·m beyond the drives\' '
-                    f'peak {limit:.3g} N·m: clamped (a model or parameter error; counted in '
-                    '/diagnostics as torques clamped)')
-        self._clamping = clamping
+                    f'peak {limit:.3g} N·m: clamped (a model or parameter error; said once, '
+                    'each one counted in /diagnostics as torques clamped)')
         self.controller.set_torque_offsets(list(torques))
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response
