@@ -59,6 +59,12 @@ BAD_ARGUMENTS = {
         (lambda tmp: ['--eds', str(tmp / 'missing.eds')], 'missing.eds'),
         (lambda tmp: ['--node-ids', '0'], "0 is outside 1..127"),
         (lambda tmp: ['--bitrate', 'fast'], "'fast' is not an integer"),
+        # Before: OverflowError and 'cannot convert float NaN to integer' tracebacks.
+        (lambda tmp: ['--sim', 'generic', '--master-timeout', '1e9'],
+         '1000000000.0 is above the maximum 30.0 (master_timeout)'),
+        (lambda tmp: ['--sim', 'generic', '--master-timeout', 'nan'],
+         'nan is not a finite number (master_timeout)'),
+        (lambda tmp: ['--master-timeout', '-1'], '-1.0 is below the minimum 0.0'),
     ],
     'validate': [
         (lambda tmp: ['--output-dir', str(parameter_file(tmp, ''))], 'a file, not a directory'),

@@ -27,7 +27,7 @@ import canopen
 from canopen.objectdictionary import ObjectDictionary, eds
 
 from omniball_driver.bus_connection import BusSettings, open_bus
-from omniball_driver.controller_settings import ControllerSettings
+from omniball_driver.controller_settings import CONTROLLER_PARAMETERS, ControllerSettings
 from omniball_driver.drive_check import DriveReport, check_dictionary, check_drive, format_report
 from omniball_driver.drive_dictionary import DictionaryError, drive_dictionary
 from omniball_driver.drive_link import DriveNode
@@ -37,6 +37,8 @@ from omniball_driver.errors import DriverError, SdoFailure
 from omniball_driver.units import DriveUnits
 from omniball_kinematics.parameter_spec import (CAN_BITRATE, CAN_CHANNEL, CAN_INTERFACE,
                                                 NODE_IDS, ParameterSpec)
+
+MASTER_TIMEOUT = next(spec for spec in CONTROLLER_PARAMETERS if spec.name == 'master_timeout')
 
 EXIT_NOT_DRIVABLE = 1
 EXIT_CANNOT_OPEN = 2
@@ -52,6 +54,21 @@ def _integer_in(spec: ParameterSpec, what: str) -> Callable[[str], int]:
         if not spec.minimum <= value <= spec.maximum:
             raise argparse.ArgumentTypeError(
                 f'{value} is outside {spec.minimum:.0f}..{spec.maximum:.0f}, {what}')
+        return value
+    return parse
+
+
+def _number_in(spec: ParameterSpec) -> Callable[[str], float]:
+    """An argparse type: a finite number within the bounds of ``spec`` (driver_node's
+    parameter), refused with the reason the node itself would give."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f'{text!r} is not a number') from None
+        reason = spec.reason_invalid(value)
+        if reason:
+            raise argparse.ArgumentTypeError(f'{reason} ({spec.name})')
         return value
     return parse
 
@@ -76,7 +93,7 @@ def _arguments(argv: list[str] | None) -> argparse.Namespace:
                         help='check the embedded simulator, its drives on these dictionaries')
     parser.add_argument('--offline', action='store_true',
                         help='check the dictionaries alone, without a bus')
-    parser.add_argument('--master-timeout', type=float,
+    parser.add_argument('--master-timeout', type=_number_in(MASTER_TIMEOUT),
                         default=ControllerSettings.master_timeout, metavar='S',
                         help='how soon a drive must notice a dead master, as driver_node\'s '
                         'master_timeout')
