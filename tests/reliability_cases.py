@@ -69,7 +69,9 @@ CASES: tuple[Case, ...] = (
          f'`cmd_vel_timeout` + v / `max_linear_accel` + {M}: 0.5 + 0.25 s from 0.5 m/s, by '
          'the joint_states stamps', round(0.5 + 0.25 + SCHEDULING_MARGIN, 3),
          'at rest 0.84-0.87 s after the last Twist',
-         'WARN `no cmd_vel for 0.5x s: stopping the rollers`; cmd_vel status WARN `watchdog`, '
+         'WARN `no cmd_vel for 0.5x s: stopping the rollers (the stream had N commands over '
+         'X s)` (a single command or a shorter burst that ends: INFO `cmd_vel ended …`); '
+         'cmd_vel status WARN `watchdog`, '
          '`watchdog timeouts` counted, then OK `idle: rollers held at zero`',
          'the next Twist moves the robot again',
          ('test_reliability_commands.py::test_silent_cmd_vel_fails_to_keep_the_rollers_turning',)),
