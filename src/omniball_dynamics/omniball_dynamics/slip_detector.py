@@ -64,11 +64,13 @@ NANOSECONDS = 1e-9
 #: (±2000 °/s) on each gyro axis: two successive samples agree on all six axes with a
 #: chance near 2e-4, five in a row near 1e-15.
 FROZEN_SAMPLES = 5
-#: An IMU silent for this long [s] leaves the detector unable to measure. A shorter gap
-#: (a late sample: an IMU driver's FIFO read in a burst, a busy executor) is integrated
-#: with the sample's acceleration; this one would swallow most of the 0.3 s in which a slip
-#: must be reported.
-IMU_SILENT_AFTER = 0.25
+#: An IMU silent for this long [s] leaves the detector unable to measure, as it leaves the
+#: heading held (dynamics_node's IMU_TIMEOUT). A shorter gap (a late sample: a busy
+#: executor, an IMU driver reading its FIFO in a burst) is integrated with the sample's
+#: acceleration: exact for an IMU that reports the mean over its period, as the simulated
+#: one does over the time since its last sample. Starting afresh after a gap would take the
+#: rollers' velocity as the truth, and lose a slip under way.
+IMU_SILENT_AFTER = 0.5
 #: A roller sample further than this [s] from the filter's time is not compared: the
 #: alignment by the last acceleration would be a guess (at the 2 m/s² limit, 0.05 s of it
 #: is already 0.1 m/s, five times the rollers' noise).

@@ -247,15 +247,18 @@ class VirtualRobot:
                 self._advance(time.monotonic())
             return self.simulator.ground_truth()
 
-    def imu_truth(self) -> tuple[GroundTruth, float, float] | None:
+    def imu_truth(self) -> tuple[GroundTruth, float, float, float] | None:
         """What an IMU on the platform measures from, brought up to now: the ground truth,
-        the slope angle and the slope's uphill heading [rad]; None while powered down."""
+        the slope angle and the slope's uphill heading [rad], and when (time.monotonic())
+        the physics reached that state (it advances in whole steps); None while powered
+        down."""
         with self._lock:
             if not self._running:
                 return None
             self._advance(time.monotonic())
             platform = self.simulator.model.parameters
-            return self.simulator.ground_truth(), platform.slope_angle, platform.slope_direction
+            return (self.simulator.ground_truth(), platform.slope_angle,
+                    platform.slope_direction, self._physics_time)
 
     def nmt_state(self, node_id: int) -> str:
         with self._lock:

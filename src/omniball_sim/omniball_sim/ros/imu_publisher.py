@@ -4,14 +4,19 @@ Used by ``sim_node`` and by any node that embeds the simulator (the driver's fal
 give it the node, a function returning what the IMU measures from (VirtualRobot's
 :meth:`~omniball_sim.virtual_robot.VirtualRobot.imu_truth`) and the parameter values of
 :data:`omniball_sim.imu_sensor.IMU_SENSOR_PARAMETERS`. The topic is relative, so
-namespaces and remapping apply. Each message is stamped with the node's clock when it is
-sampled; orientation covariance[0] is −1 (a 6-axis IMU estimates none).
+namespaces and remapping apply. Each message is stamped with the node's clock at the
+moment of the physics state it was sampled from (the physics advances in whole steps), so
+that the stamps' differences are the periods the readings average over: a velocity step
+(an obstacle hit) integrates back to its true size. Orientation covariance[0] is −1 (a
+6-axis IMU estimates none).
 """
 
 from __future__ import annotations
 
+import time
 from typing import Callable
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu
@@ -22,8 +27,9 @@ from omniball_sim.platform_simulator import GroundTruth
 
 TOPIC = 'imu'
 
-#: What the IMU measures from: the ground truth, slope angle and uphill heading [rad].
-ImuSource = Callable[[], tuple[GroundTruth, float, float] | None]
+#: What the IMU measures from: the ground truth, slope angle and uphill heading [rad], and
+#: the time.monotonic() of that state.
+ImuSource = Callable[[], tuple[GroundTruth, float, float, float] | None]
 
 
 class ImuPublisher:
@@ -51,15 +57,18 @@ class ImuPublisher:
         return self._publisher.topic_name
 
     def publish(self) -> None:
+        # The node's clock and the monotonic one read together, to date the state by.
+        now, monotonic = self._node.get_clock().now(), time.monotonic()
         sample = self._source()
         if sample is None:
             return
-        truth, slope_angle, slope_direction = sample
+        truth, slope_angle, slope_direction, sampled_at = sample
         reading = self._model.measure(truth.time, (truth.vx, truth.vy), truth.yaw_rate,
                                       truth.yaw, slope_angle, slope_direction)
         # A new message each time: readers in this process may be handed the object.
         msg = Imu()
-        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.header.stamp = (now + Duration(nanoseconds=round((sampled_at - monotonic) * 1e9))
+                            ).to_msg()
         msg.header.frame_id = self._frame
         msg.orientation_covariance[0] = -1.0
         force, rate = reading.specific_force, reading.angular_velocity

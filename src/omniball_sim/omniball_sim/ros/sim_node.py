@@ -105,7 +105,7 @@ class SimNode(Node):
         robot = self._robot
         return robot.ground_truth() if robot is not None else None
 
-    def _imu_truth(self) -> tuple[GroundTruth, float, float] | None:
+    def _imu_truth(self) -> tuple[GroundTruth, float, float, float] | None:
         robot = self._robot
         return robot.imu_truth() if robot is not None else None
 
