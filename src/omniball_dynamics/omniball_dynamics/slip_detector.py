@@ -358,10 +358,14 @@ class SlipDetector:
         return self.status
 
     def _roller_change(self, stamp_ns: int, z: np.ndarray) -> float:
-        """Δ: how much J w changed within the last roller_stamp_uncertainty [m/s]."""
+        """Δ: how much J w changed within the last roller_stamp_uncertainty [m/s], from
+        the last sample before it on: after a gap in the samples (the driver's process held
+        up) the first one may carry all the change of the gap."""
         recent = self._recent
         window = round(self.config.roller_stamp_uncertainty / NANOSECONDS)
-        while recent and (recent[0][0] < stamp_ns - window or recent[0][0] > stamp_ns):
+        if recent and recent[-1][0] > stamp_ns:
+            recent.clear()
+        while len(recent) > 1 and recent[1][0] <= stamp_ns - window:
             recent.popleft()
         change = max((float(np.hypot(*(z - earlier))) for _, earlier in recent), default=0.0)
         recent.append((stamp_ns, z))
