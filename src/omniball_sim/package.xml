@@ -11,6 +11,7 @@
   <exec_depend>omniball_kinematics</exec_depend>
   <exec_depend>omniball_dynamics</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-can</exec_depend>
