@@ -52,7 +52,7 @@ IMU_SENSOR_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
                   'random walk of the gyro bias, each axis (an assumption: no datasheet gives '
                   'it)', 'rad/s/sqrt(s)', 0.0, 1.0),
     ParameterSpec('imu_seed', 0, 'seed of the simulated imu\'s noise and biases: a run '
-                  'repeats exactly', '', 0, 2 ** 31 - 1),
+                  'repeats exactly', '', 0, 1_000_000_000),
 )
 #: Everything the simulated IMU reads.
 IMU_SENSOR_PARAMETERS: tuple[ParameterSpec, ...] = (
