@@ -36,6 +36,8 @@ FLOOR_FEATURE_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('patch_traction', 0.05, 'ball-floor friction coefficient μ_T on the patch',
                   '', 0.0, 3.0, runtime=True),
 )
+#: The names a node hosting the simulator hands to VirtualRobot.set_floor when they change.
+FLOOR_FEATURE_NAMES = frozenset(spec.name for spec in FLOOR_FEATURE_PARAMETERS)
 
 
 @dataclass(frozen=True)

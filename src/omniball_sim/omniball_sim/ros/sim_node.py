@@ -27,7 +27,7 @@ from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 
 from omniball_sim.drive_eds import DriveEdsError
-from omniball_sim.floor_features import FLOOR_FEATURE_PARAMETERS, FloorLayout
+from omniball_sim.floor_features import FLOOR_FEATURE_NAMES, FLOOR_FEATURE_PARAMETERS, FloorLayout
 from omniball_sim.imu_sensor import IMU_SENSOR_PARAMETERS
 from omniball_sim.platform_simulator import GroundTruth
 from omniball_sim.ros.ground_truth import GroundTruthPublisher
@@ -41,7 +41,6 @@ BUS_RETRY_PERIOD = 2.0
 #: sim_node's table: the bus and the physics, then the IMU and the floor's features.
 SIM_NODE_PARAMETERS = (BUS_AND_PHYSICS_PARAMETERS + IMU_SENSOR_PARAMETERS +
                        FLOOR_FEATURE_PARAMETERS)
-FLOOR_NAMES = frozenset(spec.name for spec in FLOOR_FEATURE_PARAMETERS)
 
 
 class SimNode(Node):
@@ -119,7 +118,7 @@ class SimNode(Node):
         p = self._params
         if changed & PLATFORM_NAMES and self._robot is not None:
             self._robot.set_platform(simulator_config_from(p.values).platform)
-        if changed & FLOOR_NAMES and self._robot is not None:
+        if changed & FLOOR_FEATURE_NAMES and self._robot is not None:
             self._robot.set_floor(FloorLayout.from_values(p.values))
         if 'ground_truth_rate' in changed:
             self._ground_truth.set_rate(p['ground_truth_rate'])
