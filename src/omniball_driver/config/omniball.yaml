@@ -77,7 +77,7 @@
     slip_gate: 4.0              # σ of the rollers' and the imu's disagreement
     slip_time: 0.1              # s it must last
     roller_velocity_noise: 0.02  # m/s, J w as a measurement of the platform's velocity
-    roller_stamp_uncertainty: 0.1  # s, joint_states stamp vs sampling
+    roller_stamp_uncertainty: 0.15  # s, joint_states stamp behind its sampling
     # Embedded simulator: DC motors and the drives' velocity loop
     motor_resistance: 0.3       # ohm
     motor_inductance: 8.0e-05   # H

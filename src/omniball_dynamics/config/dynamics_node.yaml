@@ -43,14 +43,16 @@
     imu_accel_bias: 0.1961      # m/s², bound at start (zero-g offset ±20 mg)
     imu_accel_bias_random_walk: 0.001  # m/s²/√s (an assumption: no datasheet gives it)
     # Slip, measured with use_imu: the rollers' velocity against the imu's accelerations.
-    # 4σ: a 2-DOF innovation passes it by chance with 3e-4 per sample; 0.1 s (10 samples
-    # at 100 Hz) of it leaves 0.2 s of the 0.3 s a slip must be reported within.
+    # 4σ: a 2-DOF innovation passes it by chance with e^-8 = 3e-4 per sample; 0.1 s of it
+    # (10 samples at 100 Hz) after the 0.15 s a late stamp may hide a block in: reported
+    # 0.25 s after the block, within the 0.3 s asked.
     slip_gate: 4.0              # σ
     slip_time: 0.1              # s
     roller_velocity_noise: 0.02  # m/s: 2 m/s² × 10 ms of stamp skew between the sensors
-    # A joint_states stamp up to slip_gate × 0.1 s = 0.4 s late passes while the rollers
-    # accelerate (0.23 s measured on a loaded 2-core machine).
-    roller_stamp_uncertainty: 0.1  # s
+    # joint_states stamps may lag their sampling by this much (the driver stamps them when
+    # it has the PDOs: 0.23 s measured on a loaded 2-core machine); a block is then found
+    # this much later (0.15 + 0.1 s).
+    roller_stamp_uncertainty: 0.15  # s
     # Feedforward
     feedforward_accel_time_constant: 0.02  # s, filter on the setpoint derivative; 0 = off
     use_intra_process_comms: true  # hand messages to nodes of this process directly

@@ -17,15 +17,16 @@ every roller sample.
   axis, σ_f² the accelerometer's white-noise variance per sample (as the message reports
   it, else N²/Δt from the noise density N), and Var w_b = q_b² Δt (the bias random walk).
   So F = [[I, −Δt I], [0, I]] and P ← F P Fᵀ + Q.
-- Measurement, at each roller sample: z = J w = v + n, Var n = (σ_r² + Δ²) I. σ_r
-  (``roller_velocity_noise``) is what the rollers' velocity and the platform's differ by
-  while gripping. Δ is the most the rollers' velocity changed within the last τ
-  (``roller_stamp_uncertainty``): a roller sample stamped τ away from when it was taken
-  (the driver stamps joint_states when it has the drives' PDOs, which a loaded machine
-  delays) is off by that much while the rollers accelerate, and not at all while they
-  turn steadily, so a block at a steady speed keeps the sharpest gate. z is first brought
-  to the filter's time with the last acceleration (z + a (t_imu − t_roller)).
-- Start: v = the first roller velocity (variance σ_r² + Δ²), b = g sin β u from the slope
+- Measurement, at each roller sample: z = J w = v(t − ℓ) + n, Var n = σ_r² I, with σ_r
+  (``roller_velocity_noise``) what the rollers' velocity and the platform's differ by
+  while gripping, and ℓ ∈ [0, τ] (``roller_stamp_uncertainty``) the unknown lag of the
+  stamp behind the sampling: the driver stamps joint_states when it has the drives' PDOs,
+  which a loaded machine delays. z is compared with the filter's velocity at the IMU
+  samples of the last τ (the current one brought to the roller stamp with the last
+  acceleration) and the closest is taken: a late sample matches the velocity of its
+  sampling time, a slip matches none. The innovation so found corrects the current state
+  (the IMU carries the velocity from then to now).
+- Start: v = the first roller velocity (variance σ_r²), b = g sin β u from the slope
   parameters and the heading then, with the bias bound squared (``imu_accel_bias``) per
   axis. A later restart (after bad IMU input) keeps b and its variance.
 
@@ -85,9 +86,9 @@ SLIP_TIME = ParameterSpec(
     'slip_time', 0.1, 'how long the disagreement must last before slip is reported (and '
     'the agreement before grip is)', 's', 0.01, 5.0, runtime=True)
 ROLLER_STAMP_UNCERTAINTY = ParameterSpec(
-    'roller_stamp_uncertainty', 0.1,
-    'how far a joint_states stamp may be from when its velocities were sampled: the '
-    'change of the rollers\' velocity within it widens the gate', 's', 0.0, 1.0,
+    'roller_stamp_uncertainty', 0.15,
+    'how long a joint_states stamp may lag the sampling of its velocities: a roller sample '
+    'is compared with the fused velocity of that long before it too', 's', 0.0, 1.0,
     runtime=True)
 ROLLER_VELOCITY_NOISE = ParameterSpec(
     'roller_velocity_noise', 0.02,
@@ -212,8 +213,8 @@ class SlipDetector:
         self._slip_speed = 0.0
         self._innovation = 0.0
         self._outside = False
-        #: The roller samples of the last roller_stamp_uncertainty: (stamp [ns], J w).
-        self._recent: collections.deque[tuple[int, np.ndarray]] = collections.deque()
+        #: The filter's velocity at the IMU samples of the last roller_stamp_uncertainty.
+        self._velocities: collections.deque[tuple[int, np.ndarray]] = collections.deque()
         #: b has been started from the slope's gravity (it is kept from then on).
         self._started = False
 
@@ -292,6 +293,10 @@ class SlipDetector:
         transition[0, 2] = transition[1, 3] = -dt
         self._x = transition @ self._x
         self._x[:2] += acceleration * dt
+        self._velocities.append((stamp_ns, self._x[:2].copy()))
+        while self._velocities[0][0] < stamp_ns - round(
+                (self.config.roller_stamp_uncertainty + MAX_ALIGNMENT) / NANOSECONDS):
+            self._velocities.popleft()
         noise = np.diag([force_variance * dt * dt] * 2 +
                         [self.config.accel_bias_random_walk ** 2 * dt] * 2)
         self._p = transition @ self._p @ transition.T + noise
@@ -317,11 +322,11 @@ class SlipDetector:
         if abs(skew) > MAX_ALIGNMENT:
             # The IMU is late (or the rollers are): this sample is not compared.
             return self.status
-        r = self.config.roller_velocity_noise ** 2 + self._roller_change(stamp_ns, z) ** 2
-        # The roller sample at the filter's time, by the last acceleration.
-        z = z + (self._acceleration - self._x[2:]) * skew
+        r = self.config.roller_velocity_noise ** 2
+        # The current estimate at the roller stamp, by the last acceleration.
+        now = self._x[:2] - (self._acceleration - self._x[2:]) * skew
         if not self._initialised:
-            self._x[:2] = z
+            self._x[:2] = z + (self._acceleration - self._x[2:]) * skew
             self._p[:2, :] = 0.0
             self._p[:, :2] = 0.0
             self._p[0, 0] = self._p[1, 1] = r
@@ -329,7 +334,10 @@ class SlipDetector:
             self._reason = ''
             return self.status
         events.latest_ns = stamp_ns
-        innovation = z - self._x[:2]
+        innovation = min((z - v for v in self._velocities_since(stamp_ns)),
+                         key=lambda y: float(y @ y), default=z - now)
+        if float((z - now) @ (z - now)) <= float(innovation @ innovation):
+            innovation = z - now
         s = self._p[:2, :2] + r * np.eye(2)
         d = math.sqrt(max(float(innovation @ np.linalg.solve(s, innovation)), 0.0))
         self._innovation = d
@@ -357,19 +365,11 @@ class SlipDetector:
                 self._end_event(events.inside_since_ns)
         return self.status
 
-    def _roller_change(self, stamp_ns: int, z: np.ndarray) -> float:
-        """Δ: how much J w changed within the last roller_stamp_uncertainty [m/s], from
-        the last sample before it on: after a gap in the samples (the driver's process held
-        up) the first one may carry all the change of the gap."""
-        recent = self._recent
-        window = round(self.config.roller_stamp_uncertainty / NANOSECONDS)
-        if recent and recent[-1][0] > stamp_ns:
-            recent.clear()
-        while len(recent) > 1 and recent[1][0] <= stamp_ns - window:
-            recent.popleft()
-        change = max((float(np.hypot(*(z - earlier))) for _, earlier in recent), default=0.0)
-        recent.append((stamp_ns, z))
-        return change
+    def _velocities_since(self, stamp_ns: int) -> list[np.ndarray]:
+        """The filter's velocities at the IMU samples within roller_stamp_uncertainty
+        before ``stamp_ns`` (none after it)."""
+        start = stamp_ns - round(self.config.roller_stamp_uncertainty / NANOSECONDS)
+        return [v for when, v in self._velocities if start <= when <= stamp_ns]
 
     def _correct(self, innovation: np.ndarray, s: np.ndarray, r: float) -> None:
         gain = self._p[:, :2] @ np.linalg.inv(s)

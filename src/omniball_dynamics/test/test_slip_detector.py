@@ -128,20 +128,17 @@ def test_detector_succeeds_finding_a_blocked_platform_within_0_3_s():
     rig = Rig(blocked_after(2.0, 5.0), rollers=lambda t: (0.5, 0.0))
     rig.run(2.0)
     assert rig.detector.status.state is SlipState.GRIP
-    assert not rig.detector.status.rollers_refused
-    rig.run(0.03)
-    # Outside the gate from the block's first roller sample on: the rollers are refused
-    # (the odometry follows the fused velocity) before slip is sure.
-    status = rig.detector.status
-    assert status.rollers_refused and not status.slipping
-    rig.run(0.27)
+    rig.run(0.3)
     status = rig.detector.status
     assert status.slipping, rig.events
     detected = next(t for t, state in rig.events if state is SlipState.SLIPPING)
-    # slip_time 0.1 s after the first sample outside the gate (the first roller sample
-    # of the block, ≤ 10 ms in): 0.10-0.12 s.
+    # A roller sample may lag its stamp by up to τ = 0.15 s, so it is matched against the
+    # fused velocities of the last 0.15 s, which hold the 0.5 m/s before the block until
+    # 0.15 s into it; from then on every sample is outside the gate, and slip_time = 0.1 s
+    # later the slip is reported: 0.25-0.27 s after the block (10 ms roller period).
     assert detected - 2.0 <= 0.3
-    assert detected - 2.0 == pytest.approx(0.11, abs=0.015)
+    assert detected - 2.0 == pytest.approx(0.26, abs=0.015)
+    assert status.rollers_refused
     assert status.slip_speed == pytest.approx(0.5, abs=0.05)
     variance_early = status.velocity_covariance[0, 0]
     rig.run(2.6)
@@ -154,19 +151,22 @@ def test_detector_succeeds_finding_a_blocked_platform_within_0_3_s():
     status = rig.detector.status
     assert status.state is SlipState.GRIP
     assert status.events == 1
-    # The event lasted from the block's first sample to the first one after it.
-    assert status.last_duration == pytest.approx(3.0, abs=0.03)
+    # The event lasted from its first sample outside the gate (0.15 s into the block) to
+    # the first one inside after it (at 5 s, the rollers' 0.5 m/s matching at once).
+    assert status.last_duration == pytest.approx(3.0 - 0.15, abs=0.03)
 
 
 def test_detector_succeeds_finding_a_platform_sliding_while_the_rollers_hold():
     # Pushed from rest at 1 m/s² while the rollers stay at 0.
     rig = Rig(lambda t: (max(t - 1.0, 0.0) * 1.0, 0.0), rollers=lambda t: (0.0, 0.0))
     rig.run(1.0)
-    rig.run(0.3)
+    rig.run(0.4)
     assert rig.detector.status.slipping, rig.events
     detected = next(t for t, state in rig.events if state is SlipState.SLIPPING)
-    # 4σ of S ≈ 0.02 m/s: 0.08 m/s reached 0.08 s in, then slip_time 0.1 s: ≈ 0.18-0.2 s.
-    assert detected - 1.0 <= 0.3
+    # Matched against the fused velocities of the last τ = 0.15 s, the rollers' 0 is
+    # 1 m/s² × (t − 0.15 s) away; outside the 4σ = 0.08 m/s gate from t = 0.23 s, reported
+    # slip_time = 0.1 s later: ≈ 0.33 s.
+    assert detected - 1.0 == pytest.approx(0.33, abs=0.02)
 
 
 def test_detector_fails_to_report_slip_from_non_finite_imu_samples():
@@ -218,3 +218,13 @@ def test_detector_fails_to_take_an_imu_stamp_going_back():
     assert detector.rejected['out_of_order'] == 1
     rig.run(0.1)
     assert detector.status.state is SlipState.GRIP and detector.status.events == 0
+
+
+def test_detector_fails_to_report_slip_from_roller_stamps_0_15_s_late():
+    # The driver stamps joint_states when it has the PDOs, on a loaded machine up to
+    # 0.23 s after the drives sampled them. A sample late by up to roller_stamp_uncertainty
+    # (0.15 s) matches the fused velocity of its sampling time: no slip, at the 2 m/s²
+    # ramps of the demo motion (0.3 m/s of error if it were compared with now).
+    rig = Rig(demo_motion, rollers=lambda t: demo_motion(t - 0.15))
+    rig.run(30.0)
+    assert rig.detector.status.events == 0, rig.events
