@@ -17,6 +17,9 @@ losing τ_f = b w + c σ(w) (DESIGN §3a) of the motor's torque at the roller:
   with the generalised momentum H_s w + M Jᵀ v conserved on the rolling manifold v = J w.
 - **stuck** (rollers blocked, an injected fault): w = 0; the platform, if moving, slides on
   the blocked ball until friction stops it.
+- **held by an obstacle** (:meth:`PlatformSimulator.set_obstacle`): after each step the
+  obstacle's reaction takes away the platform's velocity into it; the ball, still turned
+  by the rollers, then slips on the floor.
 
 The drive-train friction is stepped implicitly (linearised backward Euler, in substeps
 where it is stiff): at rest the smoothed Coulomb term is a damping c / w_s, and once
@@ -154,6 +157,8 @@ class PlatformSimulator:
         self.mode = ContactMode.ROLLING
         self.ball_stuck = False
         self.traction_margin = 1.0
+        #: The direction (a unit vector in odom) an obstacle stops the platform moving in.
+        self.obstacle: tuple[float, float] | None = None
 
     def set_platform(self, platform: PlatformParameters) -> None:
         """(Re)build the platform model, e.g. a new slope, keeping the motion as it is."""
@@ -210,6 +215,11 @@ class PlatformSimulator:
             if float(np.hypot(*self.platform_velocity)) > SLIP_VELOCITY_EPSILON:
                 self.mode = ContactMode.SLIPPING
         self.ball_stuck = stuck
+
+    def set_obstacle(self, blocked: tuple[float, float] | None) -> None:
+        """An obstacle holds the platform from moving along ``blocked`` (a unit vector in
+        odom), whatever the rollers do; None: nothing holds it."""
+        self.obstacle = blocked
 
     def set_traction_coefficient(self, coefficient: float | None) -> None:
         """Override μ_T (a wet or dusty floor; 0 = no grip at all); None restores it."""
@@ -278,6 +288,8 @@ class PlatformSimulator:
             self._step_blocked(dt)
         else:
             self._step_free(roller_torques, dt)
+        if self.obstacle is not None:
+            self._hold_at_obstacle()
         self.roller_angles = self.roller_angles + 0.5 * (old_speeds + self.roller_speeds) * dt
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         # Trapezoidal in position, as for the roller angles.
@@ -379,6 +391,18 @@ class PlatformSimulator:
         self.roller_speeds = self.model.inverse_inertia_matrix @ momentum
         self.platform_velocity = self._jacobian @ self.roller_speeds
         self.mode = ContactMode.ROLLING
+
+    def _hold_at_obstacle(self) -> None:
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        bx, by = self.obstacle
+        into = np.array([c * bx + s * by, -s * bx + c * by])    # Rot(yaw)ᵀ: base_link
+        pressing = float(self.platform_velocity @ into)
+        if pressing <= 0.0:
+            return
+        self.platform_velocity = self.platform_velocity - pressing * into
+        slip = self.platform_velocity - self._jacobian @ self.roller_speeds
+        if float(np.hypot(*slip)) > SLIP_VELOCITY_EPSILON:
+            self.mode = ContactMode.SLIPPING
 
     def _step_blocked(self, dt: float) -> None:
         """Rollers blocked: the platform holds on the ball's grip or slides on it."""
