@@ -118,10 +118,10 @@ def _fit(options: argparse.Namespace) -> int:
     try:
         return _fit_or_raise(options)
     except BagUnreadable as error:
-        print(f'identify fit: {error}\nno parameter file written', file=sys.stderr)
+        print(f'identify fit: {error}; no parameter file written', file=sys.stderr)
         return 2
     except IdentificationError as error:
-        print(f'identify fit: {error}\nno parameter file written', file=sys.stderr)
+        print(f'identify fit: {error}; no parameter file written', file=sys.stderr)
         return 1
 
 
