@@ -4,24 +4,15 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from omniball_kinematics.package_files import shipped_file
+
 SHARED_CONFIG_NAME = 'omniball.yaml'
 
 
 def shared_config_path() -> Path:
-    """share/omniball_driver/config/omniball.yaml from the ament index (colcon install),
-    else the copy beside the sources (an editable install, as `make setup` makes)."""
-    try:
-        from ament_index_python.packages import (PackageNotFoundError,
-                                                 get_package_share_directory)
-    except ImportError:
-        pass
-    else:
-        try:
-            share = Path(get_package_share_directory('omniball_driver'))
-            return share / 'config' / SHARED_CONFIG_NAME
-        except (PackageNotFoundError, OSError):  # OSError: no AMENT_PREFIX_PATH at all
-            pass
-    return Path(__file__).resolve().parents[1] / 'config' / SHARED_CONFIG_NAME
+    """share/omniball_driver/config/omniball.yaml, installed or beside the sources."""
+    return shipped_file('omniball_driver', f'config/{SHARED_CONFIG_NAME}',
+                        Path(__file__).resolve().parents[1])
 
 
 def with_shared_config(args: list[str]) -> list[str]:

@@ -21,6 +21,7 @@ import yaml
 
 from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformParameters,
                                               reason_invalid)
+from omniball_kinematics.package_files import shipped_file
 from omniball_kinematics.parameter_spec import (CAN_BUS_PARAMETERS, DRIVE_TRAIN_PARAMETERS,
                                                 FRAME_PARAMETERS, GEOMETRY_PARAMETERS,
                                                 NODE_IDS, ParameterSpec, Value, defaults)
@@ -67,19 +68,8 @@ TABLE1_FRICTION_PLANT = 'plant_table1_friction.yaml'
 
 
 def shipped_config_file(name: str) -> Path:
-    """share/omniball_sim/config/``name`` from the ament index (colcon install), else the
-    copy beside the sources (an editable install)."""
-    try:
-        from ament_index_python.packages import (PackageNotFoundError,
-                                                 get_package_share_directory)
-    except ImportError:
-        pass
-    else:
-        try:
-            return Path(get_package_share_directory('omniball_sim')) / 'config' / name
-        except (PackageNotFoundError, OSError):  # OSError: no AMENT_PREFIX_PATH at all
-            pass
-    return Path(__file__).resolve().parents[1] / 'config' / name
+    """share/omniball_sim/config/``name``, installed or beside the sources."""
+    return shipped_file('omniball_sim', f'config/{name}', Path(__file__).resolve().parents[1])
 
 
 class PlantFileError(ValueError):
