@@ -55,4 +55,24 @@
     velocity_loop_ki: 56.0      # A/rad
     max_current: 15.0           # A
     plant_params_file: ""       # platform values of the simulated robot alone; "": these
+    # Embedded simulator: the platform's IMU (REP 145), its noise and biases those of a TDK
+    # ICM-42688-P, and a floor that makes the ball slip on purpose (0: none)
+    imu_rate: 200.0             # Hz, imu
+    imu_frame: imu_link
+    imu_gyro_noise_density: 0.00004887  # rad/s/√Hz (0.0028 °/s/√Hz)
+    imu_gyro_bias: 0.008727     # rad/s, bound at start (zero-rate offset ±0.5 °/s)
+    imu_gyro_bias_random_walk: 0.00001  # rad/s/√s (an assumption)
+    imu_seed: 0
+    obstacle_x: 0.0             # m, a wall across odom's x that holds the platform
+    obstacle_hold_time: 3.0     # s, then it gives way (0: never)
+    patch_start_x: 0.0          # m, a low-friction patch from here …
+    patch_end_x: 0.0            # m, … to here (equal: none)
+    patch_traction: 0.05        # μ_T on the patch
+    imu_x: 0.1                  # m, imu_link in base_link
+    imu_y: 0.0                  # m
+    imu_z: 0.11                 # m
+    imu_yaw: 0.0                # rad
+    imu_accel_noise_density: 0.0006865  # m/s²/√Hz (70 µg/√Hz)
+    imu_accel_bias: 0.1961      # m/s², bound at start (zero-g offset ±20 mg)
+    imu_accel_bias_random_walk: 0.001  # m/s²/√s (an assumption)
     use_intra_process_comms: true  # hand messages to nodes of this process directly

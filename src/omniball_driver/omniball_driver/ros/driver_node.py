@@ -60,7 +60,9 @@ from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
                                                   IntraProcessSubscription)
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
+from omniball_sim.floor_features import FLOOR_FEATURE_NAMES, FloorLayout
 from omniball_sim.ros.ground_truth import TOPIC as GROUND_TRUTH_TOPIC
+from omniball_sim.ros.imu_publisher import ImuPublisher
 from omniball_sim.ros.ground_truth import OdometryCheck, fill_odometry
 from omniball_sim.sim_parameters import PLATFORM_NAMES, simulator_config_from
 
@@ -239,6 +241,8 @@ class DriverEndpoints:
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self.simulator: EmbeddedSimulator | None = None
         self._odometry_check: OdometryCheck | None = None
+        #: The simulated robot's IMU (REP 145), while the embedded simulator runs.
+        self._imu: ImuPublisher | None = None
         self.controller: DriveController | None = None
         IntraProcessSubscription(self, JointState, 'roller_setpoints', self._on_setpoints,
                                  QoSProfile(depth=10), intra_process)
@@ -331,7 +335,15 @@ class DriverEndpoints:
         self._ground_truth_msg.child_frame_id = p['base_frame']
         self._odometry_check = OdometryCheck(self, self.simulator.robot.ground_truth,
                                                 p['use_intra_process_comms'])
+        self.simulator.robot.set_floor(FloorLayout.from_values(p.values))
+        if self._imu is None:
+            self._imu = ImuPublisher(self, self._imu_truth, p.values)
         return f'embedded simulator (virtual channel {self.simulator.channel})'
+
+    def _imu_truth(self):
+        """What the simulated IMU measures from (timer callback; None without a simulator)."""
+        simulator = self.simulator
+        return simulator.robot.imu_truth() if simulator is not None else None
 
     def _controller_settings(self, description: str) -> ControllerSettings:
         p = self._params
@@ -351,10 +363,13 @@ class DriverEndpoints:
 
     def _reconfigure(self, changed: set[str]) -> None:
         """What may change at run time besides max_roller_speed, read at every setpoint: the
-        floor under the embedded simulator's robot and the frames of its ground truth."""
+        floor under the embedded simulator's robot (slope, friction, an obstacle, a
+        low-friction patch) and the frames of its ground truth."""
         p = self._params
         if changed & PLATFORM_NAMES and self.simulator is not None:
             self.simulator.robot.set_platform(simulator_config_from(p.values).platform)
+        if changed & FLOOR_FEATURE_NAMES and self.simulator is not None:
+            self.simulator.robot.set_floor(FloorLayout.from_values(p.values))
         if changed & {'odom_frame', 'base_frame'}:
             self._ground_truth_msg.header.frame_id = p['odom_frame']
             self._ground_truth_msg.child_frame_id = p['base_frame']

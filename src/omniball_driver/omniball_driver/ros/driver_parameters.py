@@ -25,6 +25,8 @@ from omniball_kinematics.parameter_spec import (CAN_BUS_PARAMETERS, DRIVE_TRAIN_
                                                 MAX_ROLLER_SPEED, USE_INTRA_PROCESS_COMMS,
                                                 ParameterSpec, Refusal, Value,
                                                 frame_refusals)
+from omniball_sim.floor_features import FLOOR_FEATURE_PARAMETERS
+from omniball_sim.imu_sensor import IMU_SENSOR_PARAMETERS
 from omniball_sim.sim_parameters import DRIVE_EDS_PARAMETER, SIMULATOR_ONLY_PARAMETERS
 
 FALLBACK_TO_SIM = ParameterSpec('fallback_to_sim', True,
@@ -34,7 +36,8 @@ DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     GEOMETRY_PARAMETERS + CAN_BUS_PARAMETERS + DRIVE_TRAIN_PARAMETERS + CONTROLLER_PARAMETERS +
     (FALLBACK_TO_SIM, MAX_ROLLER_SPEED, DRIVE_EDS_PARAMETER, USE_INTRA_PROCESS_COMMS) +
     FRAME_PARAMETERS +
-    PLATFORM_PARAMETERS + SIMULATOR_ONLY_PARAMETERS)
+    PLATFORM_PARAMETERS + SIMULATOR_ONLY_PARAMETERS + IMU_SENSOR_PARAMETERS +
+    FLOOR_FEATURE_PARAMETERS)
 
 
 #: The largest target velocity 0x60FF (INTEGER32) can carry [increments/s].
