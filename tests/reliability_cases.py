@@ -483,6 +483,38 @@ CASES: tuple[Case, ...] = (
          'test_check_drives.py)',
          'correct the EDS or the argument',
          ('test_driver_dictionaries.py::test_check_drives_fails_naming_what_the_drive_refuses',)),
+    Case('ball_blocked', None,
+         'ball blocked: an obstacle holds the platform while the rollers push at 0.5 m/s '
+         '(with `use_imu`)',
+         'the odometry stops counting the rollers\' distance and integrates the IMU-fused '
+         'velocity, its covariance growing; the drives keep their command (slip is an '
+         'operating condition, not a fault)',
+         f'0.3 s + {M} to the slip WARN, from the ground truth at the wall '
+         '(`roller_stamp_uncertainty` 0.15 + `slip_time` 0.1 s); the odometry advancing '
+         '≤ 10 % of the rollers\' 1.5 m during a 3 s block', round(0.3 + SCHEDULING_MARGIN, 3),
+         'slip reported 0.26-0.29 s after the wall (0.34 s under heavy load); odometry '
+         'advance 0.055-0.078 m of 1.5 m (3.7-5.2 %)',
+         'WARN `slip: the ball slips at 0.51 m/s (rollers and imu disagree by 24.9 sigma); '
+         'odometry follows the imu`; traction status WARN, `slipping: true`, slip speed, '
+         'events, slip time; without an IMU the status says slip cannot be measured',
+         'the obstacle gives way or the robot backs off: INFO `grip again after … s of slip; '
+         'odometry follows the rollers`, `slip events` counted',
+         ('test_slip.py::test_obstacle_succeeds_being_reported_as_slip_and_odometry_fails_to_'
+          'run_away',)),
+    Case('low_friction_floor', None,
+         'low-friction floor (a patch of μ_T 0.05: 2.7 N of grip against the 22 N of 2 m/s²), '
+         'and the IMU itself bad (NaN, stamps going back, frozen, silent)',
+         'as for a blocked ball; bad IMU input is refused and counted, and slip is then '
+         '"cannot be measured" (never reported from bad data); no false slip on a flat floor '
+         'or a 10° slope with the default noise and a bias',
+         'n/a: no bound asserted (reported within the test\'s wait)', None,
+         'slip reported 0.22-0.28 s after a 1 m/s Twist from rest (0.58 s under load)',
+         'as for a blocked ball; WARN `slip cannot be measured: …`, `imu rejected '
+         'non_finite` / `out_of_order` / `frozen`, `imu silences` counted',
+         'rolling off the patch: grip again; good IMU data: measured again',
+         ('test_slip.py::test_low_friction_patch_succeeds_being_reported_as_slip',
+          'test_slip.py::test_noisy_biased_imu_fails_to_report_slip_that_is_not_there',
+          'test_slip.py::test_bad_imu_input_fails_to_be_reported_as_slip')),
     Case('random_inputs', None,
          'random CAN frames at the driver, random Twists through cmd_vel_node, random setpoint '
          'and torque messages at the driver (hypothesis)',
