@@ -19,8 +19,8 @@ from reliability_cases import bound
 from reliability_support import (JOINTS, LENIENT_WATCH, UDP_ONLY, Stream, Suite, at_rest, near,
                                  published_at, settled_since, target_velocities, torque_offsets)
 from sensor_msgs.msg import Imu, JointState
-from support import (REPO, FrameRecorder, set_parameter_over_dds, start_executable, stop_process,
-                     wait_for)
+from support import (REPO, FrameRecorder, set_parameter_over_dds, start_executable,
+                     status_values, stop_process, wait_for)
 
 from omniball_kinematics.ros import diagnostics
 
@@ -99,20 +99,11 @@ def test_non_finite_and_absurd_inputs_fail_to_reach_can_or_odom(ros, capfd):
         for bad in ([math.nan, 1.0], [math.inf, 0.0], [1e9, 0.0]):
             probe.setpoint_publisher.publish(JointState(name=JOINTS, velocity=bad))
         probe.torque(math.nan, 0.0)
-        now = node.get_clock().now().to_msg()
-        for positions, velocities in (([math.nan, 0.0], [0.0, 0.0]),
-                                      ([0.0, 0.0], [0.0, math.inf]),
-                                      ([0.0, 0.0], [0.0, 900.0])):   # above 500 rad/s
-            msg = JointState(name=JOINTS, position=positions, velocity=velocities)
-            msg.header.stamp = now
-            joints.publish(msg)
         not_finite = Imu()
         not_finite.orientation.w = math.nan
         not_a_rotation = Imu()                       # |q| = 5, no rate: no heading at all
         not_a_rotation.orientation.w = 5.0
         not_a_rotation.angular_velocity_covariance[0] = -1.0
-        imu.publish(not_finite)
-        imu.publish(not_a_rotation)
 
         # Each refused with its reason counted, by the node it reached.
         probe.wait_status(': cmd_vel', lambda v: v.get('rejected non_finite') == '3'
@@ -120,10 +111,24 @@ def test_non_finite_and_absurd_inputs_fail_to_reach_can_or_odom(ros, capfd):
         probe.wait_status('CAN bus', lambda v: v.get('setpoints refused: non-finite') == '2'
                           and v.get('setpoints refused: beyond any max_roller_speed') == '1'
                           and v.get('torques refused: non-finite') == '1', 'driver refusals')
-        probe.wait_status(': odometry', lambda v: v.get('joint_states rejected non_finite') == '2'
-                          and v.get('joint_states rejected impossible_speed') == '1'
-                          and v.get('imu rejected non_finite') == '1'
-                          and v.get('imu rejected no_heading') == '1', 'odometry refusals')
+
+        # The odometry's inputs are sent until each refusal is counted: before dynamics_node
+        # reads another publisher's joint_states, its reader keeps only the last 10 samples,
+        # which the driver's own 100 Hz sets can push one of the test's out of.
+        def odometry_refused(messages) -> bool:
+            for positions, velocities in (([math.nan, 0.0], [0.0, 0.0]),
+                                          ([0.0, 0.0], [0.0, math.inf]),
+                                          ([0.0, 0.0], [0.0, 900.0])):   # above 500 rad/s
+                msg = JointState(name=JOINTS, position=positions, velocity=velocities)
+                msg.header.stamp = node.get_clock().now().to_msg()
+                joints.publish(msg)
+            imu.publish(not_finite)
+            imu.publish(not_a_rotation)
+            counts = status_values(messages, ': odometry')
+            return all(int(counts.get(f'{key} rejected {reason}', 0)) >= 1 for key, reason in (
+                ('joint_states', 'non_finite'), ('joint_states', 'impossible_speed'),
+                ('imu', 'non_finite'), ('imu', 'no_heading')))
+        probe.diagnostics.wait_for(odometry_refused, 10.0, 'odometry refusals')
         probe.wait_status(': traction', lambda v: v.get(
             'roller_setpoints rejected non_finite') == '2' and v.get(
             'roller_setpoints rejected impossible_speed') == '1', 'feedforward refusals')

@@ -1,8 +1,9 @@
 """Slip measured over real DDS: the simulator's IMU against the rollers in dynamics_node.
 
 The suite (cmd_vel_node, driver_node on its embedded simulator, dynamics_node with
-``use_imu``) runs in the test's context; driver_node publishes its simulated robot's IMU
-(:class:`~omniball_sim.ros.imu_publisher.ImuPublisher`). Figures of issue 22, each with the reliability table's
+``use_imu``) runs in the test's context; the simulated IMU is published by an
+:class:`ImuPublisher` on a node of that context over the driver's simulated robot, as
+driver_node does it once wired. Figures of issue 22, each with the reliability table's
 scheduling margin (0.5 s):
 
 - blocked by an obstacle while the rollers push at 0.5 m/s for 3 s: slip reported within
@@ -27,6 +28,7 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from reliability_support import LENIENT_WATCH, TIMEOUT, Stream, Suite
@@ -34,8 +36,11 @@ from sensor_msgs.msg import Imu, JointState
 from support import ROSOUT_QOS, Inbox, stamp_seconds, status_values, wait_for
 
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
+from omniball_kinematics.parameter_spec import defaults
 from omniball_kinematics.ros import diagnostics
 from omniball_sim.floor_features import FloorLayout
+from omniball_sim.imu_sensor import IMU_SENSOR_PARAMETERS
+from omniball_sim.ros.imu_publisher import ImuPublisher
 from omniball_sim.ros.sim_node import SimNode
 
 G = 9.80665
@@ -69,9 +74,13 @@ class SlipSuite:
 
     def __init__(self, ros, driver: dict | None = None, dynamics: dict | None = None,
                  cmd_vel: dict | None = None, seed: int = 0) -> None:
-        self.suite = Suite(ros, driver={**LENIENT_WATCH, 'imu_seed': seed, **(driver or {})},
+        self.suite = Suite(ros, driver={**LENIENT_WATCH, **(driver or {})},
                            cmd_vel=cmd_vel or {},
                            dynamics={'use_imu': True, **(dynamics or {})})
+        host = ros.add(Node('imu_host', context=ros.context))
+        values = {**defaults(IMU_SENSOR_PARAMETERS), 'imu_seed': seed}
+        # What driver_node does on its simulator (one line there).
+        self.imu = ImuPublisher(host, self.suite.robot.imu_truth, values)
         self.probe = self.suite.wait_ready()
         self.logs = Inbox(self.probe.node, Log, '/rosout', ROSOUT_QOS)
         self.imu_inbox = Inbox(self.probe.node, Imu, 'imu', 50)

@@ -62,7 +62,6 @@ from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 from omniball_sim.floor_features import FLOOR_FEATURE_NAMES, FloorLayout
 from omniball_sim.ros.ground_truth import TOPIC as GROUND_TRUTH_TOPIC
-from omniball_sim.ros.imu_publisher import ImuPublisher
 from omniball_sim.ros.ground_truth import OdometryCheck, fill_odometry
 from omniball_sim.sim_parameters import PLATFORM_NAMES, simulator_config_from
 
@@ -241,8 +240,6 @@ class DriverEndpoints:
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self.simulator: EmbeddedSimulator | None = None
         self._odometry_check: OdometryCheck | None = None
-        #: The simulated robot's IMU (REP 145), while the embedded simulator runs.
-        self._imu: ImuPublisher | None = None
         self.controller: DriveController | None = None
         IntraProcessSubscription(self, JointState, 'roller_setpoints', self._on_setpoints,
                                  QoSProfile(depth=10), intra_process)
@@ -336,14 +333,7 @@ class DriverEndpoints:
         self._odometry_check = OdometryCheck(self, self.simulator.robot.ground_truth,
                                                 p['use_intra_process_comms'])
         self.simulator.robot.set_floor(FloorLayout.from_values(p.values))
-        if self._imu is None:
-            self._imu = ImuPublisher(self, self._imu_truth, p.values)
         return f'embedded simulator (virtual channel {self.simulator.channel})'
-
-    def _imu_truth(self):
-        """What the simulated IMU measures from (timer callback; None without a simulator)."""
-        simulator = self.simulator
-        return simulator.robot.imu_truth() if simulator is not None else None
 
     def _controller_settings(self, description: str) -> ControllerSettings:
         p = self._params
