@@ -54,23 +54,43 @@ class Flood:
     """Publishes ``make()`` at RATE on a thread, paced against absolute deadlines."""
 
     def __init__(self, publish: Callable[[object], None], make: Callable[[], object]) -> None:
-        self.make = make
+        self._make = make
         self._publish = publish
         self.sent = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name='flood')
         self.started = time.monotonic()
+        #: When the first message of the last :meth:`switch` was published (monotonic).
+        self.switched_at: float | None = None
+        self._switched = threading.Event()
+        self._pending: Callable[[], object] | None = None
 
     def start(self) -> None:
         self.started = time.monotonic()
         self._thread.start()
 
+    def switch(self, make: Callable[[], object]) -> float:
+        """Publish ``make()`` from now on; the time its first message went out. That, not
+        the call, starts the clock: this process can be descheduled between the two, and
+        what is measured is the node's answer to the command it was sent."""
+        self._switched.clear()
+        self._pending = make
+        if not self._switched.wait(5.0):
+            raise AssertionError('the flood published nothing for 5 s after the switch')
+        return self.switched_at
+
     def _run(self) -> None:
         period = 1.0 / RATE
         due = time.monotonic()
         while not self._stop.is_set():
-            self._publish(self.make())
+            pending, self._pending = self._pending, None
+            if pending is not None:
+                self._make = pending
+            self._publish(self._make())
             self.sent += 1
+            if pending is not None:
+                self.switched_at = time.monotonic()
+                self._switched.set()
             due += period
             # Pacing the stream (its rate), not a synchronisation.
             delay = due - time.monotonic()
@@ -178,13 +198,14 @@ def test_cmd_vel_at_1khz_succeeds_for_half_a_minute_without_backlog(ros, record_
             assert accepted > 0.0, (accepted, sent_rate)
             check_service(watch, flood.started, end, record_property)
             # The latest command takes effect at once: zero, and 0.3 m/s stop at 2 m/s².
-            switched = time.monotonic()
-            flood.make = Twist
+            switched = flood.switch(Twist)
             rest = rollers_at_rest_after(watch, switched)
         finally:
             flood.stop()
         record_property('after the stream: rollers at rest [s]', round(rest, 3))
-        assert rest <= bound('load'), rest
+        # A watchdog stop here ('setpoint timeouts' above 0) would mean the zeros never
+        # came through: a backlog in the transport, not the node.
+        assert rest <= bound('load'), (rest, watch.status('CAN bus'))
     finally:
         output = stop_process(process)
     assert process.returncode == 0, output
@@ -216,13 +237,14 @@ def test_setpoints_at_1khz_succeed_for_half_a_minute_without_backlog(ros, record
             assert float(bus['bus load [%]']) < 20.0, bus
             speeds = watch.joint_states.last().velocity
             assert abs(speeds[0] - 5.0) < 0.2 and abs(speeds[1] + 5.0) < 0.2, speeds
-            switched = time.monotonic()
-            flood.make = lambda: JointState(name=JOINTS, velocity=[0.0, 0.0])
+            switched = flood.switch(lambda: JointState(name=JOINTS, velocity=[0.0, 0.0]))
             rest = rollers_at_rest_after(watch, switched)
         finally:
             flood.stop()
         record_property('after the stream: rollers at rest [s]', round(rest, 3))
-        assert rest <= bound('load'), rest
+        # A watchdog stop here ('setpoint timeouts' above 0) would mean the zeros never
+        # came through: a backlog in the transport, not the node.
+        assert rest <= bound('load'), (rest, watch.status('CAN bus'))
     finally:
         output = stop_process(process)
     assert process.returncode == 0, output

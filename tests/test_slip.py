@@ -196,6 +196,12 @@ def test_noisy_biased_imu_fails_to_report_slip_that_is_not_there(ros, slope, rec
     rig = SlipSuite(ros, driver=floor, dynamics=floor, cmd_vel={'max_linear_accel': 1.0},
                     seed=11)
     probe = rig.probe
+    # Until its drives are enabled the robot coasts down the slope (2.3 m in the 7 s of
+    # simulated time before it, measured), and the enable brakes it at once: a true slip,
+    # which may come. The run is what must not report any: its events are counted from here.
+    before = int(rig.status_after(time.monotonic(), 'a traction status before the run')[
+        'slip events'])
+    run_started = time.time()
     twists = random_twists(5, 0.7)
     index = [0]
     with Stream(lambda: probe.twist(*twists[index[0] % len(twists)])):
@@ -210,8 +216,8 @@ def test_noisy_biased_imu_fails_to_report_slip_that_is_not_there(ros, slope, rec
         status = rig.status_after(ended + 1.0, 'a traction status after the run')
     record_property(f'false slip ({slope:.3f} rad): innovation at the end [sigma]',
                     status['slip innovation [sigma]'])
-    assert status['slip events'] == '0', status
-    assert not warnings(rig.logs, SLIP_WARN)
+    assert int(status['slip events']) == before, status
+    assert not [line for line in warnings(rig.logs, SLIP_WARN) if log_time(line) >= run_started]
 
 
 # -- sim_node's IMU ---------------------------------------------------------------------------

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import threading
 import time
 from enum import Enum
@@ -68,6 +69,9 @@ from omniball_sim.sim_parameters import PLATFORM_NAMES, simulator_config_from
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 #: The python-can interface that selects the embedded simulator.
 VIRTUAL_INTERFACE = 'virtual'
+#: A refused setpoint or torque is logged at most once in this long per topic and reason
+#: (each one is counted in /diagnostics) [s].
+REFUSAL_LOG_PERIOD = 1.0
 #: How often the log repeats that the simulator runs in place of the bus [s].
 SIMULATED_WARN_PERIOD = 10.0
 #: A ROS-time read bracketed by monotonic reads further apart than this was interrupted
@@ -215,6 +219,9 @@ class DriverEndpoints:
                                  p['rated_torque'])
         self._rejected = {(topic, reason): 0 for topic in ('setpoints', 'torques')
                           for reason in Rejected}
+        #: When each (topic, reason) was last logged (monotonic): throttled apart, so that
+        #: one kind of refusal cannot hide another in the log.
+        self._refusal_logged: dict[tuple[str, Rejected], float] = {}
         self._torque_clamped = 0
         self._speed_limit = RollerSpeedLimit()
         #: Why the drives must not be enabled (a unit parameter refused at start), or None.
@@ -368,9 +375,12 @@ class DriverEndpoints:
     def _refuse(self, topic: str, reason: Rejected, detail: str, msg: JointState,
                 values) -> None:
         self._rejected[(topic, reason)] += 1
-        self.get_logger().warn(
-            f'{topic} refused ({reason.value}{detail}): names {quote(msg.name)}, values '
-            f'{quote(values)}; commanding zero', throttle_duration_sec=1.0)
+        now = time.monotonic()
+        if now - self._refusal_logged.get((topic, reason), -math.inf) >= REFUSAL_LOG_PERIOD:
+            self._refusal_logged[(topic, reason)] = now
+            self.get_logger().warn(
+                f'{topic} refused ({reason.value}{detail}): names {quote(msg.name)}, values '
+                f'{quote(values)}; commanding zero')
         if topic == 'setpoints':
             self.controller.refuse_setpoints()
         else:
