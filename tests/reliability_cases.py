@@ -1,9 +1,9 @@
 """The reliability table (issue 6) as data: one entry per case, each naming its tests.
 
 The tests take their time-to-safe bounds from here (:func:`bound`), so the table cannot
-promise what the tests do not check; test_reliability_readme.py checks that the README's
-table is :func:`markdown_table` of these entries, that every test named exists, and that
-every row of the issue has its entry. Regenerate the README section with
+promise what the tests do not check; test_reliability_doc.py checks that the table in
+doc/reliability.md is :func:`markdown_table` of these entries, that every test named exists,
+and that every row of the issue has its entry. Regenerate that table with
 ``.venv/bin/python tests/reliability_cases.py``.
 
 A bound is what a test asserts: the time from the fault to the safe state, made of the
@@ -21,7 +21,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-README = Path(__file__).resolve().parents[1] / 'README.md'
+RELIABILITY_DOC = Path(__file__).resolve().parents[1] / 'doc' / 'reliability.md'
 #: Scheduling margin of every time-to-safe bound [s]. The emulated drives, their master and
 #: the probes share the test process, and a time to a safe state measured across a pause
 #: of that process grows by the pause. Beside cpu_load.py and other test runs (load average
@@ -590,7 +590,7 @@ def _cell(text: str) -> str:
 
 
 def markdown_table(cases: tuple[Case, ...] = CASES) -> str:
-    """The README's reliability table: one row per case, its tests in the last column."""
+    """The reliability table of doc/reliability.md: one row per case, its tests last."""
     lines = ['| case | safe state | time to safe state (asserted bound; measured) '
              '| what the user is told | recovery | tests |',
              '|---|---|---|---|---|---|']
@@ -606,16 +606,16 @@ def markdown_table(cases: tuple[Case, ...] = CASES) -> str:
     return '\n'.join(lines)
 
 
-def with_table(readme: str, table: str | None = None) -> str:
-    """The README with the text between the markers replaced by the table (the markers are
-    appended first if the README has none)."""
+def with_table(document: str, table: str | None = None) -> str:
+    """The document with the text between the markers replaced by the table (the markers are
+    appended first if the document has none)."""
     table = markdown_table() if table is None else table
-    if START_MARKER not in readme:
-        readme = readme.rstrip('\n') + f'\n\n{START_MARKER}\n{END_MARKER}\n'
-    start = readme.index(START_MARKER) + len(START_MARKER)
-    return readme[:start] + '\n' + table + '\n' + readme[readme.index(END_MARKER):]
+    if START_MARKER not in document:
+        document = document.rstrip('\n') + f'\n\n{START_MARKER}\n{END_MARKER}\n'
+    start = document.index(START_MARKER) + len(START_MARKER)
+    return document[:start] + '\n' + table + '\n' + document[document.index(END_MARKER):]
 
 
 if __name__ == '__main__':
-    README.write_text(with_table(README.read_text()))
-    sys.stdout.write(f'{README}: reliability table written ({len(CASES)} cases)\n')
+    RELIABILITY_DOC.write_text(with_table(RELIABILITY_DOC.read_text()))
+    sys.stdout.write(f'{RELIABILITY_DOC}: reliability table written ({len(CASES)} cases)\n')

@@ -1,5 +1,5 @@
 """`make bench` keeps working: its quick mode, run on the ROS-free scenarios, writes the
-JSON and prints the table. Speed itself is never asserted here (README: Benchmarks)."""
+JSON and prints the table. Speed itself is never asserted here (doc/benchmarks.md)."""
 
 from __future__ import annotations
 

@@ -333,7 +333,7 @@ SWITCH_INTERVAL_REPORTER = (
 
 
 def test_run_nodes_succeeds_giving_its_process_a_half_millisecond_switch_interval(ros):
-    # CPython's default is 5 ms; the README's Twist → RPDO1 figures are with 0.5 ms.
+    # CPython's default is 5 ms; doc/benchmarks.md's Twist → RPDO1 figures are with 0.5 ms.
     result = subprocess.run([sys.executable, '-c', SWITCH_INTERVAL_REPORTER], env=ros.env(),
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stdout + result.stderr

@@ -192,7 +192,7 @@ def test_cmd_vel_at_1khz_succeeds_for_half_a_minute_without_backlog(ros, record_
             record_property('cmd_vel_node accepted rate [Hz]', round(accepted, 1))
             # The executor keeps taking it in; how fast is make bench's figure, not a test's
             # (in the full suite, after test_reliability_commands, it took 62-87 Hz where it
-            # took 987 Hz alone at the last stop: see the README's Benchmarks). What it cannot
+            # took 987 Hz alone at the last stop: see doc/benchmarks.md). What it cannot
             # take, the reader's keep-last-10 history drops, oldest first, so no backlog
             # builds: the zero below shows that.
             assert accepted > 0.0, (accepted, sent_rate)

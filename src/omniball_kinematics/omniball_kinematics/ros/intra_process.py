@@ -5,7 +5,7 @@ Without it, a message that bringup's nodes pass to one another (roller_setpoints
 joint_states, feedforward_torque, odom) is serialised, carried by DDS, found by the
 executor in a wait of its own and deserialised again: a second DDS hop on the way from a
 Twist to the bus, and the executor's bookkeeping around each take was the largest cost of
-the suite at rest (README, "where the time goes").
+the suite at rest (doc/benchmarks.md, "where the time goes").
 
 An :class:`IntraProcessPublisher` publishes each message over DDS, then hands the same
 object to every :class:`IntraProcessSubscription` of its topic (the resolved name, so

@@ -1,12 +1,13 @@
-"""The README's reliability table is the table of tests/reliability_cases.py, every test it
-names exists, and every row of issue 6 has its case (no ROS needed)."""
+"""The reliability table of doc/reliability.md is the table of tests/reliability_cases.py,
+every test it names exists, and every row of issue 6 has its case (no ROS needed)."""
 
 from __future__ import annotations
 
 import ast
 from pathlib import Path
 
-from reliability_cases import CASES, END_MARKER, README, START_MARKER, markdown_table, with_table
+from reliability_cases import (CASES, END_MARKER, RELIABILITY_DOC, START_MARKER, markdown_table,
+                               with_table)
 
 TESTS = Path(__file__).resolve().parent
 
@@ -28,11 +29,11 @@ ISSUE_ROWS = (
 )
 
 
-def test_readme_table_succeeds_matching_the_cases():
-    readme = README.read_text()
-    assert readme.count(START_MARKER) == 1 and readme.count(END_MARKER) == 1
-    assert with_table(readme) == readme, (
-        'README.md reliability table is out of date: run .venv/bin/python '
+def test_doc_table_succeeds_matching_the_cases():
+    document = RELIABILITY_DOC.read_text()
+    assert document.count(START_MARKER) == 1 and document.count(END_MARKER) == 1
+    assert with_table(document) == document, (
+        'doc/reliability.md reliability table is out of date: run .venv/bin/python '
         'tests/reliability_cases.py')
 
 
@@ -61,6 +62,6 @@ def test_cases_succeed_covering_every_row_of_the_issue():
 
 
 def test_table_fails_to_hide_a_changed_case():
-    # The check can fail: a table from other data differs from the README's.
+    # The check can fail: a table from other data differs from the document's.
     changed = markdown_table(CASES[:-1])
-    assert with_table(README.read_text(), changed) != README.read_text()
+    assert with_table(RELIABILITY_DOC.read_text(), changed) != RELIABILITY_DOC.read_text()
