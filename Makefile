@@ -14,7 +14,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_STATIC_PEERS :=
 export PYTHONUNBUFFERED := 1
 
-.PHONY: help setup run bringup validate identify test test-stress bench clean
+.PHONY: help setup run bringup validate identify test unit lint test-stress bench clean
 
 help:
 	@echo "make setup     create .venv with ROS 2 Jazzy (PyPI) and the four packages"
@@ -23,16 +23,20 @@ help:
 	@echo "make bringup   the suite alone, waiting for Twist on /cmd_vel"
 	@echo "make validate  the paper's figures and the validation report in out/validation"
 	@echo "make identify  identify a simulated robot unlike the model; compare both models"
-	@echo "make test      the whole test suite"
+	@echo "make test      the whole test suite (PKG=omniball_sim: that package's unit tests)"
+	@echo "make unit      the four packages' unit tests, in seconds (PKG=omniball_sim: one)"
+	@echo "make lint      flake8 with the pep257 docstring rules, as ament does (.flake8)"
 	@echo "make test-stress  the whole test suite beside one busy process per core"
 	@echo "make bench     benchmarks: table on stdout, JSON in bench/results/"
 
 setup: $(STAMP)
 
 # Re-runs only when the pins or a package's setup files change.
-$(STAMP): requirements.txt $(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg)
+$(STAMP): requirements.txt requirements-dev.txt \
+		$(foreach p,$(PACKAGES),src/$(p)/setup.py src/$(p)/setup.cfg)
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -r requirements.txt \
+		-r requirements-dev.txt
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps \
 		--no-build-isolation $(foreach p,$(PACKAGES),-e src/$(p))
 	@# setup.cfg puts executables in lib/<pkg> for `ros2 run`; link them into bin too.
@@ -58,8 +62,19 @@ IDENTIFY_DURATION ?= 90
 identify: setup
 	$(BIN)/python -m benchmarks.identify --duration $(IDENTIFY_DURATION) --workdir out/identify
 
+# PKG=<package>: that package's unit tests alone (src/<package>/test), as `make unit` runs them.
+UNIT_DIRS = $(if $(PKG),$(if $(filter $(PKG),$(PACKAGES)),src/$(PKG)/test,\
+	$(error PKG=$(PKG) is not one of: $(PACKAGES))),$(foreach p,$(PACKAGES),src/$(p)/test))
 test: setup
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(if $(PKG),$(UNIT_DIRS))
+
+# The libraries' unit tests, without ROS nodes or processes (what `colcon test` runs).
+unit: setup
+	$(BIN)/python -m pytest $(UNIT_DIRS)
+
+# Configured once, in .flake8; any finding fails.
+lint: setup
+	$(BIN)/flake8 src tests benchmarks
 
 # Not in CI: the suite on a loaded machine (the load stops with it, or after 90 minutes).
 test-stress: setup
