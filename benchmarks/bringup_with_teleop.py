@@ -26,6 +26,7 @@ from omniball_driver.ros.bringup import SUITE
 from omniball_driver.shared_config import with_shared_config
 from omniball_kinematics.ros.process import run_nodes
 
+
 class InProcessTeleop(Node):
     """Publishes Twist steps on cmd_vel from its own thread when told to begin."""
 

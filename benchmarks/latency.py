@@ -4,8 +4,8 @@ Method. The probe (another process, as a teleop or planner would be; or, for the
 ``ONE_PROCESS_TELEOP``, a node in bringup's own process, ``benchmarks.bringup_with_teleop``)
 publishes Twists that step vx between two speeds at random intervals of 100–130 ms (so
 they meet the 100 Hz SYNC and the 50 Hz cmd_vel_node timer at every phase, and each ramp
-of the acceleration limiter has ended before the next step); it notes the wall clock just before each
-``publish``. The driver logs every CAN frame with its bus time (``can_log_file``; its
+of the acceleration limiter has ended before the next step); it notes the wall clock just before
+each ``publish``. The driver logs every CAN frame with its bus time (``can_log_file``; its
 embedded simulator lives on a virtual bus inside the driver's process, which no other
 process can tap). Both clocks are the same CLOCK_REALTIME.
 

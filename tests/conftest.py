@@ -14,6 +14,8 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 
 from support import DomainLease, RosHarness, wait_for  # noqa: E402
+# The controller rig's fixture, for the modules that drive a DriveController on emulated drives.
+from controller_rig import rig  # noqa: E402,F401
 
 # Hypothesis times each example (200 ms deadline) and its data generation: on a loaded machine
 # both measure the machine, not the code, and fail as DeadlineExceeded, Flaky or too_slow.

@@ -363,7 +363,8 @@ CASES: tuple[Case, ...] = (
          'is stamped 3599.9 s ahead …`, `roller_setpoints sample rejected (bad_stamp): …`; '
          'each counted in /diagnostics',
          'the next well-stamped message is used',
-         ('test_hostile_cmd_vel.py::test_malformed_stamps_fail_killing_the_node_and_stop_the_rollers',
+         ('test_hostile_cmd_vel.py::'
+          'test_malformed_stamps_fail_killing_the_node_and_stop_the_rollers',
           'test_hostile_cmd_vel.py::test_future_stamps_fail_defeating_the_stale_check',
           'test_hostile_dynamics.py::test_stamps_that_are_no_time_fail_to_end_the_executable')),
     Case('other_cmd_vel_type', None,
@@ -374,7 +375,8 @@ CASES: tuple[Case, ...] = (
          'node takes geometry_msgs/msg/Twist there (…; set cmd_vel_type to choose)`; '
          '`publishers of another type ignored` counted',
          'set `cmd_vel_type`, or one publisher',
-         ('test_hostile_cmd_vel.py::test_a_publisher_of_the_other_type_fails_being_ignored_without_a_warn',)),
+         ('test_hostile_cmd_vel.py::'
+          'test_a_publisher_of_the_other_type_fails_being_ignored_without_a_warn',)),
     Case('yaw_joint_roller', None,
          '`yaw_joint` set to a roller\'s name or a name with a hidden character; angular.z '
          'beyond the yaw limits',
@@ -414,13 +416,17 @@ CASES: tuple[Case, ...] = (
          'message; `~/enable` answers it; `max_roller_speed 128.7 rad/s needs a target '
          'velocity 0x60FF of 2147823510 increments/s, beyond INTEGER32 … at most 128.6 rad/s`',
          'restart with valid values',
-         ('test_hostile_cmd_vel.py::test_driver_start_succeeds_keeping_gear_ratio_beside_duplicate_node_ids',
+         ('test_hostile_cmd_vel.py::'
+          'test_driver_start_succeeds_keeping_gear_ratio_beside_duplicate_node_ids',
           'test_driver_node.py::'
           'test_node_fails_to_enable_when_a_unit_parameter_was_refused_at_start',
           'test_hostile_cmd_vel.py::test_start_overrides_succeed_kept_beside_refused_ones',
-          'test_hostile_cmd_vel.py::test_declared_parameters_succeed_defaulting_only_what_a_broken_rule_names',
-          'test_hostile_cmd_vel.py::test_driver_max_roller_speed_fails_beyond_the_int32_target_velocity',
-          'test_hostile_cmd_vel.py::test_driver_max_roller_speed_fails_at_start_holding_the_unit_changes_back',
+          'test_hostile_cmd_vel.py::'
+          'test_declared_parameters_succeed_defaulting_only_what_a_broken_rule_names',
+          'test_hostile_cmd_vel.py::'
+          'test_driver_max_roller_speed_fails_beyond_the_int32_target_velocity',
+          'test_hostile_cmd_vel.py::'
+          'test_driver_max_roller_speed_fails_at_start_holding_the_unit_changes_back',
           'test_hostile_cmd_vel.py::test_driver_frames_fail_empty_at_start_and_at_run_time',
           'test_hostile_cmd_vel.py::test_tables_succeed_with_their_defaults_breaking_no_rule')),
     Case('ambiguous_joint_messages', None,
@@ -436,8 +442,10 @@ CASES: tuple[Case, ...] = (
          '(malformed): duplicate name: …`; counted',
          'the next well-formed message is used',
          ('test_driver_node.py::test_node_fails_taking_ambiguous_setpoints_and_says_why',
-          'test_hostile_dynamics.py::test_ambiguous_setpoints_fail_to_give_torque_and_the_warn_says_why',
-          'test_hostile_dynamics.py::test_ambiguous_joint_states_fail_to_move_the_odometry_and_are_counted')),
+          'test_hostile_dynamics.py::'
+          'test_ambiguous_setpoints_fail_to_give_torque_and_the_warn_says_why',
+          'test_hostile_dynamics.py::'
+          'test_ambiguous_joint_states_fail_to_move_the_odometry_and_are_counted')),
     Case('stamps_ahead', None,
          'joint_states, imu or setpoints stamped ahead of the node\'s clock (one joint_states '
          'an hour ahead with a 1e5 rad jump), or a sender whose clock jumps',
@@ -450,9 +458,12 @@ CASES: tuple[Case, ...] = (
          'node\'s clock …`; after 1 s ERROR `joint_states: every sample refused for its stamp '
          'for 1 s; taking the stream again …`, odometry status ERROR for that second',
          'automatic after 1 s; at once with `~/reset_odometry` or `~/set_pose`',
-         ('test_hostile_dynamics.py::test_joint_states_from_an_hour_ahead_fail_to_ruin_the_odometry',
-          'test_hostile_dynamics.py::test_reset_and_set_pose_succeed_forgetting_a_stamp_the_stream_went_back_from',
-          'test_hostile_dynamics.py::test_joint_states_refused_for_a_second_are_taken_again_with_an_error',
+         ('test_hostile_dynamics.py::'
+          'test_joint_states_from_an_hour_ahead_fail_to_ruin_the_odometry',
+          'test_hostile_dynamics.py::'
+          'test_reset_and_set_pose_succeed_forgetting_a_stamp_the_stream_went_back_from',
+          'test_hostile_dynamics.py::'
+          'test_joint_states_refused_for_a_second_are_taken_again_with_an_error',
           'test_hostile_dynamics.py::test_imu_from_an_hour_ahead_fails_to_freeze_the_heading')),
     Case('absurd_finite_values', None,
          'absurd but finite values: an IMU yaw rate of 1e300, `set_pose` x = 1e300, a '

@@ -14,11 +14,10 @@ import time
 
 import can
 import pytest
-from controller_rig import (BOOT_TIMEOUT, INCREMENTS_PER_RADIAN, MOTION_TIMEOUT, Rig,
-                            rig)  # noqa: F401 - the fixture
-from support import FrameRecorder, wait_for
+from controller_rig import BOOT_TIMEOUT, INCREMENTS_PER_RADIAN, MOTION_TIMEOUT, Rig
+from support import FrameRecorder
 
-from omniball_driver.controller_status import Feedback, LinkState
+from omniball_driver.controller_status import LinkState
 from omniball_kinematics.cia402 import State, state_from_statusword
 
 
@@ -148,6 +147,7 @@ def test_enable_succeeds_only_on_request_one_transition_per_cycle(rig):
     waiting = [struct.unpack_from('<H', m.data)[0] for m in before]
     assert len(waiting) >= 20 and set(waiting) <= {0x00, 0x02}
     assert 0x02 not in waiting[waiting.index(0x00):], waiting
+
     def words() -> list[int]:
         return [struct.unpack_from('<H', m.data)[0]
                 for m in r.recorder.matching(0x201, since=start)]
@@ -564,6 +564,7 @@ def test_can_log_succeeds_decoding_every_frame_both_directions(rig, tmp_path, ex
     for msg in frames:
         assert msg.arbitration_id in tx_ids | rx_ids, hex(msg.arbitration_id)
         assert msg.is_rx == (msg.arbitration_id in rx_ids), hex(msg.arbitration_id)
+
     # Decoded in order for node 1: the expedited SDO write of 0x6060 = 3 (2F 60 60 00 03),
     # its confirmation (60 60 60 00), then NMT start (01 01); SYNC goes out meanwhile.
     def first(predicate, after: int = -1) -> int:

@@ -425,4 +425,3 @@ def test_slip_fails_to_be_measured_without_an_imu_and_says_so(ros):
     assert values['slip events'] == '0'
     # Nothing else changes: no setpoints yet, so the status is OK as before.
     assert values['_level'] == DiagnosticStatus.OK
-

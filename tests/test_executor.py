@@ -293,7 +293,7 @@ def test_self_test_fails_for_a_missing_or_reshaped_internal(domain_id, monkeypat
 
 
 def test_make_executor_succeeds_falling_back_with_one_info_line(domain_id, monkeypatch,
-                                                                 capfd):
+                                                                capfd):
     monkeypatch.setattr(executor_choice, 'installed_rclpy_versions', lambda: ('8.0.0',))
     rclpy.init(domain_id=domain_id)
     try:
@@ -313,6 +313,7 @@ def test_make_executor_succeeds_falling_back_with_one_info_line(domain_id, monke
         'SingleThreadedExecutor' in lines[0]
     assert "rclpy's Executor has no method _take_waitable: running rclpy's " \
         'SingleThreadedExecutor' in lines[1]
+
 
 #: A process as every omniball executable runs (run_nodes), reporting its switch interval.
 SWITCH_INTERVAL_REPORTER = (

@@ -130,7 +130,7 @@ def test_malformed_stamps_fail_killing_the_node_and_stop_the_rollers(ros):
     rig.log.wait_for(lambda m: logged(rig.log, 'cmd_vel_node', Log.WARN, 'sec=-1 '), 5.0,
                      'the WARN naming the negative sec')
     assert 'cmd_vel rejected (malformed_stamp)' in logged(rig.log, 'cmd_vel_node', Log.WARN,
-                                                           'sec=-1 ')[0]
+                                                          'sec=-1 ')[0]
     # nanosec = 10⁹ is one second more, not a time; taken as is it moved the stamp on.
     rig.drive()
     now = rig.now()

@@ -13,7 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist
 from nav_msgs.msg import Odometry
 from reliability_support import Stream, status_values
-from support import Inbox, start_executable, stop_process, wait_for
+from support import Inbox, start_executable, stop_process
 
 ROBOTS = ('robot1', 'robot2')
 TIMEOUT = 30.0

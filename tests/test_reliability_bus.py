@@ -318,7 +318,7 @@ def test_bus_errors_fail_to_move_the_robot_and_bus_off_recovers(ros, capfd, reco
 
 
 def test_interface_vanishing_fails_to_move_the_robot_and_recovers(ros, drives, monkeypatch,
-                                                                 record_property):
+                                                                  record_property):
     d = drives()
     monkeypatch.setenv('CAN_CONFIG', d.server.can_config())
     node = ros.add(DriverNode(context=ros.context,
@@ -367,7 +367,7 @@ def test_interface_vanishing_fails_to_move_the_robot_and_recovers(ros, drives, m
 
 # -- SDO timeouts at boot -------------------------------------------------------------------------
 def test_sdo_timeout_at_boot_fails_naming_node_and_object_then_recovers(ros, drives, monkeypatch,
-                                                                       record_property):
+                                                                        record_property):
     d = drives(powered_off=(2,))
     monkeypatch.setenv('CAN_CONFIG', d.server.can_config())
     node = ros.add(DriverNode(context=ros.context,

@@ -86,7 +86,7 @@ def test_emulated_drive_succeeds_staying_enabled_through_its_own_stall():
         emcy = rig.frames.wait_for(0x81, since=lost, what='EMCY RPDO timeout')
         assert struct.unpack_from('<H', emcy.data)[0] == 0x8250
         wait_for(lambda: rig.robot.cia402_state(1) is State.SWITCH_ON_DISABLED, TIMEOUT,
-                   'quick stop to SWITCH ON DISABLED')
+                 'quick stop to SWITCH ON DISABLED')
     finally:
         heartbeat.stop()
         rig.close()
@@ -109,7 +109,7 @@ def test_emulated_drive_succeeds_detecting_a_master_silent_through_its_stall():
         emcy = rig.frames.wait_for(0x81, since=resumed, what='EMCY RPDO timeout')
         assert struct.unpack_from('<H', emcy.data)[0] == 0x8250
         wait_for(lambda: rig.robot.cia402_state(1) is State.SWITCH_ON_DISABLED, TIMEOUT,
-                   'quick stop to SWITCH ON DISABLED')
+                 'quick stop to SWITCH ON DISABLED')
     finally:
         rig.close()
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from controller_fakes import FakeNetwork, PolicyRig, make_operational
-from controller_rig import Rig, rig  # noqa: F401 - the fixture
+from controller_rig import Rig
 from reliability_cases import bound
 from support import FrameRecorder, wait_for
 
@@ -116,8 +116,8 @@ def eds_without(tmp_path: Path, indices: tuple[int, ...]) -> str:
         if block:
             count = len(re.findall(r'^\d+=0x', block.group(1), re.M))
             text = text.replace(block.group(0), re.sub(r'SupportedObjects=\d+',
-                                                        f'SupportedObjects={count}',
-                                                        block.group(0)))
+                                                       f'SupportedObjects={count}',
+                                                       block.group(0)))
     path = tmp_path / 'unwatched_drive.eds'
     path.write_text(text)
     return str(path)

@@ -21,6 +21,7 @@ from sim_support import (ENABLE_SEQUENCE, MASTER_TIMEOUT_MS, SDO_TIMEOUT, TIMEOU
                          make_rig, operational, send_rpdo1, tpdo1, wait_state)
 from support import wait_for
 
+
 @pytest.fixture
 def rig(request):
     rig = make_rig(request.node.name)
@@ -252,7 +253,7 @@ def test_rpdo_remap_succeeds_and_is_honoured(rig):
     rig.master_bus().send(can.Message(arbitration_id=0x201, data=b'\x0f\x00\x10\x27\x00\x00',
                                       is_extended_id=False))
     wait_for(lambda: rig.robot.rejected_frames().get('wrong length') == 1, TIMEOUT,
-               'the 6-byte RPDO1 counted')
+             'the 6-byte RPDO1 counted')
 
 
 def test_quick_stop_succeeds_with_quick_stop_deceleration_then_disables(rig):
@@ -344,7 +345,7 @@ def test_master_loss_succeeds_quick_stopping_on_rpdo_and_sync_silence(rig):
     assert struct.unpack_from('<H', emcy.data)[0] == 0x8250
     assert emcy.data[2] & 0x10            # communication error bit
     wait_for(lambda: rig.robot.cia402_state(1) is State.SWITCH_ON_DISABLED, TIMEOUT,
-               'quick stop to SWITCH ON DISABLED')
+             'quick stop to SWITCH ON DISABLED')
     wait_for(lambda: abs(rig.robot.drive(1).value(0x606C)) < 200, TIMEOUT, 'standstill')
 
 
@@ -371,7 +372,7 @@ def test_master_loss_succeeds_quick_stopping_on_heartbeat_loss(rig):
     emcy = rig.frames.wait_for(0x82, since=lost, what='EMCY heartbeat')
     assert struct.unpack_from('<H', emcy.data)[0] == 0x8130
     wait_for(lambda: rig.robot.cia402_state(2) is State.SWITCH_ON_DISABLED, TIMEOUT,
-               'quick stop to SWITCH ON DISABLED')
+             'quick stop to SWITCH ON DISABLED')
 
 
 # -- malformed frames and power ---------------------------------------------------------------

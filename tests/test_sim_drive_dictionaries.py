@@ -246,7 +246,7 @@ def test_shipped_drive_succeeds_enabling_and_turning_the_motor(rigs, name):
                             what=f'velocity actual {TARGET_INCREMENTS}')
     # Both rollers at 8 rad/s: vx = R cos α (w1 + w2) = 0.025 × 0.70711 × 16 = 0.28284 m/s.
     wait_for(lambda: abs(rig.robot.ground_truth().vx - 0.28284) < 1e-3, WAIT,
-               'vx = 0.28284 m/s')
+             'vx = 0.28284 m/s')
 
 
 # -- strict SDO ----------------------------------------------------------------------------------
@@ -537,7 +537,7 @@ def test_guard_request_fails_counted_with_a_wrong_length(rigs):
     rig.master_bus().send(can.Message(arbitration_id=0x77F, is_remote_frame=True, dlc=1,
                                       is_extended_id=False))   # node 127 is not here
     wait_for(lambda: rig.robot.rejected_frames() == {'wrong length': 1, 'remote frame': 1},
-               WAIT, 'one wrong length, one remote frame')
+             WAIT, 'one wrong length, one remote frame')
     assert guard_answer(rig, 1) == 0x7F      # the first answer since boot-up
 
 
@@ -572,7 +572,6 @@ def test_sim_node_succeeds_loading_drive_eds_and_refusing_a_bad_one(ros):
     assert list(refused.get_parameter('drive_eds').value) == ['generic']
     wait_for(lambda: refused.robot is not None, WAIT, 'bus open')
     assert refused.robot.drive(1).eds == eds_path()
-
 
 
 def test_sim_node_fails_to_run_drives_on_a_dictionary_they_cannot_use(ros, tmp_path):

@@ -74,6 +74,7 @@ def test_sim_node_succeeds_publishing_ground_truth_of_commanded_motion(ros, chan
     increments = round(40.0 * 4.0 * 4096 / (2 * math.pi))
     assert increments == 104304
     drive_rollers(master, {1: increments, 2: increments})
+
     # v = J w: vx = √2 × 0.025 × 40 = 1.41421 m/s straight ahead, vy = 0 (once the
     # transient of enabling one drive after the other has settled).
     def settled(msgs: list) -> bool:

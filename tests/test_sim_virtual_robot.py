@@ -40,6 +40,7 @@ def test_pdo_velocity_succeeds_moving_the_platform_as_kinematics_says(rig):
     nodes = [enable(rig, node_id) for node_id in (1, 2)]
     send_rpdo1(nodes[0], 0x0F, -increments)
     send_rpdo1(nodes[1], 0x0F, increments)
+
     # The two RPDO1s reach their drives a moment apart, so vx goes through a transient whose
     # size depends on that moment: wait for the settled motion (both axes at once), which a
     # wrong kinematics or unit never reaches.
@@ -107,7 +108,7 @@ def test_master_loss_succeeds_bringing_the_platform_to_rest(rig):
     # The quick stop ends in SWITCH ON DISABLED (0x605A = 2) on the drive's next service
     # tick after standstill, not necessarily by the instant the platform is at rest.
     wait_for(lambda: all(rig.robot.cia402_state(n) is State.SWITCH_ON_DISABLED
-                           for n in (1, 2)), TIMEOUT, 'both drives switched off after the stop')
+                         for n in (1, 2)), TIMEOUT, 'both drives switched off after the stop')
 
 
 def test_slipping_floor_succeeds_diverging_from_kinematics(rig):

@@ -97,7 +97,7 @@ def test_friction_numbers_succeed_against_hand_derivation(report):
     # friction) feeds 0.02 · 11 · 9.80665 · 0.0176777 = 0.0381389: 0.0680108 N·m missing,
     # which the loops' integrators supply. The plant's own model misses nothing.
     assert numbers['cruise_torque_error_configured'] == pytest.approx([0.0680108] * 2,
-                                                                        abs=1e-5)
+                                                                      abs=1e-5)
     assert numbers['cruise_torque_error_plant_model'] == pytest.approx([0.0, 0.0], abs=1e-6)
     assert numbers['torque_error_rms_plant_model'] < numbers['torque_error_rms_configured']
 

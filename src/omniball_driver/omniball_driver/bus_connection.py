@@ -8,6 +8,7 @@ import can
 
 from omniball_driver.errors import BusUnavailable
 
+
 @dataclass(frozen=True)
 class BusSettings:
     """A python-can interface, channel and bit rate (``can_interface``, ``can_channel``,

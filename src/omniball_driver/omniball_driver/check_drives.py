@@ -32,7 +32,7 @@ from omniball_driver.drive_check import DriveReport, check_dictionary, check_dri
 from omniball_driver.drive_dictionary import DictionaryError, drive_dictionary
 from omniball_driver.drive_link import DriveNode
 from omniball_driver.embedded_simulator import (GENERIC_DICTIONARY, EmbeddedSimulator,
-                                                 drive_eds_file, master_dictionary_file)
+                                                drive_eds_file, master_dictionary_file)
 from omniball_driver.errors import DriverError, SdoFailure
 from omniball_driver.units import DriveUnits
 from omniball_kinematics.parameter_spec import (CAN_BITRATE, CAN_CHANNEL, CAN_INTERFACE,

@@ -75,12 +75,12 @@ class ObservedNetwork(Network):
         :raises can.CanError: if the bus refuses the frame.
         """
         self._send(can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id,
-                              data=data, is_remote_frame=remote))
+                               data=data, is_remote_frame=remote))
 
     def send_remote_request(self, can_id: int, dlc: int) -> None:
         """A remote frame asking for ``dlc`` bytes (a node guard request asks for one)."""
         self._send(can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id,
-                              is_remote_frame=True, dlc=dlc))
+                               is_remote_frame=True, dlc=dlc))
 
     def _send(self, msg: can.Message) -> None:
         with self.send_lock:

@@ -52,7 +52,7 @@ def test_limit_succeeds_saying_so_once_per_run_of_scaled_setpoints():
             ([60.0, 0.0], [70.0, 0.0], [1e9, 0.0], [80.0, 0.0], [10.0, 0.0], [60.0, 0.0])]
     # Scaled, scaled, refused (the run goes on), scaled, within, scaled again: said twice.
     assert [run is not None and run.announce for run in runs] == [True, False, False, False,
-                                                                   False, True]
+                                                                  False, True]
     assert runs[0].scale == pytest.approx(50.0 / 60.0)
     assert runs[4].scale == 1.0 and runs[4].speeds == (10.0, 0.0)
     assert limit.scaled_count == 4

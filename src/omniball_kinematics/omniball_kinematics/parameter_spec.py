@@ -147,6 +147,7 @@ def frame_refusals(values: dict[str, Value]) -> list[Refusal]:
                                f'{values[ODOM_FRAME.name]!r}')]
     return []
 
+
 #: The CAN bus of the two drives, as the driver opens it and the emulated drives sit on it.
 CAN_INTERFACE = ParameterSpec('can_interface', 'socketcan',
                               'python-can interface; virtual: an in-process channel (the '

@@ -26,7 +26,7 @@ def test_inverse_succeeds_on_hand_computed_example():
     w = kinematics.roller_speeds(np.array([0.5, 0.2]))
     assert w == pytest.approx([8.48528, 19.79899], abs=1e-5)
     assert kinematics.roller_speeds_scalar(0.5, 0.2) == pytest.approx((8.48528, 19.79899),
-                                                                       abs=1e-5)
+                                                                      abs=1e-5)
 
 
 def test_forward_succeeds_on_eq12_entries():
@@ -35,7 +35,7 @@ def test_forward_succeeds_on_eq12_entries():
     kinematics = RollerKinematics(R, QUARTER)
     assert kinematics.body_velocity([10.0, 30.0]) == pytest.approx([0.70711, 0.35355], abs=1e-5)
     assert kinematics.body_velocity_scalar(10.0, 30.0) == pytest.approx((0.70711, 0.35355),
-                                                                         abs=1e-5)
+                                                                        abs=1e-5)
 
 
 def test_forward_succeeds_where_printed_eq10_would_be_singular():
@@ -65,7 +65,7 @@ def test_determinant_succeeds_on_hand_values():
     # det = 0.0009 (0.43301 + 0.43301) = 7.7942e-4 = R² sin(π/3)
     assert jacobian_determinant(0.03, math.pi / 6) == pytest.approx(7.7942e-4, rel=1e-4)
     assert np.linalg.det(roller_jacobian(0.03, math.pi / 6)) == pytest.approx(7.7942e-4,
-                                                                               rel=1e-4)
+                                                                              rel=1e-4)
     # Eq. 16: det J = R² at π/4.
     assert jacobian_determinant(R, QUARTER) == pytest.approx(R ** 2)
 

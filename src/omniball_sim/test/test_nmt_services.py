@@ -58,7 +58,7 @@ def test_announce_boot_succeeds_with_bootup_then_heartbeat(make_objects, bus):
 
 
 def test_announce_boot_succeeds_without_heartbeat_where_the_eds_lacks_0x1017(make_objects,
-                                                                              bus):
+                                                                             bus):
     watch = Watch(make_objects('minimal'), bus)
     watch.nmt.announce_boot()
     assert bus.sent() == [(HEARTBEAT, b'\x00')]

@@ -322,4 +322,3 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
             return timer.handle.is_timer_ready()
         except InvalidHandle:
             return False
-

@@ -107,4 +107,3 @@ def compute_errata(kinematics: RollerKinematics, parameters: PlatformParameters,
         'H₁₁ [kg·m²], the inertia each roller accelerates',
         float(paper_form.inertia_matrix[0, 0]), float(rolling.inertia_matrix[0, 0]), 'kg·m²'))
     return errata
-
