@@ -25,13 +25,13 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 
 from benchmarks import (bus, dds_hop, identify, latency, log_timestamps,  # noqa: E402
-                        machine, odometry, offline, pictures, resources, stress)
+                        machine, odometry, offline, pictures, resources, slip, stress)
 from benchmarks.report import Row, markdown_table, ms, percent, text_table  # noqa: E402
 from benchmarks.suite import Layout  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ('offline', 'method', 'hop', 'latency', 'bus', 'resources', 'odometry',
-             'stress', 'identify')
+             'stress', 'identify', 'slip')
 RATES = (100.0, 200.0, 500.0)
 QUIET_WAIT = 600.0
 #: Where each latency layout's Twist comes from, and its target (issue 13) [ms].
@@ -49,11 +49,11 @@ def _plan(quick: bool) -> dict[str, float]:
         return {'runs': 1, 'hop_messages': 200, 'latency_s': 6.0, 'bus_runs': 1,
                 'bus_s': 5.0, 'method_s': 2.0, 'resource_runs': 1, 'driving_s': 5.0,
                 'odometry_runs': 1, 'offline_runs': 2, 'rtf_s': 0.5, 'stress_s': 10.0,
-                'identify_s': 20.0}
+                'identify_s': 20.0, 'false_slip_s': 20.0}
     return {'runs': 3, 'hop_messages': 2000, 'latency_s': 20.0, 'bus_runs': 2,
             'bus_s': 12.0, 'method_s': 4.0, 'resource_runs': 2, 'driving_s': 15.0,
             'odometry_runs': 2, 'offline_runs': 7, 'rtf_s': 1.0, 'stress_s': 60.0,
-            'identify_s': 60.0}
+            'identify_s': 60.0, 'false_slip_s': slip.FALSE_SLIP_SECONDS}
 
 
 def wait_for_quiet(load: float, timeout: float) -> None:
@@ -98,6 +98,8 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
             results[name] = {'fit': identify.fit_speed(workdir),
                              'round_trip': identify.round_trip(plan['identify_s'],
                                                                workdir / 'identify')}
+        elif name == 'slip':
+            results[name] = slip.run(plan['false_slip_s'], workdir)
         results[name]['load_average_start'] = load
         results[name]['seconds'] = time.monotonic() - started
     return results
@@ -105,13 +107,17 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
 
 def _configurations(scenario: dict[str, object]) -> list[tuple[str, dict]]:
     """The figures of each configuration a scenario ran (a layout, a rate, a traction),
-    without the bookkeeping run_scenarios adds beside them (load average, seconds)."""
+    without the bookkeeping run_scenarios adds beside them (load average, seconds).
+    """
     return [(key, figures) for key, figures in scenario.items() if isinstance(figures, dict)]
 
 
 def rows_from(results: dict[str, object]) -> list[Row]:
-    """The table. Targets are issue 7's, three of them raised because they were met by far
-    (simulator 20× → 30×, odometry 0.5 % → 0.01 %, kinematics 5 → 100 M twists/s)."""
+    """The table.
+
+    Targets are issue 7's, three of them raised because they were met by far (simulator 20× →
+    30×, odometry 0.5 % → 0.01 %, kinematics 5 → 100 M twists/s).
+    """
     rows: list[Row] = []
     if 'hop' in results:
         hop = results['hop']['hop_ms']
@@ -237,6 +243,8 @@ def rows_from(results: dict[str, object]) -> list[Row]:
                             f'{identified:.4f} vs {configured:.4f} {unit} '
                             f'({identified / configured:.2f}×)', '≤ 0.5×',
                             identified <= 0.5 * configured))
+    if 'slip' in results:
+        rows.extend(_slip_rows(results['slip']))
     if 'offline' in results:
         kinematics = results['offline']['kinematics']
         inverse = kinematics['inverse_per_s']
@@ -245,6 +253,34 @@ def rows_from(results: dict[str, object]) -> list[Row]:
                         f'{kinematics["forward_per_s"] / 1e6:.0f} M/s; scalar form '
                         f'{kinematics["scalar_inverse_per_s"] / 1e6:.1f} M/s)',
                         '≥ 100 M/s', inverse >= 100e6))
+    return rows
+
+
+def _slip_rows(results: dict[str, object]) -> list[Row]:
+    """Issue 22's figures: detection latency and odometry error beside roller-only
+    odometry for the obstacle and the patch; no slip event on a floor that grips."""
+    rows = []
+    for name, setup, target in (
+            ('obstacle', 'wall at 0.4 m, held 3 s, rollers at 0.5 m/s', 0.3),
+            ('patch', 'μ_T 0.05 to x = 0.3 m, 1 m/s ahead (from the first Twist)', None)):
+        figures = results[name]
+        latency = figures['latency_s']
+        rows.append(Row('slip detection latency', f'{name}: {setup}',
+                        'not reported' if latency is None else f'{latency:.3f} s',
+                        f'≤ {target:g} s' if target else '',
+                        (latency is not None and latency <= target) if target else None))
+        rows.append(Row('odometry error at the end vs ground truth', f'{name}: '
+                        f'{figures["truth_travel_m"]:.2f} m travelled',
+                        f'{figures["fused_error_m"]:.3f} m with slip detection, '
+                        f'{figures["roller_only_error_m"]:.3f} m roller-only'))
+    for key, figures in _configurations(results):
+        if not key.startswith('false_slip'):
+            continue
+        rows.append(Row('false slip events', f'{figures["slope_deg"]:.0f}° floor, '
+                        f'{figures["seconds"] / 60:.1f} min: demo path ×{figures["laps"]}, '
+                        f'{figures["twists"]} random Twists', f'{figures["slip_events"]} '
+                        f'events, {figures["slip_warnings"]} WARN', '0',
+                        figures['slip_events'] == 0 and figures['slip_warnings'] == 0))
     return rows
 
 

@@ -32,7 +32,8 @@ REPO = Path(__file__).resolve().parents[1]
 
 def load_tests_module(name: str):
     """tests/<name>.py as a module (tests/ is no package): the benchmarks share the tests'
-    domain lease, wait and CPU load."""
+    domain lease, wait and CPU load.
+    """
     spec = importlib.util.spec_from_file_location(f'omniball_tests_{name}',
                                                   REPO / 'tests' / f'{name}.py')
     module = importlib.util.module_from_spec(spec)
@@ -159,7 +160,8 @@ class Probe:
     # -- odometry and ground truth --------------------------------------------------------
     def record_poses(self, topic: str) -> list[tuple[int, float, float]]:
         """From now on, (stamp [ns], x, y) of every Odometry message on ``topic`` is appended
-        to the returned list (read it after :meth:`stop_recording`)."""
+        to the returned list (read it after :meth:`stop_recording`).
+        """
         poses: list[tuple[int, float, float]] = []
 
         def store(msg: Odometry) -> None:

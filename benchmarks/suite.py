@@ -170,7 +170,8 @@ class Suite:
     # -- stopping -------------------------------------------------------------------------
     def stop(self) -> dict[str, int]:
         """SIGINT to each process (as Ctrl-C and ros2 launch do), then wait; kill a process
-        that hangs. Returns the exit codes."""
+        that hangs. Returns the exit codes.
+        """
         for process in self.processes.values():
             if process.poll() is None:
                 process.send_signal(signal.SIGINT)
@@ -200,7 +201,8 @@ def suite_on_own_domain(layout: Layout, parameters: dict[str, object],
                         workdir: Path) -> Iterator[tuple[Suite, Probe]]:
     """A leased ROS_DOMAIN_ID, a probe on it and the suite started there; afterwards all
     three are stopped and released, and a scenario that failed shows the suite's last
-    output first."""
+    output first.
+    """
     lease = DomainLease()
     probe = Probe(lease.domain_id)
     try:

@@ -619,7 +619,8 @@ def markdown_table(cases: tuple[Case, ...] = CASES) -> str:
 
 def with_table(document: str, table: str | None = None) -> str:
     """The document with the text between the markers replaced by the table (the markers are
-    appended first if the document has none)."""
+    appended first if the document has none).
+    """
     table = markdown_table() if table is None else table
     if START_MARKER not in document:
         document = document.rstrip('\n') + f'\n\n{START_MARKER}\n{END_MARKER}\n'

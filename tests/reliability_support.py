@@ -123,7 +123,8 @@ class Probe:
                     keep: Callable[[], None] | None = None,
                     timeout: float = TIMEOUT) -> float:
         """Wait for joint_states whose speeds satisfy ``condition``; ``keep`` runs at each
-        one (e.g. to keep a command fresh). Returns the arrival time of that message."""
+        one (e.g. to keep a command fresh). Returns the arrival time of that message.
+        """
         def check(messages: list) -> bool:
             if keep is not None:
                 keep()
@@ -136,7 +137,8 @@ class Probe:
 
 class Stream:
     """Publishes ``send()`` at ``rate`` on a thread of its own while open, as a teleop or
-    cmd_vel_node would: the command stays fresh while the test waits for something else."""
+    cmd_vel_node would: the command stays fresh while the test waits for something else.
+    """
 
     def __init__(self, send: Callable[[], None], rate: float = 50.0) -> None:
         self._send = send
@@ -198,14 +200,16 @@ def settled_since(inbox: Inbox, since: float, condition: Callable[[object], bool
 
 def published_at(msg) -> float:
     """The monotonic time a message was stamped, to compare with this process's
-    time.monotonic() readings."""
+    time.monotonic() readings.
+    """
     return stamp_seconds(msg) + time.monotonic() - time.time()
 
 
 class Suite:
     """cmd_vel_node, driver_node (embedded simulator) and dynamics_node, as bringup runs
     them, in the test's ``ros`` context; pass None to leave one out, or its overrides.
-    ``truth``: the probe reads sim/ground_truth (see :class:`Probe`)."""
+    ``truth``: the probe reads sim/ground_truth (see :class:`Probe`).
+    """
 
     def __init__(self, ros, driver: dict | None = None, cmd_vel: dict | None = None,
                  dynamics: dict | None = None, probe: bool = True, truth: bool = True) -> None:

@@ -66,7 +66,8 @@ class Rig:
 def make_rig(name: str, node_ids: tuple[int, int] = (1, 2), start: bool = True,
              **robot_options: object) -> Rig:
     """A robot and a master on a fresh virtual channel (unique per call); started, its
-    drives have the RPDO deadline ``MASTER_TIMEOUT_MS``."""
+    drives have the RPDO deadline ``MASTER_TIMEOUT_MS``.
+    """
     channel = f'sim-{name}-{uuid.uuid4().hex[:8]}'
     robot_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
     master_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)

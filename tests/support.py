@@ -82,7 +82,8 @@ def wait_for(condition: Callable[[], bool], timeout: float, what: str,
 
 def status_values(messages: list, suffix: str) -> dict[str, object]:
     """The newest /diagnostics status whose name ends in ``suffix`` among ``messages``
-    (DiagnosticArray): its values, and '_level' and '_message'; {} when there is none."""
+    (DiagnosticArray): its values, and '_level' and '_message'; {} when there is none.
+    """
     for array in reversed(messages):
         for status in array.status:
             if status.name.endswith(suffix):
@@ -129,7 +130,8 @@ class FrameRecorder(can.Listener):
     def sent(self, can_id: int, since: float = 0.0) -> list[tuple[float, can.Message]]:
         """(when it was sent, frame) of every frame with ``can_id`` sent from ``since`` on
         (monotonic). By the stamp the virtual bus gives a frame as it is sent, not by when
-        this recorder's thread got to it, which a loaded machine can delay."""
+        this recorder's thread got to it, which a loaded machine can delay.
+        """
         offset = time.monotonic() - time.time()
         with self._lock:
             frames = [(m.timestamp + offset, m) for _, m in self.frames
@@ -210,7 +212,8 @@ class Inbox:
 
 class SpunContext:
     """One rclpy context (one DDS participant, as one process has) and the thread, named
-    ``name``, spinning its nodes on an executor of ``executor_class``."""
+    ``name``, spinning its nodes on an executor of ``executor_class``.
+    """
 
     def __init__(self, domain_id: int, name: str,
                  executor_class: type = SingleThreadedExecutor) -> None:
@@ -279,9 +282,11 @@ class RosHarness:
                  f'{count} subscriber(s) on {publisher.topic_name}')
 
     def wait_for_delivery(self, topic: str, timeout: float = 10.0) -> None:
-        """Wait until every publisher the nodes under test have on ``topic`` has matched a
-        reader. Seeing a node's publisher from the probe is not enough: discovery runs
-        both ways independently, and a message sent before the writer matched is lost."""
+        """Wait until every publisher the nodes under test have on ``topic`` has matched a reader.
+
+        Seeing a node's publisher from the probe is not enough: discovery runs both ways
+        independently, and a message sent before the writer matched is lost.
+        """
         def matched() -> bool:
             writers = [publisher for node in self._system.nodes for publisher in node.publishers
                        if publisher.topic_name == topic]

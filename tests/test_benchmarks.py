@@ -1,5 +1,6 @@
 """`make bench` keeps working: its quick mode, run on the ROS-free scenarios, writes the
-JSON and prints the table. Speed itself is never asserted here (doc/benchmarks.md)."""
+JSON and prints the table. Speed itself is never asserted here (doc/benchmarks.md).
+"""
 
 from __future__ import annotations
 
@@ -41,7 +42,8 @@ def test_quick_benchmark_succeeds_writing_the_table_and_json(tmp_path):
 def test_quick_latency_benchmark_succeeds_for_every_place_the_twist_comes_from(tmp_path):
     """The Twist published in bringup's process (benchmarks/bringup_with_teleop.py), from
     another process into bringup, and into one process per node: each run matched Twists to
-    RPDO1 frames and the table gives each sent-at-once figure its target, or none."""
+    RPDO1 frames and the table gives each sent-at-once figure its target, or none.
+    """
     record, _ = quick_bench(tmp_path, 'latency', 400)
     latency = {key: figures for key, figures in record['results']['latency'].items()
                if isinstance(figures, dict)}

@@ -39,8 +39,10 @@ def start_node(ros, **overrides) -> CmdVelNode:
 
 
 def rig(ros, prefix: str = ''):
-    """The test's own node: a Twist publisher and a setpoint inbox, matched to the node. The
-    inbox keeps 1000 samples, so that a late test executor loses none of the ramps."""
+    """The test's own node: a Twist publisher and a setpoint inbox, matched to the node.
+
+    The inbox keeps 1000 samples, so that a late test executor loses none of the ramps.
+    """
     probe = ros.node('probe')
     publisher = probe.create_publisher(Twist, f'{prefix}cmd_vel', 10)
     setpoints = Inbox(probe, JointState, f'{prefix}roller_setpoints', 1000)

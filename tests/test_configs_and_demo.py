@@ -1,6 +1,7 @@
 """Configuration files agree with the parameter tables the nodes declare, the README lists
 every parameter, every node keeps the tables' run-time rule, and the demo that `make run`
-starts drives its path and reports."""
+starts drives its path and reports.
+"""
 
 from __future__ import annotations
 

@@ -47,7 +47,8 @@ NMT_RESET_COMMUNICATION = 0x82
 
 class LossyBus(can.BusABC):
     """A virtual bus that loses every frame from the ids in ``deaf_to`` (a stuck SDO server,
-    say): what the driver on it does not hear, it must survive."""
+    say): what the driver on it does not hear, it must survive.
+    """
 
     def __init__(self, channel: str, deaf_to: frozenset[int]) -> None:
         self._bus = can.Bus(interface='virtual', channel=channel)
@@ -267,7 +268,8 @@ def test_master_silent_fails_to_keep_either_drive_running(rig, name, record_prop
 # -- boot that ends -------------------------------------------------------------------------
 def refusing_dictionary(tmp_path: Path) -> str:
     """The vendor EDS with target velocity 0x60FF typed INTEGER16: the drive (INTEGER32)
-    refuses its 16-bit mapping, which motion needs."""
+    refuses its 16-bit mapping, which motion needs.
+    """
     text = Path(eds_path('vendor')).read_text()
     section = re.search(r'\[60FF\][^\[]*', text).group(0)
     text = text.replace(section, section.replace('DataType=0x0004', 'DataType=0x0003'))

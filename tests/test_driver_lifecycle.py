@@ -2,7 +2,8 @@
 ~/get_state services as `ros2 lifecycle set` and Nav2's lifecycle manager drive it, on its
 embedded simulator: configure moves nothing, activate enables, deactivate stops and ignores
 setpoints while joint_states go on, cleanup closes the bus, shutdown stops safely; a
-configure no drive answers fails and stays unconfigured."""
+configure no drive answers fails and stays unconfigured.
+"""
 
 from __future__ import annotations
 

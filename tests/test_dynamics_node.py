@@ -382,7 +382,8 @@ def test_executable_succeeds_without_tf2_ros_and_stops_with_zero_torque(ros):
 
 def test_joint_states_of_one_roller_fail_moving_the_odometry_without_a_warning(ros, capfd):
     """The driver leaves a lost (or not yet configured) drive out of joint_states: that is
-    no malformed message, and it moves nothing; diagnostics say the odometry is stale."""
+    no malformed message, and it moves nothing; diagnostics say the odometry is stale.
+    """
     start_node(ros)
     rig = Rig(ros)
     done = threading.Event()

@@ -1,6 +1,7 @@
 """The whole suite, as users run it: Twist in → the emulated robot moves → /odom follows the
 simulator's ground truth. Once in one process (`bringup`) and once with each node in its
-own process, as `omniball.launch.py` runs them; once with Twist, once with TwistStamped."""
+own process, as `omniball.launch.py` runs them; once with Twist, once with TwistStamped.
+"""
 
 from __future__ import annotations
 
@@ -46,7 +47,8 @@ def xy(msg: Odometry) -> tuple[float, float]:
 
 def platform_velocity(msg: JointState) -> tuple[float, float]:
     """v = J w (DESIGN §2): vx = R cos α (w1 + w2), vy = R sin α (w2 − w1), R and α as
-    configured."""
+    configured.
+    """
     radius, angle = GEOMETRY['roller_radius'], GEOMETRY['roller_angle']
     w1, w2 = msg.velocity
     return radius * math.cos(angle) * (w1 + w2), radius * math.sin(angle) * (w2 - w1)
@@ -55,7 +57,8 @@ def platform_velocity(msg: JointState) -> tuple[float, float]:
 def setpoints_path(setpoints: list[JointState]) -> np.ndarray:
     """Where the roller setpoints lead, each held until the next (as the driver holds
     them): the commands as cmd_vel_node received them, limits and timing included. (x, y)
-    at each setpoint's stamp."""
+    at each setpoint's stamp.
+    """
     path = [(0.0, 0.0)]
     for msg, later in zip(setpoints, setpoints[1:]):
         vx, vy = platform_velocity(msg)
@@ -66,7 +69,8 @@ def setpoints_path(setpoints: list[JointState]) -> np.ndarray:
 
 def ready(arrays: list) -> bool:
     """Both drives in OPERATION ENABLED, and dynamics_node integrating joint_states: motion
-    before its first sample is unknowable to the odometry."""
+    before its first sample is unknowable to the odometry.
+    """
     return (all(status_values(arrays, f'{joint} drive').get('CiA 402 state')
                 == 'OPERATION ENABLED' for joint in ('roller_1_joint', 'roller_2_joint'))
             and int(status_values(arrays, ': odometry').get('samples accepted', '0')) > 0)
@@ -74,7 +78,8 @@ def ready(arrays: list) -> bool:
 
 class PathDriver:
     """Publishes the reference path on cmd_vel at 20 Hz, as a teleop or planner would, and
-    integrates the commands as they were sent (where they lead if handled without delay)."""
+    integrates the commands as they were sent (where they lead if handled without delay).
+    """
 
     def __init__(self, probe, stamped: bool) -> None:
         self.stamped = stamped

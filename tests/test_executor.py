@@ -2,7 +2,8 @@
 SingleThreadedExecutor does, with the wait set kept between waits. Each test runs with both
 executors: the cached one must behave as rclpy's does. make_executor
 (omniball_kinematics.ros.executor) runs it only on the rclpy it was verified on, and the
-suite runs on rclpy's own executor anywhere else."""
+suite runs on rclpy's own executor anywhere else.
+"""
 
 from __future__ import annotations
 

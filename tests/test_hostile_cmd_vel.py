@@ -1,6 +1,7 @@
 """Hostile input to cmd_vel_node and to the parameter tables (issue 26), sent over real DDS
 from other participants as a user's tools would: the node lives, nothing moves that should
-not, and the WARN or refusal says what was wrong."""
+not, and the WARN or refusal says what was wrong.
+"""
 
 from __future__ import annotations
 
@@ -69,7 +70,8 @@ def start_driver(ros, **overrides) -> DriverNode:
 
 def matched(ros, node: CmdVelNode, publisher) -> None:
     """Wait until the node under test knows ``publisher`` as well as it knows the node: a
-    first command sent before then may be lost."""
+    first command sent before then may be lost.
+    """
     ros.wait_for_subscribers(publisher)
     wait_for(lambda: node.count_publishers(publisher.topic_name) >= 1, 10.0,
              f'{node.get_name()} to discover the publisher on {publisher.topic_name}')

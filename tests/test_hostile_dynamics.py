@@ -63,7 +63,8 @@ def counted(rig: Rig, suffix: str, expected: dict[str, int], what: str) -> dict[
 
 class Stream:
     """A sender on the probe's executor, publishing ``make()`` at ``rate`` Hz, as a driver
-    or an IMU does; stopped on exit."""
+    or an IMU does; stopped on exit.
+    """
 
     def __init__(self, rig: Rig, publisher, make, rate: float) -> None:
         self._rig, self._publisher, self._make = rig, publisher, make
@@ -297,7 +298,8 @@ def test_set_pose_fails_on_absurd_values_and_odom_stays_finite(ros):
 # -- item 1 for dynamics_node: no field of a message can end the node --------------------
 def test_stamps_that_are_no_time_fail_to_end_the_executable(ros):
     """Before: a setpoint stamped sec = −1 raised ValueError in Time(nanoseconds=…) and the
-    process exited; a joint sample so stamped did the same in the next odometry tick."""
+    process exited; a joint sample so stamped did the same in the next odometry tick.
+    """
     config = REPO / 'src/omniball_dynamics/config/dynamics_node.yaml'
     process = start_executable('dynamics_node', ['--ros-args', '--params-file', str(config),
                                                  '-p', 'use_imu:=true'], ros.env())

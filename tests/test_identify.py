@@ -70,7 +70,8 @@ def write_bag(path: Path, t: np.ndarray, speeds: np.ndarray, torques: np.ndarray
 def simulated_plant_run(duration: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t, w, τ) at 100 Hz of the simulator's plant following the excitation; the velocity
     setpoint moves at every 1 ms step, as a drive's own profile would move it, so that no
-    setpoint step puts torque between two samples that no sample sees."""
+    setpoint step puts torque between two samples that no sample sees.
+    """
     config = simulator_config_from(plant_overrides(str(PLANT_FILE)))
     simulator = PlatformSimulator(config)
     excitation = Excitation(duration, Limits(3.0, 2.0, 150.0, 0.3), PlatformParameters(),
@@ -91,7 +92,8 @@ def simulated_plant_run(duration: float) -> tuple[np.ndarray, np.ndarray, np.nda
 
 def model_run(duration: float, velocity: np.ndarray | None = None):
     """(t, w, τ): the plant by the model's inverse dynamics (a quick stand-in for the
-    simulator where only the input's shape matters), with 0.01 N·m of noise."""
+    simulator where only the input's shape matters), with 0.01 N·m of noise.
+    """
     plant = PlatformModel(QUARTER, PlatformParameters.table1(roller_viscous_friction=0.001,
                                                              roller_coulomb_friction=0.04))
     t = np.arange(int(duration * RATE)) / RATE

@@ -1,6 +1,7 @@
 """Intra-process delivery (omniball_kinematics.ros.intra_process) over real DDS: nodes of one
 context are handed each other's messages, once each, while the topic stays published for
-other participants, and a publisher from elsewhere is heard again."""
+other participants, and a publisher from elsewhere is heard again.
+"""
 
 from __future__ import annotations
 
@@ -68,7 +69,8 @@ class Received:
 def publish_from_a_timer(node: Node, publisher, messages: list[JointState],
                          delivered_at_once: list[bool], received: Received) -> None:
     """Publish one message per 10 ms tick from the executor thread, noting whether the
-    subscription's callback had run before publish() returned."""
+    subscription's callback had run before publish() returned.
+    """
     pending = iter(messages)
 
     def tick() -> None:

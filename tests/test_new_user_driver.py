@@ -118,7 +118,8 @@ class DelayedClock:
 
 class DelayedReadsDriver(DriverNode):
     """driver_node whose clock reads are delayed now and then while a set is stamped, and
-    which records (SYNC time, stamp) of each joint_states it publishes."""
+    which records (SYNC time, stamp) of each joint_states it publishes.
+    """
 
     def __init__(self, **kwargs) -> None:
         self._stamping = threading.local()
@@ -231,7 +232,8 @@ def test_simulator_on_purpose_succeeds_without_a_simulated_warning(ros):
 
 class GatedBus:
     """``open_bus`` as it is when the bus comes up late: it fails until :meth:`up`, then
-    opens a bus on the channel of emulated drives this test runs."""
+    opens a bus on the channel of emulated drives this test runs.
+    """
 
     def __init__(self) -> None:
         self.drives = EmbeddedSimulator((1, 2))
@@ -329,7 +331,8 @@ def load_launch(monkeypatch, name: str):
 
 def run_launch(module, **arguments: str) -> list[Recorded]:
     """The actions the launch's OpaqueFunction returns for ``arguments`` over the defaults;
-    first the declared arguments, by name, as the launch declared them."""
+    first the declared arguments, by name, as the launch declared them.
+    """
     actions = module.generate_launch_description().args[0]
     declared = {a.args[0]: a.kwargs for a in actions if type(a).__name__ ==
                 'DeclareLaunchArgument'}

@@ -1,7 +1,8 @@
 """Each package is a pure library plus thin nodes: nothing outside ``<pkg>.ros`` may need
 rclpy, so the maths can be used and tested without ROS; the packages depend on each other
 in one direction only; and each package's unit tests (src/<pkg>/test/) stand on their own,
-without the system tests' helpers."""
+without the system tests' helpers.
+"""
 
 from __future__ import annotations
 
@@ -121,7 +122,8 @@ ROSDEP_KEYS = {
 
 def third_party_imports(paths) -> set[str]:
     """Top-level modules imported by ``paths``, without the standard library's and modules
-    beside the importing file (a test's own helpers)."""
+    beside the importing file (a test's own helpers).
+    """
     names = set()
     for path in paths:
         tree = ast.parse(path.read_text())

@@ -48,7 +48,8 @@ SOCKETCAND_DRIVER = {'can_interface': 'socketcand', 'can_channel': 'can0',
 
 class Drives:
     """Emulated drives on a fresh virtual channel, served by socketcand, and a recorder of
-    every frame on that channel."""
+    every frame on that channel.
+    """
 
     def __init__(self, name: str, powered_off: tuple[int, ...] = ()) -> None:
         self.channel = unique_channel(name)
@@ -89,7 +90,8 @@ def drives(request):
 
 def seconds_since(start: float, condition, timeout: float, what: str) -> float:
     """Poll ``condition`` (state of the emulated drives, changing on their threads); the
-    time from ``start`` (the fault) until it held."""
+    time from ``start`` (the fault) until it held.
+    """
     wait_for(condition, timeout, what)
     return time.monotonic() - start
 
@@ -97,7 +99,8 @@ def seconds_since(start: float, condition, timeout: float, what: str) -> float:
 def stopped_by_themselves(d: Drives, since: float) -> float:
     """Seconds from ``since`` until both drives had stopped for a lost master: waits for
     them to leave OPERATION ENABLED, then takes the send stamp of each one's first EMCY
-    0x8130 / 0x8250, sent as it quick-stops (the test thread may see the state late)."""
+    0x8130 / 0x8250, sent as it quick-stops (the test thread may see the state late).
+    """
     wait_for(lambda: State.OPERATION_ENABLED not in d.states(), 5.0,
              'both drives leaving OPERATION ENABLED')
 
@@ -111,7 +114,8 @@ def stopped_by_themselves(d: Drives, since: float) -> float:
 
 def wait_turning(speeds, probe: Probe, speed: float = SPEED) -> None:
     """Wait until ``speeds()`` (ground truth at the rollers) reach ``speed``; a Stream keeps
-    the setpoints coming meanwhile."""
+    the setpoints coming meanwhile.
+    """
     wait_for(lambda: all(abs(s - speed) < 0.2 for s in speeds()), 10.0,
              f'rollers at {speed} rad/s', probe.joint_states.arrived)
 
@@ -131,7 +135,8 @@ def emcy_codes(wire: FrameRecorder, node_id: int, since: float) -> set[int]:
 def longest_silences(server: SocketcandServer, since: float, count: int = 3
                      ) -> list[tuple[float, float]]:
     """The longest gaps between frames the relay received from the master after ``since``:
-    (start, length) in seconds."""
+    (start, length) in seconds.
+    """
     times = server.arrival_times(since)
     gaps = sorted(((later - earlier, earlier - since)
                    for earlier, later in zip(times, times[1:])), reverse=True)[:count]

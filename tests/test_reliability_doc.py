@@ -1,5 +1,6 @@
 """The reliability table of doc/reliability.md is the table of tests/reliability_cases.py,
-every test it names exists, and every row of issue 6 has its case (no ROS needed)."""
+every test it names exists, and every row of issue 6 has its case (no ROS needed).
+"""
 
 from __future__ import annotations
 

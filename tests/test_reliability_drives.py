@@ -42,7 +42,8 @@ SAMPLE_LAG = 0.5
 
 def left_enabled(wire: FrameRecorder, node_id: int, since: float) -> float | None:
     """When the drive first reported (TPDO1 statusword, sampled on SYNC) a state other than
-    OPERATION ENABLED after ``since``, by the frame's send stamp; None before it has."""
+    OPERATION ENABLED after ``since``, by the frame's send stamp; None before it has.
+    """
     for sent, msg in wire.sent(0x180 + node_id, since):
         statusword = int.from_bytes(bytes(msg.data[:2]), 'little')
         if len(msg.data) == 6 and state_from_statusword(statusword) is not \
@@ -66,7 +67,8 @@ def xy(msg) -> tuple[float, float]:
 def follows_the_truth(probe, since: float, start_odom, start_truth) -> None:
     """Every odom since ``since`` has moved from ``start_odom`` as the ground truth had from
     ``start_truth`` at some moment of the SAMPLE_LAG before its stamp, within 2 cm + 2 %:
-    it may lag the truth by that much (see SAMPLE_LAG), never run ahead of it, nor jump."""
+    it may lag the truth by that much (see SAMPLE_LAG), never run ahead of it, nor jump.
+    """
     truths = sorted((stamp_seconds(t), [a - b for a, b in zip(xy(t), xy(start_truth))])
                     for t in probe.truth.since(since))
     stamps = [t for t, _ in truths]
@@ -266,7 +268,8 @@ def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
 # -- joint states out of order or repeated --------------------------------------------------------
 class Echo:
     """Republishes every joint_states message once more (a duplicate) and the one before it
-    again (out of order), as a second path or a replayed bag would."""
+    again (out of order), as a second path or a replayed bag would.
+    """
 
     def __init__(self, ros) -> None:
         self.node = ros.node('echo')

@@ -70,9 +70,11 @@ class Flood:
         self._thread.start()
 
     def switch(self, make: Callable[[], object]) -> float:
-        """Publish ``make()`` from now on; the time its first message went out. That, not
-        the call, starts the clock: this process can be descheduled between the two, and
-        what is measured is the node's answer to the command it was sent."""
+        """Publish ``make()`` from now on; the time its first message went out.
+
+        That, not the call, starts the clock: this process can be descheduled between the two,
+        and what is measured is the node's answer to the command it was sent.
+        """
         self._switched.clear()
         self._pending = make
         if not self._switched.wait(5.0):
@@ -109,7 +111,8 @@ class Flood:
 
 class Watch:
     """The probe's view of a node process: joint_states, /diagnostics, and its RSS and CPU
-    use once a second."""
+    use once a second.
+    """
 
     def __init__(self, ros, process) -> None:
         self.node = ros.node('load_probe')
@@ -147,7 +150,8 @@ class Watch:
 
 def rollers_at_rest_after(watch: Watch, switched: float, timeout: float = 5.0) -> float:
     """Seconds from ``switched`` (monotonic) until the rollers were at rest, by the stamp
-    of the joint_states that first said so (its arrival can lag: reliable repairs)."""
+    of the joint_states that first said so (its arrival can lag: reliable repairs).
+    """
     def rest() -> bool:
         last = watch.joint_states.last()
         return (last is not None and published_at(last) > switched

@@ -52,7 +52,8 @@ RELAXED_RPDO_DEADLINE = 2000
 
 def dictionary_rig(name: str, drive_eds: str | tuple[str, ...], **robot_options) -> Rig:
     """Robot and master on a fresh channel; each master node loads its drive's EDS; both
-    drives booted (their boot-up frames seen: the minimal drive sends no heartbeat)."""
+    drives booted (their boot-up frames seen: the minimal drive sends no heartbeat).
+    """
     channel = f'dict-{name}-{uuid.uuid4().hex[:8]}'
     robot_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
     master_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)
@@ -96,7 +97,8 @@ def abort_code(action) -> int:
 
 def start_and_enable(rig: Rig, node_id: int, velocity: int = 0) -> canopen.RemoteNode:
     """Profile velocity mode, PDOs read back, NMT start (seen in the first TPDO1: a drive
-    without heartbeat says nothing else), then the enable sequence by RPDO1."""
+    without heartbeat says nothing else), then the enable sequence by RPDO1.
+    """
     node = rig.nodes[node_id]
     if 5 in node.object_dictionary[0x1400]:
         node.sdo[0x1400][5].raw = RELAXED_RPDO_DEADLINE

@@ -12,7 +12,8 @@ from omniball_driver.errors import BusUnavailable
 @dataclass(frozen=True)
 class BusSettings:
     """A python-can interface, channel and bit rate (``can_interface``, ``can_channel``,
-    ``can_bitrate``)."""
+    ``can_bitrate``).
+    """
 
     interface: str
     channel: str

@@ -93,7 +93,8 @@ class BusHealth:
 
     def failed(self, reason: str) -> None:
         """The bus is unusable: both drives stop, every drive is to be configured again
-        after the supervisor reopened it. Once per failure; not while shutting down."""
+        after the supervisor reopened it. Once per failure; not while shutting down.
+        """
         with self._table.lock:
             if not self._table.connected or self._policy.shutting_down:
                 return

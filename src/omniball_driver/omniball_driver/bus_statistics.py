@@ -156,7 +156,8 @@ class ReceiveGapMeter:
 
     def take_longest(self, now: float) -> float:
         """The longest gap since the last reading, the one still open at ``now`` included
-        (infinite before any frame); the next reading starts afresh."""
+        (infinite before any frame); the next reading starts afresh.
+        """
         with self._lock:
             if self._last is None:
                 return math.inf

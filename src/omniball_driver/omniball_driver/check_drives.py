@@ -60,7 +60,8 @@ def _integer_in(spec: ParameterSpec, what: str) -> Callable[[str], int]:
 
 def _number_in(spec: ParameterSpec) -> Callable[[str], float]:
     """An argparse type: a finite number within the bounds of ``spec`` (driver_node's
-    parameter), refused with the reason the node itself would give."""
+    parameter), refused with the reason the node itself would give.
+    """
     def parse(text: str) -> float:
         try:
             value = float(text)

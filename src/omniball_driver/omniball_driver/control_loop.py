@@ -145,7 +145,8 @@ class ControlLoop:
 
     def refuse_setpoints(self, now: float | None = None) -> None:
         """A velocity setpoint was refused: zero velocity and torque, and no torque offset
-        until a velocity setpoint is accepted again (any thread; never waits for the bus)."""
+        until a velocity setpoint is accepted again (any thread; never waits for the bus).
+        """
         if now is None:
             now = time.monotonic()
         with self._table.lock:
@@ -158,7 +159,8 @@ class ControlLoop:
 
     def _within_drive_range(self, speeds: Sequence[float | None]) -> list[float | None]:
         """The speeds scaled together so that each drive's 0x60FF fits INTEGER32 (lock
-        held): clamping one alone would change the direction of travel."""
+        held): clamping one alone would change the direction of travel.
+        """
         ratio = max((abs(speed) * drive.units.increments_per_radian / INT32_MAX
                      for drive, speed in zip(self._table.drives, speeds) if speed is not None),
                     default=0.0)
@@ -242,7 +244,8 @@ class ControlLoop:
 
     def _excuse_stall(self, now: float) -> None:
         """Measure the time since the last cycle (lock held); beyond one period and the
-        tolerance this process stalled, and the heartbeat watch is told to skip it."""
+        tolerance this process stalled, and the heartbeat watch is told to skip it.
+        """
         last, self._last_cycle = self._last_cycle, now
         # Read every cycle, so that a reading covers the time since the last cycle only.
         quiet = self._health.receive_gaps.take_longest(now)
@@ -268,7 +271,8 @@ class ControlLoop:
     def _send_changed_setpoints(self, now: float) -> None:
         """The setpoints that changed, unless sent at once very recently (then the next
         cycle carries them). A setpoint equal to what the drive last got needs no frame: the
-        cycle refreshes it, and it does not use up the inhibit time."""
+        cycle refreshes it, and it does not use up the inhibit time.
+        """
         inhibit = self._settings.rpdo_inhibit_time
         with self._send_lock:
             with self._table.lock:
@@ -318,7 +322,8 @@ class ControlLoop:
 
     def _transmit(self, frames: list[Frames], stopping: Sequence[Link] = ()) -> bool:
         """Send the frames, then the stop frames of each ``stopping`` (lost) drive (lock
-        not held); False if the bus refused one (it failed)."""
+        not held); False if the bus refused one (it failed).
+        """
         try:
             for link, velocity, torque in frames:
                 link.transmit(velocity, torque)

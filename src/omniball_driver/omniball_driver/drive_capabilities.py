@@ -47,7 +47,8 @@ REQUIRED_OBJECTS = {
 
 class IncompatibleDrive(Exception):
     """The drive lacks, or refuses, something motion needs: configuring it again cannot
-    help until the drive changes (it boots again) or the user asks (``~/reset_faults``)."""
+    help until the drive changes (it boots again) or the user asks (``~/reset_faults``).
+    """
 
 
 class MasterWatch(Enum):
@@ -170,8 +171,11 @@ def _mappable(dictionary: ObjectDictionary, index: int, receive: bool) -> str | 
 
 
 def _has_pdo(dictionary: ObjectDictionary, receive: bool, number: int, entries: int) -> bool:
-    """The PDO's records exist and its mapping takes ``entries`` objects. Many EDS files
-    list only the first entries of a mapping record, so sub 0's limit is what counts."""
+    """The PDO's records exist and its mapping takes ``entries`` objects.
+
+    Many EDS files list only the first entries of a mapping record, so sub 0's limit is what
+    counts.
+    """
     communication = (RECEIVE_COMMUNICATION if receive else TRANSMIT_COMMUNICATION) + number - 1
     mapping = (RECEIVE_MAPPING if receive else TRANSMIT_MAPPING) + number - 1
     record = dictionary.get(mapping)

@@ -125,7 +125,8 @@ def _bits(dictionary: ObjectDictionary, index: int) -> int | None:
 
 def _type_problem(dictionary: ObjectDictionary, index: int) -> str:
     """Why the dictionary's data type of ``index`` is not one the driver can use; '' when it
-    is, or when the object is absent or not a single value (``capabilities`` says so)."""
+    is, or when the object is absent or not a single value (``capabilities`` says so).
+    """
     entry = dictionary.get(index)
     usable = USABLE_TYPES.get(index)
     if usable is None or not isinstance(entry, ODVariable) or entry.data_type in usable:
@@ -141,8 +142,11 @@ def _type_problem(dictionary: ObjectDictionary, index: int) -> str:
 
 def check_dictionary(dictionary: ObjectDictionary, node_id: int, source: str,
                      require_master_watch: bool = True) -> DriveReport:
-    """What the dictionary alone promises. An object of a type the driver cannot use is a
-    problem, required or not: the driver would map or write it with that type."""
+    """What the dictionary alone promises.
+
+    An object of a type the driver cannot use is a problem, required or not: the driver would
+    map or write it with that type.
+    """
     report = DriveReport(node_id, source)
     named = [(index, name, True) for index, name in REQUIRED_OBJECTS.items()] + \
         [(index, name, False) for index, (name, _, _) in OPTIONAL_OBJECTS.items()]

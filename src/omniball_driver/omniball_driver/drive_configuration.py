@@ -205,7 +205,8 @@ class DriveConfiguration:
 
     def _rated_torque(self) -> int:
         """0x6076 set to the parameter where the drive lets us; else the drive's own value,
-        since its per mille refers to that [mN·m]."""
+        since its per mille refers to that [mN·m].
+        """
         wanted = self._settings.rated_torque_mnm
         if cia402.RATED_TORQUE not in self._capabilities.has:
             self._degrade('torque unit', f'{wanted} mN·m, the rated_torque parameter (no '
@@ -252,7 +253,8 @@ class DriveConfiguration:
         ``master_timeout``, so that the drive stops when the configured time says, not at
         its own default (a 250 ms default would stop a drive whose master is merely late);
         by raw SDO, since many dictionaries (the generic one too) do not list sub-index 5.
-        Left as the drive has it where master_timeout is 0 (then it is the only watch)."""
+        Left as the drive has it where master_timeout is 0 (then it is the only watch).
+        """
         timeout_ms = self._settings.master_timeout_ms
         if timeout_ms:
             self._try_download(layout.communication, RPDO_DEADLINE_SUBINDEX, timeout_ms, 2)
@@ -271,7 +273,8 @@ class DriveConfiguration:
 
     def _feedback_pdo(self, layout: PdoLayout | None) -> PdoLayout | None:
         """TPDO2 with what of 0x6064 and 0x6077 the drive maps; an entry it refuses is
-        dropped (its abort names the sub-index) and the rest mapped again."""
+        dropped (its abort names the sub-index) and the rest mapped again.
+        """
         for index, (feature, without) in OPTIONAL_FEEDBACK.items():
             if layout is None or index not in layout.indices():
                 self._degrade(feature, self._capabilities.missing.get(
@@ -306,8 +309,10 @@ class DriveConfiguration:
 
     def _watch_master(self) -> tuple[MasterWatch, float]:
         """0x1016 if the drive has it, else life guarding; (watch, guard request period).
+
         Each watch counts only as read back from the drive: one that takes a value and keeps
-        another (or 0, "not used") would leave it blind to a dead master."""
+        another (or 0, "not used") would leave it blind to a dead master.
+        """
         settings = self._settings
         has = self._capabilities.has
         if not settings.master_timeout_ms:
@@ -350,7 +355,8 @@ class DriveConfiguration:
     def _rpdo_deadline_watch(self) -> tuple[MasterWatch, float]:
         """With master_timeout 0 the drive's RPDO1 deadline (0x1400:05) is its only watch:
         read back, whatever the dictionary says, since 0 there means "not used" (CiA 301)
-        and many drives power up so."""
+        and many drives power up so.
+        """
         rpdo1 = self._capabilities.rpdo1.communication
         try:
             deadline_ms = self._upload_u32(rpdo1, RPDO_DEADLINE_SUBINDEX) & 0xFFFF
@@ -374,8 +380,10 @@ class DriveConfiguration:
         return int.from_bytes(self._sdo.upload(index, subindex)[:4], 'little')
 
     def _heartbeat_producer(self, guarded: bool) -> bool:
-        """0x1017: the drive's heartbeat, or 0 when it is guarded (CiA 301: one or the
-        other). True when the drive now sends a heartbeat."""
+        """0x1017: the drive's heartbeat, or 0 when it is guarded (CiA 301: one or the other).
+
+        True when the drive now sends a heartbeat.
+        """
         if cia402.PRODUCER_HEARTBEAT_TIME not in self._capabilities.has:
             return False
         period = 0 if guarded else self._settings.producer_heartbeat_ms

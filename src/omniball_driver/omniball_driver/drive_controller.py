@@ -139,8 +139,9 @@ class DriveController:
 
     # -- commands (any thread; never waits for the bus) ------------------------------------
     def set_velocity_setpoints(self, speeds: Sequence[float | None]) -> None:
-        """Roller speeds [rad/s] in joint order (None: unchanged); sent at once. Speeds
-        beyond a drive's INTEGER32 target velocity are scaled down together.
+        """Roller speeds [rad/s] in joint order (None: unchanged); sent at once.
+
+        Speeds beyond a drive's INTEGER32 target velocity are scaled down together.
 
         :raises ValueError: for a non-finite speed (nothing is changed then).
         """
@@ -149,7 +150,8 @@ class DriveController:
     def refuse_setpoints(self) -> None:
         """A velocity setpoint was refused: zero velocity and torque at once, and no torque
         offset goes out until a velocity setpoint is accepted again (the feedforward was
-        computed for the refused motion)."""
+        computed for the refused motion).
+        """
         self._loop.refuse_setpoints()
 
     def set_torque_offsets(self, torques: Sequence[float | None]) -> None:

@@ -117,7 +117,8 @@ class VelocityFeedback:
 @dataclass(frozen=True)
 class PositionFeedback:
     """TPDO2: position actual 0x6064 [increments] and torque actual 0x6077 [‰], each None
-    where the drive's TPDO2 does not carry it."""
+    where the drive's TPDO2 does not carry it.
+    """
 
     position: int | None
     torque: int | None
@@ -174,7 +175,8 @@ class DriveLink:
     def reset_communication(self) -> None:
         """NMT reset communication: 0x1000–0x1FFF return to their power-on values (no
         heartbeat watch, default PDOs) and the drive boots into PRE-OPERATIONAL; its
-        application, the CiA 402 state included, is untouched. Returns at once."""
+        application, the CiA 402 state included, is untouched. Returns at once.
+        """
         self._booted.clear()
         self._own_boot_up_due = True
         self.node.nmt.state = 'RESET COMMUNICATION'
@@ -212,7 +214,8 @@ class DriveLink:
 
     def _prepare_pdos(self, setup: DriveSetup) -> None:
         """canopen's PDO maps as the drive now has them: encoding what is sent, decoding what
-        comes in. A TPDO the drive no longer sends is no longer listened to."""
+        comes in. A TPDO the drive no longer sends is no longer listened to.
+        """
         for pdo_maps, layouts in ((self.node.rpdo, (setup.rpdo1, setup.rpdo2)),
                                   (self.node.tpdo, (setup.tpdo1, setup.tpdo2))):
             for number, layout in enumerate(layouts, start=1):
@@ -242,7 +245,8 @@ class DriveLink:
 
     def suspend(self, stopping: bool = False) -> None:
         """Stop transmitting setpoints to this drive (it is lost or about to be configured
-        again); with ``stopping``, :meth:`transmit_stop` still sends until then."""
+        again); with ``stopping``, :meth:`transmit_stop` still sends until then.
+        """
         with self._tx_lock:
             self._configured = False
             self._stopping = stopping and self.setup is not None

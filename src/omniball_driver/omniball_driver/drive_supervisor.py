@@ -105,7 +105,8 @@ class DriveSupervisor:
     # -- heartbeats (bus notifier thread) --------------------------------------------------
     def heartbeat_received(self, node_id: int, nmt_state: int, by_itself: bool) -> None:
         """A heartbeat or guard response: (node id, NMT state, whether it is a boot-up the
-        drive sent by itself rather than one a reset of ours asked for)."""
+        drive sent by itself rather than one a reset of ours asked for).
+        """
         now = time.monotonic()
         with self._table.lock:
             drive = self._table.by_id(node_id)
@@ -152,7 +153,8 @@ class DriveSupervisor:
         its power-on values before any of them is configured. Drives left by an earlier
         master (this driver, crashed and restarted) still watch its heartbeat and send their
         PDOs on our SYNC, so a stall of this process while it starts would fault those not
-        yet configured. Reset, they wait in PRE-OPERATIONAL as after power-up."""
+        yet configured. Reset, they wait in PRE-OPERATIONAL as after power-up.
+        """
         self._reset_pending = False
         try:
             for drive in self._table.drives:

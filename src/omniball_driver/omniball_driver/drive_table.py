@@ -153,7 +153,8 @@ class DriveRecord:
 
     def heard(self, now: float) -> None:
         """The drive was heard from at ``now`` (heartbeat, guard response, or the TPDOs of
-        a drive with neither)."""
+        a drive with neither).
+        """
         self.last_heartbeat = self.heard_at = now
 
     def forget_link(self) -> None:
@@ -167,7 +168,8 @@ class DriveRecord:
 
     def take_setup(self, setup: DriveSetup, now: float) -> None:
         """A configuration succeeded at ``now``: the drive runs with ``setup``, its history
-        (CiA 402 steps, reported faults, enabling, silence) starts afresh."""
+        (CiA 402 steps, reported faults, enabling, silence) starts afresh.
+        """
         self.state = LinkState.OPERATIONAL
         self.problem = self.lost_reason = None
         self.setup = setup
@@ -239,7 +241,8 @@ class DriveTable:
 
     def all_disabled(self) -> bool:
         """No drive can move any more: each one out of contact, disabled or in FAULT, or the
-        bus gone (lock held)."""
+        bus gone (lock held).
+        """
         return not self.connected or all(
             drive.state is not LinkState.OPERATIONAL
             or drive.cia402_state is State.SWITCH_ON_DISABLED or drive.in_fault

@@ -55,7 +55,8 @@ class FeedbackAssembly:
 
     def next_sync(self, now: float) -> Feedback | None:
         """A SYNC is about to go out at ``now`` (lock held): the set of the SYNC it ends,
-        if that never completed and anything came for it, to be delivered."""
+        if that never completed and anything came for it, to be delivered.
+        """
         partial = None
         if self._delivered_sync != self.sync and any(
                 self.sync in (d.velocity_sync, d.position_sync) for d in self._table.drives):
@@ -107,7 +108,8 @@ class FeedbackAssembly:
     def _integrate_position(self, drive: DriveRecord) -> None:
         """Advance the position of a drive without 0x6064 by its velocity actual over the
         SYNC period just ended (lock held). It starts at zero; after the drive was out of
-        contact it goes on from where it stood, as an unwrapped 0x6064 does."""
+        contact it goes on from where it stood, as an unwrapped 0x6064 does.
+        """
         if drive.integrated_at is None:
             drive.position = drive.position if drive.position is not None else 0.0
         else:

@@ -48,7 +48,8 @@ EXIT_REFUSED = 2
 
 class ParameterFileError(ValueError):
     """A parameter file that gives no description: unreadable, no ROS parameter file, or a
-    geometry value out of its spec. The message is one line, for the user."""
+    geometry value out of its spec. The message is one line, for the user.
+    """
 
 
 def _range(spec: ParameterSpec) -> str:

@@ -26,7 +26,8 @@ REFUSED_ABOVE = float(MAX_ROLLER_SPEED.maximum)
 def scaled_to_limit(speeds: Sequence[float], limit: float) -> tuple[float, ...] | None:
     """The roller speeds [rad/s] scaled by one factor so that none exceeds ``limit``
     [rad/s]; unchanged when none does; None when one is not finite or beyond
-    :data:`REFUSED_ABOVE`. The fastest comes out at exactly ±``limit``."""
+    :data:`REFUSED_ABOVE`. The fastest comes out at exactly ±``limit``.
+    """
     if not all(math.isfinite(speed) for speed in speeds):
         return None
     fastest = max((abs(speed) for speed in speeds), default=0.0)
@@ -76,7 +77,8 @@ class RollerSpeedLimit:
 
     def apply(self, speeds: Sequence[float], limit: float) -> LimitedSetpoint | None:
         """The setpoint within ``limit`` [rad/s], or None to refuse it (see
-        :func:`scaled_to_limit`; a refusal leaves the episode as it was)."""
+        :func:`scaled_to_limit`; a refusal leaves the episode as it was).
+        """
         limited = scaled_to_limit(speeds, limit)
         if limited is None:
             return None

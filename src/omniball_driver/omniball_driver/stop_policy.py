@@ -78,7 +78,8 @@ class StopPolicy:
 
     def target(self) -> Target:
         """Where every drive is to go this cycle (lock held). The same rule as
-        :meth:`request_enable`'s: no path enables a drive that it would refuse."""
+        :meth:`request_enable`'s: no path enables a drive that it would refuse.
+        """
         if not self.enable_wanted or self.shutting_down or self.held or self.blockers():
             return Target.SWITCH_ON_DISABLED
         return Target.OPERATION_ENABLED
@@ -86,7 +87,8 @@ class StopPolicy:
     def commands(self, drive: DriveRecord, target: Target, now: float) -> tuple[float, float]:
         """The (velocity [rad/s], torque [N·m]) a drive is commanded this moment (lock
         held); ``target`` is this moment's :meth:`target`, whose turn to OPERATION ENABLED
-        at ``now`` is noted here."""
+        at ``now`` is noted here.
+        """
         if target is Target.OPERATION_ENABLED and self._last_target is not target:
             self.enabled_at = now
         self._last_target = target
@@ -100,7 +102,8 @@ class StopPolicy:
 
     def note_cycle(self) -> None:
         """Once every drive runs as wanted again, the stop reason is history; with
-        ``auto_enable``, a stop is released once it has run its course (lock held)."""
+        ``auto_enable``, a stop is released once it has run its course (lock held).
+        """
         if self.target() is Target.OPERATION_ENABLED and self._table.all_enabled():
             self.stop_reason = None
         if self.held and self._settings.auto_enable and self._stop_over():
@@ -110,7 +113,8 @@ class StopPolicy:
 
     def _stop_over(self) -> bool:
         """Every drive disabled (the stop ran its course), nothing blocks enabling, and a
-        setpoint newer than the stop came for each drive (lock held)."""
+        setpoint newer than the stop came for each drive (lock held).
+        """
         return (not self.blockers() and not self.shutting_down and all(
             drive.cia402_state is State.SWITCH_ON_DISABLED and drive.setpoint_since_stop
             for drive in self._table.drives))
@@ -126,7 +130,8 @@ class StopPolicy:
         """An operational drive's new statusword (lock held), after ``previous``: FAULT
         stops both, once per time the drive enters it; so does leaving OPERATION ENABLED
         while the master holds it there (the drive stopped by itself). OPERATION ENABLED
-        counts for the master-loss rule."""
+        counts for the master-loss rule.
+        """
         state = drive.cia402_state
         if state is State.OPERATION_ENABLED:
             drive.enabled_since_configured = True
@@ -202,7 +207,8 @@ class StopPolicy:
 
     def reset_faults(self) -> tuple[bool, str]:
         """Fault reset of every drive in FAULT, acknowledgement of every EMCY, and one more
-        configuration attempt of every INCOMPATIBLE drive (its settings may have changed)."""
+        configuration attempt of every INCOMPATIBLE drive (its settings may have changed).
+        """
         with self._table.lock:
             if not self._table.connected:
                 return False, 'bus not connected'

@@ -46,7 +46,8 @@ class Watchdogs:
         they stalled too: either way no silence was observed. A drive really gone is found
         one heartbeat timeout later. The caller excuses only time in which no frame at all
         was received (:class:`~omniball_driver.bus_statistics.ReceiveGapMeter`): a control
-        thread that is merely late while frames come in excuses nothing."""
+        thread that is merely late while frames come in excuses nothing.
+        """
         for drive in self._table.drives:
             drive.last_heartbeat = min(now, drive.last_heartbeat + unobserved)
 
@@ -54,7 +55,8 @@ class Watchdogs:
         """Declare each operational drive silent for over ``heartbeat_timeout`` lost: both
         drives stop, and the supervisor tries it again after its back-off (lock held). Until
         then the lost drive is still sent a zero target and a quick stop each cycle: one
-        whose transmitter died may still be listening."""
+        whose transmitter died may still be listening.
+        """
         for drive in self._table.operational():
             silent = now - drive.last_heartbeat
             if silent > self._settings.heartbeat_timeout:

@@ -61,7 +61,8 @@ MAX_STOP_TIME = 5.0
 @dataclass(frozen=True)
 class CommandLimits:
     """:param max_linear_speed: [m/s] :param max_linear_accel: [m/s²]
-    :param max_roller_speed: [rad/s]"""
+    :param max_roller_speed: [rad/s]
+    """
 
     max_linear_speed: float = MAX_LINEAR_SPEED.default
     max_linear_accel: float = MAX_LINEAR_ACCEL.default

@@ -47,7 +47,8 @@ class ParameterSpec:
 
     def summary(self) -> str:
         """Description with unit, range, choices and when it may be set, as ``ros2 param
-        describe`` shows it."""
+        describe`` shows it.
+        """
         parts = [self.description]
         if self.unit:
             parts.append(f'[{self.unit}]')
@@ -138,7 +139,8 @@ FRAME_PARAMETERS: tuple[ParameterSpec, ...] = (ODOM_FRAME, BASE_FRAME)
 
 def frame_refusals(values: dict[str, Value]) -> list[Refusal]:
     """The rules on :data:`FRAME_PARAMETERS` every node that declares them applies: a pose
-    needs a frame and a child frame (tf2 refuses an empty one), and two distinct ones."""
+    needs a frame and a child frame (tf2 refuses an empty one), and two distinct ones.
+    """
     names = (ODOM_FRAME.name, BASE_FRAME.name)
     if not values[ODOM_FRAME.name] or not values[BASE_FRAME.name]:
         return [Refusal(names, 'odom_frame and base_frame must not be empty')]

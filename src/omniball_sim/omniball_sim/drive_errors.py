@@ -33,7 +33,8 @@ EMCY_STATES = frozenset({OPERATIONAL, PRE_OPERATIONAL})
 def error_register_for(codes: Iterable[int]) -> int:
     """0x1001 for a set of active error codes: the generic bit with any error, and the bit
     of each code's class (current 0x2xxx, voltage 0x3xxx, temperature 0x4xxx,
-    communication 0x8xxx)."""
+    communication 0x8xxx).
+    """
     register = 0
     for code in codes:
         register |= ERROR_REGISTER_GENERIC | ERROR_REGISTER_BY_CLASS.get(code >> 12, 0)
@@ -63,7 +64,8 @@ class DriveErrors:
 
     def error_code(self, device: DeviceStateMachine) -> int:
         """0x603F: the fault being handled, else the last error reported while any is
-        active, else 0."""
+        active, else 0.
+        """
         if device.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             return device.fault_code
         return self._last_code if self._active else 0
@@ -98,7 +100,8 @@ class DriveErrors:
     def abort_connection(self, device: DeviceStateMachine, report: int | None) -> None:
         """What 0x6007 prescribes when the master is lost (``report``: its EMCY code) or NMT
         stops or resets the node (None: option 1 then quick-stops, there being no fault to
-        report); a drive without 0x6007 quick-stops, its fixed reaction."""
+        report); a drive without 0x6007 quick-stops, its fixed reaction.
+        """
         option = AbortConnectionOption(self._objects.value_or(AbortConnectionOption.QUICK_STOP,
                                                               cia402.ABORT_CONNECTION_OPTION))
         if option is AbortConnectionOption.FAULT and report is not None:

@@ -217,7 +217,8 @@ class EmulatedDrive:
 
     def on_sync_frame(self, data: bytes, now: float) -> None:
         """SYNC (length checked by the owner, it is broadcast): sample and send the
-        synchronous TPDOs, then apply the synchronous RPDOs received since the last one."""
+        synchronous TPDOs, then apply the synchronous RPDOs received since the last one.
+        """
         if self.powered:
             self._pdos.on_sync(data, now)
 
@@ -238,7 +239,8 @@ class EmulatedDrive:
     def on_guard_request(self, dlc: int, now: float) -> bool:
         """A remote frame on 0x700 + node id: answer it (node guarding) unless the drive
         produces a heartbeat, which CiA 301 makes exclusive of guarding; False while
-        unpowered (the frame reached no drive)."""
+        unpowered (the frame reached no drive).
+        """
         if not self.powered:
             return False
         self._nmt.on_guard_request(dlc, now)
@@ -255,7 +257,8 @@ class EmulatedDrive:
     def skip_unobserved(self, seconds: float, now: float) -> None:
         """The drive did not run for ``seconds`` up to ``now`` (its process stalled): that
         time does not count towards the RPDO deadlines, the heartbeat consumers and the
-        life guarding."""
+        life guarding.
+        """
         self._pdos.skip_unobserved(seconds, now)
         self._nmt.skip_unobserved(seconds, now)
 
@@ -267,7 +270,8 @@ class EmulatedDrive:
 
     def set_quick_stop_input(self, asserted: bool) -> None:
         """The drive's quick-stop input (an emergency-stop chain, STO): asserted, the drive
-        quick-stops by itself, with no EMCY, and cannot be enabled until it is released."""
+        quick-stops by itself, with no EMCY, and cannot be enabled until it is released.
+        """
         self._control.set_quick_stop_input(asserted)
 
     def clear_fault_condition(self) -> None:
@@ -290,7 +294,8 @@ class EmulatedDrive:
     def _configure_communication(self, fresh: bool = False) -> None:
         """Rebuild PDO channels, heartbeat consumers, guarding and the SYNC id from the OD,
         and the CAN ids the drive listens to with them; ``fresh`` forgets what the channels
-        and consumers had counted and armed (a boot), else unchanged ones keep it."""
+        and consumers had counted and armed (a boot), else unchanged ones keep it.
+        """
         self._pdos.configure(fresh)
         self._nmt.configure(fresh)
         self._listen_ids = frozenset({self._sdo.rx_cob_id, self._pdos.sync_cob_id} |

@@ -102,7 +102,8 @@ class NmtServices:
 
     def change_state(self, command: int) -> None:
         """NMT start, stop or enter pre-operational (the resets are boots, the owner's):
-        canopen's slave changes state and its heartbeat carries the new one."""
+        canopen's slave changes state and its heartbeat carries the new one.
+        """
         self._objects.node.nmt.send_command(command)
 
     def stop_heartbeat(self) -> None:
@@ -115,7 +116,8 @@ class NmtServices:
 
     def prepare_for_access(self, index: int) -> None:
         """An SDO request for ``index`` is about to be served: canopen replaces the
-        heartbeat task on a write of 0x1017, so keep the thread of the current one."""
+        heartbeat task on a write of 0x1017, so keep the thread of the current one.
+        """
         if index == cia402.PRODUCER_HEARTBEAT_TIME:
             self._retire_heartbeat(self._objects.node)
 
@@ -132,7 +134,8 @@ class NmtServices:
     # -- configuration --------------------------------------------------------------------
     def configure(self, fresh: bool = False) -> None:
         """Heartbeat consumers and guarding from the objects; unless ``fresh``, a consumer
-        whose producer and time are unchanged keeps watching."""
+        whose producer and time are unchanged keeps watching.
+        """
         objects = self._objects
         old_consumers = {} if fresh else self._consumers
         self._consumers = {}
@@ -177,7 +180,8 @@ class NmtServices:
 
     def on_guard_request(self, dlc: int, now: float) -> None:
         """A remote frame on 0x700 + node id: answer it (node guarding) unless the drive
-        produces a heartbeat, which CiA 301 makes exclusive of guarding."""
+        produces a heartbeat, which CiA 301 makes exclusive of guarding.
+        """
         if dlc > GUARD_REQUEST_MAX_DLC:
             self._rejected[FrameFault.WRONG_LENGTH.value] += 1
             return
@@ -207,7 +211,8 @@ class NmtServices:
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
         """The drive did not run for ``seconds`` up to ``now``: that time does not count
-        towards the heartbeat consumers and the life guarding."""
+        towards the heartbeat consumers and the life guarding.
+        """
         for consumer in self._consumers.values():
             if consumer.last_seen is not None:
                 consumer.last_seen = min(now, consumer.last_seen + seconds)
@@ -215,7 +220,8 @@ class NmtServices:
 
     def _master_watch_recovered(self) -> None:
         """A heartbeat consumer or the life guarding hears the master again: EMCY 0x8130
-        is cleared once neither is still missing it (both report that one code)."""
+        is cleared once neither is still missing it (both report that one code).
+        """
         if self._guarding.lost or any(consumer.timed_out
                                       for consumer in self._consumers.values()):
             return

@@ -47,8 +47,11 @@ class NodeGuarding:
         return self.guard_time * self.life_time_factor
 
     def configure(self, guard_time_ms: int, life_time_factor: int) -> None:
-        """New 0x100C [ms] and 0x100D. An armed watch keeps its last request and counts the
-        new life time from it; a zero in either disarms it until the next request."""
+        """New 0x100C [ms] and 0x100D.
+
+        An armed watch keeps its last request and counts the new life time from it; a zero in
+        either disarms it until the next request.
+        """
         self.guard_time = guard_time_ms / MILLISECONDS
         self.life_time_factor = life_time_factor
         if self.life_time == 0.0:
@@ -56,7 +59,8 @@ class NodeGuarding:
 
     def answer(self, nmt_state: str, now: float) -> int:
         """The answer byte to a guard request at ``now``; the request arms life guarding
-        (when configured) and clears a life guard event."""
+        (when configured) and clears a life guard event.
+        """
         response = NMT_STATE_CODES[nmt_state] | self._toggle
         self._toggle ^= TOGGLE_BIT
         if self.life_time > 0.0:

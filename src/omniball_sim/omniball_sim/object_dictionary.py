@@ -82,7 +82,8 @@ class DriveObjects:
     @property
     def nmt_state(self) -> str:
         """NMT state name as canopen spells it (:data:`~omniball_sim.nmt_protocol.OFF`
-        while unpowered)."""
+        while unpowered).
+        """
         return self.node.nmt.state if self.node is not None else OFF
 
     # -- values ---------------------------------------------------------------------------

@@ -145,7 +145,8 @@ class PdoEngine:
     def configure(self, fresh: bool = False) -> None:
         """Rebuild the channels and the SYNC id from the objects; unless ``fresh``, a
         channel whose configuration is unchanged keeps its bookkeeping (deadline, SYNC
-        count)."""
+        count).
+        """
         old_rpdos = {} if fresh else self._rpdos
         self._rpdos = {}
         for number, channel in self._channels(cia402.RPDO_COMMUNICATION, cia402.RPDO_MAPPING):
@@ -177,7 +178,8 @@ class PdoEngine:
     # -- frames ---------------------------------------------------------------------------
     def on_sync(self, data: bytes, now: float) -> None:
         """SYNC: sample and send the synchronous TPDOs, then apply the synchronous RPDOs
-        received since the last one."""
+        received since the last one.
+        """
         if len(data) > SYNC_MAX_LENGTH or not self._operational():
             return
         for state in self._tpdos:
@@ -268,14 +270,16 @@ class PdoEngine:
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
         """The drive did not run for ``seconds`` up to ``now``: that time does not count
-        towards the RPDO deadlines."""
+        towards the RPDO deadlines.
+        """
         for state in self._rpdos.values():
             if state.last_heard is not None:
                 state.last_heard = min(now, state.last_heard + seconds)
 
     def disarm(self) -> None:
         """The node left OPERATIONAL: pending RPDOs are dropped, deadlines disarmed until
-        each RPDO arrives again."""
+        each RPDO arrives again.
+        """
         for state in self._rpdos.values():
             state.pending = None
             state.last_heard = None

@@ -96,7 +96,8 @@ class ContactMode(Enum):
 class MotorState:
     """One motor after a step: shaft angle [rad], speed [rad/s], torque k_t ī [N·m],
     current at the end of the step and mean current over it [A], terminal voltage [V], and
-    whether the drive's output hit a limit."""
+    whether the drive's output hit a limit.
+    """
 
     angle: float
     velocity: float
@@ -185,7 +186,8 @@ class PlatformSimulator:
                           feedforward_torque: float) -> None:
         """What drive ``axis`` (0: roller 1, 1: roller 2) does: its velocity loop tracks
         ``velocity`` [rad/s at the motor] with ``feedforward_torque`` [N·m at the motor]
-        added; unpowered, the bridge is off and the motor coasts."""
+        added; unpowered, the bridge is off and the motor coasts.
+        """
         state = self._axes[axis]
         state.voltage_command = None
         if not powered and state.powered:
@@ -218,7 +220,8 @@ class PlatformSimulator:
 
     def set_obstacle(self, blocked: tuple[float, float] | None) -> None:
         """An obstacle holds the platform from moving along ``blocked`` (a unit vector in
-        odom), whatever the rollers do; None: nothing holds it."""
+        odom), whatever the rollers do; None: nothing holds it.
+        """
         self.obstacle = blocked
 
     def set_traction_coefficient(self, coefficient: float | None) -> None:

@@ -63,7 +63,8 @@ class SdoServer:
 
     def on_request(self, data: bytes) -> None:
         """A frame on :attr:`rx_cob_id`; what it stores is left to act on
-        (:meth:`~omniball_sim.object_dictionary.DriveObjects.take_written`)."""
+        (:meth:`~omniball_sim.object_dictionary.DriveObjects.take_written`).
+        """
         objects = self._objects
         if objects.nmt_state == STOPPED:
             return

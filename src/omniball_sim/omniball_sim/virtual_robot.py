@@ -175,7 +175,8 @@ class VirtualRobot:
 
     def set_quick_stop_input(self, node_id: int, asserted: bool) -> None:
         """Assert or release a drive's quick-stop input: asserted, it leaves OPERATION
-        ENABLED by itself (no fault, no EMCY) and refuses to be enabled until released."""
+        ENABLED by itself (no fault, no EMCY) and refuses to be enabled until released.
+        """
         with self._lock:
             self._advance(time.monotonic())
             self._drive(node_id).set_quick_stop_input(asserted)
@@ -193,7 +194,8 @@ class VirtualRobot:
 
     def set_floor_traction(self, traction_coefficient: float | None) -> None:
         """Override the floor's μ_T (e.g. 0.05: the ball slips under normal accelerations;
-        0: no grip at all); None restores the configured value."""
+        0: no grip at all); None restores the configured value.
+        """
         with self._lock:
             self._advance(time.monotonic())
             self.simulator.set_traction_coefficient(traction_coefficient)
@@ -206,7 +208,8 @@ class VirtualRobot:
 
     def set_floor(self, layout: FloorLayout) -> None:
         """An obstacle and a low-friction patch on the floor from now on
-        (:mod:`omniball_sim.floor_features`); ``FloorLayout()``: neither."""
+        (:mod:`omniball_sim.floor_features`); ``FloorLayout()``: neither.
+        """
         with self._lock:
             if self._running:
                 self._advance(time.monotonic())
@@ -251,7 +254,8 @@ class VirtualRobot:
         """What an IMU on the platform measures from, brought up to now: the ground truth,
         the slope angle and the slope's uphill heading [rad], and when (time.monotonic())
         the physics reached that state (it advances in whole steps); None while powered
-        down."""
+        down.
+        """
         with self._lock:
             if not self._running:
                 return None

@@ -1,6 +1,7 @@
 """Fixtures of the omniball_sim unit tests: a python-can ``virtual`` bus in this process with
 a canopen Network on it, a drive's object dictionary booted on it from a shipped EDS, and a
-guard that fails a test leaving a thread running."""
+guard that fails a test leaving a thread running.
+"""
 
 from __future__ import annotations
 
@@ -27,7 +28,8 @@ THREAD_GRACE = 5.0
 @dataclass
 class VirtualBus:
     """A network for the code under test and the bus of the other end, which receives
-    every frame the network sends (the virtual interface does not echo to the sender)."""
+    every frame the network sends (the virtual interface does not echo to the sender).
+    """
 
     network: canopen.Network
     other_end: can.BusABC

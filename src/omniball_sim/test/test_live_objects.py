@@ -1,5 +1,6 @@
 """LiveObjects on its own: the values an emulated drive computes when read, wired to its
-parts as the drive wires them and read through canopen's node."""
+parts as the drive wires them and read through canopen's node.
+"""
 
 from __future__ import annotations
 

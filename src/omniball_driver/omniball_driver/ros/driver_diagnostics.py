@@ -1,5 +1,6 @@
 """driver_node's /diagnostics: one status per drive and one for the bus, each built from
-the controller's status."""
+the controller's status.
+"""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ from omniball_kinematics.ros import diagnostics
 
 def marked(status: DiagnosticStatus, level: bytes, prefix: str) -> DiagnosticStatus:
     """``status`` raised to ``level`` at least, ``prefix`` leading its message: what holds
-    for the whole node (no bus; the simulator in place of it) read first in every status."""
+    for the whole node (no bus; the simulator in place of it) read first in every status.
+    """
     status.level = max(status.level, level)
     status.message = f'{prefix}; {status.message}'
     return status

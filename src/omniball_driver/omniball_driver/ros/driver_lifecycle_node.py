@@ -61,7 +61,8 @@ class DriverLifecycleNode(DriverEndpoints, LifecycleNode):
 
     def _configured_or_why(self) -> str | None:
         """Wait until every drive is configured; else why not: at once for a drive that
-        cannot be driven, or when the configuration time is over (no answer)."""
+        cannot be driven, or when the configuration time is over (no answer).
+        """
         p = self._params
         # An attempt at an absent drive takes the boot-up wait and an SDO read, each
         # boot_tries × boot_timeout; three attempts and the bus opening fit this.

@@ -45,8 +45,7 @@ INT32_MAX = 2 ** 31 - 1
 
 
 def cross_check(values: dict[str, Value]) -> list[Refusal]:
-    """Rules between parameters; one refusal, naming the parameters involved, per broken
-    rule."""
+    """Rules between parameters; one refusal, naming the parameters involved, per broken rule."""
     refusals = []
     node_ids = list(values['node_ids'])
     if len(set(node_ids)) != len(node_ids):

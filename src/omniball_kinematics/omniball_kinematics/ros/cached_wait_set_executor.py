@@ -160,7 +160,8 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
 
     def _gather(self, nodes: list[Node]) -> tuple[list, ...]:
         """Entities that may run now, as rclpy gathers them (including its re-trigger of a
-        guard condition that fired but was not handled)."""
+        guard condition that fired but was not handled).
+        """
         can_execute = self.can_execute
         left_out = self._left_out
         subscriptions, timers, clients, services, guards, waitables = [], [], [], [], [], []
@@ -181,7 +182,8 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
 
     def _wait(self, nodes: list[Node], timeout_nsec: int) -> dict | None:
         """Wait on the (cached) wait set; what became ready, or None when an entity was
-        destroyed meanwhile (gather again)."""
+        destroyed meanwhile (gather again).
+        """
         groups = self._gather(nodes)
         key = _key(*groups)
         cache = self._cache
@@ -289,7 +291,8 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
 
     def _ready_work(self, node: Node, ready: dict) -> Iterable[tuple]:
         """Handlers for one node's ready timers, subscriptions, guards, clients, services,
-        each made only when it is due (the previous one has run by then)."""
+        each made only when it is due (the previous one has run by then).
+        """
         if ready['timer']:
             for timer in node.timers:
                 if timer.handle.pointer in ready['timer'] and self._timer_due(timer) \

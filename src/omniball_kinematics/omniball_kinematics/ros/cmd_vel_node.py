@@ -114,7 +114,8 @@ def yaw_joint_problem(name: str) -> str | None:
 
 def cross_check(values: dict[str, Value]) -> list[Refusal]:
     """Rules between (and beyond the ranges of) cmd_vel_node's parameters: stops that end
-    within MAX_STOP_TIME, and a yaw joint that is not a roller."""
+    within MAX_STOP_TIME, and a yaw joint that is not a roller.
+    """
     refusals = stop_time_refusals(values)
     reason = yaw_joint_problem(values['yaw_joint'])
     if reason:
@@ -212,7 +213,8 @@ class CmdVelNode(Node):
     def _warn_ignored_publishers(self) -> None:
         """One WARN for each new publisher on the topic whose type this node does not take:
         one topic has one subscription here, of one type, and DDS silently matches none of
-        the other type's messages to it."""
+        the other type's messages to it.
+        """
         ignored = {bytes(info.endpoint_gid): (f'{info.node_namespace.rstrip("/")}/'
                                               f'{info.node_name}', info.topic_type)
                    for info in self.get_publishers_info_by_topic(self._topic)
@@ -280,7 +282,8 @@ class CmdVelNode(Node):
         """A zero stamp (``ros2 topic pub`` without ``header: auto``) is taken as now, as
         diff_drive_controller does; one WARN per publisher. rclpy does not say which
         publisher sent a message, so each publisher on the topic is warned about once, when
-        a zero-stamped command arrives while it is there."""
+        a zero-stamped command arrives while it is there.
+        """
         publishers = {bytes(info.endpoint_gid): f'{info.node_namespace.rstrip("/")}/'
                       f'{info.node_name}' for info in
                       self.get_publishers_info_by_topic(self._subscription.topic_name)}
@@ -295,8 +298,11 @@ class CmdVelNode(Node):
             'pub` with header: auto)')
 
     def _reject(self, reason: RejectReason, detail: str) -> None:
-        """Count, warn and stop. ``detail`` quotes numbers only, as repr gives them (at most
-        24 characters a float), never a ``.3f`` of a 300-digit value or a message's text."""
+        """Count, warn and stop.
+
+        ``detail`` quotes numbers only, as repr gives them (at most 24 characters a float),
+        never a ``.3f`` of a 300-digit value or a message's text.
+        """
         self._counts[reason] += 1
         self._report['events'].add(f'rejected {reason.value}')
         self.get_logger().warn(f'cmd_vel rejected ({reason.value}): {detail}; stopping',
@@ -355,7 +361,8 @@ class CmdVelNode(Node):
 
     def _report_silence(self, silent_for: float, timeout: float) -> None:
         """The stop for silence: a WARN for a lost stream, an INFO for one that ended (the
-        module's docstring says which is which)."""
+        module's docstring says which is which).
+        """
         lasted = self._last_command_time - self._stream_start
         stream = (f'{self._stream_commands} command{"s" if self._stream_commands > 1 else ""} '
                   f'over {lasted:.2f} s')

@@ -65,7 +65,8 @@ PUBLISHER_CHECK_PERIOD = 0.1
 def _same_message(a: Any, b: Any) -> bool:
     """Field by field equality in which NaN equals NaN (the driver reports an effort it
     cannot measure as NaN). Not by serialised bytes: rclpy's serialize_message returns its
-    whole buffer, whose tail past the message is not cleared."""
+    whole buffer, whose tail past the message is not cleared.
+    """
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):   # fixed-size arrays
         return np.array_equal(a, b, equal_nan=True)
     if a == b:
@@ -132,7 +133,8 @@ _TOPICS_LOCK = threading.Lock()
 
 def _topics_of(context: Context) -> _Topics:
     """The context's registry, kept on the context itself: a table keyed by context would
-    keep every context alive, since its entries refer back to their nodes."""
+    keep every context alive, since its entries refer back to their nodes.
+    """
     with _TOPICS_LOCK:
         topics = getattr(context, _TOPICS_ATTRIBUTE, None)
         if topics is None:
@@ -157,8 +159,10 @@ class IntraProcessPublisher(Generic[Message]):
             self._topics.add_publisher(self._key, self)
 
     def publish(self, msg: Message) -> None:
-        """Publish over DDS, then hand ``msg`` to the subscriptions in this process. The
-        caller gives ``msg`` away: it must not change it afterwards."""
+        """Publish over DDS, then hand ``msg`` to the subscriptions in this process.
+
+        The caller gives ``msg`` away: it must not change it afterwards.
+        """
         if self._topics is None:
             self.publisher.publish(msg)
             return
@@ -205,12 +209,14 @@ class IntraProcessSubscription(Generic[Message]):
 
     def remember(self, msg: Message) -> None:
         """From the publisher's thread, before it publishes ``msg`` over DDS: the copy that
-        DDS brings is to be dropped."""
+        DDS brings is to be dropped.
+        """
         self._handed_over.append(msg)
 
     def hand_over(self, msg: Message) -> None:
         """From the publisher's thread, after :meth:`remember`: deliver now or, from another
-        thread, through the executor."""
+        thread, through the executor.
+        """
         executor = self._node.executor
         if threading.get_ident() == getattr(executor, 'spinning_thread', None):
             self._deliver(msg)
@@ -265,7 +271,8 @@ class IntraProcessSubscription(Generic[Message]):
 
 class _PublisherWatch:
     """One node's check of its intra-process subscriptions: each is left out of the
-    executor's waits while only intra-process publishers publish its topic."""
+    executor's waits while only intra-process publishers publish its topic.
+    """
 
     def __init__(self, node: Node) -> None:
         self.subscriptions: list[IntraProcessSubscription] = []
@@ -291,7 +298,8 @@ _WATCH_ATTRIBUTE = '_omniball_publisher_watch'
 
 def _watch_of(node: Node) -> _PublisherWatch:
     """The node's watch, made with its first intra-process subscription (in the thread that
-    creates the node's entities, like every entity) and kept on the node, as long as it."""
+    creates the node's entities, like every entity) and kept on the node, as long as it.
+    """
     watch = getattr(node, _WATCH_ATTRIBUTE, None)
     if watch is None:
         watch = _PublisherWatch(node)

@@ -86,7 +86,8 @@ class Congruence:
     @property
     def torque_error_rms(self) -> float:
         """RMS over both rollers of delivered − feedforward torque [N·m]: what the
-        feedforward failed to predict, left to the velocity loops."""
+        feedforward failed to predict, left to the velocity loops.
+        """
         return float(np.sqrt(np.mean((self.roller_torques - self.feedforward) ** 2)))
 
     def torque_error_between(self, start: float, end: float) -> np.ndarray:
