@@ -106,14 +106,14 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
 
 
 def _configurations(scenario: dict[str, object]) -> list[tuple[str, dict]]:
-    """The figures of each configuration a scenario ran (a layout, a rate, a traction),
+    """Return the figures of each configuration a scenario ran (a layout, a rate, a traction),
     without the bookkeeping run_scenarios adds beside them (load average, seconds).
     """
     return [(key, figures) for key, figures in scenario.items() if isinstance(figures, dict)]
 
 
 def rows_from(results: dict[str, object]) -> list[Row]:
-    """The table.
+    """Return the table.
 
     Targets are issue 7's, three of them raised because they were met by far (simulator 20× →
     30×, odometry 0.5 % → 0.01 %, kinematics 5 → 100 M twists/s).
@@ -258,7 +258,8 @@ def rows_from(results: dict[str, object]) -> list[Row]:
 
 def _slip_rows(results: dict[str, object]) -> list[Row]:
     """Issue 22's figures: detection latency and odometry error beside roller-only
-    odometry for the obstacle and the patch; no slip event on a floor that grips."""
+    odometry for the obstacle and the patch; no slip event on a floor that grips.
+    """
     rows = []
     for name, setup, target in (
             ('obstacle', 'wall at 0.4 m, held 3 s, rollers at 0.5 m/s', 0.3),

@@ -67,7 +67,7 @@ def sync_times(frames: list[Frame]) -> list[float]:
 
 
 def rpdo1_frames(frames: list[Frame], node_id: int) -> list[Rpdo1]:
-    """The RPDO1 frames sent to ``node_id``, each marked cyclic or immediate.
+    """Return the RPDO1 frames sent to ``node_id``, each marked cyclic or immediate.
 
     The control thread is the only sender of PDOs and SYNC; in its cycle it sends RPDO1
     (and RPDO2) to every drive and then SYNC, so the last RPDO1 before each SYNC is that

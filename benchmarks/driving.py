@@ -14,12 +14,14 @@ COMMAND_RATE = 20.0
 
 
 def path_of_length(length: float) -> tuple[Segment, ...]:
-    """The demo's multi-segment path (forward, left, back, diagonal) stretched to ``length``."""
+    """Return the demo's multi-segment path (forward, left, back, diagonal) stretched to
+    ``length``.
+    """
     return scaled(PAPER_FIG8_PATH, length)
 
 
 def path_lasting(seconds: float) -> tuple[Segment, ...]:
-    """The same path, stretched to take ``seconds`` at its speeds."""
+    """Return the same path, stretched to take ``seconds`` at its speeds."""
     return path_of_length(seconds * path_length(PAPER_FIG8_PATH) / duration(PAPER_FIG8_PATH))
 
 

@@ -22,7 +22,7 @@ STOP_TIMEOUT = 15.0
 
 
 def cpu_percent(window: float, workdir: Path) -> float:
-    """The floor process's CPU over ``window`` seconds after a warm-up [% of one core]."""
+    """Return the floor process's CPU over ``window`` seconds after a warm-up [% of one core]."""
     lease = DomainLease()
     probe = Probe(lease.domain_id)
     output = open(workdir / 'floor.out', 'w', encoding='utf-8')

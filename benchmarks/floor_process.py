@@ -42,7 +42,7 @@ def _diagnostics(node: Node) -> None:
 
 
 def build(context) -> tuple[list[Node], threading.Event]:
-    """The three nodes; joint_states go out from a thread stopped by the returned event."""
+    """Return the three nodes; joint_states go out from a thread stopped by the returned event."""
     commands = Node('floor_cmd_vel', context=context)
     driver = Node('floor_driver', context=context)
     dynamics = Node('floor_dynamics', context=context)

@@ -12,7 +12,7 @@ VERSIONED = ('ros-jazzy-rclpy', 'python-can', 'canopen', 'numpy', 'psutil')
 
 
 def cpu_model() -> str:
-    """The CPU model name from /proc/cpuinfo (Linux), else what platform reports."""
+    """Return the CPU model name from /proc/cpuinfo (Linux), else what platform reports."""
     try:
         with open('/proc/cpuinfo', encoding='utf-8') as cpuinfo:
             for line in cpuinfo:
@@ -39,7 +39,7 @@ def versions() -> dict[str, str]:
 
 
 def describe() -> dict[str, object]:
-    """The machine and software, as recorded at the start of a benchmark run."""
+    """Return the machine and software, as recorded at the start of a benchmark run."""
     return {
         'date': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
         'cpu_model': cpu_model(),

@@ -48,7 +48,7 @@ def rest_times(segments: tuple[Segment, ...], start: float) -> list[float]:
 
 
 def pose_at(poses: Poses, wall_time: float) -> tuple[float, float]:
-    """The last pose stamped at or before ``wall_time``."""
+    """Return the last pose stamped at or before ``wall_time``."""
     stamps = [pose[0] for pose in poses]
     index = bisect.bisect_right(stamps, round(wall_time * 1e9)) - 1
     if index < 0:

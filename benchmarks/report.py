@@ -52,7 +52,7 @@ def text_table(rows: list[Row]) -> str:
 
 
 def markdown_table(rows: list[Row]) -> str:
-    """The same table in GitHub Markdown (for doc/benchmarks.md)."""
+    """Return the same table in GitHub Markdown (for doc/benchmarks.md)."""
     lines = ['| measurement | setup | result | target | |', '|---|---|---|---|---|']
     lines += ['| ' + ' | '.join(_cell(text) for text in (
         r.measurement, r.setup, r.result, r.target, _met(r.met))) + ' |' for r in rows]

@@ -134,7 +134,7 @@ class Probe:
         publisher.publish(Empty())
 
     def wait_for_text(self, topic: str, timeout: float, alive: Callable[[], bool]) -> str:
-        """The std_msgs/String published once on ``topic`` with :data:`ANSWER_QOS` (also
+        """Return the std_msgs/String published once on ``topic`` with :data:`ANSWER_QOS` (also
         one published before this call).
 
         :param alive: False once a suite process died (waiting ends with an error then).

@@ -187,7 +187,7 @@ class Suite:
         return codes
 
     def output_tail(self, lines: int = 20) -> str:
-        """The last lines each process printed (for a failure report)."""
+        """Return the last lines each process printed (for a failure report)."""
         text = []
         for name in self.processes:
             path = self.workdir / f'{name}.out'
@@ -199,7 +199,7 @@ class Suite:
 @contextmanager
 def suite_on_own_domain(layout: Layout, parameters: dict[str, object],
                         workdir: Path) -> Iterator[tuple[Suite, Probe]]:
-    """A leased ROS_DOMAIN_ID, a probe on it and the suite started there; afterwards all
+    """Yield a leased ROS_DOMAIN_ID, a probe on it and the suite started there; afterwards all
     three are stopped and released, and a scenario that failed shows the suite's last
     output first.
     """

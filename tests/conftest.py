@@ -26,7 +26,7 @@ settings.load_profile('omniball')
 
 @pytest.fixture
 def domain_id():
-    """A ROS_DOMAIN_ID no other test run on this machine is using."""
+    """Yield a ROS_DOMAIN_ID no other test run on this machine is using."""
     lease = DomainLease()
     yield lease.domain_id
     lease.release()
@@ -34,7 +34,7 @@ def domain_id():
 
 @pytest.fixture
 def ros(domain_id):
-    """A running rclpy context on the test's own domain; nodes added to it are spun."""
+    """Yield a running rclpy context on the test's own domain; nodes added to it are spun."""
     harness = RosHarness(domain_id)
     yield harness
     harness.close()

@@ -142,7 +142,7 @@ class Rig:
             return self.robot.simulator.motor_state(axis).velocity
 
     def steady(self, condition, what: str, agree=lambda a, b: True, count: int = 5):
-        """The joints of the last feedback once ``count`` sets in a row delivered from now
+        """Return the joints of the last feedback once ``count`` sets in a row delivered from now
         on, both joints measured, meet ``condition`` and ``agree`` with the first of them.
         """
         seen = len(self.feedback)

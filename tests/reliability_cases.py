@@ -588,7 +588,7 @@ CASES: tuple[Case, ...] = (
 
 
 def bound(key: str) -> float:
-    """The time-to-safe bound [s] of a case, as the tests assert it."""
+    """Return the time-to-safe bound [s] of a case, as the tests assert it."""
     for case in CASES:
         if case.key == key:
             assert case.bound_s is not None, f'{key} has no time bound'
@@ -601,7 +601,7 @@ def _cell(text: str) -> str:
 
 
 def markdown_table(cases: tuple[Case, ...] = CASES) -> str:
-    """The reliability table of doc/reliability.md: one row per case, its tests last."""
+    """Return the reliability table of doc/reliability.md: one row per case, its tests last."""
     lines = ['| case | safe state | time to safe state (asserted bound; measured) '
              '| what the user is told | recovery | tests |',
              '|---|---|---|---|---|---|']
@@ -618,7 +618,7 @@ def markdown_table(cases: tuple[Case, ...] = CASES) -> str:
 
 
 def with_table(document: str, table: str | None = None) -> str:
-    """The document with the text between the markers replaced by the table (the markers are
+    """Return the document with the text between the markers replaced by the table (the markers are
     appended first if the document has none).
     """
     table = markdown_table() if table is None else table

@@ -199,7 +199,7 @@ def settled_since(inbox: Inbox, since: float, condition: Callable[[object], bool
 
 
 def published_at(msg) -> float:
-    """The monotonic time a message was stamped, to compare with this process's
+    """Return the monotonic time a message was stamped, to compare with this process's
     time.monotonic() readings.
     """
     return stamp_seconds(msg) + time.monotonic() - time.time()
@@ -271,7 +271,7 @@ def torque_offsets(recorder: FrameRecorder, node_id: int, since: float = 0.0) ->
 
 # -- socketcand ---------------------------------------------------------------------------------
 def _frame_text(msg: can.Message) -> str | None:
-    """A frame as socketcand's raw mode sends it to the client (None: not expressible)."""
+    """Return a frame as socketcand's raw mode sends it to the client (None: not expressible)."""
     if msg.is_error_frame:
         return f'< error {msg.arbitration_id:08X} {msg.timestamp:.6f} >'
     if msg.is_remote_frame:
@@ -281,7 +281,7 @@ def _frame_text(msg: can.Message) -> str | None:
 
 
 def _sent_frame(text: str) -> can.Message | None:
-    """A client's ``< send id dlc b0 b1 … >`` as a frame (None: another command)."""
+    """Return a client's ``< send id dlc b0 b1 … >`` as a frame (None: another command)."""
     tokens = text.strip('<> ').split()
     if len(tokens) < 3 or tokens[0] != 'send':
         return None
@@ -421,7 +421,7 @@ class SocketcandServer:
             return len(self.connection_times)
 
     def can_config(self) -> str:
-        """The value of python-can's CAN_CONFIG environment variable for a client."""
+        """Return the value of python-can's CAN_CONFIG environment variable for a client."""
         # tcp_tune: TCP_NODELAY and TCP_QUICKACK, or Nagle's algorithm holds back small frames
         # (an SDO request waits ~50 ms for the ACK of the one before).
         return json.dumps({'host': '127.0.0.1', 'port': self.port, 'tcp_tune': True})

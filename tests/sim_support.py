@@ -65,7 +65,7 @@ class Rig:
 
 def make_rig(name: str, node_ids: tuple[int, int] = (1, 2), start: bool = True,
              **robot_options: object) -> Rig:
-    """A robot and a master on a fresh virtual channel (unique per call); started, its
+    """Return a robot and a master on a fresh virtual channel (unique per call); started, its
     drives have the RPDO deadline ``MASTER_TIMEOUT_MS``.
     """
     channel = f'sim-{name}-{uuid.uuid4().hex[:8]}'
@@ -118,7 +118,7 @@ def send_rpdo1(node: canopen.RemoteNode, controlword: int, velocity: int = 0) ->
 
 def wait_state(rig: Rig, node_id: int, state: State, since: float = 0.0,
                timeout: float = TIMEOUT) -> can.Message:
-    """The first TPDO1 at or after ``since`` whose statusword reports ``state``."""
+    """Return the first TPDO1 at or after ``since`` whose statusword reports ``state``."""
     return rig.frames.wait_for(0x180 + node_id,
                                lambda m: state_from_statusword(statusword(m)) is state,
                                since=since, timeout=timeout, what=f'reporting {state.value}')

@@ -81,7 +81,7 @@ def wait_for(condition: Callable[[], bool], timeout: float, what: str,
 
 
 def status_values(messages: list, suffix: str) -> dict[str, object]:
-    """The newest /diagnostics status whose name ends in ``suffix`` among ``messages``
+    """Return the newest /diagnostics status whose name ends in ``suffix`` among ``messages``
     (DiagnosticArray): its values, and '_level' and '_message'; {} when there is none.
     """
     for array in reversed(messages):
@@ -123,7 +123,7 @@ class FrameRecorder(can.Listener):
             return [(t, m) for t, m in self.frames if t >= start]
 
     def matching(self, can_id: int, since: float = 0.0) -> list[can.Message]:
-        """The frames with ``can_id`` that arrived from monotonic time ``since`` on."""
+        """Return the frames with ``can_id`` that arrived from monotonic time ``since`` on."""
         with self._lock:
             return [m for t, m in self.frames if m.arbitration_id == can_id and t >= since]
 
@@ -140,7 +140,9 @@ class FrameRecorder(can.Listener):
 
     def wait_for(self, can_id: int, predicate: Callable[[can.Message], bool] = lambda m: True,
                  since: float = 0.0, timeout: float = 10.0, what: str = '') -> can.Message:
-        """The first frame with ``can_id`` arrived at or after ``since`` matching ``predicate``."""
+        """Return the first frame with ``can_id`` arrived at or after ``since`` matching
+        ``predicate``.
+        """
         found: list[can.Message] = []
 
         def arrived() -> bool:
@@ -161,7 +163,7 @@ class FrameRecorder(can.Listener):
 
 
 def stamp_seconds(msg) -> float:
-    """A message's header stamp [s] (ROS time: the system clock here)."""
+    """Return a message's header stamp [s] (ROS time: the system clock here)."""
     return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
 
 
@@ -266,7 +268,9 @@ class RosHarness:
         return self._system.add(node)
 
     def node(self, name: str) -> Node:
-        """A plain node, in its own participant, for the test's publishers and subscriptions."""
+        """Return a plain node, in its own participant, for the test's publishers and
+        subscriptions.
+        """
         return self._probe.add(Node(name, context=self._probe.context))
 
     def env(self) -> dict[str, str]:

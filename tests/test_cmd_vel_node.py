@@ -39,7 +39,7 @@ def start_node(ros, **overrides) -> CmdVelNode:
 
 
 def rig(ros, prefix: str = ''):
-    """The test's own node: a Twist publisher and a setpoint inbox, matched to the node.
+    """Return the test's own node: a Twist publisher and a setpoint inbox, matched to the node.
 
     The inbox keeps 1000 samples, so that a late test executor loses none of the ramps.
     """

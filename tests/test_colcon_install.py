@@ -49,7 +49,7 @@ def install_tree(tmp_path_factory) -> Path:
 
 
 def sourced_env(install: Path, extra: dict[str, str]) -> dict[str, str]:
-    """What `source install/setup.bash` gives, read back from bash itself."""
+    """Return what `source install/setup.bash` gives, read back from bash itself."""
     printed = subprocess.run(['bash', '-c', f'source {install}/setup.bash && env -0'],
                              capture_output=True, text=True, check=True,
                              env={**os.environ, **extra}).stdout

@@ -156,7 +156,7 @@ def rig(request):
 
 
 def shipped(name: str) -> tuple[str]:
-    """The master's dictionary: the same shipped EDS the emulated drive runs on."""
+    """Return the master's dictionary: the same shipped EDS the emulated drive runs on."""
     return (eds_path(name),)
 
 
@@ -267,7 +267,7 @@ def test_master_silent_fails_to_keep_either_drive_running(rig, name, record_prop
 
 # -- boot that ends -------------------------------------------------------------------------
 def refusing_dictionary(tmp_path: Path) -> str:
-    """The vendor EDS with target velocity 0x60FF typed INTEGER16: the drive (INTEGER32)
+    """Return the vendor EDS with target velocity 0x60FF typed INTEGER16: the drive (INTEGER32)
     refuses its 16-bit mapping, which motion needs.
     """
     text = Path(eds_path('vendor')).read_text()

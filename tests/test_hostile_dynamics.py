@@ -44,7 +44,7 @@ class Logs:
         self.inbox = Inbox(rig.probe, Log, '/rosout', ROSOUT_QOS)
 
     def wait(self, level: int, text: str, what: str) -> str:
-        """The first line of ``level`` containing ``text``."""
+        """Return the first line of ``level`` containing ``text``."""
         found: list[str] = []
 
         def logged(messages: list) -> bool:

@@ -53,7 +53,7 @@ def identify(*arguments: str) -> subprocess.CompletedProcess:
 def write_bag(path: Path, t: np.ndarray, speeds: np.ndarray, torques: np.ndarray,
               storage: str = 'mcap', topic: str = '/joint_states',
               names: tuple[str, str] = ('roller_1_joint', 'roller_2_joint')) -> Path:
-    """A rosbag2 written by rosbags' own Writer, as another program would write one."""
+    """Return a rosbag2 written by rosbags' own Writer, as another program would write one."""
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     positions = np.cumsum(speeds, axis=0) / RATE
     with Writer(path, version=9, storage_plugin=plugin) as writer:

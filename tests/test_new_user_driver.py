@@ -309,7 +309,7 @@ def share_directory(package: str) -> str:
 
 
 def load_launch(monkeypatch, name: str):
-    """The launch file ``name`` loaded on the stand-ins."""
+    """Return the launch file ``name`` loaded on the stand-ins."""
     stand_ins = {
         'launch': {'LaunchDescription': Recorded},
         'launch.actions': {'DeclareLaunchArgument': type('DeclareLaunchArgument', (Recorded,), {}),
@@ -330,7 +330,7 @@ def load_launch(monkeypatch, name: str):
 
 
 def run_launch(module, **arguments: str) -> list[Recorded]:
-    """The actions the launch's OpaqueFunction returns for ``arguments`` over the defaults;
+    """Return the actions the launch's OpaqueFunction returns for ``arguments`` over the defaults;
     first the declared arguments, by name, as the launch declared them.
     """
     actions = module.generate_launch_description().args[0]

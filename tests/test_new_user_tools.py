@@ -18,7 +18,7 @@ TOOLS = ('robot_description', 'check_drives', 'validate', 'demo', 'identify')
 
 
 def run(tool: str, *args: str, domain_id: int, cwd=None) -> subprocess.CompletedProcess:
-    """The installed executable as a user runs it; on the test's own domain, on loopback
+    """Return the installed executable as a user runs it; on the test's own domain, on loopback
     (conftest), should a demo get as far as starting its nodes. Each refusal below comes
     before any work: 60 s bounds a hang, not a run.
     """

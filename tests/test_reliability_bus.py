@@ -134,7 +134,7 @@ def emcy_codes(wire: FrameRecorder, node_id: int, since: float) -> set[int]:
 
 def longest_silences(server: SocketcandServer, since: float, count: int = 3
                      ) -> list[tuple[float, float]]:
-    """The longest gaps between frames the relay received from the master after ``since``:
+    """Return the longest gaps between frames the relay received from the master after ``since``:
     (start, length) in seconds.
     """
     times = server.arrival_times(since)
@@ -415,7 +415,7 @@ def test_sdo_timeout_at_boot_fails_naming_node_and_object_then_recovers(ros, dri
 
 
 def attempts(server: SocketcandServer) -> list[list[tuple[float, can.Message]]]:
-    """The driver's SDO frames to node 2, one list per attempt (each ends in an abort)."""
+    """Return the driver's SDO frames to node 2, one list per attempt (each ends in an abort)."""
     groups: list[list] = [[]]
     for arrival, msg in server.sent_by_master(0x602):
         groups[-1].append((arrival, msg))

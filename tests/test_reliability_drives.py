@@ -85,7 +85,7 @@ def follows_the_truth(probe, since: float, start_odom, start_truth) -> None:
 
 
 def truth_at(truths: list, stamps: list[float], stamp: float) -> list[float]:
-    """The truth's position at ``stamp``, linear between the samples around it."""
+    """Return the truth's position at ``stamp``, linear between the samples around it."""
     n = bisect.bisect_left(stamps, stamp)
     if n == 0 or n == len(truths):
         return truths[min(n, len(truths) - 1)][1]

@@ -87,7 +87,7 @@ def quiet(r: Rig, sets: int = QUIET_SETS) -> None:
 
 
 def eds_without(tmp_path: Path, indices: tuple[int, ...]) -> str:
-    """The generic drive's EDS less the objects ``indices`` (their sections and entries in
+    """Return the generic drive's EDS less the objects ``indices`` (their sections and entries in
     the object lists): a drive that lacks them, for the robot alone.
     """
     text = Path(eds_path('generic')).read_text()

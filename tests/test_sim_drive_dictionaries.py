@@ -484,7 +484,7 @@ def test_life_guarding_succeeds_quick_stopping_then_clearing_when_guarded_again(
 
 
 def _expedited_download(index: int, subindex: int, data: bytes) -> bytes:
-    """An SDO initiate download frame, expedited with its size (CiA 301 §7.2.4.3.3)."""
+    """Return an SDO initiate download frame, expedited with its size (CiA 301 §7.2.4.3.3)."""
     command = 0x23 | (4 - len(data)) << 2
     return struct.pack('<BHB', command, index, subindex) + data.ljust(4, b'\x00')
 

@@ -55,7 +55,7 @@ class Backoff:
         self._next = initial
 
     def next_delay(self) -> float:
-        """The delay before the next attempt; each call lengthens the following one."""
+        """Return the delay before the next attempt; each call lengthens the following one."""
         delay = self._next
         self._next = min(self._maximum, self._next * self._factor)
         return delay

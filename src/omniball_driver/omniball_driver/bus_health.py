@@ -131,7 +131,7 @@ class BusHealth:
         self._frame_check.expect(node_id, setup.tpdo1, setup.tpdo2)
 
     def status(self, now: float) -> BusStatus:
-        """The bus as diagnostics show it, copied."""
+        """Return the bus as diagnostics show it, copied."""
         return BusStatus(
             description=self._settings.bus_description, connected=self._table.connected,
             load_percent=self._load.load_percent(now), sync_jitter=self.sync_jitter.summary(),

@@ -155,7 +155,7 @@ class ReceiveGapMeter:
             self._last = now
 
     def take_longest(self, now: float) -> float:
-        """The longest gap since the last reading, the one still open at ``now`` included
+        """Return the longest gap since the last reading, the one still open at ``now`` included
         (infinite before any frame); the next reading starts afresh.
         """
         with self._lock:

@@ -45,7 +45,9 @@ EXIT_CANNOT_OPEN = 2
 
 
 def _integer_in(spec: ParameterSpec, what: str) -> Callable[[str], int]:
-    """An argparse type: an integer within the bounds of ``spec`` (driver_node's parameter)."""
+    """Return an argparse type: an integer within the bounds of ``spec`` (driver_node's
+    parameter).
+    """
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -59,7 +61,7 @@ def _integer_in(spec: ParameterSpec, what: str) -> Callable[[str], int]:
 
 
 def _number_in(spec: ParameterSpec) -> Callable[[str], float]:
-    """An argparse type: a finite number within the bounds of ``spec`` (driver_node's
+    """Return an argparse type: a finite number within the bounds of ``spec`` (driver_node's
     parameter), refused with the reason the node itself would give.
     """
     def parse(text: str) -> float:
@@ -130,7 +132,7 @@ def _resolved(entry: str, resolve: Callable[[str], str]) -> str:
 
 
 def _master_dictionary(entry: str, node_id: int) -> ObjectDictionary:
-    """The master's dictionary of one drive from its ``--eds`` entry.
+    """Return the master's dictionary of one drive from its ``--eds`` entry.
 
     :raises DictionaryError: for a directory, a file that does not parse, or one without a
         single object (canopen reads an empty file as an empty dictionary).

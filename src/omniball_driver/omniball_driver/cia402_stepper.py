@@ -75,7 +75,7 @@ class Cia402Stepper:
         return self._fault_reset_requested
 
     def step(self, state: State | None, at_standstill: bool, now: float) -> int:
-        """The controlword to send this cycle.
+        """Return the controlword to send this cycle.
 
         :param state: the state the drive's latest statusword reports; None if unknown.
         :param at_standstill: the motor is (nearly) at rest, so leaving QUICK STOP ACTIVE

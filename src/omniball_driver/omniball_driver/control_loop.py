@@ -158,7 +158,7 @@ class ControlLoop:
         self._send_now(now)
 
     def _within_drive_range(self, speeds: Sequence[float | None]) -> list[float | None]:
-        """The speeds scaled together so that each drive's 0x60FF fits INTEGER32 (lock
+        """Return the speeds scaled together so that each drive's 0x60FF fits INTEGER32 (lock
         held): clamping one alone would change the direction of travel.
         """
         ratio = max((abs(speed) * drive.units.increments_per_radian / INT32_MAX

@@ -114,7 +114,7 @@ class ControllerSettings:
     control_thread_priority: int = _DEFAULTS['control_thread_priority']
 
     def dictionary_file(self, position: int) -> str:
-        """The EDS/DCF of the drive at ``position`` in ``node_ids`` ('' for the generic)."""
+        """Return the EDS/DCF of the drive at ``position`` in ``node_ids`` ('' for the generic)."""
         if not self.drive_eds:
             return ''
         return self.drive_eds[0] if len(self.drive_eds) == 1 else self.drive_eds[position]

@@ -115,7 +115,7 @@ class PdoLayout:
         return tuple(entry.index for entry in self.entries)
 
     def without(self, index: int) -> PdoLayout | None:
-        """The layout less one object; None when nothing is left to map."""
+        """Return the layout less one object; None when nothing is left to map."""
         entries = tuple(entry for entry in self.entries if entry.index != index)
         return replace(self, entries=entries) if entries else None
 
@@ -171,7 +171,7 @@ def _mappable(dictionary: ObjectDictionary, index: int, receive: bool) -> str | 
 
 
 def _has_pdo(dictionary: ObjectDictionary, receive: bool, number: int, entries: int) -> bool:
-    """The PDO's records exist and its mapping takes ``entries`` objects.
+    """Return whether the PDO's records exist and its mapping takes ``entries`` objects.
 
     Many EDS files list only the first entries of a mapping record, so sub 0's limit is what
     counts.

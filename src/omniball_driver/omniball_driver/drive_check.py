@@ -142,7 +142,7 @@ def _type_problem(dictionary: ObjectDictionary, index: int) -> str:
 
 def check_dictionary(dictionary: ObjectDictionary, node_id: int, source: str,
                      require_master_watch: bool = True) -> DriveReport:
-    """What the dictionary alone promises.
+    """Return what the dictionary alone promises.
 
     An object of a type the driver cannot use is a problem, required or not: the driver would
     map or write it with that type.
@@ -176,7 +176,7 @@ def check_dictionary(dictionary: ObjectDictionary, node_id: int, source: str,
 
 def check_drive(node: RemoteNode, source: str, settings: ConfigurationSettings,
                 require_master_watch: bool = True) -> DriveReport:
-    """The dictionary, then the drive by SDO, then a trial configuration (no enabling).
+    """Check the dictionary, then the drive by SDO, then a trial configuration (no enabling).
 
     :raises SdoFailure: when the drive does not answer at all.
     """
@@ -240,7 +240,7 @@ def _probe(node: RemoteNode, check: ObjectCheck) -> str:
 
 
 def format_report(report: DriveReport) -> str:
-    """The report as the console shows it."""
+    """Return the report as the console shows it."""
     lines = [f'node 0x{report.node_id:02X}, dictionary: {report.dictionary}']
     if report.identity:
         lines.append('  identity: ' + ', '.join(f'{key} {value}'

@@ -97,7 +97,7 @@ class DriveSetup:
     degraded: tuple[str, ...]
 
     def carries(self, index: int) -> bool:
-        """The object comes in a TPDO."""
+        """Return whether the object comes in a TPDO."""
         return any(index in layout.indices() for layout in (self.tpdo1, self.tpdo2)
                    if layout is not None)
 
@@ -376,7 +376,7 @@ class DriveConfiguration:
         return MasterWatch.RPDO_DEADLINE, 0.0
 
     def _upload_u32(self, index: int, subindex: int) -> int:
-        """An UNSIGNED32 (or shorter) object by raw SDO, whatever the dictionary lists."""
+        """Return an UNSIGNED32 (or shorter) object by raw SDO, whatever the dictionary lists."""
         return int.from_bytes(self._sdo.upload(index, subindex)[:4], 'little')
 
     def _heartbeat_producer(self, guarded: bool) -> bool:

@@ -174,7 +174,7 @@ class DriveController:
 
     # -- snapshots ------------------------------------------------------------------------
     def feedback(self) -> Feedback:
-        """The last TPDO set delivered."""
+        """Return the last TPDO set delivered."""
         with self._table.lock:
             return self._feedback.last
 

@@ -79,7 +79,7 @@ def _record(name: str, index: int, members: list[tuple[str, int, str]]) -> ODRec
 
 
 def generic_dictionary() -> ObjectDictionary:
-    """A fresh generic dictionary (canopen keeps per-node state in it, so one per drive)."""
+    """Return a fresh generic dictionary (canopen keeps per-node state in it, so one per drive)."""
     dictionary = ObjectDictionary()
     for index, name, data_type, access in _VARIABLES:
         dictionary.add_object(_variable(name, index, 0, data_type, access))
@@ -108,7 +108,7 @@ class DictionaryError(DriverError):
 
 
 def drive_dictionary(eds: str, node_id: int) -> ObjectDictionary:
-    """The dictionary of one drive: its EDS/DCF file, or the generic one for ``''``.
+    """Return the dictionary of one drive: its EDS/DCF file, or the generic one for ``''``.
 
     :raises DictionaryError: naming the file and what is wrong with it.
     """

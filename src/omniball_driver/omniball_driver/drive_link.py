@@ -279,8 +279,9 @@ class DriveLink:
         return True
 
     def transmit_stop(self) -> bool:
-        """A lost drive may still listen: RPDO1 with quick stop and zero target velocity,
-        and a zero torque offset; False unless :meth:`suspend` asked for it.
+        """Send RPDO1 with quick stop and zero target velocity, and a zero torque offset.
+
+        A lost drive may still listen. False unless :meth:`suspend` asked for it.
 
         :raises can.CanError: if the bus refuses the frames.
         """
@@ -339,7 +340,7 @@ class DriveLink:
 
 
 def _fits(pdo_map: PdoMap, layout: PdoLayout) -> bool:
-    """The frame has the length of the mapping (canopen decodes whatever came)."""
+    """Return whether the frame has the length of the mapping (canopen decodes whatever came)."""
     return len(pdo_map.data) == layout.size and len(pdo_map) == len(layout.entries)
 
 

@@ -163,7 +163,7 @@ class DriveSupervisor:
             self._health.failed(f'send failed: {error}')
 
     def _next_to_configure(self, now: float) -> tuple[DriveRecord | None, float]:
-        """The drive due first, now CONFIGURING; else how long until one is due [s]."""
+        """Return the drive due first, now CONFIGURING; else how long until one is due [s]."""
         with self._table.lock:
             waiting = [d for d in self._table.drives
                        if d.state in (LinkState.UNCONFIGURED, LinkState.LOST)]

@@ -185,7 +185,7 @@ class DriveRecord:
         self.backoff.reset()
 
     def status(self) -> DriveStatus:
-        """The record as diagnostics show it, copied."""
+        """Return the record as diagnostics show it, copied."""
         fresh = self.state is LinkState.OPERATIONAL and self.statusword is not None
         actual = self.units.roller_speed(self.velocity) if fresh else None
         state = self.cia402_state
@@ -231,7 +231,7 @@ class DriveTable:
         return self._by_id[node_id]
 
     def operational(self) -> list[DriveRecord]:
-        """The drives configured and started (lock held)."""
+        """Return the drives configured and started (lock held)."""
         return [drive for drive in self.drives if drive.state is LinkState.OPERATIONAL]
 
     def all_enabled(self) -> bool:

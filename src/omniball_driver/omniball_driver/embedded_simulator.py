@@ -28,7 +28,7 @@ GENERIC_DICTIONARY = GENERIC
 
 
 def drive_eds_file(entry: str) -> str:
-    """A ``drive_eds`` entry as an EDS file: a shipped dictionary's, or the path given.
+    """Return a ``drive_eds`` entry as an EDS file: a shipped dictionary's, or the path given.
 
     :raises ValueError: for a name that is neither (omniball_sim's DriveEdsError).
     """
@@ -36,7 +36,7 @@ def drive_eds_file(entry: str) -> str:
 
 
 def master_dictionary_file(entry: str) -> str:
-    """A ``drive_eds`` entry as the master's dictionary file; '' for the generic one, which
+    """Return a ``drive_eds`` entry as the master's dictionary file; '' for the generic one, which
     the driver builds in code (the emulated drives load its EDS form).
     """
     return '' if entry == GENERIC else resolve_drive_eds(entry)
@@ -64,7 +64,7 @@ class EmbeddedSimulator:
         self.robot.start()
 
     def open_bus(self) -> can.BusABC:
-        """A bus on the simulator's channel, for the driver (opened anew on reconnect)."""
+        """Return a bus on the simulator's channel, for the driver (opened anew on reconnect)."""
         return can.Bus(interface='virtual', channel=self.channel, receive_own_messages=False)
 
     def stop(self) -> None:

@@ -54,8 +54,10 @@ class FeedbackAssembly:
         return self._last
 
     def next_sync(self, now: float) -> Feedback | None:
-        """A SYNC is about to go out at ``now`` (lock held): the set of the SYNC it ends,
-        if that never completed and anything came for it, to be delivered.
+        """Count the SYNC about to go out at ``now`` (lock held).
+
+        Returns the set of the SYNC it ends, if that never completed and anything came for it,
+        to be delivered.
         """
         partial = None
         if self._delivered_sync != self.sync and any(
@@ -117,7 +119,7 @@ class FeedbackAssembly:
         drive.integrated_at = self.sync_time
 
     def _take_complete(self) -> Feedback | None:
-        """The current SYNC's set once every operational drive sent its TPDOs (lock held)."""
+        """Return the current SYNC's set once each operational drive sent its TPDOs (lock held)."""
         if self._delivered_sync == self.sync:
             return None
         running = self._table.operational()
@@ -127,7 +129,7 @@ class FeedbackAssembly:
         return self._snapshot()
 
     def _snapshot(self) -> Feedback:
-        """The current SYNC's set as it stands, which counts as delivered (lock held)."""
+        """Return the current SYNC's set as it stands, which counts as delivered (lock held)."""
         self._delivered_sync = self.sync
         joints = []
         for drive in self._table.drives:

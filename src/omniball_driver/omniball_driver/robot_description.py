@@ -115,7 +115,7 @@ class Dimensions:
 
     @classmethod
     def from_parameter_file(cls, path: str | Path) -> Dimensions:
-        """The geometry parameters of a ROS parameter file; those it does not set keep
+        """Return the geometry parameters of a ROS parameter file; those it does not set keep
         their defaults.
 
         :raises ParameterFileError: see :func:`_parameters_in`, or a geometry value the
@@ -168,7 +168,10 @@ def _joint(robot: ElementTree.Element, name: str, kind: str, child: str,
 
 def robot_description(dimensions: Dimensions = Dimensions(),
                       source: str = "the parameters' defaults") -> str:
-    """The URDF text; ``source`` says in its header comment where the dimensions came from."""
+    """Return the URDF text.
+
+    ``source`` says in its header comment where the dimensions came from.
+    """
     d = dimensions
     frames = d.frames
     robot = ElementTree.Element('robot', name='omniball')

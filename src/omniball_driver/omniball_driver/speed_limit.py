@@ -24,7 +24,7 @@ REFUSED_ABOVE = float(MAX_ROLLER_SPEED.maximum)
 
 
 def scaled_to_limit(speeds: Sequence[float], limit: float) -> tuple[float, ...] | None:
-    """The roller speeds [rad/s] scaled by one factor so that none exceeds ``limit``
+    """Return the roller speeds [rad/s] scaled by one factor so that none exceeds ``limit``
     [rad/s]; unchanged when none does; None when one is not finite or beyond
     :data:`REFUSED_ABOVE`. The fastest comes out at exactly ±``limit``.
     """
@@ -56,7 +56,7 @@ class LimitedSetpoint:
     announce: bool
 
     def message(self, sent: Sequence[float], limit: float) -> str:
-        """What the driver logs when :attr:`announce` is set."""
+        """Return what the driver logs when :attr:`announce` is set."""
         return (f'roller setpoints {tuple(sent)} rad/s above max_roller_speed {limit} rad/s: '
                 f'both scaled by {self.scale:.4g}, the direction of travel kept (driver_node\'s '
                 'limit is below that of the node sending them); said once until the setpoints '
@@ -76,7 +76,7 @@ class RollerSpeedLimit:
         self.scaled_count = 0
 
     def apply(self, speeds: Sequence[float], limit: float) -> LimitedSetpoint | None:
-        """The setpoint within ``limit`` [rad/s], or None to refuse it (see
+        """Return the setpoint within ``limit`` [rad/s], or None to refuse it (see
         :func:`scaled_to_limit`; a refusal leaves the episode as it was).
         """
         limited = scaled_to_limit(speeds, limit)

@@ -85,7 +85,7 @@ class StopPolicy:
         return Target.OPERATION_ENABLED
 
     def commands(self, drive: DriveRecord, target: Target, now: float) -> tuple[float, float]:
-        """The (velocity [rad/s], torque [N·m]) a drive is commanded this moment (lock
+        """Return the (velocity [rad/s], torque [N·m]) a drive is commanded this moment (lock
         held); ``target`` is this moment's :meth:`target`, whose turn to OPERATION ENABLED
         at ``now`` is noted here.
         """

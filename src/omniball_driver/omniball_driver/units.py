@@ -95,7 +95,7 @@ class DriveUnits:
                               -self.torque_offset_limit, self.torque_offset_limit)
 
     def max_roller_torque(self) -> float:
-        """The largest roller torque [N·m] the torque offset can carry unclamped."""
+        """Return the largest roller torque [N·m] the torque offset can carry unclamped."""
         return self.torque_offset_limit * self.roller_rated_torque / 1000.0
 
     def roller_torque(self, permille: int) -> float:

@@ -31,12 +31,12 @@ GENERIC = capabilities(drive_dictionary('', 1))
 
 
 def settings(**changes: object) -> ControllerSettings:
-    """The controller's defaults (100 Hz, heartbeat timeout 0.35 s, …) with ``changes``."""
+    """Return the controller's defaults (100 Hz, heartbeat timeout 0.35 s, …) with ``changes``."""
     return ControllerSettings(**{'units': UNITS, **changes})
 
 
 def drive_setup(**changes: object) -> DriveSetup:
-    """What configuring the generic drive sets up, with ``changes``."""
+    """Return what configuring the generic drive sets up, with ``changes``."""
     setup = DriveSetup(rpdo1=GENERIC.rpdo1, tpdo1=GENERIC.tpdo1, rpdo2=GENERIC.rpdo2,
                        tpdo2=GENERIC.tpdo2, rated_torque_mnm=120,
                        master_watch=MasterWatch.HEARTBEAT, guard_time=0.0, heartbeat=True,
@@ -128,7 +128,7 @@ class FakeNetwork:
 
 def drive_table(journal: list[tuple], controller_settings: ControllerSettings,
                 node_ids: tuple[int, ...] = (1, 2)) -> DriveTable:
-    """A table of drives on fake links, none configured yet, the bus connected."""
+    """Return a table of drives on fake links, none configured yet, the bus connected."""
     table = DriveTable()
     for node_id in node_ids:
         table.add(DriveRecord(FakeLink(node_id, journal), controller_settings))

@@ -40,7 +40,7 @@ RECORDS = {
 
 
 def write_eds(directory: Path, types: dict[int, int | str] | None = None) -> str:
-    """A small EDS of the drive above; ``types`` replaces the DataType of some objects."""
+    """Return a small EDS of the drive above; ``types`` replaces the DataType of some objects."""
     types = types or {}
     lines = ['[DeviceInfo]', 'ProductName=check_drives test drive', '']
     for index, (name, data_type, access, mappable) in VARIABLES.items():
@@ -61,7 +61,7 @@ def write_eds(directory: Path, types: dict[int, int | str] | None = None) -> str
 
 
 def check_drives(capsys: pytest.CaptureFixture, *argv: str) -> tuple[int, str, str]:
-    """The exit status, stdout and stderr, as the shell would see them."""
+    """Return the exit status, stdout and stderr, as the shell would see them."""
     try:
         status = main(list(argv))
     except SystemExit as exit_:   # argparse refuses by exiting

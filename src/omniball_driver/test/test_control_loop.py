@@ -44,7 +44,7 @@ class Rig(PolicyRig):
         self.policy.enable_wanted = True
 
     def sent(self) -> list[tuple]:
-        """The journal since the last call."""
+        """Return the journal since the last call."""
         sent, self.journal[:] = list(self.journal), []
         return sent
 

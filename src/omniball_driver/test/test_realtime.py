@@ -9,7 +9,7 @@ from omniball_driver.realtime import request_for_this_thread
 
 
 def in_a_thread(priority: int) -> tuple[str, int, int]:
-    """The answer, and the scheduling policy and priority the thread then had."""
+    """Return the answer, and the scheduling policy and priority the thread then had."""
     seen = []
 
     def run() -> None:

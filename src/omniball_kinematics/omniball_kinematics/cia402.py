@@ -153,7 +153,7 @@ POWERED_STATES = frozenset({State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE,
 
 
 def state_from_statusword(statusword: int) -> State:
-    """The state a statusword reports; NOT READY TO SWITCH ON if none matches."""
+    """Return the state a statusword reports; NOT READY TO SWITCH ON if none matches."""
     for state, (mask, value) in STATUSWORD_STATES.items():
         if statusword & mask == value:
             return state
@@ -170,7 +170,7 @@ def statusword_for(state: State) -> int:
 
 
 def command_from_controlword(controlword: int) -> Command | None:
-    """The command a controlword encodes (fault reset only means the rising edge)."""
+    """Return the command a controlword encodes (fault reset only means the rising edge)."""
     for mask, value, command in CONTROLWORD_COMMANDS:
         if controlword & mask == value:
             return command

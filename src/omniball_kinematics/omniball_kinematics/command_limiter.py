@@ -72,7 +72,7 @@ class CommandLimits:
 
 
 def stop_time_refusals(values: dict[str, Value]) -> list[Refusal]:
-    """The rules that keep every stop within :data:`MAX_STOP_TIME` of top speed."""
+    """Return the rules that keep every stop within :data:`MAX_STOP_TIME` of top speed."""
     refusals = []
     for speed, accel in ((MAX_LINEAR_SPEED, MAX_LINEAR_ACCEL), (MAX_YAW_RATE, MAX_YAW_ACCEL)):
         stop_time = values[speed.name] / values[accel.name]
@@ -168,7 +168,7 @@ class CommandLimiter:
         return scale, speed_limited, roller_limited
 
     def _step_yaw(self, target_wz: float, dt: float) -> tuple[float, bool]:
-        """The yaw rate one step of ``dt`` towards ``target_wz``, within both yaw limits."""
+        """Return the yaw rate one step of ``dt`` towards ``target_wz``, within both yaw limits."""
         top = self.limits.max_yaw_rate
         goal = min(max(target_wz, -top), top)
         max_change = self.limits.max_yaw_accel * max(dt, 0.0)

@@ -42,7 +42,7 @@ class JointMessageFault(Enum):
 
 def joint_values(names: Sequence[str], values: Sequence[float], joints: Sequence[str], *,
                  other_joints: bool = False) -> tuple[float, ...] | JointMessageFault:
-    """The values of ``joints`` in the order of ``joints``, or why the message is refused.
+    """Return the values of ``joints`` in the order of ``joints``, or why the message is refused.
 
     Contract, checked in this order (the first fault found is returned):
 

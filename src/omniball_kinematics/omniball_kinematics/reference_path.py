@@ -46,7 +46,7 @@ def path_length(segments: tuple[Segment, ...]) -> float:
 
 
 def scaled(segments: tuple[Segment, ...], length: float) -> tuple[Segment, ...]:
-    """The same shape and speeds, durations stretched to a total length [m]."""
+    """Return the same shape and speeds, durations stretched to a total length [m]."""
     factor = length / path_length(segments)
     return tuple(Segment(s.duration * factor, s.vx, s.vy) for s in segments)
 

@@ -87,7 +87,7 @@ class RollerKinematics:
         return (self._k11 * vx + self._k12 * vy, self._k21 * vx + self._k22 * vy)
 
     def extended_jacobian(self) -> np.ndarray:
-        """The 3×3 form of Eq. 13–14: (vx, vy, ω) = J₃ (w1, w2, w_k).
+        """Return the 3×3 form of Eq. 13–14: (vx, vy, ω) = J₃ (w1, w2, w_k).
 
         The third row passes the yaw rate w_k through unchanged: the ball drive itself
         cannot turn the platform, so ω comes from a separate yaw axis (the paper's

@@ -132,7 +132,7 @@ class DCMotor:
         self.current = 0.0
 
     def step(self, voltage: float, load_torque: float, dt: float) -> float:
-        """The bare motor: current, then rotor speed and angle, under ``load_torque``.
+        """Step the bare motor: current, then rotor speed and angle, under ``load_torque``.
 
         :returns: the mean current over the step [A].
         """

@@ -90,7 +90,7 @@ def eds_path(name: str = GENERIC) -> str:
 
 
 def resolve_drive_eds(entry: str | os.PathLike) -> str:
-    """The EDS path of one ``drive_eds`` entry: a shipped name or the path of a file."""
+    """Return the EDS path of one ``drive_eds`` entry: a shipped name or the path of a file."""
     text = os.fspath(entry)
     if text in SHIPPED_DICTIONARIES:
         return eds_path(text)
@@ -140,7 +140,7 @@ def load_drive_dictionary(path: str, node_id: int) -> DriveDictionary:
 
 
 def _pdo_record_problem(od: ObjectDictionary) -> str | None:
-    """What in the PDO records present keeps the drive from reading them, if anything."""
+    """Return what in the PDO records present keeps the drive from reading them, if anything."""
     for communication, mapping in zip(cia402.RPDO_COMMUNICATION + cia402.TPDO_COMMUNICATION,
                                       cia402.RPDO_MAPPING + cia402.TPDO_MAPPING):
         if communication not in od or mapping not in od:

@@ -174,7 +174,7 @@ class EmulatedDrive:
         return self._listen_ids
 
     def value(self, index: int, subindex: int = 0) -> int | str | bytes:
-        """Current value of an OD entry, as an SDO upload would return it."""
+        """Return current value of an OD entry, as an SDO upload would return it."""
         return self._objects.value(index, subindex)
 
     # -- physics interface ----------------------------------------------------------------
@@ -237,9 +237,10 @@ class EmulatedDrive:
             self._pdos.on_rpdo(can_id, data, now)
 
     def on_guard_request(self, dlc: int, now: float) -> bool:
-        """A remote frame on 0x700 + node id: answer it (node guarding) unless the drive
-        produces a heartbeat, which CiA 301 makes exclusive of guarding; False while
-        unpowered (the frame reached no drive).
+        """Answer a remote frame on 0x700 + node id (node guarding).
+
+        Unanswered where the drive produces a heartbeat, which CiA 301 makes exclusive of
+        guarding; False while unpowered (the frame reached no drive).
         """
         if not self.powered:
             return False

@@ -34,7 +34,7 @@ def _frame(can_id: int, data: bytes = b'', **flags: object) -> can.Message:
 
 
 def frames_towards_drives(node_ids: tuple[int, ...]) -> list[MalformedFrame]:
-    """What a broken master could send the drives: each must be ignored and counted once."""
+    """Return what a broken master could send the drives: each must be ignored and counted once."""
     frames = [
         MalformedFrame('NMT with one byte', _frame(cia402.NMT_COB_ID, b'\x01'),
                        FrameFault.WRONG_LENGTH),
@@ -69,7 +69,7 @@ def frames_towards_drives(node_ids: tuple[int, ...]) -> list[MalformedFrame]:
 
 
 def frames_towards_master(node_ids: tuple[int, ...]) -> list[MalformedFrame]:
-    """What a broken drive (or a noisy bus) could send the master."""
+    """Return what a broken drive (or a noisy bus) could send the master."""
     frames = [
         MalformedFrame('unused id', _frame(UNUSED_ID, bytes(8)), FrameFault.UNKNOWN_ID),
         MalformedFrame('extended id', can.Message(arbitration_id=0x18FF0000 | node_ids[0],

@@ -229,7 +229,7 @@ class NmtServices:
 
 
 def _heartbeat_threads(node: canopen.LocalNode) -> list[threading.Thread]:
-    """The python-can thread behind canopen's heartbeat task, so that it can be joined.
+    """Return the python-can thread behind canopen's heartbeat task, so that it can be joined.
 
     canopen keeps the task private (NmtSlave._send_task → PeriodicMessageTask._task); with
     the virtual and most other interfaces python-can runs it on a thread that exits within

@@ -88,7 +88,7 @@ class DriveObjects:
 
     # -- values ---------------------------------------------------------------------------
     def entry(self, index: int, subindex: int = 0) -> objectdictionary.ODVariable:
-        """The EDS entry of ``index``:``subindex`` (KeyError where the EDS lacks it)."""
+        """Return the EDS entry of ``index``:``subindex`` (KeyError where the EDS lacks it)."""
         entry = self.od[index]
         if isinstance(entry, objectdictionary.ODVariable):
             return entry
@@ -102,7 +102,7 @@ class DriveObjects:
         return isinstance(entry, objectdictionary.ODVariable) or subindex in entry
 
     def value(self, index: int, subindex: int = 0) -> int | str | bytes:
-        """Current value of an OD entry, as an SDO upload would return it.
+        """Return current value of an OD entry, as an SDO upload would return it.
 
         :raises RuntimeError: the drive is not powered.
         """
@@ -110,11 +110,11 @@ class DriveObjects:
         return self.entry(index, subindex).decode_raw(node.get_data(index, subindex))
 
     def value_or(self, default: int, index: int, subindex: int = 0) -> int:
-        """The value of an optional object, ``default`` where the EDS lacks it."""
+        """Return the value of an optional object, ``default`` where the EDS lacks it."""
         return self.value(index, subindex) if self.has(index, subindex) else default
 
     def encoded(self, index: int, subindex: int) -> bytes:
-        """The encoded value, as a TPDO carries it.
+        """Return the encoded value, as a TPDO carries it.
 
         :raises RuntimeError: the drive is not powered.
         """
@@ -128,7 +128,7 @@ class DriveObjects:
         self._powered_node().set_data(index, subindex, data)
 
     def take_written(self) -> set[int]:
-        """The indices stored since the last call, to act on."""
+        """Return the indices stored since the last call, to act on."""
         written, self._written = self._written, set()
         return written
 

@@ -71,7 +71,7 @@ Read = Callable[[int, int], int]
 
 def find_entry(od: objectdictionary.ObjectDictionary, index: int,
                subindex: int) -> objectdictionary.ODVariable:
-    """The OD variable at ``index``:``subindex``; aborts as canopen's server would."""
+    """Return the OD variable at ``index``:``subindex``; aborts as canopen's server would."""
     if index not in od:
         raise SdoAbortedError(ABORT_NO_OBJECT)
     entry = od[index]

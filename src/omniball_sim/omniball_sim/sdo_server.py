@@ -38,7 +38,7 @@ ABORT_GENERAL_ERROR = 0x08000000
 
 
 def addressed_index(request: bytes) -> int:
-    """The index in bytes 1-2 of an SDO frame (initiate requests and aborts)."""
+    """Return the index in bytes 1-2 of an SDO frame (initiate requests and aborts)."""
     return int.from_bytes(request[1:3], 'little')
 
 

@@ -80,7 +80,7 @@ _PLATFORM_SPECS = {spec.name: spec for spec in PLATFORM_PARAMETERS}
 
 
 def plant_overrides(path: str) -> dict[str, Value]:
-    """The platform values of a plant parameter file, each checked against its spec.
+    """Return the platform values of a plant parameter file, each checked against its spec.
 
     The file is a ROS 2 parameter file with one ``/**:`` section; of its ``ros__parameters``
     the names of :data:`PLATFORM_PARAMETERS` are taken, the others ignored, as every node

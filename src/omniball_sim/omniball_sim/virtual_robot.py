@@ -236,11 +236,13 @@ class VirtualRobot:
 
     # -- inspection -----------------------------------------------------------------------
     def drive(self, node_id: int) -> EmulatedDrive:
-        """The emulated drive (read its state under :meth:`locked` if it must be consistent)."""
+        """Return the emulated drive (read its state under :meth:`locked` if it must be
+        consistent).
+        """
         return self._drive(node_id)
 
     def locked(self) -> threading.RLock:
-        """The lock every frame and step takes: hold it to read several values at once."""
+        """Return the lock every frame and step takes: hold it to read several values at once."""
         return self._lock
 
     def ground_truth(self) -> GroundTruth:
@@ -251,7 +253,7 @@ class VirtualRobot:
             return self.simulator.ground_truth()
 
     def imu_truth(self) -> tuple[GroundTruth, float, float, float] | None:
-        """What an IMU on the platform measures from, brought up to now: the ground truth,
+        """Return what an IMU on the platform measures from, brought up to now: the ground truth,
         the slope angle and the slope's uphill heading [rad], and when (time.monotonic())
         the physics reached that state (it advances in whole steps); None while powered
         down.

@@ -19,7 +19,7 @@ HARDWARE = 0x5000            # class 0x5: no bit of its own
 
 
 def emcy(code: int, register: int) -> tuple[int, bytes]:
-    """An EMCY frame (CiA 301): code, error register, 5 manufacturer bytes (0 here)."""
+    """Return an EMCY frame (CiA 301): code, error register, 5 manufacturer bytes (0 here)."""
     return EMCY, struct.pack('<HB5x', code, register)
 
 

@@ -18,7 +18,7 @@ ONE_REV_PER_SECOND = 2.0 * math.pi
 
 
 def enabled(target_velocity: float) -> DeviceStateMachine:
-    """An enabled state machine in profile velocity with 0x60FF = ``target_velocity``."""
+    """Return an enabled state machine in profile velocity with 0x60FF = ``target_velocity``."""
     device = DeviceStateMachine()
     device.finish_initialisation()
     device.apply_mode(3)
@@ -98,7 +98,7 @@ def test_feedforward_fails_without_0x60b2(make_objects):
 
 
 def angle_of(increments: float) -> float:
-    """The shaft angle [rad] of ``increments``; the tests add half an increment to each
+    """Return the shaft angle [rad] of ``increments``; the tests add half an increment to each
     count, since the counter floors a float.
     """
     return increments * 2.0 * math.pi / INCREMENTS_PER_REV

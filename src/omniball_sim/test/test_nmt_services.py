@@ -36,7 +36,7 @@ class Watch:
 
 @pytest.fixture
 def watch(make_objects, bus):
-    """Generic objects with the producer heartbeat off (0x1017 = 0), PRE-OPERATIONAL."""
+    """Return generic objects with the producer heartbeat off (0x1017 = 0), PRE-OPERATIONAL."""
     watch = Watch(make_objects('generic'), bus)
     watch.write(0x1017, 0, 'H', 0)
     watch.nmt.announce_boot()

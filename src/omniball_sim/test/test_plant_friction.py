@@ -34,7 +34,7 @@ def friction_power(w) -> float:
 
 def coasting(platform: PlatformParameters, speeds, roller_angle: float = math.pi / 4,
              ) -> PlatformSimulator:
-    """A plant rolling at ``speeds`` [rad/s] with both bridges off (no motor torque)."""
+    """Return a plant rolling at ``speeds`` [rad/s] with both bridges off (no motor torque)."""
     sim = PlatformSimulator(SimulatorConfig(roller_angle=roller_angle, platform=platform))
     sim.roller_speeds = np.array(speeds, dtype=float)
     sim.platform_velocity = sim.kinematics.jacobian @ sim.roller_speeds

@@ -11,7 +11,7 @@ INCREMENTS_PER_RADIAN = 4096 / (2.0 * math.pi)
 
 
 def angle_of(increments: float) -> float:
-    """The shaft angle [rad] of ``increments`` encoder increments."""
+    """Return the shaft angle [rad] of ``increments`` encoder increments."""
     return increments / INCREMENTS_PER_RADIAN
 
 

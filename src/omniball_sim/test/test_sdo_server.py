@@ -15,12 +15,12 @@ SDO_TX = 0x580 + 1
 
 
 def upload(index: int, subindex: int = 0) -> bytes:
-    """An SDO initiate upload request (CiA 301)."""
+    """Return an SDO initiate upload request (CiA 301)."""
     return struct.pack('<BHB4x', 0x40, index, subindex)
 
 
 def download(index: int, subindex: int, data: bytes) -> bytes:
-    """An expedited SDO initiate download request with its size."""
+    """Return an expedited SDO initiate download request with its size."""
     return struct.pack('<BHB', 0x23 | (4 - len(data)) << 2, index, subindex) + \
         data.ljust(4, b'\x00')
 

@@ -24,7 +24,7 @@ def marked(status: DiagnosticStatus, level: bytes, prefix: str) -> DiagnosticSta
 
 def drive_status(prefix: str, joint: str, drive: DriveStatus, status: ControllerStatus,
                  require_master_watch: bool) -> DiagnosticStatus:
-    """The status of one drive: its link, CiA 402 state, commands and what it lacks."""
+    """Return the status of one drive: its link, CiA 402 state, commands and what it lacks."""
     if drive.link is not LinkState.OPERATIONAL:
         level = diagnostics.ERROR
         message = drive.link.value + (f': {drive.problem}' if drive.problem else '')
@@ -67,7 +67,7 @@ def drive_status(prefix: str, joint: str, drive: DriveStatus, status: Controller
 def bus_status(prefix: str, status: ControllerStatus, simulated: bool, torques_clamped: int,
                refused: dict[tuple[str, Enum], int],
                enable_blocked: str | None = None) -> DiagnosticStatus:
-    """The status of the bus and of the commands: load, SYNC timing, errors, refusals.
+    """Return the status of the bus and of the commands: load, SYNC timing, errors, refusals.
 
     :param simulated: the bus is the embedded simulator's.
     :param torques_clamped: feedforward torques clamped to the drives' limit so far.

@@ -35,7 +35,7 @@ class DriverLifecycleNode(DriverEndpoints, LifecycleNode):
         self.taking_setpoints = False
 
     def not_running(self) -> str:
-        """The lifecycle state and the transition that leads on from it."""
+        """Return the lifecycle state and the transition that leads on from it."""
         # rclpy has no public getter of the state; its own trigger_shutdown reads this one.
         state = self._state_machine.current_state[1]
         command = f'ros2 lifecycle set {self.get_fully_qualified_name()}'

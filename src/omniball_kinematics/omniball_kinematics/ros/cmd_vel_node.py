@@ -194,7 +194,9 @@ class CmdVelNode(Node):
             self._follow_type()
 
     def _wanted_type(self) -> str:
-        """The message type to subscribe with: fixed by parameter, or that of the publishers."""
+        """Return the message type to subscribe with: fixed by parameter, or that of the
+        publishers.
+        """
         choice = self._params['cmd_vel_type']
         if choice in FIXED_TYPES:
             return FIXED_TYPES[choice]

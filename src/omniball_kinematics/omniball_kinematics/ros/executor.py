@@ -65,7 +65,10 @@ ENTITY_COUNTS = ('num_subscriptions', 'num_guard_conditions', 'num_timers', 'num
 
 
 def installed_rclpy_versions() -> tuple[str, ...]:
-    """The versions of the installed distributions of rclpy (:data:`RCLPY_DISTRIBUTIONS`)."""
+    """Return the versions of the installed distributions of rclpy.
+
+    The distributions are :data:`RCLPY_DISTRIBUTIONS`.
+    """
     versions = set()
     for name in RCLPY_DISTRIBUTIONS:
         try:
@@ -136,7 +139,7 @@ def reason_internals_differ(executor: Executor) -> str | None:
 
 
 def make_executor() -> Executor:
-    """The cached executor where this rclpy is verified for it, else rclpy's own.
+    """Return the cached executor where this rclpy is verified for it, else rclpy's own.
 
     Call it after ``rclpy.init``: it makes the executor on the default context, and the
     INFO line goes to rclpy's log.

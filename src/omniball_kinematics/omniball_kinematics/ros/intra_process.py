@@ -132,7 +132,7 @@ _TOPICS_LOCK = threading.Lock()
 
 
 def _topics_of(context: Context) -> _Topics:
-    """The context's registry, kept on the context itself: a table keyed by context would
+    """Return the context's registry, kept on the context itself: a table keyed by context would
     keep every context alive, since its entries refer back to their nodes.
     """
     with _TOPICS_LOCK:
@@ -297,7 +297,7 @@ _WATCH_ATTRIBUTE = '_omniball_publisher_watch'
 
 
 def _watch_of(node: Node) -> _PublisherWatch:
-    """The node's watch, made with its first intra-process subscription (in the thread that
+    """Return the node's watch, made with its first intra-process subscription (in the thread that
     creates the node's entities, like every entity) and kept on the node, as long as it.
     """
     watch = getattr(node, _WATCH_ATTRIBUTE, None)

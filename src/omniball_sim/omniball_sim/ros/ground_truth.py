@@ -132,7 +132,7 @@ class OdometryCheck:
         self._slipped = self._slipped or truth.slipping
 
     def status(self, name: str) -> DiagnosticStatus:
-        """The status since the last call: divergence, slip; WARN when either happened."""
+        """Return the status since the last call: divergence, slip; WARN when either happened."""
         allowed = DIVERGENCE_WARN + DIVERGENCE_PER_METRE * self._distance
         if self._error is None:
             level, message = diagnostics.OK, 'no odom to compare with the ground truth'
