@@ -1,10 +1,9 @@
 """Slip measured over real DDS: the simulator's IMU against the rollers in dynamics_node.
 
 The suite (cmd_vel_node, driver_node on its embedded simulator, dynamics_node with
-``use_imu``) runs in the test's context; the simulated IMU is published by an
-:class:`ImuPublisher` on a node of that context over the driver's simulated robot, as
-driver_node does it once wired. Figures of issue 22, each with the reliability table's
-scheduling margin (0.5 s):
+``use_imu``) runs in the test's context; driver_node's embedded simulator publishes the
+robot's IMU, as it does for a user who launches it. Figures of issue 22, each with the
+reliability table's scheduling margin (0.5 s):
 
 - blocked by an obstacle while the rollers push at 0.5 m/s for 3 s: slip reported within
   0.3 s + margin; the odometry advances ≤ 10 % of the rollers' 1.5 m during the block;
@@ -28,19 +27,19 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Log
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.time import Time
 from reliability_support import LENIENT_WATCH, TIMEOUT, Stream, Suite
 from sensor_msgs.msg import Imu, JointState
 from support import ROSOUT_QOS, Inbox, stamp_seconds, status_values, wait_for
+from test_new_user_driver import load_launch, run_launch
 
+from omniball_driver.embedded_simulator import EmbeddedSimulator
+from omniball_driver.ros import driver_node
+from omniball_driver.ros.driver_node import DriverNode
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
-from omniball_kinematics.parameter_spec import defaults
 from omniball_kinematics.ros import diagnostics
 from omniball_sim.floor_features import FloorLayout
-from omniball_sim.imu_sensor import IMU_SENSOR_PARAMETERS
-from omniball_sim.ros.imu_publisher import ImuPublisher
 from omniball_sim.ros.sim_node import SimNode
 
 G = 9.80665
@@ -70,17 +69,13 @@ def log_time(line: Log) -> float:
 
 
 class SlipSuite:
-    """The suite with use_imu, and the simulated IMU over the driver's robot."""
+    """The suite with use_imu, the driver's simulated IMU seeded with ``seed``."""
 
     def __init__(self, ros, driver: dict | None = None, dynamics: dict | None = None,
                  cmd_vel: dict | None = None, seed: int = 0) -> None:
-        self.suite = Suite(ros, driver={**LENIENT_WATCH, **(driver or {})},
+        self.suite = Suite(ros, driver={**LENIENT_WATCH, 'imu_seed': seed, **(driver or {})},
                            cmd_vel=cmd_vel or {},
                            dynamics={'use_imu': True, **(dynamics or {})})
-        host = ros.add(Node('imu_host', context=ros.context))
-        values = {**defaults(IMU_SENSOR_PARAMETERS), 'imu_seed': seed}
-        # What driver_node does on its simulator (one line there).
-        self.imu = ImuPublisher(host, self.suite.robot.imu_truth, values)
         self.probe = self.suite.wait_ready()
         self.logs = Inbox(self.probe.node, Log, '/rosout', ROSOUT_QOS)
         self.imu_inbox = Inbox(self.probe.node, Imu, 'imu', 50)
@@ -220,15 +215,31 @@ def test_noisy_biased_imu_fails_to_report_slip_that_is_not_there(ros, slope, rec
     assert not [line for line in warnings(rig.logs, SLIP_WARN) if log_time(line) >= run_started]
 
 
-# -- sim_node's IMU ---------------------------------------------------------------------------
-def test_sim_node_succeeds_publishing_the_imu_of_rep_145(ros):
-    node = ros.add(SimNode(context=ros.context, parameter_overrides=[
-        Parameter('can_interface', value='virtual'),
-        Parameter('can_channel', value=f'slip-imu-{time.monotonic_ns()}'),
-        Parameter('imu_seed', value=4)]))
+# -- the simulators' IMU ----------------------------------------------------------------------
+def imu_host(ros, host: str):
+    """Start sim_node on a virtual channel of its own, or driver_node on its simulator.
+
+    At rest (the driver's drives enabled at zero), each seeded with 4.
+    :return: the node, and the robot under it.
+    """
+    if host == 'sim_node':
+        node = ros.add(SimNode(context=ros.context, parameter_overrides=[
+            Parameter('can_interface', value='virtual'),
+            Parameter('can_channel', value=f'slip-imu-{time.monotonic_ns()}'),
+            Parameter('imu_seed', value=4)]))
+        wait_for(lambda: node.robot is not None, TIMEOUT, 'the emulated robot up')
+        return node, node.robot
+    node = ros.add(DriverNode(context=ros.context, parameter_overrides=[
+        Parameter('can_interface', value='virtual'), Parameter('imu_seed', value=4)]))
+    return node, node.simulator.robot
+
+
+@pytest.mark.parametrize('host', ['sim_node', 'driver_node'])
+def test_simulator_succeeds_publishing_the_imu_of_rep_145(ros, host):
+    node, _ = imu_host(ros, host)
+    assert [p.topic_name for p in node.publishers].count('/imu') == 1
     probe = ros.node('probe')
     inbox = Inbox(probe, Imu, 'imu', 400)
-    wait_for(lambda: node.robot is not None, TIMEOUT, 'the emulated robot up')
     inbox.wait_for(lambda m: len(m) >= 200, TIMEOUT, '200 imu samples')
     samples = list(inbox.messages)[-200:]
     first = samples[0]
@@ -238,14 +249,50 @@ def test_sim_node_succeeds_publishing_the_imu_of_rep_145(ros):
     # (4.887e-5)² × 200 = 4.777e-7 (rad/s)².
     assert first.linear_acceleration_covariance[0] == pytest.approx(9.426e-5, rel=1e-3)
     assert first.angular_velocity_covariance[8] == pytest.approx(4.777e-7, rel=1e-3)
-    # At rest on the level floor (no drive enabled): f = (0, 0, g), each axis within the
-    # ±0.1961 m/s² bias bound (and the mean of 200 samples' noise, 7e-4 m/s²); the slope
-    # and the lever arm are the unit tests' (src/omniball_sim/test/test_imu_sensor.py).
+    # At rest on the level floor: f = (0, 0, g), each axis within the ±0.1961 m/s² bias
+    # bound (and the mean of 200 samples' noise, 7e-4 m/s²); the slope and the lever arm
+    # are the unit tests' (src/omniball_sim/test/test_imu_sensor.py).
     mean = np.mean([(m.linear_acceleration.x, m.linear_acceleration.y,
                      m.linear_acceleration.z) for m in samples], axis=0)
     assert mean == pytest.approx((0.0, 0.0, G), abs=0.1961 + 0.005)
     stamps = [stamp_seconds(m) for m in samples]
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
+
+
+def test_driver_on_a_bus_fails_to_publish_a_simulated_imu(ros, monkeypatch):
+    # A bus the driver opens as it opens SocketCAN, emulated drives on it: to the driver a
+    # real robot, whose IMU (if any) is not the driver's to publish.
+    drives = EmbeddedSimulator((1, 2))
+    monkeypatch.setattr(driver_node, 'open_bus', lambda settings: drives.open_bus())
+    drives.start()
+    node = ros.add(DriverNode(context=ros.context, parameter_overrides=[
+        Parameter('can_interface', value='socketcan')]))
+    try:
+        wait_for(lambda: node.controller.status().enabled, TIMEOUT, 'drives enabled on the bus')
+        assert node.simulator is None
+        assert '/imu' not in [p.topic_name for p in node.publishers]
+    finally:
+        node.stop_safely()
+        drives.stop()
+
+
+def test_launch_slip_succeeds_putting_the_floor_features_on_and_use_imu(monkeypatch):
+    module = load_launch(monkeypatch, 'omniball.launch.py')
+    declared, nodes = run_launch(module, sim='true', slip='obstacle')
+    assert declared['slip']['default_value'] == 'none'
+    assert declared['slip']['choices'] == ['none', 'obstacle', 'patch']
+    parameters = {n.kwargs['name']: n.kwargs['parameters'][1] for n in nodes}
+    # The wall 1 m ahead on the path's 2 m first leg, held 3 s; dynamics_node measures.
+    assert parameters['driver_node'] == {'can_channel': 'can0', 'can_interface': 'virtual',
+                                         'use_imu': True, 'obstacle_x': 1.0,
+                                         'obstacle_hold_time': 3.0}
+    assert parameters['dynamics_node']['use_imu'] is True
+    _, nodes = run_launch(module, sim='true', slip='patch')
+    driver = next(n for n in nodes if n.kwargs['name'] == 'driver_node').kwargs['parameters'][1]
+    assert (driver['patch_start_x'], driver['patch_end_x'], driver['patch_traction']) == \
+        (-0.5, 2.5, 0.05)
+    _, nodes = run_launch(module, sim='true')
+    assert all('use_imu' not in n.kwargs['parameters'][1] for n in nodes)
 
 
 # -- bad IMU input ----------------------------------------------------------------------------

@@ -5,6 +5,7 @@
     ros2 launch omniball_driver omniball.launch.py sim:=false can_channel:=can1 namespace:=robot1
     ros2 launch omniball_driver omniball.launch.py config:=/path/to/my_robot.yaml
     ros2 launch omniball_driver omniball.launch.py sim:=true managed:=true  # lifecycle driver
+    ros2 launch omniball_driver omniball.launch.py sim:=true slip:=obstacle  # the ball slips
 
 ``sim`` says what the driver runs on: ``false`` the CAN bus only (no bus: ERROR, retried
 until it opens), ``true`` the embedded simulator on purpose, ``auto`` (the default) the bus,
@@ -12,6 +13,11 @@ or the simulator when the bus does not open, loudly (a WARN every 10 s, every dr
 WARN "SIMULATED: no bus on can0 (reason)"). Where robot_state_publisher is installed it
 runs too, with the robot description made from the same parameter file (roller and ball
 sizes, roller angle).
+
+``slip`` (``none``, ``obstacle``, ``patch``) puts a wall or a low-friction patch on the
+simulator's floor, on the demo path's first leg, and turns on ``use_imu`` so that
+dynamics_node measures the slip (:mod:`omniball_driver.slip_scenarios`); the floor is the
+simulator's, so on a real bus only ``use_imu`` changes.
 """
 
 import os
@@ -23,6 +29,7 @@ from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 from omniball_driver.robot_description import Dimensions, robot_description
+from omniball_driver.slip_scenarios import SLIP_SCENARIOS
 
 #: The driver's parameters for each ``sim`` choice: ``true`` selects the simulator's
 #: interface; ``auto`` and ``false`` keep the bus, with or without the fallback.
@@ -48,7 +55,8 @@ def _nodes(context):
     def flag(name):
         return argument(name).lower() in ('true', '1', 'yes')
 
-    overrides = {'can_channel': argument('can_channel'), **SIM_OVERRIDES[argument('sim')]}
+    overrides = {'can_channel': argument('can_channel'), **SIM_OVERRIDES[argument('sim')],
+                 **SLIP_SCENARIOS[argument('slip')]}
     nodes = [
         Node(package=package, name=executable,
              executable=MANAGED_DRIVER if flag('managed') and executable == 'driver_node'
@@ -80,6 +88,10 @@ def generate_launch_description():
                               description='false: the CAN bus only, retried until it opens; '
                               'true: the embedded simulator; auto: the bus, or the simulator '
                               'when it does not open (a WARN every 10 s, diagnostics WARN)'),
+        DeclareLaunchArgument('slip', default_value='none', choices=list(SLIP_SCENARIOS),
+                              description='make the simulated ball slip on the demo path: '
+                              'obstacle (a wall at x = 1 m) or patch (mu_T 0.05 from x = '
+                              '-0.5 to 2.5 m); use_imu on to measure it'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace for every node and topic'),
         DeclareLaunchArgument('managed', default_value='false',

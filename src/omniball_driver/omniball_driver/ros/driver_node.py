@@ -17,9 +17,11 @@ virtual CAN channel; the driver code is the same either way. When the bus cannot
 
 Subscribes ``roller_setpoints`` (velocity) and ``feedforward_torque`` (effort), JointState
 matched by joint name; publishes ``joint_states`` once per SYNC (position, velocity, effort
-at the roller) and /diagnostics once a second; services ``~/enable`` (std_srvs/SetBool) and
-``~/reset_faults`` (std_srvs/Trigger). Names are relative, so namespaces and remapping apply.
-CAN work runs on the controller's threads: no callback here waits for the bus.
+at the roller) and /diagnostics once a second, and on the embedded simulator only also
+``sim/ground_truth`` and the simulated IMU on ``imu`` at ``imu_rate``; services
+``~/enable`` (std_srvs/SetBool) and ``~/reset_faults`` (std_srvs/Trigger). Names are
+relative, so namespaces and remapping apply. CAN work runs on the controller's threads:
+no callback here waits for the bus.
 
 ``max_roller_speed``, the frames and the embedded simulator's floor may change at run time;
 the bus and drive configuration is read once at start, and a change is refused.
@@ -64,6 +66,7 @@ from omniball_kinematics.ros.process import run_nodes
 from omniball_sim.floor_features import FLOOR_FEATURE_NAMES, FloorLayout
 from omniball_sim.ros.ground_truth import TOPIC as GROUND_TRUTH_TOPIC
 from omniball_sim.ros.ground_truth import OdometryCheck, fill_odometry
+from omniball_sim.ros.imu_publisher import ImuPublisher
 from omniball_sim.sim_parameters import PLATFORM_NAMES, simulator_config_from
 
 JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
@@ -247,6 +250,8 @@ class DriverEndpoints:
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
         self.simulator: EmbeddedSimulator | None = None
         self._odometry_check: OdometryCheck | None = None
+        #: The simulated robot's IMU (REP 145), while the embedded simulator runs.
+        self._imu: ImuPublisher | None = None
         self.controller: DriveController | None = None
         IntraProcessSubscription(self, JointState, 'roller_setpoints', self._on_setpoints,
                                  QoSProfile(depth=10), intra_process)
@@ -340,6 +345,10 @@ class DriverEndpoints:
         self._odometry_check = OdometryCheck(self, self.simulator.robot.ground_truth,
                                                 p['use_intra_process_comms'])
         self.simulator.robot.set_floor(FloorLayout.from_values(p.values))
+        # On a thread of its own, off the executor that takes the setpoints (up to 1 kHz):
+        # a 200 Hz timer there delays them.
+        self._imu = ImuPublisher(self, self.simulator.robot.imu_truth, p.values,
+                                 on_thread=True)
         return f'embedded simulator (virtual channel {self.simulator.channel})'
 
     def _controller_settings(self, description: str) -> ControllerSettings:
@@ -540,6 +549,9 @@ class DriverEndpoints:
         self._closed = True
         self.fallback_reason = None
         self.controller.stop()
+        if self._imu is not None:
+            self._imu.destroy()
+            self._imu = None
         if self.simulator is not None:
             self.simulator.stop()
             self.simulator = None

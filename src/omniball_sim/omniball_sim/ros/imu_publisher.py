@@ -9,10 +9,16 @@ moment of the physics state it was sampled from (the physics advances in whole s
 that the stamps' differences are the periods the readings average over: a velocity step
 (an obstacle hit) integrates back to its true size. Orientation covariance[0] is −1 (a
 6-axis IMU estimates none).
+
+Sampling runs on an executor timer (``sim_node``, whose executor does little else) or on a
+thread of its own (``on_thread``): a node whose executor carries a fast stream (driver_node
+takes setpoints at up to 1 kHz) must not share it with a 200 Hz timer. The thread publishes
+itself (rclpy publishers are thread-safe), and :meth:`ImuPublisher.destroy` joins it.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from typing import Callable
 
@@ -22,6 +28,7 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu
 
 from omniball_dynamics.imu_frame import ImuMounting
+from omniball_kinematics.thread_names import show_to_os
 from omniball_sim.imu_sensor import ImuErrors, ImuModel
 from omniball_sim.platform_simulator import GroundTruth
 
@@ -33,30 +40,46 @@ ImuSource = Callable[[], tuple[GroundTruth, float, float, float] | None]
 
 
 class ImuPublisher:
-    """A timer that samples the simulated IMU and publishes it.
+    """Samples the simulated IMU at ``imu_rate`` and publishes it.
 
-    :param node: the node that owns the publisher and timer.
+    :param node: the node that owns the publisher (and the timer).
     :param source: the truth to measure from (thread-safe), or None while there is none.
     :param values: the node's parameter values (imu_rate, imu_frame, imu_seed, the mounting
         and the noise).
+    :param on_thread: sample on a thread of this object's instead of an executor timer.
     """
 
-    def __init__(self, node: Node, source: ImuSource, values: dict[str, object]) -> None:
+    def __init__(self, node: Node, source: ImuSource, values: dict[str, object],
+                 on_thread: bool = False) -> None:
         self._node = node
         self._source = source
         rate = float(values['imu_rate'])
+        self._period = 1.0 / rate
         self._model = ImuModel(ImuMounting.from_values(values), ImuErrors.from_values(values),
                                rate, int(values['imu_seed']))
         self._frame = str(values['imu_frame'])
         # Reliable, so that reliable and best-effort (sensor-data) readers both match.
         self._publisher = node.create_publisher(Imu, TOPIC, QoSProfile(depth=10))
-        self._timer = node.create_timer(1.0 / rate, self.publish)
+        self._timer = None
+        self._thread: threading.Thread | None = None
+        self._stopping = threading.Event()
+        if on_thread:
+            self._thread = threading.Thread(target=self._run, daemon=True, name='imu')
+            self._thread.start()
+            show_to_os(self._thread)
+        else:
+            self._timer = node.create_timer(self._period, self.publish)
 
     @property
     def topic(self) -> str:
         return self._publisher.topic_name
 
     def publish(self) -> None:
+        # Measured only for a reader, as a simulated sensor need not be: unread, a sample
+        # would cost the process 6 % of a core (driver_node on its simulator: 32 % with
+        # it, 26 % without). The next one averages over the whole time since the last.
+        if not self._publisher.get_subscription_count():
+            return
         # The node's clock and the monotonic one read together, to date the state by.
         now, monotonic = self._node.get_clock().now(), time.monotonic()
         sample = self._source()
@@ -79,6 +102,25 @@ class ImuPublisher:
             msg.angular_velocity_covariance[diagonal] = reading.gyro_variance
         self._publisher.publish(msg)
 
+    def _run(self) -> None:
+        """Sample once per period on the monotonic clock, as the physics runs.
+
+        A period missed (the process descheduled) is skipped, not caught up in a burst:
+        each sample averages over the time since the last anyway.
+        """
+        due = time.monotonic()
+        while not self._stopping.wait(max(0.0, due - time.monotonic())):
+            self.publish()
+            due += self._period
+            now = time.monotonic()
+            if due < now:
+                due = now + self._period
+
     def destroy(self) -> None:
-        self._node.destroy_timer(self._timer)
+        """Stop sampling (the thread joined), then remove the publisher."""
+        if self._thread is not None:
+            self._stopping.set()
+            self._thread.join()
+        else:
+            self._node.destroy_timer(self._timer)
         self._node.destroy_publisher(self._publisher)
