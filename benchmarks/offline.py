@@ -21,7 +21,7 @@ SCALAR_CALLS = 200_000
 
 
 def simulator_rtf(repeats: int, seconds: float) -> dict[str, object]:
-    """PlatformSimulator stepping as fast as it can: simulated seconds per wall second.
+    """Step a PlatformSimulator as fast as it can: simulated seconds per wall second.
 
     Both drives track a roller speed that makes the platform cruise diagonally, so the
     motors, velocity loops, rolling contact and pose integration all do their work.

@@ -9,7 +9,7 @@ import numpy as np
 
 
 def percentile(values: Sequence[float], q: float) -> float:
-    """Return the q-th percentile (0–100, linear interpolation); NaN for no values."""
+    """Return the q-th percentile, q in 0–100, by linear interpolation; NaN for no values."""
     if len(values) == 0:
         return math.nan
     return float(np.percentile(np.asarray(values, dtype=float), q))

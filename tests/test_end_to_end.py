@@ -46,8 +46,9 @@ def xy(msg: Odometry) -> tuple[float, float]:
 
 
 def platform_velocity(msg: JointState) -> tuple[float, float]:
-    """v = J w (DESIGN §2): vx = R cos α (w1 + w2), vy = R sin α (w2 − w1), R and α as
-    configured.
+    """Return v = J w (DESIGN §2): vx = R cos α (w1 + w2), vy = R sin α (w2 − w1).
+
+    R and α as configured.
     """
     radius, angle = GEOMETRY['roller_radius'], GEOMETRY['roller_angle']
     w1, w2 = msg.velocity

@@ -107,7 +107,7 @@ def model_run(duration: float, velocity: np.ndarray | None = None):
 
 
 def table_values(output: str) -> dict[str, tuple[float, float]]:
-    """name → (value, standard error) from the printed table."""
+    """Return name → (value, standard error) from the printed table."""
     values = {}
     for line in output.splitlines():
         parts = line.split()
@@ -163,7 +163,7 @@ def test_fit_succeeds_on_bags_rosbags_wrote(tmp_path, storage):
 
 
 def bad_bags(root: Path) -> dict[str, tuple[Path, int, str]]:
-    """name → (bag, exit status, what the reason must say)."""
+    """Return name → (bag, exit status, what the reason must say)."""
     t, w, tau = model_run(30.0)
     broken = root / 'broken'
     broken.mkdir()

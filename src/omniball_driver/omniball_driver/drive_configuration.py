@@ -158,7 +158,7 @@ class DriveConfiguration:
 
     # -- SDO --------------------------------------------------------------------------------
     def _entry(self, index: int, subindex: int):
-        """canopen's SDO variable for an object of the dictionary (records by sub-index)."""
+        """Return canopen's SDO variable for an object of the dictionary (records by sub-index)."""
         entry = self._sdo[index]
         return entry if isinstance(entry, SdoVariable) else entry[subindex]
 
@@ -229,7 +229,7 @@ class DriveConfiguration:
         return actual
 
     def _map(self, layout: PdoLayout) -> None:
-        """CiA 301 re-mapping of one PDO; the drive's own COB-ID bits 29 and 30 are kept.
+        """Re-map one PDO as CiA 301 does; the drive's own COB-ID bits 29 and 30 are kept.
 
         By raw SDO with the types CiA 301 gives these records (COB-ID and entries
         UNSIGNED32, the rest UNSIGNED8): many EDS files list only some of their entries.

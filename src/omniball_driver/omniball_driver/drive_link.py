@@ -213,8 +213,10 @@ class DriveLink:
         return setup
 
     def _prepare_pdos(self, setup: DriveSetup) -> None:
-        """canopen's PDO maps as the drive now has them: encoding what is sent, decoding what
-        comes in. A TPDO the drive no longer sends is no longer listened to.
+        """Set canopen's PDO maps as the drive now has them.
+
+        They encode what is sent and decode what comes in. A TPDO the drive no longer sends is
+        no longer listened to.
         """
         for pdo_maps, layouts in ((self.node.rpdo, (setup.rpdo1, setup.rpdo2)),
                                   (self.node.tpdo, (setup.tpdo1, setup.tpdo2))):
@@ -345,7 +347,7 @@ def _fits(pdo_map: PdoMap, layout: PdoLayout) -> bool:
 
 
 def nmt_state_name(state: int | None) -> str:
-    """canopen's name of an NMT state byte from a heartbeat ('unknown' before any)."""
+    """Return canopen's name of an NMT state byte from a heartbeat ('unknown' before any)."""
     if state is None:
         return 'unknown'
     return NMT_STATES.get(state, f'0x{state:02X}')

@@ -149,8 +149,10 @@ class DriveSupervisor:
 
     # -- configuration (supervisor thread) -------------------------------------------------
     def _reset_communication(self) -> None:
-        """CiA 302 start-up, once per (re)connection: every drive's communication back to
-        its power-on values before any of them is configured. Drives left by an earlier
+        """Start up as CiA 302 does, once per (re)connection.
+
+        Every drive's communication goes back to its power-on values before any of them is
+        configured. Drives left by an earlier
         master (this driver, crashed and restarted) still watch its heartbeat and send their
         PDOs on our SYNC, so a stall of this process while it starts would fault those not
         yet configured. Reset, they wait in PRE-OPERATIONAL as after power-up.

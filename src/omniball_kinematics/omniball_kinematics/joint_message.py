@@ -80,9 +80,9 @@ def joint_values(names: Sequence[str], values: Sequence[float], joints: Sequence
 
 
 def quote(value: str | Sequence[object], limit: int = QUOTE_LIMIT) -> str:
-    """``value`` as a log line may show it: a ``repr``, at most ``limit`` characters.
+    r"""Return ``value`` as a log line may show it: a ``repr``, at most ``limit`` characters.
 
-    A string is quoted with its escapes (an invisible character shows as ``\\u200b``); a
+    A string is quoted with its escapes (an invisible character shows as ``\u200b``); a
     sequence as a list of its items' reprs. Text beyond ``limit`` is cut and ends in
     ``…``; a cut sequence also says how many items it had. Only what is shown is
     formatted, so a huge message costs no more than a small one.

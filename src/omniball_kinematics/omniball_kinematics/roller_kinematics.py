@@ -39,7 +39,7 @@ def roller_jacobian(roller_radius: float, roller_angle: float) -> np.ndarray:
 
 
 def jacobian_determinant(roller_radius: float, roller_angle: float) -> float:
-    """det J = R² sin 2α (Eq. 16 at α = π/4 reads R²)."""
+    """Return det J = R² sin 2α (Eq. 16 at α = π/4 reads R²)."""
     return roller_radius ** 2 * math.sin(2.0 * roller_angle)
 
 

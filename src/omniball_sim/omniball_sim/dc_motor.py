@@ -92,7 +92,7 @@ class MotorParameters:
 
 
 def motor_parameters_from(values: dict[str, object]) -> MotorParameters:
-    """MotorParameters from a parameter dictionary named as in :data:`MOTOR_PARAMETERS`."""
+    """Return MotorParameters from a parameter dictionary named as in :data:`MOTOR_PARAMETERS`."""
     return MotorParameters(resistance=float(values['motor_resistance']),
                            inductance=float(values['motor_inductance']),
                            torque_constant=float(values['motor_torque_constant']),

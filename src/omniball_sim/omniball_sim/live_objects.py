@@ -46,6 +46,6 @@ class LiveObjects:
                                                self._coupling.current_limited)
 
     def read(self, index: int, subindex: int, od: objectdictionary.ODVariable) -> int | None:
-        """canopen read callback: the value of a computed object, None for a stored one."""
+        """Answer canopen's read callback: a computed object's value, None for a stored one."""
         reader = self._readers.get(index)
         return reader(od) if reader is not None else None

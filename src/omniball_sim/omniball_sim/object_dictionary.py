@@ -139,6 +139,9 @@ class DriveObjects:
 
     def _check_write(self, index: int, subindex: int, od: objectdictionary.ODVariable,
                      data: bytes) -> None:
-        """canopen write callback: refuse what a real drive refuses (raises SdoAbortedError)."""
+        """Refuse, as canopen's write callback, what a real drive refuses.
+
+        :raises SdoAbortedError: for a write a real drive refuses.
+        """
         self.rules.check_write(index, subindex, od, data, self.nmt_state)
         self._written.add(index)

@@ -169,8 +169,9 @@ PLATFORM_NAMES = frozenset(spec.name for spec in PLATFORM_PARAMETERS)
 
 
 def simulator_config_from(values: dict[str, object]) -> SimulatorConfig:
-    """SimulatorConfig from parameter values named as in :data:`PHYSICS_PARAMETERS`; the
-    platform values of a ``plant_params_file`` win over those given beside it (also when
+    """Return the SimulatorConfig of parameter values named as in :data:`PHYSICS_PARAMETERS`.
+
+    The platform values of a ``plant_params_file`` win over those given beside it (also when
     these change at run time: the plant's floor is then the file's where the file sets it).
 
     :raises PlantFileError: the plant file has become unreadable since it was set.

@@ -236,8 +236,9 @@ class VirtualRobot:
 
     # -- inspection -----------------------------------------------------------------------
     def drive(self, node_id: int) -> EmulatedDrive:
-        """Return the emulated drive (read its state under :meth:`locked` if it must be
-        consistent).
+        """Return the emulated drive.
+
+        Read its state under :meth:`locked` if it must be consistent.
         """
         return self._drive(node_id)
 

@@ -59,8 +59,10 @@ def nothing_live(index: int, subindex: int, od: objectdictionary.ODVariable) -> 
 
 @pytest.fixture
 def make_objects(bus):
-    """``make_objects(eds='generic', read_live=nothing_live, nmt_state=None)``: the objects
-    of drive 1 from a shipped EDS, booted; every node made leaves the network after the test.
+    """Return a maker of the objects of drive 1 from a shipped EDS, booted.
+
+    ``make_objects(eds='generic', read_live=nothing_live, nmt_state=None)``; every node made
+    leaves the network after the test.
 
     canopen's node starts INITIALISING; with ``nmt_state`` it enters that state, its producer
     heartbeat 0x1017 set to 0 first so that no heartbeat task starts and the bus carries

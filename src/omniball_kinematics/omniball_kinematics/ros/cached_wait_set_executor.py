@@ -217,7 +217,7 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
         return ready
 
     def _make_handler(self, entity, node: Node, take_from_wait_list: Callable) -> Task:
-        """rclpy's handler without its two triggers of the executor's guard condition.
+        """Return rclpy's handler without its two triggers of the executor's guard condition.
 
         rclpy triggers it when the entity is taken and when its callback ends, so that a
         wait in progress gathers again (the entity, its callback group free again). Here no

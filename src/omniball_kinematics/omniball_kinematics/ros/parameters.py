@@ -32,7 +32,7 @@ INT64_MAX = 2 ** 63 - 1
 
 
 def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
-    """rclpy descriptor with the type's native range where rclpy has one."""
+    """Return the rclpy descriptor, with the type's native range where rclpy has one."""
     descriptor = ParameterDescriptor(name=spec.name, description=spec.summary())
     default = spec.default
     if isinstance(default, list) and not default:
@@ -56,7 +56,7 @@ def descriptor_for(spec: ParameterSpec) -> ParameterDescriptor:
 
 
 def _plain(value: object) -> Value:
-    """rclpy hands arrays back as array.array; the tables work with lists."""
+    """Return lists where rclpy hands arrays back as array.array: the tables work with lists."""
     if isinstance(value, (str, bool, int, float)):
         return value
     return list(value)
