@@ -290,7 +290,7 @@ def test_launch_slip_succeeds_putting_the_floor_features_on_and_use_imu(monkeypa
     _, nodes = run_launch(module, sim='true', slip='patch')
     driver = next(n for n in nodes if n.kwargs['name'] == 'driver_node').kwargs['parameters'][1]
     assert (driver['patch_start_x'], driver['patch_end_x'], driver['patch_traction']) == \
-        (-0.5, 2.5, 0.05)
+        (-0.5, 0.5, 0.05)
     _, nodes = run_launch(module, sim='true')
     assert all('use_imu' not in n.kwargs['parameters'][1] for n in nodes)
 

@@ -91,7 +91,7 @@ def generate_launch_description():
         DeclareLaunchArgument('slip', default_value='none', choices=list(SLIP_SCENARIOS),
                               description='make the simulated ball slip on the demo path: '
                               'obstacle (a wall at x = 1 m) or patch (mu_T 0.05 from x = '
-                              '-0.5 to 2.5 m); use_imu on to measure it'),
+                              '-0.5 to 0.5 m); use_imu on to measure it'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace for every node and topic'),
         DeclareLaunchArgument('managed', default_value='false',

@@ -11,10 +11,11 @@ nothing.
 - ``obstacle``: a wall at x = 1 m. The platform reaches it 2 s into the leg and is held
   for the leg's last 2 s while the rollers push on (1 m of roller travel it does not
   make); the wall gives way after 3 s of contact, during the pause that follows.
-- ``patch``: μ_T = 0.05 from x = −0.5 m to 2.5 m, the whole first leg and the start of
-  the second: with the shared file's 11 kg, 0.05 × 0.5 × 11 kg × g = 2.70 N of grip, about
-  0.25 m/s² for the platform, so each start and stop there slips (the default 2 m/s² ramp
-  needs 22 N).
+- ``patch``: μ_T = 0.05 from x = −0.5 m to 0.5 m, where the path starts: with the shared
+  file's 11 kg, 0.05 × 0.5 × 11 kg × g = 2.70 N of grip, about 0.25 m/s² for the
+  platform, so the start slips (the default 2 m/s² ramp needs 22 N) until the platform
+  rolls off the patch and grips again. (A patch under the whole path keeps the ball
+  slipping throughout, and the odometry then dead-reckons on the IMU alone for that long.)
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from __future__ import annotations
 SLIP_SCENARIOS: dict[str, dict[str, object]] = {
     'none': {},
     'obstacle': {'use_imu': True, 'obstacle_x': 1.0, 'obstacle_hold_time': 3.0},
-    'patch': {'use_imu': True, 'patch_start_x': -0.5, 'patch_end_x': 2.5,
+    'patch': {'use_imu': True, 'patch_start_x': -0.5, 'patch_end_x': 0.5,
               'patch_traction': 0.05},
 }
 

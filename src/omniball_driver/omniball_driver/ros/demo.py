@@ -8,15 +8,23 @@ process (as `bringup` does), plus the ``demo`` node, which
 2. publishes Twist on ``cmd_vel`` along the path (like the paper's Fig. 8),
 3. prints a live status line: odometry against ground truth, roller speeds and torques,
    drive states,
-4. stops, prints a summary and writes a PNG of commanded path, odometry and ground truth.
+4. stops, prints a summary and writes a PNG of commanded path, odometry and ground truth,
+   with where dynamics_node reported slip marked (:mod:`omniball_driver.demo_track`),
+5. with ``demo_bag`` set, records the run as a rosbag2 there (:mod:`.demo_bag`).
 
-Ctrl-C at any point stops everything: zero command, drives disabled.
+``--slip obstacle`` (or ``patch``) puts a wall or a low-friction patch on the simulator's
+floor on the path's first leg and turns ``use_imu`` on
+(:mod:`omniball_driver.slip_scenarios`), as the launch argument ``slip:=`` does.
 
-    demo [--ros-args -p demo_path_length:=5.0 -p demo_output:=out/run.png]
+Ctrl-C at any point stops everything: zero command, drives disabled, the bag closed.
+
+    demo [--slip obstacle] [--ros-args -p demo_path_length:=5.0 -p demo_output:=out/run.png]
 """
 
 from __future__ import annotations
 
+import argparse
+import os
 import sys
 import textwrap
 import time
@@ -34,7 +42,9 @@ from std_srvs.srv import SetBool
 
 from omniball_driver.demo_track import DemoTrack
 from omniball_driver.ros.bringup import SUITE
+from omniball_driver.ros.demo_bag import DemoBag
 from omniball_driver.shared_config import with_shared_config
+from omniball_driver.slip_scenarios import SLIP_SCENARIOS, ros_arguments
 from omniball_kinematics.parameter_spec import ParameterSpec
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import checked_arguments, run_nodes
@@ -52,7 +62,11 @@ DEMO_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('demo_output', 'out/demo_path.png', 'PNG written at the end of the run'),
     ParameterSpec('demo_start_timeout', 30.0, 'give up when the drives are not up by then',
                   's', 1.0, 600.0),
+    ParameterSpec('demo_bag', '', 'record the run as a rosbag2 (MCAP) in this new directory; '
+                  '"": no bag'),
 )
+#: The traction status of dynamics_node in /diagnostics ends with this.
+TRACTION_STATUS = ': traction'
 
 
 class Phase(Enum):
@@ -93,6 +107,9 @@ class DemoCommander(Node):
         # The driver enables on start-up by itself; ask only if it has not after a while.
         self._enable_asked = time.monotonic()
         self._tty = sys.stdout.isatty()
+        self._bag: DemoBag | None = None
+        if self._params['demo_bag']:
+            self._bag = DemoBag(self, Path(self._params['demo_bag']))
 
         qos = QoSProfile(depth=10)
         self._cmd_vel = self.create_publisher(Twist, 'cmd_vel', qos)
@@ -131,6 +148,12 @@ class DemoCommander(Node):
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
+            if status.name.endswith(TRACTION_STATUS) and self._phase in (Phase.DRIVING,
+                                                                         Phase.SETTLING):
+                values = {value.key: value.value for value in status.values}
+                stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                self.track.slip_status.append((stamp - self._start_stamp,
+                                               values.get('slipping') == 'true'))
             if status.name.endswith(' drive'):
                 joint = status.name.rsplit(' ', 2)[-2]
                 values = {value.key: value.value for value in status.values}
@@ -214,20 +237,49 @@ class DemoCommander(Node):
                          f'{summary["max_odometry_error"]:.4f} m '
                          f'({summary["max_error_percent_of_path"]:.2f} % of the path), final '
                          f'{summary["final_odometry_error"]:.4f} m')
+        lines.append(f'      slip reported by dynamics_node: {summary["slip_spans"]} time(s)'
+                     ' (marked red on the plot)')
         lines.append(f'      plot: {output}')
+        if self._bag is not None:
+            self._bag.close()
+            lines.append(f'      bag: {self._bag.path} ({sum(self._bag.counts().values())} '
+                         f'messages; ros2 bag play {self._bag.path})')
         self._print('\n'.join(lines), end='\n')
         self.finished.set_result(True)
 
+    def stop_safely(self) -> None:
+        """At the process's end (Ctrl-C too): the bag kept, with what it has."""
+        if self._bag is not None:
+            self._bag.close()
+
+
+def _slip_option(args: list[str]) -> tuple[str, list[str]]:
+    """Take ``--slip NAME`` out of the arguments before ``--ros-args``.
+
+    :return: the name, and the other arguments. A name not in the table is argparse's
+        one-line refusal, status 2.
+    """
+    ros = args.index('--ros-args') if '--ros-args' in args else len(args)
+    parser = argparse.ArgumentParser(prog=os.path.basename(args[0]) if args else 'demo',
+                                     add_help=False)
+    parser.add_argument('--slip', choices=list(SLIP_SCENARIOS), default='none')
+    options, rest = parser.parse_known_args(args[1:ros])
+    return options.slip, [*args[:1], *rest, *args[ros:]]
+
 
 def main(args: list[str] | None = None) -> None:
+    slip, plain = _slip_option(sys.argv if args is None else args)
     # Checked before the shared config is put in, which would hide --help after --ros-args.
     arguments = checked_arguments(
-        sys.argv if args is None else args, __doc__.splitlines()[0],
-        'Without --params-file, the shared omniball.yaml. The demo\'s own parameters:\n'
+        plain, __doc__.splitlines()[0],
+        f'--slip {{{",".join(SLIP_SCENARIOS)}}}: make the simulated ball slip on the path '
+        '(default none).\nWithout --params-file, the shared omniball.yaml. The demo\'s own '
+        'parameters:\n'
         + '\n'.join(textwrap.fill(f'{spec.name} (default {spec.default!r}): {spec.summary()}',
                                   width=88, initial_indent='  ', subsequent_indent='      ')
                     for spec in DEMO_PARAMETERS))
-    run_nodes((*SUITE, DemoCommander), with_shared_config(arguments))
+    # Last, so that the scenario's values win over the parameter file's.
+    run_nodes((*SUITE, DemoCommander), with_shared_config(arguments) + ros_arguments(slip))
 
 
 if __name__ == '__main__':
