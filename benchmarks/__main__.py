@@ -257,8 +257,10 @@ def rows_from(results: dict[str, object]) -> list[Row]:
 
 
 def _slip_rows(results: dict[str, object]) -> list[Row]:
-    """Issue 22's figures: detection latency and odometry error beside roller-only
-    odometry for the obstacle and the patch; no slip event on a floor that grips.
+    """Issue 22's figures.
+
+    Detection latency and odometry error beside roller-only odometry for the obstacle and the
+    patch; no slip event on a floor that grips.
     """
     rows = []
     for name, setup, target in (

@@ -39,8 +39,10 @@ class Frame:
 
 @dataclass(frozen=True)
 class Rpdo1:
-    """One RPDO1 the driver sent; ``cyclic`` when it is the control cycle's (followed by
-    that cycle's SYNC), not one sent at once for a new setpoint.
+    """One RPDO1 the driver sent.
+
+    ``cyclic`` when it is the control cycle's (followed by that cycle's SYNC), not one sent at
+    once for a new setpoint.
     """
 
     timestamp: float

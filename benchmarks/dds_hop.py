@@ -1,5 +1,6 @@
-"""One DDS hop in one process: ``publish`` → the subscription's callback, the floor of every
-latency in the table.
+"""One DDS hop in one process.
+
+``publish`` → the subscription's callback, the floor of every latency in the table.
 
 A Twist publisher and a subscription on one node of a private context, its executor on a
 thread of its own (as the nodes' executors are); each message carries its number in

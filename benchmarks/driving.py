@@ -26,9 +26,10 @@ def path_lasting(seconds: float) -> tuple[Segment, ...]:
 
 
 def drive(probe: Probe, segments: tuple[Segment, ...]) -> float:
-    """Publish the path's velocity at COMMAND_RATE until it ends, then zero; returns the
-    wall-clock time of the first Twist [s]. Ticks follow a fixed schedule, so a late one
-    does not shift the rest.
+    """Publish the path's velocity at COMMAND_RATE until it ends, then zero.
+
+    Returns the wall-clock time of the first Twist [s]. Ticks follow a fixed schedule, so a late
+    one does not shift the rest.
     """
     start = time.monotonic()
     wall_start = time.time()

@@ -1,5 +1,6 @@
-"""Benchmarks of the libraries alone (no ROS): simulator real-time factor, kinematics
-throughput.
+"""Benchmarks of the libraries alone (no ROS).
+
+Simulator real-time factor, kinematics throughput.
 """
 
 from __future__ import annotations
@@ -44,8 +45,9 @@ def simulator_rtf(repeats: int, seconds: float) -> dict[str, object]:
 
 
 def kinematics_throughput(repeats: int) -> dict[str, object]:
-    """Twists per second through RollerKinematics: vectorised (N, 2) batches, and the
-    scalar form the nodes use per message.
+    """Twists per second through RollerKinematics.
+
+    Vectorised (N, 2) batches, and the scalar form the nodes use per message.
     """
     kinematics = RollerKinematics(ROLLER_RADIUS.default, ROLLER_ANGLE.default)
     rng = np.random.default_rng(7)

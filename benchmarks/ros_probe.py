@@ -31,8 +31,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def load_tests_module(name: str):
-    """tests/<name>.py as a module (tests/ is no package): the benchmarks share the tests'
-    domain lease, wait and CPU load.
+    """tests/<name>.py as a module (tests/ is no package).
+
+    The benchmarks share the tests' domain lease, wait and CPU load.
     """
     spec = importlib.util.spec_from_file_location(f'omniball_tests_{name}',
                                                   REPO / 'tests' / f'{name}.py')

@@ -169,8 +169,9 @@ class Suite:
 
     # -- stopping -------------------------------------------------------------------------
     def stop(self) -> dict[str, int]:
-        """SIGINT to each process (as Ctrl-C and ros2 launch do), then wait; kill a process
-        that hangs. Returns the exit codes.
+        """SIGINT to each process (as Ctrl-C and ros2 launch do), then wait.
+
+        Kill a process that hangs. Returns the exit codes.
         """
         for process in self.processes.values():
             if process.poll() is None:
@@ -199,9 +200,10 @@ class Suite:
 @contextmanager
 def suite_on_own_domain(layout: Layout, parameters: dict[str, object],
                         workdir: Path) -> Iterator[tuple[Suite, Probe]]:
-    """Yield a leased ROS_DOMAIN_ID, a probe on it and the suite started there; afterwards all
-    three are stopped and released, and a scenario that failed shows the suite's last
-    output first.
+    """Yield a leased ROS_DOMAIN_ID, a probe on it and the suite started there.
+
+    Afterwards all three are stopped and released, and a scenario that failed shows the suite's
+    last output first.
     """
     lease = DomainLease()
     probe = Probe(lease.domain_id)

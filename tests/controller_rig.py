@@ -1,5 +1,6 @@
-"""The real DriveController against the emulated drives on a python-can virtual bus: the rig
-the CAN tests share (test_driver_can.py, test_reliability_stop_paths.py).
+"""The real DriveController against the emulated drives on a python-can virtual bus.
+
+The rig the CAN tests share (test_driver_can.py, test_reliability_stop_paths.py).
 
 Each rig has a fresh in-process virtual channel: the VirtualRobot (two emulated CiA 402
 drives) on one bus, the controller on its own bus of the same channel (opened through a

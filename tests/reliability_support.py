@@ -122,8 +122,10 @@ class Probe:
     def wait_speeds(self, condition: Callable[[list[float]], bool], what: str,
                     keep: Callable[[], None] | None = None,
                     timeout: float = TIMEOUT) -> float:
-        """Wait for joint_states whose speeds satisfy ``condition``; ``keep`` runs at each
-        one (e.g. to keep a command fresh). Returns the arrival time of that message.
+        """Wait for joint_states whose speeds satisfy ``condition``.
+
+        ``keep`` runs at each one (e.g. to keep a command fresh). Returns the arrival time of
+        that message.
         """
         def check(messages: list) -> bool:
             if keep is not None:

@@ -65,8 +65,9 @@ class Rig:
 
 def make_rig(name: str, node_ids: tuple[int, int] = (1, 2), start: bool = True,
              **robot_options: object) -> Rig:
-    """Return a robot and a master on a fresh virtual channel (unique per call); started, its
-    drives have the RPDO deadline ``MASTER_TIMEOUT_MS``.
+    """Return a robot and a master on a fresh virtual channel (unique per call).
+
+    Started, its drives have the RPDO deadline ``MASTER_TIMEOUT_MS``.
     """
     channel = f'sim-{name}-{uuid.uuid4().hex[:8]}'
     robot_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)

@@ -1,5 +1,7 @@
-"""`make bench` keeps working: its quick mode, run on the ROS-free scenarios, writes the
-JSON and prints the table. Speed itself is never asserted here (doc/benchmarks.md).
+"""`make bench` keeps working.
+
+Its quick mode, run on the ROS-free scenarios, writes the JSON and prints the table. Speed
+itself is never asserted here (doc/benchmarks.md).
 """
 
 from __future__ import annotations

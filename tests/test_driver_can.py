@@ -252,9 +252,11 @@ MASTER_PDO_IDS = (0x080, 0x201, 0x202, 0x301, 0x302)
 
 
 def rpdo1_periods(recorder: FrameRecorder, since: float) -> list[list[tuple]]:
-    """Node 1's RPDO1s per SYNC period from ``since``, in bus order: (bus time, (controlword,
-    velocity), sent by the cycle) each; the first period is partial, the last, still open,
-    is left out. In a cycle RPDO2 follows RPDO1; a setpoint sent at once is RPDO1s alone.
+    """Node 1's RPDO1s per SYNC period from ``since``, in bus order.
+
+    (bus time, (controlword, velocity), sent by the cycle) each; the first period is partial,
+    the last, still open, is left out. In a cycle RPDO2 follows RPDO1; a setpoint sent at once
+    is RPDO1s alone.
     """
     frames = [m for _, m in recorder.since(since) if m.arbitration_id in MASTER_PDO_IDS]
     periods: list[list[tuple]] = [[]]

@@ -267,8 +267,9 @@ def test_master_silent_fails_to_keep_either_drive_running(rig, name, record_prop
 
 # -- boot that ends -------------------------------------------------------------------------
 def refusing_dictionary(tmp_path: Path) -> str:
-    """Return the vendor EDS with target velocity 0x60FF typed INTEGER16: the drive (INTEGER32)
-    refuses its 16-bit mapping, which motion needs.
+    """Return the vendor EDS with target velocity 0x60FF typed INTEGER16.
+
+    The drive (INTEGER32) refuses its 16-bit mapping, which motion needs.
     """
     text = Path(eds_path('vendor')).read_text()
     section = re.search(r'\[60FF\][^\[]*', text).group(0)

@@ -1,5 +1,7 @@
-"""dynamics_node over real DDS: odometry, feedforward torque, IMU heading, reset/set_pose,
-rejections, parameters, and the executable without tf2_ros.
+"""dynamics_node over real DDS.
+
+Odometry, feedforward torque, IMU heading, reset/set_pose, rejections, parameters, and the
+executable without tf2_ros.
 
 R = 25 mm, α = π/4: Δφ = (1, 1) rad moves K·2 = 0.0353553 m ahead and (−1, 1) rad as far
 left, K = (√2/2) R = 0.0176777 m/rad. Paper masses: M = 11 kg, M g = 107.87315 N,
@@ -381,8 +383,9 @@ def test_executable_succeeds_without_tf2_ros_and_stops_with_zero_torque(ros):
 
 
 def test_joint_states_of_one_roller_fail_moving_the_odometry_without_a_warning(ros, capfd):
-    """The driver leaves a lost (or not yet configured) drive out of joint_states: that is
-    no malformed message, and it moves nothing; diagnostics say the odometry is stale.
+    """The driver leaves a lost (or not yet configured) drive out of joint_states.
+
+    That is no malformed message, and it moves nothing; diagnostics say the odometry is stale.
     """
     start_node(ros)
     rig = Rig(ros)

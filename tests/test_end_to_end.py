@@ -1,6 +1,8 @@
-"""The whole suite, as users run it: Twist in → the emulated robot moves → /odom follows the
-simulator's ground truth. Once in one process (`bringup`) and once with each node in its
-own process, as `omniball.launch.py` runs them; once with Twist, once with TwistStamped.
+"""The whole suite, as users run it.
+
+Twist in → the emulated robot moves → /odom follows the simulator's ground truth. Once in one
+process (`bringup`) and once with each node in its own process, as `omniball.launch.py` runs
+them; once with Twist, once with TwistStamped.
 """
 
 from __future__ import annotations
@@ -56,9 +58,10 @@ def platform_velocity(msg: JointState) -> tuple[float, float]:
 
 
 def setpoints_path(setpoints: list[JointState]) -> np.ndarray:
-    """Where the roller setpoints lead, each held until the next (as the driver holds
-    them): the commands as cmd_vel_node received them, limits and timing included. (x, y)
-    at each setpoint's stamp.
+    """Where the roller setpoints lead, each held until the next (as the driver holds them).
+
+    The commands as cmd_vel_node received them, limits and timing included. (x, y) at each
+    setpoint's stamp.
     """
     path = [(0.0, 0.0)]
     for msg, later in zip(setpoints, setpoints[1:]):
@@ -69,8 +72,9 @@ def setpoints_path(setpoints: list[JointState]) -> np.ndarray:
 
 
 def ready(arrays: list) -> bool:
-    """Both drives in OPERATION ENABLED, and dynamics_node integrating joint_states: motion
-    before its first sample is unknowable to the odometry.
+    """Both drives in OPERATION ENABLED, and dynamics_node integrating joint_states.
+
+    Motion before its first sample is unknowable to the odometry.
     """
     return (all(status_values(arrays, f'{joint} drive').get('CiA 402 state')
                 == 'OPERATION ENABLED' for joint in ('roller_1_joint', 'roller_2_joint'))

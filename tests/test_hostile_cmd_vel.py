@@ -69,8 +69,9 @@ def start_driver(ros, **overrides) -> DriverNode:
 
 
 def matched(ros, node: CmdVelNode, publisher) -> None:
-    """Wait until the node under test knows ``publisher`` as well as it knows the node: a
-    first command sent before then may be lost.
+    """Wait until the node under test knows ``publisher`` as well as it knows the node.
+
+    A first command sent before then may be lost.
     """
     ros.wait_for_subscribers(publisher)
     wait_for(lambda: node.count_publishers(publisher.topic_name) >= 1, 10.0,

@@ -1,6 +1,7 @@
-"""identify (issue 21, DESIGN §3a) as a user runs it: the executable on bags written by
-rosbags itself, the parameter file it writes loaded into dynamics_node, and the excitation
-recorded from the running suite.
+"""identify (issue 21, DESIGN §3a) as a user runs it.
+
+The executable on bags written by rosbags itself, the parameter file it writes loaded into
+dynamics_node, and the excitation recorded from the running suite.
 
 The plant is the simulator's own (omniball_sim.platform_simulator: DC motors, velocity
 loops, platform) with the shipped plant file, Table 1's robot with friction. Its true
@@ -68,9 +69,10 @@ def write_bag(path: Path, t: np.ndarray, speeds: np.ndarray, torques: np.ndarray
 
 
 def simulated_plant_run(duration: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t, w, τ) at 100 Hz of the simulator's plant following the excitation; the velocity
-    setpoint moves at every 1 ms step, as a drive's own profile would move it, so that no
-    setpoint step puts torque between two samples that no sample sees.
+    """(t, w, τ) at 100 Hz of the simulator's plant following the excitation.
+
+    The velocity setpoint moves at every 1 ms step, as a drive's own profile would move it, so
+    that no setpoint step puts torque between two samples that no sample sees.
     """
     config = simulator_config_from(plant_overrides(str(PLANT_FILE)))
     simulator = PlatformSimulator(config)
@@ -91,8 +93,10 @@ def simulated_plant_run(duration: float) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 def model_run(duration: float, velocity: np.ndarray | None = None):
-    """(t, w, τ): the plant by the model's inverse dynamics (a quick stand-in for the
-    simulator where only the input's shape matters), with 0.01 N·m of noise.
+    """(t, w, τ).
+
+    The plant by the model's inverse dynamics (a quick stand-in for the simulator where only the
+    input's shape matters), with 0.01 N·m of noise.
     """
     plant = PlatformModel(QUARTER, PlatformParameters.table1(roller_viscous_friction=0.001,
                                                              roller_coulomb_friction=0.04))

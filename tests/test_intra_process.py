@@ -1,6 +1,7 @@
-"""Intra-process delivery (omniball_kinematics.ros.intra_process) over real DDS: nodes of one
-context are handed each other's messages, once each, while the topic stays published for
-other participants, and a publisher from elsewhere is heard again.
+"""Intra-process delivery (omniball_kinematics.ros.intra_process) over real DDS.
+
+Nodes of one context are handed each other's messages, once each, while the topic stays
+published for other participants, and a publisher from elsewhere is heard again.
 """
 
 from __future__ import annotations

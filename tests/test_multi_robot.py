@@ -1,5 +1,7 @@
-"""Two robots in one ROS domain: each suite under its own namespace, on its own simulator,
-as `ros2 launch omniball_driver omniball_multi.launch.py robots:=robot1,robot2` runs them.
+"""Two robots in one ROS domain.
+
+Each suite under its own namespace, on its own simulator, as `ros2 launch omniball_driver
+omniball_multi.launch.py robots:=robot1,robot2` runs them.
 
 A command to one moves only that one; each odometry follows its own ground truth;
 /diagnostics names every status with its robot's namespace.

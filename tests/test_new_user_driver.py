@@ -1,6 +1,8 @@
-"""What a new user meets with the driver (issue 20): a fallback to the simulator that cannot
-pass for a robot, `sim:=auto|true|false`, joint_states stamps in SYNC order whatever
-delays the clock reads, and any number of simulated robots in the multi-robot launch.
+"""What a new user meets with the driver (issue 20).
+
+A fallback to the simulator that cannot pass for a robot, `sim:=auto|true|false`, joint_states
+stamps in SYNC order whatever delays the clock reads, and any number of simulated robots in the
+multi-robot launch.
 
 The launch files run here on stand-ins of launch and launch_ros (neither is on PyPI): each
 action records what it was given, and the launch's own functions run on those records.
@@ -231,8 +233,10 @@ def test_simulator_on_purpose_succeeds_without_a_simulated_warning(ros):
 
 
 class GatedBus:
-    """``open_bus`` as it is when the bus comes up late: it fails until :meth:`up`, then
-    opens a bus on the channel of emulated drives this test runs.
+    """``open_bus`` as it is when the bus comes up late.
+
+    It fails until :meth:`up`, then opens a bus on the channel of emulated drives this test
+    runs.
     """
 
     def __init__(self) -> None:

@@ -1,6 +1,7 @@
-"""The command-line tools as a new user meets them (issue 20, point 3 and 4): each installed
-executable that takes arguments answers ``--help``, and a bad argument gets one line and
-exit status 2, never a traceback; check_drives reads its dictionaries before any bus.
+"""The command-line tools as a new user meets them (issue 20, point 3 and 4).
+
+Each installed executable that takes arguments answers ``--help``, and a bad argument gets one
+line and exit status 2, never a traceback; check_drives reads its dictionaries before any bus.
 """
 
 from __future__ import annotations
@@ -18,9 +19,10 @@ TOOLS = ('robot_description', 'check_drives', 'validate', 'demo', 'identify')
 
 
 def run(tool: str, *args: str, domain_id: int, cwd=None) -> subprocess.CompletedProcess:
-    """Return the installed executable as a user runs it; on the test's own domain, on loopback
-    (conftest), should a demo get as far as starting its nodes. Each refusal below comes
-    before any work: 60 s bounds a hang, not a run.
+    """Return the installed executable as a user runs it.
+
+    On the test's own domain, on loopback (conftest), should a demo get as far as starting its
+    nodes. Each refusal below comes before any work: 60 s bounds a hang, not a run.
     """
     env = {**os.environ, 'ROS_DOMAIN_ID': str(domain_id)}
     return subprocess.run([str(VENV_BIN / tool), *args], capture_output=True, text=True,

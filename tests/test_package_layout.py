@@ -1,7 +1,8 @@
-"""Each package is a pure library plus thin nodes: nothing outside ``<pkg>.ros`` may need
-rclpy, so the maths can be used and tested without ROS; the packages depend on each other
-in one direction only; and each package's unit tests (src/<pkg>/test/) stand on their own,
-without the system tests' helpers.
+"""Each package is a pure library plus thin nodes.
+
+Nothing outside ``<pkg>.ros`` may need rclpy, so the maths can be used and tested without ROS;
+the packages depend on each other in one direction only; and each package's unit tests
+(src/<pkg>/test/) stand on their own, without the system tests' helpers.
 """
 
 from __future__ import annotations

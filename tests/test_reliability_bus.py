@@ -1,5 +1,7 @@
-"""Reliability of the CAN side: the driver stalled or killed, the bus failing (error frames,
-bus-off, the interface vanishing), SDO timeouts at boot, malformed frames.
+"""Reliability of the CAN side.
+
+The driver stalled or killed, the bus failing (error frames, bus-off, the interface vanishing),
+SDO timeouts at boot, malformed frames.
 
 Where a process must die or an interface must vanish, the emulated drives run in this test
 process on a virtual channel served by a socketcand on loopback (reliability_support), and
@@ -89,17 +91,19 @@ def drives(request):
 
 
 def seconds_since(start: float, condition, timeout: float, what: str) -> float:
-    """Poll ``condition`` (state of the emulated drives, changing on their threads); the
-    time from ``start`` (the fault) until it held.
+    """Poll ``condition`` (state of the emulated drives, changing on their threads).
+
+    The time from ``start`` (the fault) until it held.
     """
     wait_for(condition, timeout, what)
     return time.monotonic() - start
 
 
 def stopped_by_themselves(d: Drives, since: float) -> float:
-    """Seconds from ``since`` until both drives had stopped for a lost master: waits for
-    them to leave OPERATION ENABLED, then takes the send stamp of each one's first EMCY
-    0x8130 / 0x8250, sent as it quick-stops (the test thread may see the state late).
+    """Seconds from ``since`` until both drives had stopped for a lost master.
+
+    Waits for them to leave OPERATION ENABLED, then takes the send stamp of each one's first
+    EMCY 0x8130 / 0x8250, sent as it quick-stops (the test thread may see the state late).
     """
     wait_for(lambda: State.OPERATION_ENABLED not in d.states(), 5.0,
              'both drives leaving OPERATION ENABLED')
@@ -113,8 +117,9 @@ def stopped_by_themselves(d: Drives, since: float) -> float:
 
 
 def wait_turning(speeds, probe: Probe, speed: float = SPEED) -> None:
-    """Wait until ``speeds()`` (ground truth at the rollers) reach ``speed``; a Stream keeps
-    the setpoints coming meanwhile.
+    """Wait until ``speeds()`` (ground truth at the rollers) reach ``speed``.
+
+    A Stream keeps the setpoints coming meanwhile.
     """
     wait_for(lambda: all(abs(s - speed) < 0.2 for s in speeds()), 10.0,
              f'rollers at {speed} rad/s', probe.joint_states.arrived)

@@ -1,5 +1,7 @@
-"""Reliability of the command path: /cmd_vel going silent, non-finite and absurd inputs on
-every topic, cmd_vel_node dying, parameters out of range at start and at run time.
+"""Reliability of the command path.
+
+/cmd_vel going silent, non-finite and absurd inputs on every topic, cmd_vel_node dying,
+parameters out of range at start and at run time.
 
 Hand numbers (R = 25 mm, α = π/4): 0.5 m/s straight ahead is w1 = w2 = 0.5 / (√2 R) =
 14.1421 rad/s; the 2 m/s² deceleration takes it to rest in 0.25 s, at most 2 × 0.02 s × 2

@@ -1,6 +1,7 @@
-"""Reliability at the drives and the odometry: a drive losing power, a drive fault (EMCY),
-the position counter wrapping, joint states out of order or repeated, and a demand beyond
-the floor's grip (acceleration or slope).
+"""Reliability at the drives and the odometry.
+
+A drive losing power, a drive fault (EMCY), the position counter wrapping, joint states out of
+order or repeated, and a demand beyond the floor's grip (acceleration or slope).
 
 All against the real nodes over DDS, driver_node on its embedded simulator. Hand numbers
 (R = 25 mm, α = π/4): 0.5 m/s straight ahead is w1 = w2 = 0.5 / (√2 R) = 14.1421 rad/s =

@@ -1,5 +1,7 @@
-"""Reliability under load: a sustained 1 kHz /cmd_vel stream into bringup, and a 1 kHz
-roller_setpoints stream into driver_node, for half a minute each (OMNIBALL_LOAD_SECONDS).
+"""Reliability under load.
+
+A sustained 1 kHz /cmd_vel stream into bringup, and a 1 kHz roller_setpoints stream into
+driver_node, for half a minute each (OMNIBALL_LOAD_SECONDS).
 
 What is checked, with the nodes in their own process as users run them:
 
@@ -110,8 +112,9 @@ class Flood:
 
 
 class Watch:
-    """The probe's view of a node process: joint_states, /diagnostics, and its RSS and CPU
-    use once a second.
+    """The probe's view of a node process.
+
+    joint_states, /diagnostics, and its RSS and CPU use once a second.
     """
 
     def __init__(self, ros, process) -> None:

@@ -1,6 +1,8 @@
-"""Property-based reliability of the running nodes over DDS (hypothesis): random CAN frames
-at driver_node, random Twists at cmd_vel_node and random setpoint messages at driver_node
-never stop a node and never put a non-finite or out-of-range value on the wire or a topic.
+"""Property-based reliability of the running nodes over DDS (hypothesis).
+
+Random CAN frames at driver_node, random Twists at cmd_vel_node and random setpoint messages at
+driver_node never stop a node and never put a non-finite or out-of-range value on the wire or a
+topic.
 
 test_driver_properties.py covers the driver library (units, unwrapping, frame check, the
 controller alone); here the inputs arrive the way they do in use, at nodes spun by an

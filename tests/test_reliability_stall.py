@@ -43,8 +43,9 @@ ROBOT_STALL = 1.5 * MASTER_TIMEOUT_MS / 1000
 
 
 def stall_the_process(seconds: float) -> float:
-    """Hold the GIL for ``seconds`` in one C call (as a garbage collection does): no other
-    thread of the process runs Python meanwhile. Returns the stall's length [s].
+    """Hold the GIL for ``seconds`` in one C call (as a garbage collection does).
+
+    No other thread of the process runs Python meanwhile. Returns the stall's length [s].
 
     ctypes.PyDLL keeps the GIL through the foreign call (CDLL would release it); libc's
     usleep makes the length wall-clock time, whatever the speed of the machine.

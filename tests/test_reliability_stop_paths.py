@@ -1,6 +1,8 @@
-"""The stop paths of issue 25: seven ways a motor kept turning when it should have stopped,
-or started when nobody asked, each against the real DriveController and the emulated drives
-on a python-can virtual bus (controller_rig.py), and one against driver_node.
+"""The stop paths of issue 25.
+
+Seven ways a motor kept turning when it should have stopped, or started when nobody asked, each
+against the real DriveController and the emulated drives on a python-can virtual bus
+(controller_rig.py), and one against driver_node.
 
 Hand numbers (controller_rig's units): 4096 increments per motor turn × gear 4 = 2607.5946
 increments per roller radian, so 10 rad/s is 0x60FF = 26 076 increments/s; the roller's

@@ -51,8 +51,9 @@ RELAXED_RPDO_DEADLINE = 2000
 
 
 def dictionary_rig(name: str, drive_eds: str | tuple[str, ...], **robot_options) -> Rig:
-    """Robot and master on a fresh channel; each master node loads its drive's EDS; both
-    drives booted (their boot-up frames seen: the minimal drive sends no heartbeat).
+    """Robot and master on a fresh channel; each master node loads its drive's EDS.
+
+    Both drives booted (their boot-up frames seen: the minimal drive sends no heartbeat).
     """
     channel = f'dict-{name}-{uuid.uuid4().hex[:8]}'
     robot_bus = can.Bus(interface='virtual', channel=channel, receive_own_messages=False)

@@ -1,5 +1,6 @@
-"""`validate` reproduces §5 of the paper: every figure and the report, numbers checked
-against hand derivations.
+"""`validate` reproduces §5 of the paper.
+
+Every figure and the report, numbers checked against hand derivations.
 """
 
 from __future__ import annotations

@@ -92,8 +92,10 @@ class BusHealth:
         self.failed(f'receive failed: {error}')
 
     def failed(self, reason: str) -> None:
-        """The bus is unusable: both drives stop, every drive is to be configured again
-        after the supervisor reopened it. Once per failure; not while shutting down.
+        """The bus is unusable.
+
+        Both drives stop, every drive is to be configured again after the supervisor reopened
+        it. Once per failure; not while shutting down.
         """
         with self._table.lock:
             if not self._table.connected or self._policy.shutting_down:

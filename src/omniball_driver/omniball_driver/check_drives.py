@@ -45,8 +45,9 @@ EXIT_CANNOT_OPEN = 2
 
 
 def _integer_in(spec: ParameterSpec, what: str) -> Callable[[str], int]:
-    """Return an argparse type: an integer within the bounds of ``spec`` (driver_node's
-    parameter).
+    """Return an argparse type.
+
+    An integer within the bounds of ``spec`` (driver_node's parameter).
     """
     def parse(text: str) -> int:
         try:
@@ -61,8 +62,10 @@ def _integer_in(spec: ParameterSpec, what: str) -> Callable[[str], int]:
 
 
 def _number_in(spec: ParameterSpec) -> Callable[[str], float]:
-    """Return an argparse type: a finite number within the bounds of ``spec`` (driver_node's
-    parameter), refused with the reason the node itself would give.
+    """Return an argparse type.
+
+    A finite number within the bounds of ``spec`` (driver_node's parameter), refused with the
+    reason the node itself would give.
     """
     def parse(text: str) -> float:
         try:

@@ -50,8 +50,9 @@ class Cia402Stepper:
 
     @property
     def holds_enabled(self) -> bool:
-        """The last step asked the drive to stay in (or go to) OPERATION ENABLED: a drive
-        leaving it then does so by itself.
+        """The last step asked the drive to stay in (or go to) OPERATION ENABLED.
+
+        A drive leaving it then does so by itself.
         """
         return self._command is Command.ENABLE_OPERATION
 

@@ -144,8 +144,10 @@ class ControlLoop:
         self._send_now(now)
 
     def refuse_setpoints(self, now: float | None = None) -> None:
-        """A velocity setpoint was refused: zero velocity and torque, and no torque offset
-        until a velocity setpoint is accepted again (any thread; never waits for the bus).
+        """A velocity setpoint was refused.
+
+        Zero velocity and torque, and no torque offset until a velocity setpoint is accepted
+        again (any thread; never waits for the bus).
         """
         if now is None:
             now = time.monotonic()
@@ -243,8 +245,10 @@ class ControlLoop:
                 self._health.failed(f'send failed: {error}')
 
     def _excuse_stall(self, now: float) -> None:
-        """Measure the time since the last cycle (lock held); beyond one period and the
-        tolerance this process stalled, and the heartbeat watch is told to skip it.
+        """Measure the time since the last cycle (lock held).
+
+        Beyond one period and the tolerance this process stalled, and the heartbeat watch is
+        told to skip it.
         """
         last, self._last_cycle = self._last_cycle, now
         # Read every cycle, so that a reading covers the time since the last cycle only.

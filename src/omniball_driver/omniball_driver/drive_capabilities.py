@@ -46,8 +46,10 @@ REQUIRED_OBJECTS = {
 
 
 class IncompatibleDrive(Exception):
-    """The drive lacks, or refuses, something motion needs: configuring it again cannot
-    help until the drive changes (it boots again) or the user asks (``~/reset_faults``).
+    """The drive lacks, or refuses, something motion needs.
+
+    Configuring it again cannot help until the drive changes (it boots again) or the user asks
+    (``~/reset_faults``).
     """
 
 

@@ -124,8 +124,10 @@ def _bits(dictionary: ObjectDictionary, index: int) -> int | None:
 
 
 def _type_problem(dictionary: ObjectDictionary, index: int) -> str:
-    """Why the dictionary's data type of ``index`` is not one the driver can use; '' when it
-    is, or when the object is absent or not a single value (``capabilities`` says so).
+    """Why the dictionary's data type of ``index`` is not one the driver can use.
+
+    '' when it is, or when the object is absent or not a single value (``capabilities`` says
+    so).
     """
     entry = dictionary.get(index)
     usable = USABLE_TYPES.get(index)

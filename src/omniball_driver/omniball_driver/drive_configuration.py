@@ -1,5 +1,7 @@
-"""Configuring one CiA 402 drive by SDO (DESIGN §4): from what its dictionary offers
-(:mod:`omniball_driver.drive_capabilities`) to what the drive accepts.
+"""Configuring one CiA 402 drive by SDO (DESIGN §4).
+
+From what its dictionary offers (:mod:`omniball_driver.drive_capabilities`) to what the drive
+accepts.
 
 The drive is left PRE-OPERATIONAL, quick-stopped, in profile velocity mode, with its PDOs
 mapped by CiA 301's re-mapping sequence (COB-ID bit 31 set, sub 0 = 0, the entries, sub 0 =
@@ -204,8 +206,9 @@ class DriveConfiguration:
             time.sleep(MODE_POLL_INTERVAL)
 
     def _rated_torque(self) -> int:
-        """0x6076 set to the parameter where the drive lets us; else the drive's own value,
-        since its per mille refers to that [mN·m].
+        """0x6076 set to the parameter where the drive lets us.
+
+        Else the drive's own value, since its per mille refers to that [mN·m].
         """
         wanted = self._settings.rated_torque_mnm
         if cia402.RATED_TORQUE not in self._capabilities.has:
@@ -272,8 +275,10 @@ class DriveConfiguration:
             return None
 
     def _feedback_pdo(self, layout: PdoLayout | None) -> PdoLayout | None:
-        """TPDO2 with what of 0x6064 and 0x6077 the drive maps; an entry it refuses is
-        dropped (its abort names the sub-index) and the rest mapped again.
+        """TPDO2 with what of 0x6064 and 0x6077 the drive maps.
+
+        An entry it refuses is dropped (its abort names the sub-index) and the rest mapped
+        again.
         """
         for index, (feature, without) in OPTIONAL_FEEDBACK.items():
             if layout is None or index not in layout.indices():
@@ -353,9 +358,10 @@ class DriveConfiguration:
         return MasterWatch.NONE, 0.0
 
     def _rpdo_deadline_watch(self) -> tuple[MasterWatch, float]:
-        """With master_timeout 0 the drive's RPDO1 deadline (0x1400:05) is its only watch:
-        read back, whatever the dictionary says, since 0 there means "not used" (CiA 301)
-        and many drives power up so.
+        """With master_timeout 0 the drive's RPDO1 deadline (0x1400:05) is its only watch.
+
+        Read back, whatever the dictionary says, since 0 there means "not used" (CiA 301) and
+        many drives power up so.
         """
         rpdo1 = self._capabilities.rpdo1.communication
         try:

@@ -148,9 +148,10 @@ class DriveController:
         self._loop.set_setpoints(speeds, torque=False)
 
     def refuse_setpoints(self) -> None:
-        """A velocity setpoint was refused: zero velocity and torque at once, and no torque
-        offset goes out until a velocity setpoint is accepted again (the feedforward was
-        computed for the refused motion).
+        """A velocity setpoint was refused.
+
+        Zero velocity and torque at once, and no torque offset goes out until a velocity
+        setpoint is accepted again (the feedforward was computed for the refused motion).
         """
         self._loop.refuse_setpoints()
 

@@ -1,5 +1,6 @@
-"""The drive's object dictionary as the master sees it: the drive's own EDS/DCF, or the
-generic CiA 402 one.
+"""The drive's object dictionary as the master sees it.
+
+The drive's own EDS/DCF, or the generic CiA 402 one.
 
 A drive's EDS (or the DCF of its commissioning tool), given as ``drive_eds``, says which
 objects exist and their types; it is read with canopen's own import. Without one, the

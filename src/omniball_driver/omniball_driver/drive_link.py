@@ -173,9 +173,11 @@ class DriveLink:
         self._own_boot_up_due = False
 
     def reset_communication(self) -> None:
-        """NMT reset communication: 0x1000–0x1FFF return to their power-on values (no
-        heartbeat watch, default PDOs) and the drive boots into PRE-OPERATIONAL; its
-        application, the CiA 402 state included, is untouched. Returns at once.
+        """NMT reset communication.
+
+        0x1000–0x1FFF return to their power-on values (no heartbeat watch, default PDOs) and the
+        drive boots into PRE-OPERATIONAL; its application, the CiA 402 state included, is
+        untouched. Returns at once.
         """
         self._booted.clear()
         self._own_boot_up_due = True
@@ -301,8 +303,9 @@ class DriveLink:
         return True
 
     def send_guard_request(self) -> bool:
-        """Node guarding (CiA 301): ask a life-guarded drive for its state; False if the
-        drive is not started or not guarded.
+        """Node guarding (CiA 301): ask a life-guarded drive for its state.
+
+        False if the drive is not started or not guarded.
 
         :raises can.CanError: if the bus refuses the frame.
         """

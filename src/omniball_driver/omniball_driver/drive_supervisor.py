@@ -104,8 +104,10 @@ class DriveSupervisor:
 
     # -- heartbeats (bus notifier thread) --------------------------------------------------
     def heartbeat_received(self, node_id: int, nmt_state: int, by_itself: bool) -> None:
-        """A heartbeat or guard response: (node id, NMT state, whether it is a boot-up the
-        drive sent by itself rather than one a reset of ours asked for).
+        """A heartbeat or guard response.
+
+        (node id, NMT state, whether it is a boot-up the drive sent by itself rather than one a
+        reset of ours asked for).
         """
         now = time.monotonic()
         with self._table.lock:

@@ -167,8 +167,10 @@ class DriveRecord:
         self.sent_rpdo1 = self.sent_rpdo2 = None
 
     def take_setup(self, setup: DriveSetup, now: float) -> None:
-        """A configuration succeeded at ``now``: the drive runs with ``setup``, its history
-        (CiA 402 steps, reported faults, enabling, silence) starts afresh.
+        """A configuration succeeded at ``now``.
+
+        The drive runs with ``setup``, its history (CiA 402 steps, reported faults, enabling,
+        silence) starts afresh.
         """
         self.state = LinkState.OPERATIONAL
         self.problem = self.lost_reason = None
@@ -240,8 +242,9 @@ class DriveTable:
                    and drive.cia402_state is State.OPERATION_ENABLED for drive in self.drives)
 
     def all_disabled(self) -> bool:
-        """No drive can move any more: each one out of contact, disabled or in FAULT, or the
-        bus gone (lock held).
+        """No drive can move any more.
+
+        Each one out of contact, disabled or in FAULT, or the bus gone (lock held).
         """
         return not self.connected or all(
             drive.state is not LinkState.OPERATIONAL

@@ -36,8 +36,10 @@ def drive_eds_file(entry: str) -> str:
 
 
 def master_dictionary_file(entry: str) -> str:
-    """Return a ``drive_eds`` entry as the master's dictionary file; '' for the generic one, which
-    the driver builds in code (the emulated drives load its EDS form).
+    """Return a ``drive_eds`` entry as the master's dictionary file.
+
+    '' for the generic one, which the driver builds in code (the emulated drives load its EDS
+    form).
     """
     return '' if entry == GENERIC else resolve_drive_eds(entry)
 

@@ -1,5 +1,6 @@
-"""Exceptions of the driver library, each message naming the drive and the object concerned;
-and the log of those no branch expected.
+"""Exceptions of the driver library, each message naming the drive and the object concerned.
+
+And the log of those no branch expected.
 
 The SDO errors subclass canopen's own so that canopen's PDO code, which catches
 ``SdoAbortedError`` to work around drives with fixed mapping counts, still recognises them.

@@ -47,8 +47,10 @@ EXIT_REFUSED = 2
 
 
 class ParameterFileError(ValueError):
-    """A parameter file that gives no description: unreadable, no ROS parameter file, or a
-    geometry value out of its spec. The message is one line, for the user.
+    """A parameter file that gives no description.
+
+    Unreadable, no ROS parameter file, or a geometry value out of its spec. The message is one
+    line, for the user.
     """
 
 
@@ -115,8 +117,9 @@ class Dimensions:
 
     @classmethod
     def from_parameter_file(cls, path: str | Path) -> Dimensions:
-        """Return the geometry parameters of a ROS parameter file; those it does not set keep
-        their defaults.
+        """Return the geometry parameters of a ROS parameter file.
+
+        Those it does not set keep their defaults.
 
         :raises ParameterFileError: see :func:`_parameters_in`, or a geometry value the
             nodes would refuse, named with its value and range.

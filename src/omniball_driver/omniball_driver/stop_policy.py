@@ -101,8 +101,9 @@ class StopPolicy:
         return velocity, torque
 
     def note_cycle(self) -> None:
-        """Once every drive runs as wanted again, the stop reason is history; with
-        ``auto_enable``, a stop is released once it has run its course (lock held).
+        """Once every drive runs as wanted again, the stop reason is history.
+
+        With ``auto_enable``, a stop is released once it has run its course (lock held).
         """
         if self.target() is Target.OPERATION_ENABLED and self._table.all_enabled():
             self.stop_reason = None
@@ -127,10 +128,11 @@ class StopPolicy:
             drive.velocity_setpoint = drive.torque_setpoint = 0.0
 
     def state_reported(self, drive: DriveRecord, previous: State | None) -> None:
-        """An operational drive's new statusword (lock held), after ``previous``: FAULT
-        stops both, once per time the drive enters it; so does leaving OPERATION ENABLED
-        while the master holds it there (the drive stopped by itself). OPERATION ENABLED
-        counts for the master-loss rule.
+        """An operational drive's new statusword (lock held), after ``previous``.
+
+        FAULT stops both, once per time the drive enters it; so does leaving OPERATION ENABLED
+        while the master holds it there (the drive stopped by itself). OPERATION ENABLED counts
+        for the master-loss rule.
         """
         state = drive.cia402_state
         if state is State.OPERATION_ENABLED:

@@ -22,8 +22,9 @@ DEFAULT_TORQUE_OFFSET_LIMIT = 2000
 
 
 def _round_clamped(value: float, low: int, high: int) -> int:
-    """``round(value)`` within [low, high]; compared first, so a product that overflowed
-    to ±inf still lands on the bound.
+    """``round(value)`` within [low, high].
+
+    Compared first, so a product that overflowed to ±inf still lands on the bound.
     """
     if value >= high:
         return high

@@ -40,21 +40,23 @@ class Watchdogs:
         self._zeroed_velocity: dict[int, float] = {}
 
     def excuse(self, unobserved: float, now: float) -> None:
-        """This process could not receive for ``unobserved`` seconds: the heartbeat watch
-        resumes where it stood (lock held). The drives' heartbeats of that time wait in the
-        receive queue, or, with the drives emulated in this process, were not sent because
-        they stalled too: either way no silence was observed. A drive really gone is found
-        one heartbeat timeout later. The caller excuses only time in which no frame at all
-        was received (:class:`~omniball_driver.bus_statistics.ReceiveGapMeter`): a control
+        """This process could not receive for ``unobserved`` seconds.
+
+        The heartbeat watch resumes where it stood (lock held). The drives' heartbeats of that
+        time wait in the receive queue, or, with the drives emulated in this process, were not
+        sent because they stalled too: either way no silence was observed. A drive really gone
+        is found one heartbeat timeout later. The caller excuses only time in which no frame at
+        all was received (:class:`~omniball_driver.bus_statistics.ReceiveGapMeter`): a control
         thread that is merely late while frames come in excuses nothing.
         """
         for drive in self._table.drives:
             drive.last_heartbeat = min(now, drive.last_heartbeat + unobserved)
 
     def watch_heartbeats(self, now: float) -> None:
-        """Declare each operational drive silent for over ``heartbeat_timeout`` lost: both
-        drives stop, and the supervisor tries it again after its back-off (lock held). Until
-        then the lost drive is still sent a zero target and a quick stop each cycle: one
+        """Declare each operational drive silent for over ``heartbeat_timeout`` lost.
+
+        Both drives stop, and the supervisor tries it again after its back-off (lock held).
+        Until then the lost drive is still sent a zero target and a quick stop each cycle: one
         whose transmitter died may still be listening.
         """
         for drive in self._table.operational():
@@ -71,8 +73,9 @@ class Watchdogs:
                 self._table.rescheduled.set()
 
     def watch_setpoints(self, now: float) -> None:
-        """Replace each setpoint older than ``setpoint_timeout`` by zero (lock held); the
-        drives stay enabled, holding the rollers at rest.
+        """Replace each setpoint older than ``setpoint_timeout`` by zero (lock held).
+
+        The drives stay enabled, holding the rollers at rest.
 
         A velocity stream lost while non-zero is a fault the user must see: a WARN, counted
         in ``setpoint_timeouts``. A stream whose last velocity was zero ended at a stop (the

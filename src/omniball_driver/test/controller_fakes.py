@@ -145,9 +145,10 @@ def make_operational(drive: DriveRecord, now: float, state: State | None = None,
 
 
 class PolicyRig:
-    """What every controller part under test is built on: the settings (defaults with
-    ``changes``), a journal of what the fake links did, two drives in one table, and the
-    stop policy over them.
+    """What every controller part under test is built on.
+
+    The settings (defaults with ``changes``), a journal of what the fake links did, two drives
+    in one table, and the stop policy over them.
     """
 
     def __init__(self, **changes: object) -> None:

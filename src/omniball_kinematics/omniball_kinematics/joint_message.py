@@ -34,8 +34,10 @@ class JointMessageFault(Enum):
 
     @property
     def malformed(self) -> bool:
-        """True for a message whose shape is wrong; False for one that only carries a NaN
-        or infinity (a broken sensor or computation rather than a broken sender).
+        """True for a message whose shape is wrong.
+
+        False for one that only carries a NaN or infinity (a broken sensor or computation rather
+        than a broken sender).
         """
         return self is not JointMessageFault.NON_FINITE
 

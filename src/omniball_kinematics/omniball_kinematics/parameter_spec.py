@@ -138,8 +138,9 @@ FRAME_PARAMETERS: tuple[ParameterSpec, ...] = (ODOM_FRAME, BASE_FRAME)
 
 
 def frame_refusals(values: dict[str, Value]) -> list[Refusal]:
-    """Return the rules on :data:`FRAME_PARAMETERS` every node that declares them applies: a pose
-    needs a frame and a child frame (tf2 refuses an empty one), and two distinct ones.
+    """Return the rules on :data:`FRAME_PARAMETERS` every node that declares them applies.
+
+    A pose needs a frame and a child frame (tf2 refuses an empty one), and two distinct ones.
     """
     names = (ODOM_FRAME.name, BASE_FRAME.name)
     if not values[ODOM_FRAME.name] or not values[BASE_FRAME.name]:

@@ -66,8 +66,9 @@ def duration(segments: tuple[Segment, ...]) -> float:
 
 def commanded_positions(segments: tuple[Segment, ...], rate: float) -> tuple[np.ndarray,
                                                                              np.ndarray]:
-    """Times [s] and (x, y) [m] of the ideal path: piecewise-constant velocity integrated
-    exactly (heading 0, so body and odom axes coincide).
+    """Times [s] and (x, y) [m] of the ideal path.
+
+    Piecewise-constant velocity integrated exactly (heading 0, so body and odom axes coincide).
     """
     times = np.arange(0.0, duration(segments) + 0.5 / rate, 1.0 / rate)
     velocities = np.array([command_at(segments, t) for t in times])

@@ -1,5 +1,7 @@
-"""The drive side of the CiA 402 objects: what 0x6040, 0x60FF, 0x6060 and the stop settings
-do to the drive's state machine (:mod:`omniball_sim.drive_state_machine`).
+"""The drive side of the CiA 402 objects.
+
+What 0x6040, 0x60FF, 0x6060 and the stop settings do to the drive's state machine
+(:mod:`omniball_sim.drive_state_machine`).
 
 The state machine is pure logic; this module feeds it from the object dictionary: each
 written controlword, target velocity or mode as it arrives, the stop settings (0x605A,

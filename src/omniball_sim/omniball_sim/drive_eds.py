@@ -1,5 +1,7 @@
-"""The electronic data sheets (EDS) of the emulated drives: which ship, how a ``drive_eds``
-value names them, and what the emulator reads from one beyond canopen's import.
+"""The electronic data sheets (EDS) of the emulated drives.
+
+Which ship, how a ``drive_eds`` value names them, and what the emulator reads from one beyond
+canopen's import.
 
 Three dictionaries ship as package data, written for this project (no vendor's file):
 

@@ -1,5 +1,7 @@
-"""The errors of one emulated drive: the error register 0x1001, the error code 0x603F, the
-EMCY producer and the reaction to losing the master (abort connection option 0x6007).
+"""The errors of one emulated drive.
+
+The error register 0x1001, the error code 0x603F, the EMCY producer and the reaction to losing
+the master (abort connection option 0x6007).
 
 An error is active from its report until it is cleared: a fault until its reset, a lost
 master until it is heard again. Each report sends an EMCY with the code and the error
@@ -31,9 +33,10 @@ EMCY_STATES = frozenset({OPERATIONAL, PRE_OPERATIONAL})
 
 
 def error_register_for(codes: Iterable[int]) -> int:
-    """0x1001 for a set of active error codes: the generic bit with any error, and the bit
-    of each code's class (current 0x2xxx, voltage 0x3xxx, temperature 0x4xxx,
-    communication 0x8xxx).
+    """0x1001 for a set of active error codes.
+
+    The generic bit with any error, and the bit of each code's class (current 0x2xxx, voltage
+    0x3xxx, temperature 0x4xxx, communication 0x8xxx).
     """
     register = 0
     for code in codes:

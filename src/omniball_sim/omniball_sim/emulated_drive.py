@@ -216,8 +216,10 @@ class EmulatedDrive:
             self._pdos.disarm()
 
     def on_sync_frame(self, data: bytes, now: float) -> None:
-        """SYNC (length checked by the owner, it is broadcast): sample and send the
-        synchronous TPDOs, then apply the synchronous RPDOs received since the last one.
+        """SYNC (length checked by the owner, it is broadcast).
+
+        Sample and send the synchronous TPDOs, then apply the synchronous RPDOs received since
+        the last one.
         """
         if self.powered:
             self._pdos.on_sync(data, now)
@@ -256,8 +258,9 @@ class EmulatedDrive:
         self._pdos.service(now)
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
-        """The drive did not run for ``seconds`` up to ``now`` (its process stalled): that
-        time does not count towards the RPDO deadlines, the heartbeat consumers and the
+        """The drive did not run for ``seconds`` up to ``now`` (its process stalled).
+
+        That time does not count towards the RPDO deadlines, the heartbeat consumers and the
         life guarding.
         """
         self._pdos.skip_unobserved(seconds, now)
@@ -270,8 +273,10 @@ class EmulatedDrive:
             self._errors.raise_fault(self.device, code, persistent)
 
     def set_quick_stop_input(self, asserted: bool) -> None:
-        """The drive's quick-stop input (an emergency-stop chain, STO): asserted, the drive
-        quick-stops by itself, with no EMCY, and cannot be enabled until it is released.
+        """The drive's quick-stop input (an emergency-stop chain, STO).
+
+        Asserted, the drive quick-stops by itself, with no EMCY, and cannot be enabled until it
+        is released.
         """
         self._control.set_quick_stop_input(asserted)
 

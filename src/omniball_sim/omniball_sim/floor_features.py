@@ -1,6 +1,7 @@
-"""Ways to make the ball slip on purpose: an obstacle that holds the platform, and a patch
-of floor with little grip. Both lie across odom's x axis, so a path along x meets them at
-a known distance.
+"""Ways to make the ball slip on purpose.
+
+An obstacle that holds the platform, and a patch of floor with little grip. Both lie across
+odom's x axis, so a path along x meets them at a known distance.
 
 - **Obstacle**: a wall at x = ``obstacle_x``. A platform that reaches it is held: the wall's
   reaction stops every motion in +x (:meth:`PlatformSimulator.set_obstacle`), so rollers

@@ -1,5 +1,7 @@
-"""Where the drive meets the physics: SI units at the motor shaft on one side, increments and
-per mille in the object dictionary on the other.
+"""Where the drive meets the physics.
+
+SI units at the motor shaft on one side, increments and per mille in the object dictionary on
+the other.
 
 Each physics step asks the drive's state machine what the power stage does
 (:meth:`MotorCoupling.power_stage`) and returns the motor's angle, speed and torque

@@ -1,5 +1,7 @@
-"""The NMT vocabulary of CiA 301 §7.2.8.3.1: command specifiers, and the states by the names
-canopen gives them (``NmtBase.state``), shared by every part of the emulated drive.
+"""The NMT vocabulary of CiA 301 §7.2.8.3.1.
+
+Command specifiers, and the states by the names canopen gives them (``NmtBase.state``), shared
+by every part of the emulated drive.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
-"""NMT and the watch between master and drive: boot-up, the heartbeat producer 0x1017 and
-consumers 0x1016, node guarding and life guarding 0x100C / 0x100D.
+"""NMT and the watch between master and drive.
+
+Boot-up, the heartbeat producer 0x1017 and consumers 0x1016, node guarding and life guarding
+0x100C / 0x100D.
 
 canopen's :class:`~canopen.nmt.NmtSlave` keeps the NMT state and produces the heartbeat;
 this module starts it as a boot does (the boot-up frame, then PRE-OPERATIONAL with the
@@ -101,7 +103,8 @@ class NmtServices:
             NmtBase.send_command(nmt, NMT_ENTER_PRE_OPERATIONAL)
 
     def change_state(self, command: int) -> None:
-        """NMT start, stop or enter pre-operational (the resets are boots, the owner's):
+        """NMT start, stop or enter pre-operational (the resets are boots, the owner's).
+
         canopen's slave changes state and its heartbeat carries the new one.
         """
         self._objects.node.nmt.send_command(command)
@@ -115,8 +118,10 @@ class NmtServices:
         node.nmt.stop_heartbeat()
 
     def prepare_for_access(self, index: int) -> None:
-        """An SDO request for ``index`` is about to be served: canopen replaces the
-        heartbeat task on a write of 0x1017, so keep the thread of the current one.
+        """An SDO request for ``index`` is about to be served.
+
+        canopen replaces the heartbeat task on a write of 0x1017, so keep the thread of the
+        current one.
         """
         if index == cia402.PRODUCER_HEARTBEAT_TIME:
             self._retire_heartbeat(self._objects.node)
@@ -133,8 +138,9 @@ class NmtServices:
 
     # -- configuration --------------------------------------------------------------------
     def configure(self, fresh: bool = False) -> None:
-        """Heartbeat consumers and guarding from the objects; unless ``fresh``, a consumer
-        whose producer and time are unchanged keeps watching.
+        """Heartbeat consumers and guarding from the objects.
+
+        Unless ``fresh``, a consumer whose producer and time are unchanged keeps watching.
         """
         objects = self._objects
         old_consumers = {} if fresh else self._consumers
@@ -179,8 +185,10 @@ class NmtServices:
             self._master_watch_recovered()
 
     def on_guard_request(self, dlc: int, now: float) -> None:
-        """A remote frame on 0x700 + node id: answer it (node guarding) unless the drive
-        produces a heartbeat, which CiA 301 makes exclusive of guarding.
+        """A remote frame on 0x700 + node id.
+
+        Answer it (node guarding) unless the drive produces a heartbeat, which CiA 301 makes
+        exclusive of guarding.
         """
         if dlc > GUARD_REQUEST_MAX_DLC:
             self._rejected[FrameFault.WRONG_LENGTH.value] += 1
@@ -210,8 +218,9 @@ class NmtServices:
             self._master_lost(EMCY_HEARTBEAT)
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
-        """The drive did not run for ``seconds`` up to ``now``: that time does not count
-        towards the heartbeat consumers and the life guarding.
+        """The drive did not run for ``seconds`` up to ``now``.
+
+        That time does not count towards the heartbeat consumers and the life guarding.
         """
         for consumer in self._consumers.values():
             if consumer.last_seen is not None:
@@ -219,8 +228,9 @@ class NmtServices:
         self._guarding.skip_unobserved(seconds, now)
 
     def _master_watch_recovered(self) -> None:
-        """A heartbeat consumer or the life guarding hears the master again: EMCY 0x8130
-        is cleared once neither is still missing it (both report that one code).
+        """A heartbeat consumer or the life guarding hears the master again.
+
+        EMCY 0x8130 is cleared once neither is still missing it (both report that one code).
         """
         if self._guarding.lost or any(consumer.timed_out
                                       for consumer in self._consumers.values()):

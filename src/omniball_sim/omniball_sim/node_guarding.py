@@ -58,8 +58,9 @@ class NodeGuarding:
             self._last_request = None
 
     def answer(self, nmt_state: str, now: float) -> int:
-        """Return the answer byte to a guard request at ``now``; the request arms life guarding
-        (when configured) and clears a life guard event.
+        """Return the answer byte to a guard request at ``now``.
+
+        The request arms life guarding (when configured) and clears a life guard event.
         """
         response = NMT_STATE_CODES[nmt_state] | self._toggle
         self._toggle ^= TOGGLE_BIT

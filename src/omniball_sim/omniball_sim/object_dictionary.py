@@ -1,5 +1,7 @@
-"""The object dictionary of one emulated drive as it runs: canopen's LocalNode of the current
-boot, the values in it, and the check of every value stored by SDO or RPDO.
+"""The object dictionary of one emulated drive as it runs.
+
+canopen's LocalNode of the current boot, the values in it, and the check of every value stored
+by SDO or RPDO.
 
 canopen's :class:`~canopen.LocalNode` holds the values (its data store over the EDS
 defaults) and serves them; each boot builds a new one, since a boot starts from the

@@ -1,5 +1,7 @@
-"""The PDOs of one emulated drive: channels as the master configures them over SDO, RPDO
-reception and its deadline, TPDO transmission on SYNC or on the event timer.
+"""The PDOs of one emulated drive.
+
+Channels as the master configures them over SDO, RPDO reception and its deadline, TPDO
+transmission on SYNC or on the event timer.
 
 The channels are PDOs 1-4 as far as the EDS has their records: RPDOs from 0x1400-0x1403
 (communication) and 0x1600-0x1603 (mapping), TPDOs from 0x1800-0x1803 and 0x1A00-0x1A03
@@ -143,9 +145,10 @@ class PdoEngine:
 
     # -- configuration --------------------------------------------------------------------
     def configure(self, fresh: bool = False) -> None:
-        """Rebuild the channels and the SYNC id from the objects; unless ``fresh``, a
-        channel whose configuration is unchanged keeps its bookkeeping (deadline, SYNC
-        count).
+        """Rebuild the channels and the SYNC id from the objects.
+
+        Unless ``fresh``, a channel whose configuration is unchanged keeps its bookkeeping
+        (deadline, SYNC count).
         """
         old_rpdos = {} if fresh else self._rpdos
         self._rpdos = {}
@@ -269,16 +272,18 @@ class PdoEngine:
                 self._send_tpdo(state, self._tpdo_data(state.channel))
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
-        """The drive did not run for ``seconds`` up to ``now``: that time does not count
-        towards the RPDO deadlines.
+        """The drive did not run for ``seconds`` up to ``now``.
+
+        That time does not count towards the RPDO deadlines.
         """
         for state in self._rpdos.values():
             if state.last_heard is not None:
                 state.last_heard = min(now, state.last_heard + seconds)
 
     def disarm(self) -> None:
-        """The node left OPERATIONAL: pending RPDOs are dropped, deadlines disarmed until
-        each RPDO arrives again.
+        """The node left OPERATIONAL.
+
+        Pending RPDOs are dropped, deadlines disarmed until each RPDO arrives again.
         """
         for state in self._rpdos.values():
             state.pending = None

@@ -1,5 +1,7 @@
-"""Physics under the emulated drives: two DC motors, their velocity loops, gears, the ball
-and the platform, stepped without CAN (``step(dt)``), as fast as the caller likes.
+"""Physics under the emulated drives.
+
+Two DC motors, their velocity loops, gears, the ball and the platform, stepped without CAN
+(``step(dt)``), as fast as the caller likes.
 
 Per step, for each drive: the velocity loop (or a commanded voltage) sets the terminal
 voltage, the armature current advances exactly over the step (:mod:`omniball_sim.dc_motor`),
@@ -94,9 +96,10 @@ class ContactMode(Enum):
 
 @dataclass(frozen=True)
 class MotorState:
-    """One motor after a step: shaft angle [rad], speed [rad/s], torque k_t ī [N·m],
-    current at the end of the step and mean current over it [A], terminal voltage [V], and
-    whether the drive's output hit a limit.
+    """One motor after a step.
+
+    Shaft angle [rad], speed [rad/s], torque k_t ī [N·m], current at the end of the step and
+    mean current over it [A], terminal voltage [V], and whether the drive's output hit a limit.
     """
 
     angle: float
@@ -184,9 +187,10 @@ class PlatformSimulator:
     # -- inputs ---------------------------------------------------------------------------
     def set_drive_command(self, axis: int, powered: bool, velocity: float,
                           feedforward_torque: float) -> None:
-        """What drive ``axis`` (0: roller 1, 1: roller 2) does: its velocity loop tracks
-        ``velocity`` [rad/s at the motor] with ``feedforward_torque`` [N·m at the motor]
-        added; unpowered, the bridge is off and the motor coasts.
+        """What drive ``axis`` (0: roller 1, 1: roller 2) does.
+
+        Its velocity loop tracks ``velocity`` [rad/s at the motor] with ``feedforward_torque``
+        [N·m at the motor] added; unpowered, the bridge is off and the motor coasts.
         """
         state = self._axes[axis]
         state.voltage_command = None
@@ -303,8 +307,9 @@ class PlatformSimulator:
 
     def _accelerations(self, inertia: np.ndarray, inverse: np.ndarray, friction_rate: float,
                        generalised: np.ndarray, dt: float) -> np.ndarray:
-        """Mean ẇ over the step from H ẇ = Q − τ_f(w); ``inverse`` = H⁻¹ serves alone when
-        there is no friction.
+        """Mean ẇ over the step from H ẇ = Q − τ_f(w).
+
+        ``inverse`` = H⁻¹ serves alone when there is no friction.
 
         The friction is stepped linearised backward Euler, (H + h D) ẇ = Q − τ_f(w) with
         D = ∂τ_f/∂w, in substeps h short enough that h × ``friction_rate`` ≤ 1: there the

@@ -124,9 +124,10 @@ def plant_overrides(path: str) -> dict[str, Value]:
 
 @dataclass(frozen=True)
 class PlantParamsFileSpec(ParameterSpec):
-    """``plant_params_file``: '' or a file :func:`plant_overrides` takes; the file is read
-    when the value is set, so a bad one is refused with its reason at start (the plant then
-    stays the suite's model) and at ``ros2 param set``.
+    """``plant_params_file``: '' or a file :func:`plant_overrides` takes.
+
+    The file is read when the value is set, so a bad one is refused with its reason at start
+    (the plant then stays the suite's model) and at ``ros2 param set``.
     """
 
     def reason_invalid(self, value: Value) -> str | None:

@@ -174,8 +174,10 @@ class VirtualRobot:
             self._drive(node_id).inject_fault(code, persistent)
 
     def set_quick_stop_input(self, node_id: int, asserted: bool) -> None:
-        """Assert or release a drive's quick-stop input: asserted, it leaves OPERATION
-        ENABLED by itself (no fault, no EMCY) and refuses to be enabled until released.
+        """Assert or release a drive's quick-stop input.
+
+        Asserted, it leaves OPERATION ENABLED by itself (no fault, no EMCY) and refuses to be
+        enabled until released.
         """
         with self._lock:
             self._advance(time.monotonic())
@@ -254,10 +256,11 @@ class VirtualRobot:
             return self.simulator.ground_truth()
 
     def imu_truth(self) -> tuple[GroundTruth, float, float, float] | None:
-        """Return what an IMU on the platform measures from, brought up to now: the ground truth,
-        the slope angle and the slope's uphill heading [rad], and when (time.monotonic())
-        the physics reached that state (it advances in whole steps); None while powered
-        down.
+        """Return what an IMU on the platform measures from, brought up to now.
+
+        The ground truth, the slope angle and the slope's uphill heading [rad], and when
+        (time.monotonic()) the physics reached that state (it advances in whole steps); None
+        while powered down.
         """
         with self._lock:
             if not self._running:
@@ -291,8 +294,10 @@ class VirtualRobot:
 
     # -- time -----------------------------------------------------------------------------
     def _advance(self, now: float, check_deadlines: bool = False) -> None:
-        """Integrate the physics up to ``now`` in fixed steps; then, if asked, the drives'
-        deadlines and event timers (only the reading thread asks, having read the bus).
+        """Integrate the physics up to ``now`` in fixed steps.
+
+        Then, if asked, the drives' deadlines and event timers (only the reading thread asks,
+        having read the bus).
 
         When the drives have not run for a while (their process stalled: a long garbage
         collection, a loaded machine), they could not have heard the master meanwhile, and

@@ -1,6 +1,8 @@
-"""Fixtures of the omniball_sim unit tests: a python-can ``virtual`` bus in this process with
-a canopen Network on it, a drive's object dictionary booted on it from a shipped EDS, and a
-guard that fails a test leaving a thread running.
+"""Fixtures of the omniball_sim unit tests.
+
+A python-can ``virtual`` bus in this process with a canopen Network on it, a drive's object
+dictionary booted on it from a shipped EDS, and a guard that fails a test leaving a thread
+running.
 """
 
 from __future__ import annotations

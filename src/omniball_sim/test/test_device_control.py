@@ -1,5 +1,7 @@
-"""DeviceControl on its own: the CiA 402 state machine fed from 0x6040, 0x60FF, 0x6060 and
-the stop settings as they are stored.
+"""DeviceControl on its own.
+
+The CiA 402 state machine fed from 0x6040, 0x60FF, 0x6060 and the stop settings as they are
+stored.
 """
 
 from __future__ import annotations

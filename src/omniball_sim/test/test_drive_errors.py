@@ -1,5 +1,7 @@
-"""DriveErrors on its own: 0x1001, 0x603F, the EMCY frames and the abort-connection reaction,
-with canopen's EMCY producer on a virtual bus.
+"""DriveErrors on its own.
+
+0x1001, 0x603F, the EMCY frames and the abort-connection reaction, with canopen's EMCY producer
+on a virtual bus.
 """
 
 from __future__ import annotations

@@ -1,6 +1,7 @@
-"""The floor's features on the simulator without CAN: an obstacle that holds the platform
-while the rollers push (the ball spins), then gives way; a low-friction patch on which the
-ball slips under an acceleration it grips through elsewhere.
+"""The floor's features on the simulator without CAN.
+
+An obstacle that holds the platform while the rollers push (the ball spins), then gives way; a
+low-friction patch on which the ball slips under an acceleration it grips through elsewhere.
 
 Defaults: M = 11 kg, λ = 0.5, μ_T = 0.8: grip 0.8 × 0.5 × 11 × 9.80665 = 43.15 N; on the
 patch (μ_T = 0.05) 2.70 N, so the platform gains at most 2.70 / 11 = 0.245 m/s² there.

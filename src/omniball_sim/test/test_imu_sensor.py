@@ -1,5 +1,7 @@
-"""The simulated IMU against values derived by hand: gravity on a slope, the lever arm's
-centripetal and tangential terms, the mount's yaw, and the noise its densities give.
+"""The simulated IMU against values derived by hand.
+
+Gravity on a slope, the lever arm's centripetal and tangential terms, the mount's yaw, and the
+noise its densities give.
 
 g = 9.80665 m/s²; sin 10° = 0.1736482, cos 10° = 0.9848078.
 """

@@ -1,5 +1,7 @@
-"""LiveObjects on its own: the values an emulated drive computes when read, wired to its
-parts as the drive wires them and read through canopen's node.
+"""LiveObjects on its own.
+
+The values an emulated drive computes when read, wired to its parts as the drive wires them and
+read through canopen's node.
 """
 
 from __future__ import annotations

@@ -1,5 +1,6 @@
-"""MotorCoupling on its own: SI units at the motor shaft against increments and per mille of
-0x6076 in the object dictionary.
+"""MotorCoupling on its own.
+
+SI units at the motor shaft against increments and per mille of 0x6076 in the object dictionary.
 """
 
 from __future__ import annotations
@@ -98,8 +99,9 @@ def test_feedforward_fails_without_0x60b2(make_objects):
 
 
 def angle_of(increments: float) -> float:
-    """Return the shaft angle [rad] of ``increments``; the tests add half an increment to each
-    count, since the counter floors a float.
+    """Return the shaft angle [rad] of ``increments``.
+
+    The tests add half an increment to each count, since the counter floors a float.
     """
     return increments * 2.0 * math.pi / INCREMENTS_PER_REV
 

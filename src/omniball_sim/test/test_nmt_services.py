@@ -1,5 +1,7 @@
-"""NmtServices on its own: boot-up, heartbeat producer and consumers, node and life guarding,
-with canopen's NMT slave on a virtual bus and a clock passed by hand.
+"""NmtServices on its own.
+
+Boot-up, heartbeat producer and consumers, node and life guarding, with canopen's NMT slave on a
+virtual bus and a clock passed by hand.
 """
 
 from __future__ import annotations

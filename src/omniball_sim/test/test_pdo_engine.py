@@ -1,6 +1,8 @@
-"""PdoEngine on its own: channels from the PDO records, RPDO reception and its deadline,
-TPDOs on SYNC and on the event timer, with canopen's node on a virtual bus and a clock
-passed by hand. Times are binary fractions where a test probes a deadline exactly.
+"""PdoEngine on its own.
+
+Channels from the PDO records, RPDO reception and its deadline, TPDOs on SYNC and on the event
+timer, with canopen's node on a virtual bus and a clock passed by hand. Times are binary
+fractions where a test probes a deadline exactly.
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
-"""SdoServer on its own: which requests reach canopen's SDO server, and the aborts and
-counts of the rest, on a virtual bus.
+"""SdoServer on its own.
+
+Which requests reach canopen's SDO server, and the aborts and counts of the rest, on a virtual
+bus.
 """
 
 from __future__ import annotations

@@ -1,6 +1,8 @@
-"""Physics of the simulator without CAN: the DC motor, the drive's velocity loop and the
-platform coupling, against values derived by hand from the constants (shown beside each
-assert) or closed chains (energy balances, kinematics).
+"""Physics of the simulator without CAN.
+
+The DC motor, the drive's velocity loop and the platform coupling, against values derived by
+hand from the constants (shown beside each assert) or closed chains (energy balances,
+kinematics).
 
 Default motor: R = 0.30 Ω, L = 0.08 mH, k = 0.030 N·m/A, J = 1.4e-5 kg·m², 24 V; gear 4;
 platform defaults of DESIGN §3 (M = 11 kg, I_M = I_W = 0.0125 kg·m², r = 0.075 m,

@@ -14,8 +14,10 @@ from omniball_kinematics.ros import diagnostics
 
 
 def marked(status: DiagnosticStatus, level: bytes, prefix: str) -> DiagnosticStatus:
-    """``status`` raised to ``level`` at least, ``prefix`` leading its message: what holds
-    for the whole node (no bus; the simulator in place of it) read first in every status.
+    """``status`` raised to ``level`` at least, ``prefix`` leading its message.
+
+    What holds for the whole node (no bus; the simulator in place of it) read first in every
+    status.
     """
     status.level = max(status.level, level)
     status.message = f'{prefix}; {status.message}'

@@ -60,8 +60,10 @@ class DriverLifecycleNode(DriverEndpoints, LifecycleNode):
         return TransitionCallbackReturn.FAILURE
 
     def _configured_or_why(self) -> str | None:
-        """Wait until every drive is configured; else why not: at once for a drive that
-        cannot be driven, or when the configuration time is over (no answer).
+        """Wait until every drive is configured; else why not.
+
+        At once for a drive that cannot be driven, or when the configuration time is over (no
+        answer).
         """
         p = self._params
         # An attempt at an absent drive takes the boot-up wait and an SDO read, each

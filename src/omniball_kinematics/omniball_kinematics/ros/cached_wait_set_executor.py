@@ -181,8 +181,9 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
         return subscriptions, timers, clients, services, guards, waitables
 
     def _wait(self, nodes: list[Node], timeout_nsec: int) -> dict | None:
-        """Wait on the (cached) wait set; what became ready, or None when an entity was
-        destroyed meanwhile (gather again).
+        """Wait on the (cached) wait set.
+
+        What became ready, or None when an entity was destroyed meanwhile (gather again).
         """
         groups = self._gather(nodes)
         key = _key(*groups)

@@ -113,8 +113,9 @@ def yaw_joint_problem(name: str) -> str | None:
 
 
 def cross_check(values: dict[str, Value]) -> list[Refusal]:
-    """Rules between (and beyond the ranges of) cmd_vel_node's parameters: stops that end
-    within MAX_STOP_TIME, and a yaw joint that is not a roller.
+    """Rules between (and beyond the ranges of) cmd_vel_node's parameters.
+
+    Stops that end within MAX_STOP_TIME, and a yaw joint that is not a roller.
     """
     refusals = stop_time_refusals(values)
     reason = yaw_joint_problem(values['yaw_joint'])
@@ -194,8 +195,9 @@ class CmdVelNode(Node):
             self._follow_type()
 
     def _wanted_type(self) -> str:
-        """Return the message type to subscribe with: fixed by parameter, or that of the
-        publishers.
+        """Return the message type to subscribe with.
+
+        Fixed by parameter, or that of the publishers.
         """
         choice = self._params['cmd_vel_type']
         if choice in FIXED_TYPES:
@@ -213,9 +215,10 @@ class CmdVelNode(Node):
         self._warn_ignored_publishers()
 
     def _warn_ignored_publishers(self) -> None:
-        """One WARN for each new publisher on the topic whose type this node does not take:
-        one topic has one subscription here, of one type, and DDS silently matches none of
-        the other type's messages to it.
+        """One WARN for each new publisher on the topic whose type this node does not take.
+
+        One topic has one subscription here, of one type, and DDS silently matches none of the
+        other type's messages to it.
         """
         ignored = {bytes(info.endpoint_gid): (f'{info.node_namespace.rstrip("/")}/'
                                               f'{info.node_name}', info.topic_type)
@@ -362,8 +365,10 @@ class CmdVelNode(Node):
         self._step()
 
     def _report_silence(self, silent_for: float, timeout: float) -> None:
-        """The stop for silence: a WARN for a lost stream, an INFO for one that ended (the
-        module's docstring says which is which).
+        """The stop for silence.
+
+        A WARN for a lost stream, an INFO for one that ended (the module's docstring says which
+        is which).
         """
         lasted = self._last_command_time - self._stream_start
         stream = (f'{self._stream_commands} command{"s" if self._stream_commands > 1 else ""} '

@@ -132,8 +132,10 @@ _TOPICS_LOCK = threading.Lock()
 
 
 def _topics_of(context: Context) -> _Topics:
-    """Return the context's registry, kept on the context itself: a table keyed by context would
-    keep every context alive, since its entries refer back to their nodes.
+    """Return the context's registry, kept on the context itself.
+
+    A table keyed by context would keep every context alive, since its entries refer back to
+    their nodes.
     """
     with _TOPICS_LOCK:
         topics = getattr(context, _TOPICS_ATTRIBUTE, None)
@@ -208,14 +210,16 @@ class IntraProcessSubscription(Generic[Message]):
         _watch_of(node).subscriptions.append(self)
 
     def remember(self, msg: Message) -> None:
-        """From the publisher's thread, before it publishes ``msg`` over DDS: the copy that
-        DDS brings is to be dropped.
+        """From the publisher's thread, before it publishes ``msg`` over DDS.
+
+        The copy that DDS brings is to be dropped.
         """
         self._handed_over.append(msg)
 
     def hand_over(self, msg: Message) -> None:
-        """From the publisher's thread, after :meth:`remember`: deliver now or, from another
-        thread, through the executor.
+        """From the publisher's thread, after :meth:`remember`.
+
+        Deliver now or, from another thread, through the executor.
         """
         executor = self._node.executor
         if threading.get_ident() == getattr(executor, 'spinning_thread', None):
@@ -270,8 +274,10 @@ class IntraProcessSubscription(Generic[Message]):
 
 
 class _PublisherWatch:
-    """One node's check of its intra-process subscriptions: each is left out of the
-    executor's waits while only intra-process publishers publish its topic.
+    """One node's check of its intra-process subscriptions.
+
+    Each is left out of the executor's waits while only intra-process publishers publish its
+    topic.
     """
 
     def __init__(self, node: Node) -> None:

@@ -1,5 +1,7 @@
-"""Kinematic–dynamic congruence (paper §5.2's closing claim): for the same commands, the
-simulator's forward-dynamics ground truth against the kinematic integration.
+"""Kinematic–dynamic congruence (paper §5.2's closing claim).
+
+For the same commands, the simulator's forward-dynamics ground truth against the kinematic
+integration.
 
 The path's velocity commands go through the same limiter as cmd_vel_node (so the drives
 are asked for what the real system would ask) and the inverse kinematics; each drive's
@@ -85,8 +87,9 @@ class Congruence:
 
     @property
     def torque_error_rms(self) -> float:
-        """RMS over both rollers of delivered − feedforward torque [N·m]: what the
-        feedforward failed to predict, left to the velocity loops.
+        """RMS over both rollers of delivered − feedforward torque [N·m].
+
+        What the feedforward failed to predict, left to the velocity loops.
         """
         return float(np.sqrt(np.mean((self.roller_torques - self.feedforward) ** 2)))
 

@@ -1,5 +1,7 @@
-"""Paper §5.1 (Fig. 8 and Fig. 9): the path to follow, and the platform displacement
-obtained by integrating the roller-speed kinematics of Eq. 9–12.
+"""Paper §5.1 (Fig. 8 and Fig. 9).
+
+The path to follow, and the platform displacement obtained by integrating the roller-speed
+kinematics of Eq. 9–12.
 
 The roller speeds that should drive the path are found with the inverse kinematics; the
 displacement is then integrated twice over: with the corrected Eq. 10 (it reproduces the
