@@ -11,9 +11,18 @@ bench``.
    excitation is recorded again.
 4. For both runs (:func:`tracking_figures`): the RMS of the velocity tracking error, of
    the torque prediction error of the run's model, and of the torque the velocity loops
-   add to the feedforward.
+   add to the feedforward, and the rate at which joint_states came: a suite that did not
+   keep up with its control_rate measures the scheduler's delays, not the model.
+5. The same figures from :func:`lockstep_figures`: the same excitation, plant, drive loops
+   and feedforward, stepped together without a scheduler. The drives take cmd_vel_node's
+   50 Hz setpoints at each SYNC, so the reference they track is a staircase; its steps
+   (ẇ × 20 ms each) set the velocity error, whichever model gives the feedforward: the
+   velocity loop answers a step within its own ~12 ms, and no feedforward torque can
+   make the roller jump. ``--without-steps`` adds the run on a reference refreshed every
+   1 ms, where the feedforward's model decides the error.
 
     .venv/bin/python -m benchmarks.identify [--duration 90] [--workdir out/identify]
+    .venv/bin/python -m benchmarks.identify --without-steps  # and the stepless reference
     .venv/bin/python -m benchmarks.identify --fit-speed     # the 10-minute bag alone
 """
 
@@ -32,14 +41,21 @@ import numpy as np
 import yaml
 
 from omniball_driver.shared_config import shared_config_path
+from omniball_driver.units import DEFAULT_TORQUE_OFFSET_LIMIT
+from omniball_dynamics.feedforward import SetpointFeedforward
 from omniball_dynamics.identification import zero_phase
 from omniball_dynamics.identification.bag_io import read_joint_states
+from omniball_dynamics.identification.excitation import Excitation, Limits
 from omniball_dynamics.identification.fit import stacked
 from omniball_dynamics.identification.parameter_file import yaml_float
 from omniball_dynamics.identification.regressor import Regressor
 from omniball_dynamics.identification.samples import JointSamples, prepare
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
+from omniball_dynamics.ros.excite_node import EXCITE_PARAMETERS
+from omniball_kinematics.parameter_spec import defaults
 from omniball_kinematics.roller_kinematics import RollerKinematics
+from omniball_sim.platform_simulator import PlatformSimulator
+from omniball_sim.sim_parameters import simulator_config_from
 
 from benchmarks.ros_probe import REPO, DomainLease
 from benchmarks.suite import Layout, Suite
@@ -52,6 +68,12 @@ EXCITE_TIMEOUT_MARGIN = 60.0
 #: The round trip waits (up to QUIET_WAIT seconds) for the load average to fall below one
 #: per core: the suite's 100 Hz loop on a machine busy with more starves, and drops samples.
 QUIET_WAIT = 300.0
+#: The embedded simulator's integration step [s] (VirtualRobot's physics_step).
+LOCKSTEP_STEP = 0.001
+#: The traction margin ``identify excite`` keeps by default.
+EXCITE_MARGIN = defaults(EXCITE_PARAMETERS)['excite_traction_margin']
+#: A run whose joint_states came at less than this share of control_rate was starved.
+STARVED_SHARE = 0.9
 
 
 def wait_for_quiet() -> None:
@@ -107,29 +129,38 @@ def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> 
 
 def tracking_figures(bag: Path, model: PlatformModel,
                      cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
-    """A run's errors, both rollers, from its first setpoint on:
+    """A run's errors, both rollers, from its first setpoint on (:func:`errors_of`), and
+    ``joint_rate`` [Hz]: the rate at which /joint_states came, which shows whether the
+    suite kept up with its control_rate on this machine."""
+    joints = read_joint_states(bag).samples
+    setpoints = read_joint_states(bag, '/roller_setpoints', require_effort=False).samples
+    feedforward = read_joint_states(bag, '/feedforward_torque', require_effort=False).samples
+    moving = joints.stamps_ns >= setpoints.stamps_ns[0]
+    span = (joints.stamps_ns[moving][-1] - joints.stamps_ns[moving][0]) * 1e-9
+    # A starved run's bag can be too sparse for the fit's cut-off: half its Nyquist rate
+    # then (the joint_states rate printed beside the figures shows such a run).
+    rate = np.count_nonzero(moving) / span
+    figures = errors_of(JointSamples(joints.stamps_ns[moving], joints.positions[moving],
+                                     joints.velocities[moving], joints.efforts[moving]),
+                        setpoints, feedforward, model, min(cutoff, rate / 4.0))
+    return {**figures, 'joint_rate': float(rate)}
 
-    - ``velocity_rms`` [rad/s]: setpoint in force at each joint_states stamp − measured;
+
+def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointSamples,
+              model: PlatformModel, cutoff: float) -> dict[str, float]:
+    """- ``velocity_rms`` [rad/s]: setpoint in force at each joint sample − measured;
     - ``torque_rms`` [N·m]: measured torque − what ``model`` (the one the run used)
       predicts from the measured motion, both filtered alike as the fit does;
     - ``feedforward_rms`` [N·m]: measured torque − the feedforward in force, raw: that is
       the torque the drives' velocity loops add, which also answers the setpoint steps
       and the feedforward's timing, whatever the model.
     """
-    joints = read_joint_states(bag).samples
-    setpoints = read_joint_states(bag, '/roller_setpoints', require_effort=False).samples
-    feedforward = read_joint_states(bag, '/feedforward_torque', require_effort=False).samples
     t = joints.stamps_ns
-    moving = t >= setpoints.stamps_ns[0]
     speed_error = _held(t, setpoints.stamps_ns, setpoints.velocities) - joints.velocities
     loop_torque = joints.efforts - _held(t, feedforward.stamps_ns, feedforward.efforts)
-    keep = moving & np.all(np.isfinite(speed_error), axis=1) & \
-        np.all(np.isfinite(loop_torque), axis=1)
-    prepared = prepare(JointSamples(t[moving], joints.positions[moving],
-                                    joints.velocities[moving], joints.efforts[moving]),
-                       cutoff)
+    keep = np.all(np.isfinite(speed_error), axis=1) & np.all(np.isfinite(loop_torque), axis=1)
     regressor = Regressor(model.kinematics)
-    _, rows, torques = stacked(regressor, prepared)
+    _, rows, torques = stacked(regressor, prepare(joints, cutoff))
     prediction_error = torques - rows @ regressor.parameters_of(model)
     return {
         'velocity_rms': float(np.sqrt(np.mean(speed_error[keep] ** 2))),
@@ -137,6 +168,65 @@ def tracking_figures(bag: Path, model: PlatformModel,
         'feedforward_rms': float(np.sqrt(np.mean(loop_torque[keep] ** 2))),
         'samples': int(np.count_nonzero(keep)),
     }
+
+
+def lockstep_figures(model: PlatformModel, duration: float, setpoint_rate: float | None
+                     ) -> dict[str, float]:
+    """The run of :func:`excite_on_plant` without its scheduler: the same excitation, plant
+    and drive velocity loops (1 ms steps, as the embedded simulator integrates), and
+    dynamics_node's :class:`SetpointFeedforward` with ``model``, advanced in lockstep, so
+    no stalled thread delays a setpoint or a sample. Its errors are what the model and the
+    drive loop make of the excitation, on any machine.
+
+    ``setpoint_rate`` [Hz]: cmd_vel_node's setpoints, taken by the drives at each SYNC
+    (control_rate) and measured at it, as over CAN; None: the reference and the
+    feedforward are refreshed at every 1 ms step, the drives' own loop rate, to show what
+    the feedforward does where the reference has no steps.
+    """
+    values = _plant_values()
+    kinematics = RollerKinematics(values['roller_radius'], values['roller_angle'])
+    excitation = Excitation(duration, Limits(values['max_linear_speed'],
+                                             values['max_linear_accel'],
+                                             values['max_roller_speed'], EXCITE_MARGIN),
+                            PlatformParameters.from_values(values), kinematics)
+    simulator = PlatformSimulator(simulator_config_from(values))
+    feedforward = SetpointFeedforward(model, values['feedforward_accel_time_constant'])
+    # The driver clamps the torque offset to the drives' peak (units.py): so does this.
+    peak = DEFAULT_TORQUE_OFFSET_LIMIT / 1000.0 * values['rated_torque'] * values['gear_ratio']
+    steps = round(excitation.total / LOCKSTEP_STEP)
+    setpoint_steps = 1.0 if setpoint_rate is None else 1.0 / (setpoint_rate * LOCKSTEP_STEP)
+    sync = 1 if setpoint_rate is None else round(1.0 / (values['control_rate'] * LOCKSTEP_STEP))
+    next_setpoint, setpoint_count = 0, 0
+    speeds, torque = np.zeros(2), np.zeros(2)
+    sent_speeds, sent_torque = np.zeros(2), np.zeros(2)
+    setpoints, torques, samples = [], [], []
+    for k in range(steps):
+        stamp = k * round(LOCKSTEP_STEP * 1e9)
+        if k == next_setpoint:
+            speeds = kinematics.roller_speeds(excitation.velocity(k * LOCKSTEP_STEP))
+            torque = np.clip(feedforward.update(stamp, tuple(speeds), 0.0).torque, -peak, peak)
+            setpoints.append((stamp, speeds))
+            torques.append((stamp, torque))
+            setpoint_count += 1
+            next_setpoint = round(setpoint_count * setpoint_steps)
+        if k % sync == 0:
+            # SYNC: the drives sample their feedback, then take the RPDOs received since.
+            gear = values['gear_ratio']
+            samples.append((stamp, simulator.roller_angles.copy(),
+                            simulator.roller_speeds.copy(),
+                            np.array([simulator.motor_state(a).torque * gear
+                                      for a in range(2)])))
+            sent_speeds, sent_torque = speeds, torque
+        simulator.set_roller_speed_targets(*sent_speeds, tuple(sent_torque))
+        simulator.step(LOCKSTEP_STEP)
+    nothing = np.full((len(setpoints), 2), np.nan)
+    return errors_of(
+        JointSamples(*(np.array([s[i] for s in samples]) for i in range(4))),
+        JointSamples(np.array([s[0] for s in setpoints]), nothing,
+                     np.array([s[1] for s in setpoints]), nothing),
+        JointSamples(np.array([s[0] for s in torques]), nothing, nothing,
+                     np.array([s[1] for s in torques])),
+        model, zero_phase.DEFAULT_CUTOFF)
 
 
 def model_from(path: Path, overrides: dict[str, object] | None = None) -> PlatformModel:
@@ -147,26 +237,39 @@ def model_from(path: Path, overrides: dict[str, object] | None = None) -> Platfo
                          PlatformParameters.from_values(values))
 
 
-def plant_truth() -> dict[str, float]:
-    """The identifiable quantities of the simulator's plant, from the plant file and the
-    suite's shared file as the simulator combines them (rotor inertia reflected to the
-    roller: gear² J_rotor added to I_W)."""
+def _plant_values() -> dict[str, object]:
+    """The suite's shared file with the plant file over it, as the simulator reads them."""
     shared = yaml.safe_load(shared_config_path().read_text())['/**']['ros__parameters']
     plant = yaml.safe_load(PLANT_FILE.read_text())['/**']['ros__parameters']
-    values = {**shared, **plant}
+    return {**shared, **plant}
+
+
+def plant_model() -> PlatformModel:
+    """The simulator's plant as a model: the plant file over the suite's shared file, the
+    rotor inertia reflected to the roller (gear² J_rotor added to I_W) as the simulator
+    adds it."""
+    values = _plant_values()
     reflected = values['gear_ratio'] ** 2 * values['motor_rotor_inertia']
     parameters = PlatformParameters.from_values(
         {**values, 'inertia_roller': values['inertia_roller'] + reflected})
-    model = PlatformModel(RollerKinematics(values['roller_radius'], values['roller_angle']),
-                          parameters)
+    return PlatformModel(RollerKinematics(values['roller_radius'], values['roller_angle']),
+                         parameters)
+
+
+def plant_truth() -> dict[str, float]:
+    """The identifiable quantities of the simulator's plant (:func:`plant_model`)."""
+    model = plant_model()
+    parameters = model.parameters
     return {'roller_inertia': float(model.inertia_matrix[0, 0]),
             'rolling_force': parameters.rolling_resistance * model.total_mass * 9.80665,
             'viscous_friction': parameters.roller_viscous_friction,
             'coulomb_friction': parameters.roller_coulomb_friction}
 
 
-def round_trip(duration: float, workdir: Path) -> dict[str, object]:
-    """Steps 1-4 of the module docstring; prints as it goes, returns the figures."""
+def round_trip(duration: float, workdir: Path, without_steps: bool = False
+               ) -> dict[str, object]:
+    """Steps 1-5 of the module docstring; prints as it goes, returns the figures.
+    ``without_steps`` adds the lockstep run with a reference refreshed every 1 ms."""
     workdir.mkdir(parents=True, exist_ok=True)
     first, second = workdir / 'configured.bag', workdir / 'identified.bag'
     identified = workdir / 'identified.yaml'
@@ -194,19 +297,53 @@ def round_trip(duration: float, workdir: Path) -> dict[str, object]:
                  for name, value in values.items()}
     excite_on_plant(second, duration, overrides, workdir / 'run2')
     shared = shared_config_path()
-    figures = {'configured': tracking_figures(first, model_from(shared)),
-               'identified': tracking_figures(second, model_from(shared, values))}
+    models = {'configured': model_from(shared), 'identified': model_from(shared, values)}
+    figures = {'configured': tracking_figures(first, models['configured']),
+               'identified': tracking_figures(second, models['identified'])}
+    print_figures('the suite on the simulator (bringup, DDS, CAN), as recorded', figures)
+    rate = _plant_values()['control_rate']
+    for name, run in figures.items():
+        if run['joint_rate'] < STARVED_SHARE * rate:
+            print(f'[identify] the {name} run sent joint_states at {run["joint_rate"]:.0f} Hz '
+                  f'of {rate:g}: the suite did not keep up on this machine, and its '
+                  'velocity figure measures the delays, not the model')
+    print('[identify] the same excitation, plant, drive loops and feedforward in lockstep '
+          '(no scheduler; a minute or two):', flush=True)
+    setpoint_rate = _plant_values()['publish_rate']
+    lockstep = {name: lockstep_figures(model, duration, setpoint_rate)
+                for name, model in {**models, 'plant': plant_model()}.items()}
+    print_figures(f'lockstep, setpoints at {setpoint_rate:g} Hz taken at each '
+                  f'{rate:g} Hz SYNC', lockstep)
+    # The model the fit aims at: what no fit can better on this reference.
+    print_figures('lockstep, the same, with the plant\'s own parameters as "identified"',
+                  {'configured': lockstep['configured'], 'identified': lockstep['plant']})
+    if without_steps:
+        smooth = {name: lockstep_figures(model, duration, None)
+                  for name, model in {**models, 'plant': plant_model()}.items()}
+        print_figures('lockstep, a reference without steps (refreshed every 1 ms)', smooth)
+        print_figures('lockstep without steps, the plant\'s own parameters as "identified"',
+                      {'configured': smooth['configured'], 'identified': smooth['plant']})
     c, i = figures['configured'], figures['identified']
-    print(f'{"":<44}{"configured":>12}{"identified":>12}{"ratio":>8}')
+    halved = i['velocity_rms'] <= 0.5 * c['velocity_rms'] and \
+        i['torque_rms'] <= 0.5 * c['torque_rms']
+    print(f'[identify] both halved on the suite: {"yes" if halved else "NO"}')
+    return {'truth': truth, 'figures': figures, 'lockstep': lockstep,
+            'halved': halved, 'fit_output': fit.stdout}
+
+
+def print_figures(title: str, figures: dict[str, dict[str, float]]) -> None:
+    """Both runs' figures side by side, with identified / configured."""
+    c, i = figures['configured'], figures['identified']
+    print(f'{title}\n{"":<44}{"configured":>12}{"identified":>12}{"ratio":>8}')
     for key, label, unit in (('velocity_rms', 'velocity tracking error RMS', 'rad/s'),
                              ('torque_rms', 'torque prediction error RMS (model)', 'N*m'),
                              ('feedforward_rms', 'measured − feedforward RMS (loop)', 'N*m')):
         print(f'{label + " [" + unit + "]":<44}{c[key]:>12.4f}{i[key]:>12.4f}'
               f'{i[key] / c[key]:>8.2f}')
-    halved = i['velocity_rms'] <= 0.5 * c['velocity_rms'] and \
-        i['torque_rms'] <= 0.5 * c['torque_rms']
-    print(f'[identify] both halved: {"yes" if halved else "NO"}')
-    return {'truth': truth, 'figures': figures, 'halved': halved, 'fit_output': fit.stdout}
+    if 'joint_rate' in c:
+        print(f'{"joint_states rate [Hz]":<44}{c["joint_rate"]:>12.0f}'
+              f'{i["joint_rate"]:>12.0f}')
+    print(flush=True)
 
 
 def fit_speed(workdir: Path, minutes: float = 10.0, rate: float = 100.0) -> dict[str, float]:
@@ -262,6 +399,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--duration', type=float, default=90.0, help='[s] per excitation')
     parser.add_argument('--workdir', type=Path, default=REPO / 'out' / 'identify')
+    parser.add_argument('--without-steps', action='store_true',
+                        help='also the lockstep run on a reference without steps (minutes)')
     parser.add_argument('--fit-speed', action='store_true',
                         help='only time the fit of a 10-minute 100 Hz bag')
     options = parser.parse_args()
@@ -271,7 +410,7 @@ def main() -> int:
         print(f'identify fit, 10 min at 100 Hz ({speed["messages"]} messages): '
               f'{speed["seconds"]:.1f} s, peak RSS {speed["peak_rss_mib"]:.0f} MiB')
         return 0
-    result = round_trip(options.duration, options.workdir)
+    result = round_trip(options.duration, options.workdir, options.without_steps)
     return 0 if result['halved'] else 1
 
 
