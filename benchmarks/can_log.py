@@ -64,7 +64,7 @@ def read_frames(path: Path) -> list[Frame]:
 
 
 def sync_times(frames: list[Frame]) -> list[float]:
-    """Times of the SYNC frames the driver sent."""
+    """Return the times of the SYNC frames the driver sent."""
     return [f.timestamp for f in frames if f.transmitted and f.can_id == cia402.SYNC_COB_ID]
 
 

@@ -32,7 +32,7 @@ DIAGNOSTICS_RATE = 1.0
 
 
 def _ignore(msg: object) -> None:
-    """The floor's subscription callback: the message is taken, and nothing done with it."""
+    """Take the message and do nothing with it: the floor's subscription callback."""
 
 
 def _diagnostics(node: Node) -> None:

@@ -452,7 +452,7 @@ class SocketcandServer:
                 self._links.append(_Link(self, connection))
 
     def vanish(self) -> None:
-        """The interface is gone: drop every connection, refuse new ones."""
+        """Drop every connection and refuse new ones: the interface is gone."""
         self.available.clear()
         self._close_links()
 

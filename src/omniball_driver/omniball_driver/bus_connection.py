@@ -61,5 +61,5 @@ class Backoff:
         return delay
 
     def reset(self) -> None:
-        """An attempt succeeded: start again from ``initial``."""
+        """Start again from ``initial``: an attempt succeeded."""
         self._next = self._initial

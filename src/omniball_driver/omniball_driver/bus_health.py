@@ -88,7 +88,7 @@ class BusHealth:
             logger.debug('ignored frame: %s', rejection.detail)
 
     def receive_failed(self, error: Exception) -> None:
-        """The bus notifier could not receive (the interface vanished, …)."""
+        """Handle the bus notifier failing to receive (the interface vanished, …)."""
         self.failed(f'receive failed: {error}')
 
     def failed(self, reason: str) -> None:
@@ -114,7 +114,7 @@ class BusHealth:
 
     # -- the supervisor's and the controller's (lock held unless said) -------------------
     def opened(self) -> None:
-        """A bus is connected (lock held); each one after the first counts as a reconnect."""
+        """Count a connected bus (lock held); each one after the first counts as a reconnect."""
         self._table.connected = True
         if self._ever_connected:
             self._reconnects += 1
@@ -122,14 +122,14 @@ class BusHealth:
         self._ever_connected = True
 
     def reopen_failed(self, error: Exception) -> None:
-        """An attempt to reopen the bus failed (takes the lock); logged once per reason."""
+        """Handle a failed attempt to reopen the bus (takes the lock); logged once per reason."""
         with self._table.lock:
             if str(error) != self._last_error:
                 logger.error('%s; retrying with back-off', error)
             self._last_error = str(error)
 
     def expect(self, node_id: int, setup: DriveSetup) -> None:
-        """A drive was configured: its TPDOs are the ones it now sends."""
+        """Expect the TPDOs a drive that was configured now sends."""
         self._frame_check.expect(node_id, setup.tpdo1, setup.tpdo2)
 
     def status(self, now: float) -> BusStatus:

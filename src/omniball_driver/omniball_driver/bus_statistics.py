@@ -110,7 +110,7 @@ class PeriodJitterMeter:
         self._lock = threading.Lock()
 
     def record(self, now: float) -> None:
-        """An event at monotonic time ``now``."""
+        """Record an event at monotonic time ``now``."""
         with self._lock:
             if self._last is not None:
                 self._deviations.append(now - self._last - self.nominal_period)
@@ -148,7 +148,7 @@ class ReceiveGapMeter:
         self._longest = 0.0
 
     def record(self, now: float) -> None:
-        """A frame was received at ``now`` (monotonic) [s]."""
+        """Record a frame received at ``now`` (monotonic) [s]."""
         with self._lock:
             if self._last is not None:
                 self._longest = max(self._longest, now - self._last)

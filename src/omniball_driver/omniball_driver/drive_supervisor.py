@@ -137,7 +137,7 @@ class DriveSupervisor:
                 drive.backoff.reset()
 
     def _needs_configuration(self, drive: DriveRecord, why: str, now: float) -> None:
-        """The drive is to be configured at once (lock held)."""
+        """Have the drive configured at once (lock held)."""
         log = logger.warning if drive.configurations else logger.info
         log('node 0x%02X %s: configuring it', drive.node_id, why)
         drive.state = LinkState.UNCONFIGURED
@@ -225,7 +225,7 @@ class DriveSupervisor:
                 drive.next_attempt = now + drive.backoff.next_delay()
 
     def _configured(self, drive: DriveRecord, setup: DriveSetup, now: float) -> None:
-        """A configuration succeeded (lock held): the drive runs with ``setup``."""
+        """Record a configuration that succeeded (lock held): the drive runs with ``setup``."""
         if drive.lost_reason is not None:
             # Back during a retry rather than by a boot-up heard while lost.
             logger.warning('node 0x%02X is back: configured again', drive.node_id)

@@ -158,7 +158,7 @@ class DriveRecord:
         self.last_heartbeat = self.heard_at = now
 
     def forget_link(self) -> None:
-        """The drive is (about to be) out of contact: nothing measured, nothing sent."""
+        """Forget the link: the drive is (about to be) out of contact; nothing measured or sent."""
         self.statusword = None
         self.integrated_at = None
         self.velocity_sync = self.position_sync = -1
@@ -225,7 +225,7 @@ class DriveTable:
         self._by_id: dict[int, DriveRecord] = {}
 
     def add(self, record: DriveRecord) -> None:
-        """The next drive in joint order (before the controller starts)."""
+        """Add the next drive in joint order (before the controller starts)."""
         self.drives += (record,)
         self._by_id[record.node_id] = record
 

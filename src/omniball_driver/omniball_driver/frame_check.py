@@ -56,7 +56,7 @@ class FrameCheck:
                 self._expected[base + node_id] = (name, node_id, length)
 
     def expect(self, node_id: int, *tpdos: PdoLayout | None) -> None:
-        """The TPDOs a drive was configured to send; one left out (None) is not expected."""
+        """Expect the TPDOs a drive was configured to send; one left out (None) is not expected."""
         for name, base, _ in _DEFAULT_TPDO_SIZES:
             self._expected.pop(base + node_id, None)
         for layout in tpdos:

@@ -78,7 +78,7 @@ class ObservedNetwork(Network):
                                data=data, is_remote_frame=remote))
 
     def send_remote_request(self, can_id: int, dlc: int) -> None:
-        """A remote frame asking for ``dlc`` bytes (a node guard request asks for one)."""
+        """Send a remote frame asking for ``dlc`` bytes (a node guard request asks for one)."""
         self._send(can.Message(is_extended_id=can_id > 0x7FF, arbitration_id=can_id,
                                is_remote_frame=True, dlc=dlc))
 

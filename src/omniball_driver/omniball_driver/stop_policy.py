@@ -121,7 +121,7 @@ class StopPolicy:
             for drive in self._table.drives))
 
     def shut_down(self) -> None:
-        """The controller stops (lock held): zero setpoints, the drives to be disabled."""
+        """Stop the controller (lock held): zero setpoints, the drives to be disabled."""
         self.shutting_down = True
         self.enable_wanted = False
         for drive in self._table.drives:
@@ -150,7 +150,7 @@ class StopPolicy:
                            'reaction; no EMCY)')
 
     def emcy_received(self, report: EmcyReport) -> None:
-        """An EMCY of one drive (bus notifier thread): latched until :meth:`reset_faults`."""
+        """Latch an EMCY of one drive (bus notifier thread) until :meth:`reset_faults`."""
         with self._table.lock:
             drive = self._table.by_id(report.node_id)
             if report.is_error_reset:

@@ -139,7 +139,7 @@ class CommandLimiter:
         self.wz = 0.0
 
     def set_limits(self, kinematics: RollerKinematics, limits: CommandLimits) -> None:
-        """New geometry or limits; the next step already obeys them."""
+        """Set new geometry or limits; the next step already obeys them."""
         self.kinematics = kinematics
         self.limits = limits
 

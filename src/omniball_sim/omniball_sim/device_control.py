@@ -44,12 +44,15 @@ class DeviceControl:
         self._quick_stop_input = False
 
     def reset(self) -> None:
-        """The drive restarts (power-on, power loss, NMT reset node): NOT READY TO SWITCH ON."""
+        """Reset as the drive restarts: NOT READY TO SWITCH ON.
+
+        The drive restarts on power-on, power loss and NMT reset node.
+        """
         self.device = DeviceStateMachine()
         self.device.quick_stop_input = self._quick_stop_input
 
     def set_quick_stop_input(self, asserted: bool) -> None:
-        """The drive's quick-stop input asserted or released."""
+        """Assert or release the drive's quick-stop input."""
         self._quick_stop_input = asserted
         self.device.set_quick_stop_input(asserted)
 

@@ -74,20 +74,20 @@ class DriveErrors:
         return self._last_code if self._active else 0
 
     def report(self, code: int) -> None:
-        """An error occurred: it is active, 0x603F shows it, EMCY says so."""
+        """Report an error that occurred: it is active, 0x603F shows it, EMCY says so."""
         self._active.add(code)
         self._last_code = code
         self._send_emcy(code)
 
     def clear(self, code: int) -> None:
-        """An error condition went away: EMCY error reset once nothing is active."""
+        """Clear an error condition that went away: EMCY error reset once nothing is active."""
         self._active.discard(code)
         if not self._active:
             self._last_code = 0
             self._send_emcy(EMCY_ERROR_RESET)
 
     def raise_fault(self, device: DeviceStateMachine, code: int, persistent: bool) -> None:
-        """A drive fault: fault reaction then FAULT, and its EMCY, 0x603F and 0x1001.
+        """Raise a drive fault: fault reaction then FAULT, and its EMCY, 0x603F and 0x1001.
 
         :param persistent: the cause stays until
             :meth:`~omniball_sim.drive_state_machine.DeviceStateMachine.clear_fault_condition`.
@@ -96,7 +96,7 @@ class DriveErrors:
         self.report(code)
 
     def communication_lost(self, device: DeviceStateMachine, code: int) -> None:
-        """The master is lost (EMCY ``code``): report it and react as 0x6007 prescribes."""
+        """Report the master lost (EMCY ``code``) and react as 0x6007 prescribes."""
         self.report(code)
         self.abort_connection(device, report=code)
 

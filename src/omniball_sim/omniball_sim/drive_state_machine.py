@@ -129,27 +129,30 @@ class DeviceStateMachine:
         self._take(command)
 
     def apply_mode(self, mode: int) -> None:
-        """A write of 0x6060 (the caller has checked it is in :data:`SUPPORTED_MODES`)."""
+        """Apply a write of 0x6060 (the caller has checked it is in :data:`SUPPORTED_MODES`)."""
         self.mode_of_operation = mode
         # Switching takes effect at once: this drive has no mode-change delay.
         self.mode_display = mode
 
     def quick_stop(self) -> None:
-        """The drive's own quick stop (as if commanded), e.g. on losing its master."""
+        """Quick-stop the drive by itself (as if commanded), e.g. on losing its master."""
         self._take(Command.QUICK_STOP)
 
     def set_quick_stop_input(self, asserted: bool) -> None:
-        """The drive's quick-stop input: asserting it quick-stops the drive by itself."""
+        """Set the drive's quick-stop input: asserting it quick-stops the drive by itself."""
         self.quick_stop_input = asserted
         if asserted:
             self._take(Command.QUICK_STOP)
 
     def disable_voltage(self) -> None:
-        """The drive switches its power stage off by itself (motor coasts)."""
+        """Switch the power stage off, as the drive does by itself (motor coasts)."""
         self._take(Command.DISABLE_VOLTAGE)
 
     def raise_fault(self, code: int, present: bool = False) -> None:
-        """A fault: fault reaction (quick-stop ramp), then FAULT; ``present`` blocks reset."""
+        """Raise a fault: fault reaction (quick-stop ramp), then FAULT.
+
+        ``present`` blocks reset.
+        """
         self.fault_code = code
         self.fault_present = present
         if self.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
@@ -161,7 +164,10 @@ class DeviceStateMachine:
             self.state = State.FAULT
 
     def clear_fault_condition(self) -> None:
-        """The cause of a persistent fault went away; a fault reset may now succeed."""
+        """Clear the fault condition: the cause of a persistent fault went away.
+
+        A fault reset may now succeed.
+        """
         self.fault_present = False
 
     def _take(self, command: Command) -> None:

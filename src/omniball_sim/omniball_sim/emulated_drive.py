@@ -130,7 +130,7 @@ class EmulatedDrive:
         self._control.reset()
 
     def _boot(self, keep_application: bool) -> None:
-        """INITIALISING → boot-up message → PRE-OPERATIONAL (CiA 301 Fig. 48)."""
+        """Boot: INITIALISING → boot-up message → PRE-OPERATIONAL (CiA 301 Fig. 48)."""
         self._nmt.stop_heartbeat()
         self._objects.boot(keep_application, read_live=self._live.read)
         self._nmt.restart_guarding()
@@ -195,7 +195,10 @@ class EmulatedDrive:
 
     # -- frames ---------------------------------------------------------------------------
     def on_nmt(self, command: int, target: int, now: float) -> None:
-        """An NMT frame for all nodes (``target`` 0) or one; checked by the owner (broadcast)."""
+        """Handle an NMT frame for all nodes (``target`` 0) or one.
+
+        Checked by the owner (broadcast).
+        """
         if not self.powered or target not in (0, self.node_id) or command not in NMT_COMMANDS:
             return
         if command == NMT_RESET_NODE:
@@ -225,7 +228,7 @@ class EmulatedDrive:
             self._pdos.on_sync(data, now)
 
     def on_frame(self, can_id: int, data: bytes, now: float) -> None:
-        """A frame with one of :attr:`listen_ids` (SYNC goes to :meth:`on_sync_frame`)."""
+        """Handle a frame with one of :attr:`listen_ids` (SYNC goes to :meth:`on_sync_frame`)."""
         if not self.powered:
             return
         if can_id == self._pdos.sync_cob_id:
@@ -268,7 +271,7 @@ class EmulatedDrive:
 
     # -- faults ---------------------------------------------------------------------------
     def inject_fault(self, code: int, persistent: bool) -> None:
-        """A drive fault: EMCY, 0x603F, 0x1001, fault reaction then FAULT."""
+        """Inject a drive fault: EMCY, 0x603F, 0x1001, fault reaction then FAULT."""
         if self.powered:
             self._errors.raise_fault(self.device, code, persistent)
 
@@ -281,7 +284,7 @@ class EmulatedDrive:
         self._control.set_quick_stop_input(asserted)
 
     def clear_fault_condition(self) -> None:
-        """A persistent fault's cause is gone: the next fault reset succeeds."""
+        """Clear a persistent fault's cause: the next fault reset succeeds."""
         self.device.clear_fault_condition()
 
     def _master_lost(self, code: int) -> None:

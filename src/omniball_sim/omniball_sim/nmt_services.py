@@ -92,7 +92,7 @@ class NmtServices:
         self._guarding = NodeGuarding()
 
     def announce_boot(self) -> None:
-        """INITIALISING → boot-up frame → PRE-OPERATIONAL, with the heartbeat of 0x1017."""
+        """Boot: INITIALISING → boot-up frame → PRE-OPERATIONAL, with the heartbeat of 0x1017."""
         nmt = self._objects.node.nmt
         nmt.send_command(NMT_RESET_NODE)          # state 0: sends the boot-up frame
         if self._objects.has(cia402.PRODUCER_HEARTBEAT_TIME):
@@ -174,7 +174,7 @@ class NmtServices:
 
     # -- frames ---------------------------------------------------------------------------
     def on_heartbeat(self, can_id: int, data: bytes, now: float) -> None:
-        """A frame on one of :attr:`heartbeat_ids`."""
+        """Handle a frame on one of :attr:`heartbeat_ids`."""
         if len(data) != HEARTBEAT_LENGTH:
             self._rejected[FrameFault.WRONG_LENGTH.value] += 1
             return

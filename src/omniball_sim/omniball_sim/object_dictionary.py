@@ -74,7 +74,7 @@ class DriveObjects:
         self.node = node
 
     def shut_down(self) -> None:
-        """The node leaves the network (power lost, or a boot replaces it)."""
+        """Leave the network (power lost, or a boot replaces the node)."""
         if self.node is None:
             return
         self.node = None

@@ -195,7 +195,7 @@ class PdoEngine:
                 self._apply_rpdo(state, pending)
 
     def on_rpdo(self, can_id: int, data: bytes, now: float) -> None:
-        """A frame on one of :attr:`rpdo_ids`."""
+        """Handle a frame on one of :attr:`rpdo_ids`."""
         for state in self._rpdos.values():
             if state.channel.valid and state.channel.cob_id == can_id:
                 self._on_rpdo(state, bytes(data), now)

@@ -97,7 +97,7 @@ class SdoRules:
         self._quirks = quirks
 
     def check_request(self, request: bytes) -> None:
-        """An 8-byte SDO request, before canopen's server sees it (raises SdoAbortedError)."""
+        """Check an 8-byte SDO request before canopen's server sees it (raises SdoAbortedError)."""
         command, index, subindex = struct.unpack_from('<BHB', request)
         if command & 0xE0 != INITIATE_DOWNLOAD:
             return
@@ -115,7 +115,7 @@ class SdoRules:
 
     def check_write(self, index: int, subindex: int, od: objectdictionary.ODVariable,
                     data: bytes, nmt_state: str) -> None:
-        """A value about to be stored by SDO or RPDO (raises SdoAbortedError)."""
+        """Check a value about to be stored by SDO or RPDO (raises SdoAbortedError)."""
         value = od.decode_raw(data) if od.data_type in objectdictionary.INTEGER_TYPES else None
         if value is not None:
             if od.min is not None and value < od.min:

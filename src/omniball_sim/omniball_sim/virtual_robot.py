@@ -148,7 +148,7 @@ class VirtualRobot:
 
     # -- fault injection ------------------------------------------------------------------
     def power_off(self, node_id: int) -> None:
-        """The drive loses power: it goes silent and its motor coasts."""
+        """Cut the drive's power: it goes silent and its motor coasts."""
         with self._lock:
             self._advance(time.monotonic())
             self._drive(node_id).power_off()
@@ -184,7 +184,7 @@ class VirtualRobot:
             self._drive(node_id).set_quick_stop_input(asserted)
 
     def clear_fault(self, node_id: int) -> None:
-        """The cause of a persistent fault is gone: the next fault reset succeeds."""
+        """Clear the cause of a persistent fault: the next fault reset succeeds."""
         with self._lock:
             self._drive(node_id).clear_fault_condition()
 
@@ -203,7 +203,7 @@ class VirtualRobot:
             self.simulator.set_traction_coefficient(traction_coefficient)
 
     def set_platform(self, platform: PlatformParameters) -> None:
-        """New physical parameters (slope, masses, friction) from now on; motion kept."""
+        """Set new physical parameters (slope, masses, friction) from now on; motion kept."""
         with self._lock:
             self._advance(time.monotonic())
             self.simulator.set_platform(platform)
