@@ -1,5 +1,7 @@
-"""CiA 402 drive profile as tables, shared by the master (omniball_driver) and the emulated
-drives (omniball_sim) so the two sides cannot disagree. No ROS, no CAN I/O here.
+"""CiA 402 drive profile as tables, shared by the master and the emulated drives.
+
+The master (omniball_driver) and the emulated drives (omniball_sim) share them so the two
+sides cannot disagree. No ROS, no CAN I/O here.
 
 It lives in the bottom package, which every other depends on: the driver's library reaches
 it without importing the simulator, and the simulator without importing the driver.

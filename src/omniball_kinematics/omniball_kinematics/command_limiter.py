@@ -60,7 +60,10 @@ MAX_STOP_TIME = 5.0
 
 @dataclass(frozen=True)
 class CommandLimits:
-    """:param max_linear_speed: [m/s] :param max_linear_accel: [m/s²]
+    """Speed and acceleration limits on velocity commands.
+
+    :param max_linear_speed: [m/s]
+    :param max_linear_accel: [m/s²]
     :param max_roller_speed: [rad/s]
     """
 

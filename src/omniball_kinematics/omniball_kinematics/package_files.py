@@ -6,8 +6,10 @@ from pathlib import Path
 
 
 def shipped_file(package: str, relative: str, source_package_dir: Path) -> Path:
-    """share/``package``/``relative`` from the ament index (a colcon install), else the copy
-    beside the sources (an editable install, as ``make setup`` makes).
+    """Return share/``package``/``relative`` from the ament index, else the copy by the sources.
+
+    The ament index is a colcon install's; the copy beside the sources serves an editable
+    install, as ``make setup`` makes.
 
     :param source_package_dir: the package's folder in the source tree (the one holding
         package.xml), where ``relative`` lies in a checkout.

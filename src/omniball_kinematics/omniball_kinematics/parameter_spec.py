@@ -46,8 +46,9 @@ class ParameterSpec:
     runtime: bool = False
 
     def summary(self) -> str:
-        """Description with unit, range, choices and when it may be set, as ``ros2 param
-        describe`` shows it.
+        """Return the description with unit, range, choices and when it may be set.
+
+        As ``ros2 param describe`` shows it.
         """
         parts = [self.description]
         if self.unit:

@@ -1,6 +1,8 @@
-"""Reference paths driven by the demo, the end-to-end tests, the benchmarks and the
-validation report: piecewise-constant body velocities, heading held (the ball drive moves
-in any direction without turning — the property the paper's Fig. 8 and Fig. 9 show).
+"""Reference paths: piecewise-constant body velocities, heading held.
+
+They are driven by the demo, the end-to-end tests, the benchmarks and the validation report.
+The heading is held because the ball drive moves in any direction without turning — the
+property the paper's Fig. 8 and Fig. 9 show.
 
 The paper prints no numbers for its Fig. 8 path; :data:`PAPER_FIG8_PATH` is a rectangle
 with a diagonal return, which exercises forward, sideways, backward and diagonal motion.
@@ -66,7 +68,7 @@ def duration(segments: tuple[Segment, ...]) -> float:
 
 def commanded_positions(segments: tuple[Segment, ...], rate: float) -> tuple[np.ndarray,
                                                                              np.ndarray]:
-    """Times [s] and (x, y) [m] of the ideal path.
+    """Return the times [s] and (x, y) [m] of the ideal path.
 
     Piecewise-constant velocity integrated exactly (heading 0, so body and odom axes coincide).
     """

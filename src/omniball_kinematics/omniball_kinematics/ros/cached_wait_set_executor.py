@@ -138,8 +138,9 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
         self._left_out: weakref.WeakSet = weakref.WeakSet()
 
     def leave_out(self, subscription: Subscription, left_out: bool) -> None:
-        """Leave a subscription and its QoS event handlers out of the waits (its DDS
-        messages stay untaken), or take them back. Called from the spinning thread.
+        """Leave a subscription and its QoS event handlers out of the waits, or take them back.
+
+        Left out, its DDS messages stay untaken. Called from the spinning thread.
 
         The event handlers go too: Fast DDS wakes a wait on a reader's events for as long
         as the reader holds untaken data, which would make every wait return at once.
@@ -159,8 +160,9 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
         return subscription in self._left_out
 
     def _gather(self, nodes: list[Node]) -> tuple[list, ...]:
-        """Entities that may run now, as rclpy gathers them (including its re-trigger of a
-        guard condition that fired but was not handled).
+        """Return the entities that may run now, as rclpy gathers them.
+
+        Including rclpy's re-trigger of a guard condition that fired but was not handled.
         """
         can_execute = self.can_execute
         left_out = self._left_out
@@ -291,8 +293,9 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
             raise ConditionReachedException()
 
     def _ready_work(self, node: Node, ready: dict) -> Iterable[tuple]:
-        """Handlers for one node's ready timers, subscriptions, guards, clients, services,
-        each made only when it is due (the previous one has run by then).
+        """Yield handlers for one node's ready timers, subscriptions, guards, clients, services.
+
+        Each is made only when it is due (the previous one has run by then).
         """
         if ready['timer']:
             for timer in node.timers:

@@ -284,7 +284,9 @@ class CmdVelNode(Node):
         self._command(twist.linear.x, twist.linear.y, twist.angular.z)
 
     def _warn_unstamped(self) -> None:
-        """A zero stamp (``ros2 topic pub`` without ``header: auto``) is taken as now, as
+        """Warn, once per publisher, that a zero stamp is taken as now.
+
+        A zero stamp (``ros2 topic pub`` without ``header: auto``) is taken as now, as
         diff_drive_controller does; one WARN per publisher. rclpy does not say which
         publisher sent a message, so each publisher on the topic is warned about once, when
         a zero-stamped command arrives while it is there.
@@ -365,7 +367,7 @@ class CmdVelNode(Node):
         self._step()
 
     def _report_silence(self, silent_for: float, timeout: float) -> None:
-        """The stop for silence.
+        """Report the stop for silence.
 
         A WARN for a lost stream, an INFO for one that ended (the module's docstring says which
         is which).

@@ -1,5 +1,7 @@
-"""Messages between nodes of one process handed over directly, as rclcpp's intra-process
-delivery does, while every topic stays published over DDS for everyone else.
+"""Messages between nodes of one process handed over directly, DDS kept for everyone else.
+
+As rclcpp's intra-process delivery does, while every topic stays published over DDS for
+everyone else.
 
 Without it, a message that bringup's nodes pass to one another (roller_setpoints,
 joint_states, feedforward_torque, odom) is serialised, carried by DDS, found by the
@@ -63,9 +65,11 @@ PUBLISHER_CHECK_PERIOD = 0.1
 
 
 def _same_message(a: Any, b: Any) -> bool:
-    """Field by field equality in which NaN equals NaN (the driver reports an effort it
-    cannot measure as NaN). Not by serialised bytes: rclpy's serialize_message returns its
-    whole buffer, whose tail past the message is not cleared.
+    """Check field by field equality in which NaN equals NaN.
+
+    NaN equals NaN because the driver reports an effort it cannot measure as NaN. Not by
+    serialised bytes: rclpy's serialize_message returns its whole buffer, whose tail past
+    the message is not cleared.
     """
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):   # fixed-size arrays
         return np.array_equal(a, b, equal_nan=True)
@@ -184,8 +188,9 @@ class IntraProcessPublisher(Generic[Message]):
 
 
 class IntraProcessSubscription(Generic[Message]):
-    """A subscription that takes messages handed over in this process, and over DDS only
-    those of other publishers.
+    """A subscription taking messages handed over in this process, over DDS only others'.
+
+    Over DDS it takes only the messages of other publishers.
 
     :param enabled: False makes it an ordinary subscription (``use_intra_process_comms``).
     """
@@ -263,8 +268,9 @@ class IntraProcessSubscription(Generic[Message]):
                    for m in tuple(self._handed_over))
 
     def only_intra_process_publishers(self) -> bool:
-        """Whether every publisher of the topic, matched or only known to the graph (one of
-        incompatible QoS too), is an intra-process one of this context.
+        """Check whether every publisher of the topic is an intra-process one of this context.
+
+        Every publisher: matched or only known to the graph (one of incompatible QoS too).
 
         :raises InvalidHandle: the subscription was destroyed.
         """
@@ -303,8 +309,10 @@ _WATCH_ATTRIBUTE = '_omniball_publisher_watch'
 
 
 def _watch_of(node: Node) -> _PublisherWatch:
-    """Return the node's watch, made with its first intra-process subscription (in the thread that
-    creates the node's entities, like every entity) and kept on the node, as long as it.
+    """Return the node's watch, made with its first intra-process subscription.
+
+    It is made in the thread that creates the node's entities, like every entity, and kept on
+    the node, as long as it.
     """
     watch = getattr(node, _WATCH_ATTRIBUTE, None)
     if watch is None:

@@ -101,7 +101,7 @@ class DeclaredParameters:
         node.add_post_set_parameters_callback(self._apply)
 
     def _fall_back_where_rules_break(self, cross_check: CrossCheck) -> None:
-        """Default the overrides each broken rule involves, until the rules hold.
+        """Set the overrides each broken rule involves back to default, until the rules hold.
 
         Each round defaults at least one more override, so this ends, at worst with every
         override defaulted; the tables' defaults satisfy their own rules (a test holds them

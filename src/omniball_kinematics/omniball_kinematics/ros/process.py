@@ -52,8 +52,10 @@ ROS_ARGUMENTS_HELP = ('ROS arguments follow --ros-args: -p NAME:=VALUE, --params
 
 
 def checked_arguments(args: list[str], description: str, epilog: str = '') -> list[str]:
-    """``args`` (``sys.argv``'s shape) once ``--help`` is answered and what rclpy would refuse
-    is ruled out (argparse's ``error``: one line, exit status 2).
+    """Return ``args`` once ``--help`` is answered and what rclpy would refuse is ruled out.
+
+    ``args`` has ``sys.argv``'s shape; what rclpy would refuse is ruled out by argparse's
+    ``error`` (one line, exit status 2).
 
     rclpy takes any argument before ``--ros-args`` and ignores it, so ``driver_node --help``
     would start the node; those are the ones argparse sees, and there are none but ``-h``.
