@@ -11,8 +11,9 @@ from omniball_driver.errors import BusUnavailable
 
 @dataclass(frozen=True)
 class BusSettings:
-    """A python-can interface, channel and bit rate (``can_interface``, ``can_channel``,
-    ``can_bitrate``).
+    """A python-can interface, channel and bit rate.
+
+    The parameters ``can_interface``, ``can_channel``, ``can_bitrate``.
     """
 
     interface: str

@@ -92,7 +92,7 @@ class BusHealth:
         self.failed(f'receive failed: {error}')
 
     def failed(self, reason: str) -> None:
-        """The bus is unusable.
+        """Handle an unusable bus.
 
         Both drives stop, every drive is to be configured again after the supervisor reopened
         it. Once per failure; not while shutting down.

@@ -1,5 +1,6 @@
-"""Bus load from the frames actually sent and received, SYNC period jitter, and the gaps
-between received frames.
+"""Bus load, SYNC period jitter, and the gaps between received frames.
+
+The bus load is computed from the frames actually sent and received.
 
 Frame length with worst-case bit stuffing (Davis, Burns, Bril, Lukkien, "Controller Area
 Network (CAN) schedulability analysis: refuted, revisited and revised", 2007, Eq. 1):
@@ -117,7 +118,7 @@ class PeriodJitterMeter:
             self._last = now
 
     def restart(self) -> None:
-        """The events pause (bus reconnect): the gap is not a period."""
+        """Mark a pause of the events (bus reconnect): the gap is not a period."""
         with self._lock:
             self._last = None
 
@@ -155,8 +156,9 @@ class ReceiveGapMeter:
             self._last = now
 
     def take_longest(self, now: float) -> float:
-        """Return the longest gap since the last reading, the one still open at ``now`` included
-        (infinite before any frame); the next reading starts afresh.
+        """Return the longest gap since the last reading; the next reading starts afresh.
+
+        The gap still open at ``now`` is included; the longest is infinite before any frame.
         """
         with self._lock:
             if self._last is None:

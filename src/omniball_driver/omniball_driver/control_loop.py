@@ -112,9 +112,10 @@ class ControlLoop:
     # -- setpoints (any thread; never waits for the bus) ----------------------------------
     def set_setpoints(self, values: Sequence[float | None], torque: bool,
                       now: float | None = None) -> None:
-        """Roller speeds [rad/s] or torques [N·m] in joint order (None: unchanged), sent at
-        once where they change what a drive holds and the RPDO inhibit time allows (else
-        the next cycle carries them).
+        """Set roller speeds [rad/s] or torques [N·m] in joint order (None: unchanged).
+
+        They are sent at once where they change what a drive holds and the RPDO inhibit time
+        allows (else the next cycle carries them).
 
         :param now: the monotonic time of the call (now if None).
         :raises ValueError: for a wrong count or a non-finite value (nothing is changed).
@@ -144,7 +145,7 @@ class ControlLoop:
         self._send_now(now)
 
     def refuse_setpoints(self, now: float | None = None) -> None:
-        """A velocity setpoint was refused.
+        """Handle a refused velocity setpoint.
 
         Zero velocity and torque, and no torque offset until a velocity setpoint is accepted
         again (any thread; never waits for the bus).
@@ -160,8 +161,9 @@ class ControlLoop:
         self._send_now(now)
 
     def _within_drive_range(self, speeds: Sequence[float | None]) -> list[float | None]:
-        """Return the speeds scaled together so that each drive's 0x60FF fits INTEGER32 (lock
-        held): clamping one alone would change the direction of travel.
+        """Return the speeds scaled together so that each drive's 0x60FF fits INTEGER32.
+
+        Lock held. Clamping one alone would change the direction of travel.
         """
         ratio = max((abs(speed) * drive.units.increments_per_radian / INT32_MAX
                      for drive, speed in zip(self._table.drives, speeds) if speed is not None),
@@ -273,9 +275,11 @@ class ControlLoop:
             self._watchdogs.excuse(unobserved, now)
 
     def _send_changed_setpoints(self, now: float) -> None:
-        """The setpoints that changed, unless sent at once very recently (then the next
-        cycle carries them). A setpoint equal to what the drive last got needs no frame: the
-        cycle refreshes it, and it does not use up the inhibit time.
+        """Send the setpoints that changed, unless sent at once very recently.
+
+        Those sent very recently are carried by the next cycle. A setpoint equal to what the
+        drive last got needs no frame: the cycle refreshes it, and it does not use up the
+        inhibit time.
         """
         inhibit = self._settings.rpdo_inhibit_time
         with self._send_lock:
@@ -325,8 +329,9 @@ class ControlLoop:
         return frames
 
     def _transmit(self, frames: list[Frames], stopping: Sequence[Link] = ()) -> bool:
-        """Send the frames, then the stop frames of each ``stopping`` (lost) drive (lock
-        not held); False if the bus refused one (it failed).
+        """Send the frames, then the stop frames of each ``stopping`` (lost) drive.
+
+        Lock not held. Return False if the bus refused one (it failed).
         """
         try:
             for link, velocity, torque in frames:

@@ -171,7 +171,7 @@ class DriveConfiguration:
         return self._entry(index, subindex).raw
 
     def _required(self, what: str, step: Callable[[], None]) -> None:
-        """A step motion needs: a refusal means this drive cannot be driven as it is."""
+        """Run a step that motion needs: a refusal means this drive cannot be driven as it is."""
         try:
             step()
         except SdoAbort as error:
@@ -252,10 +252,12 @@ class DriveConfiguration:
         self._sdo.download(index, subindex, value.to_bytes(size, 'little'))
 
     def _rpdo_deadline(self, layout: PdoLayout) -> None:
-        """RPDO1's deadline (0x1400:05, CiA 301 event timer, UNSIGNED16) set to
-        ``master_timeout``, so that the drive stops when the configured time says, not at
-        its own default (a 250 ms default would stop a drive whose master is merely late);
-        by raw SDO, since many dictionaries (the generic one too) do not list sub-index 5.
+        """Set RPDO1's deadline (0x1400:05, CiA 301 event timer) to ``master_timeout``.
+
+        The event timer is UNSIGNED16. It is set so that the drive stops when the configured
+        time says, not at its own default (a 250 ms default would stop a drive whose master
+        is merely late); by raw SDO, since many dictionaries (the generic one too) do not
+        list sub-index 5.
         Left as the drive has it where master_timeout is 0 (then it is the only watch).
         """
         timeout_ms = self._settings.master_timeout_ms

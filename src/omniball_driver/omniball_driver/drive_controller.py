@@ -148,7 +148,7 @@ class DriveController:
         self._loop.set_setpoints(speeds, torque=False)
 
     def refuse_setpoints(self) -> None:
-        """A velocity setpoint was refused.
+        """Handle a refused velocity setpoint.
 
         Zero velocity and torque at once, and no torque offset goes out until a velocity
         setpoint is accepted again (the feedforward was computed for the refused motion).

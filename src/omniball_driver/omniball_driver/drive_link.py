@@ -116,8 +116,9 @@ class VelocityFeedback:
 
 @dataclass(frozen=True)
 class PositionFeedback:
-    """TPDO2: position actual 0x6064 [increments] and torque actual 0x6077 [‰], each None
-    where the drive's TPDO2 does not carry it.
+    """TPDO2: position actual 0x6064 [increments] and torque actual 0x6077 [‰].
+
+    Each is None where the drive's TPDO2 does not carry it.
     """
 
     position: int | None
@@ -185,8 +186,9 @@ class DriveLink:
 
     # -- configuration (blocking SDO: call from a worker thread, never a callback) --------
     def configure(self) -> DriveSetup:
-        """Reset communication (at most once), then SDO configuration (DESIGN §4), leaving
-        the drive PRE-OPERATIONAL and disabled.
+        """Reset communication (at most once), then configure by SDO (DESIGN §4).
+
+        This leaves the drive PRE-OPERATIONAL and disabled.
 
         :return: what the drive runs with (its warnings already logged).
         :raises SdoFailure: a drive that does not answer (names the object and tries).
@@ -248,8 +250,10 @@ class DriveLink:
             self._configured = True
 
     def suspend(self, stopping: bool = False) -> None:
-        """Stop transmitting setpoints to this drive (it is lost or about to be configured
-        again); with ``stopping``, :meth:`transmit_stop` still sends until then.
+        """Stop transmitting setpoints to this drive.
+
+        It is lost or about to be configured again; with ``stopping``,
+        :meth:`transmit_stop` still sends until then.
         """
         with self._tx_lock:
             self._configured = False

@@ -104,7 +104,7 @@ class DriveSupervisor:
 
     # -- heartbeats (bus notifier thread) --------------------------------------------------
     def heartbeat_received(self, node_id: int, nmt_state: int, by_itself: bool) -> None:
-        """A heartbeat or guard response.
+        """Handle a heartbeat or guard response.
 
         (node id, NMT state, whether it is a boot-up the drive sent by itself rather than one a
         reset of ours asked for).

@@ -152,8 +152,9 @@ class DriveRecord:
         return self.setup is not None and self.setup.master_watch is MasterWatch.NONE
 
     def heard(self, now: float) -> None:
-        """The drive was heard from at ``now`` (heartbeat, guard response, or the TPDOs of
-        a drive with neither).
+        """Record that the drive was heard from at ``now``.
+
+        By a heartbeat, a guard response, or the TPDOs of a drive with neither.
         """
         self.last_heartbeat = self.heard_at = now
 
@@ -167,7 +168,7 @@ class DriveRecord:
         self.sent_rpdo1 = self.sent_rpdo2 = None
 
     def take_setup(self, setup: DriveSetup, now: float) -> None:
-        """A configuration succeeded at ``now``.
+        """Record a configuration that succeeded at ``now``.
 
         The drive runs with ``setup``, its history (CiA 402 steps, reported faults, enabling,
         silence) starts afresh.

@@ -72,9 +72,11 @@ class SdoAbort(DriverError, SdoAbortedError):
 
 
 class UnexpectedErrors:
-    """Exceptions no branch expected, caught by a thread that must go on (the control loop:
-    the drives watch its SYNC; the supervisor: it recovers the drives). Each is logged once
-    per distinct text, with its traceback: a broken drive may raise the same one each cycle.
+    """Exceptions no branch expected, caught by a thread that must go on.
+
+    Such threads: the control loop (the drives watch its SYNC); the supervisor (it recovers
+    the drives). Each is logged once per distinct text, with its traceback: a broken drive
+    may raise the same one each cycle.
 
     :param where: the thread, named in each line.
     :param log: the logger of the module that catches them.

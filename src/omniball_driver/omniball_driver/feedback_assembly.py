@@ -108,9 +108,10 @@ class FeedbackAssembly:
         self.deliver(complete)
 
     def _integrate_position(self, drive: DriveRecord) -> None:
-        """Advance the position of a drive without 0x6064 by its velocity actual over the
-        SYNC period just ended (lock held). It starts at zero; after the drive was out of
-        contact it goes on from where it stood, as an unwrapped 0x6064 does.
+        """Advance a drive's position by its velocity actual over the SYNC period just ended.
+
+        The drive is one without 0x6064 (lock held). It starts at zero; after the drive was
+        out of contact it goes on from where it stood, as an unwrapped 0x6064 does.
         """
         if drive.integrated_at is None:
             drive.position = drive.position if drive.position is not None else 0.0

@@ -68,8 +68,10 @@ class ObservedNetwork(Network):
         self.listeners.append(_ReceiveTap(self))
 
     def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        """Send one frame and report it (canopen's version, made safe against a bus that
-        another thread is replacing: the bus is only swapped under ``send_lock``).
+        """Send one frame and report it.
+
+        canopen's version, made safe against a bus that another thread is replacing: the
+        bus is only swapped under ``send_lock``.
 
         :raises RuntimeError: while no bus is connected.
         :raises can.CanError: if the bus refuses the frame.

@@ -40,7 +40,7 @@ class PositionUnwrapper:
         return self._total
 
     def rebase(self) -> None:
-        """The drive's counter restarts (it rebooted): continue from the current position.
+        """Continue from the current position: the drive's counter restarts (it rebooted).
 
         The next sample becomes the new reference without moving the unwrapped position,
         so odometry built on it does not jump by the counter's reset.

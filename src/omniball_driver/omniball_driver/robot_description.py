@@ -148,7 +148,7 @@ def _vector(*values: float) -> str:
 def _link(robot: ElementTree.Element, name: str, shape: str, size: dict[str, float | str],
           xyz: tuple[float, float, float] = (0.0, 0.0, 0.0),
           rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> None:
-    """A link whose visual and collision are the same ``shape`` (box, sphere, cylinder)."""
+    """Add a link whose visual and collision are the same ``shape`` (box, sphere, cylinder)."""
     link = ElementTree.SubElement(robot, 'link', name=name)
     attributes = {key: value if isinstance(value, str) else f'{value:.6g}'
                   for key, value in size.items()}

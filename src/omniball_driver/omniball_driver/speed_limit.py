@@ -24,9 +24,10 @@ REFUSED_ABOVE = float(MAX_ROLLER_SPEED.maximum)
 
 
 def scaled_to_limit(speeds: Sequence[float], limit: float) -> tuple[float, ...] | None:
-    """Return the roller speeds [rad/s] scaled by one factor so that none exceeds ``limit``
-    [rad/s]; unchanged when none does; None when one is not finite or beyond
-    :data:`REFUSED_ABOVE`. The fastest comes out at exactly ±``limit``.
+    """Return the roller speeds [rad/s] scaled by one factor so none exceeds ``limit`` [rad/s].
+
+    Unchanged when none does; None when one is not finite or beyond :data:`REFUSED_ABOVE`.
+    The fastest comes out at exactly ±``limit``.
     """
     if not all(math.isfinite(speed) for speed in speeds):
         return None
@@ -76,8 +77,9 @@ class RollerSpeedLimit:
         self.scaled_count = 0
 
     def apply(self, speeds: Sequence[float], limit: float) -> LimitedSetpoint | None:
-        """Return the setpoint within ``limit`` [rad/s], or None to refuse it (see
-        :func:`scaled_to_limit`; a refusal leaves the episode as it was).
+        """Return the setpoint within ``limit`` [rad/s], or None to refuse it.
+
+        See :func:`scaled_to_limit`; a refusal leaves the episode as it was.
         """
         limited = scaled_to_limit(speeds, limit)
         if limited is None:

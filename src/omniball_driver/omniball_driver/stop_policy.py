@@ -77,17 +77,20 @@ class StopPolicy:
             self.enable_wanted = False
 
     def target(self) -> Target:
-        """Where every drive is to go this cycle (lock held). The same rule as
-        :meth:`request_enable`'s: no path enables a drive that it would refuse.
+        """Return where every drive is to go this cycle (lock held).
+
+        The same rule as :meth:`request_enable`'s: no path enables a drive that it would
+        refuse.
         """
         if not self.enable_wanted or self.shutting_down or self.held or self.blockers():
             return Target.SWITCH_ON_DISABLED
         return Target.OPERATION_ENABLED
 
     def commands(self, drive: DriveRecord, target: Target, now: float) -> tuple[float, float]:
-        """Return the (velocity [rad/s], torque [N·m]) a drive is commanded this moment (lock
-        held); ``target`` is this moment's :meth:`target`, whose turn to OPERATION ENABLED
-        at ``now`` is noted here.
+        """Return the (velocity [rad/s], torque [N·m]) a drive is commanded this moment.
+
+        Lock held. ``target`` is this moment's :meth:`target`, whose turn to OPERATION
+        ENABLED at ``now`` is noted here.
         """
         if target is Target.OPERATION_ENABLED and self._last_target is not target:
             self.enabled_at = now
@@ -113,8 +116,10 @@ class StopPolicy:
             self.held = False
 
     def _stop_over(self) -> bool:
-        """Every drive disabled (the stop ran its course), nothing blocks enabling, and a
-        setpoint newer than the stop came for each drive (lock held).
+        """Check that the stop is over (lock held).
+
+        Every drive disabled (the stop ran its course), nothing blocks enabling, and a
+        setpoint newer than the stop came for each drive.
         """
         return (not self.blockers() and not self.shutting_down and all(
             drive.cia402_state is State.SWITCH_ON_DISABLED and drive.setpoint_since_stop
@@ -128,7 +133,7 @@ class StopPolicy:
             drive.velocity_setpoint = drive.torque_setpoint = 0.0
 
     def state_reported(self, drive: DriveRecord, previous: State | None) -> None:
-        """An operational drive's new statusword (lock held), after ``previous``.
+        """Handle an operational drive's new statusword (lock held), after ``previous``.
 
         FAULT stops both, once per time the drive enters it; so does leaving OPERATION ENABLED
         while the master holds it there (the drive stopped by itself). OPERATION ENABLED counts
@@ -208,7 +213,9 @@ class StopPolicy:
         return blockers
 
     def reset_faults(self) -> tuple[bool, str]:
-        """Fault reset of every drive in FAULT, acknowledgement of every EMCY, and one more
+        """Reset faults, acknowledge EMCYs, and try configuring INCOMPATIBLE drives once more.
+
+        Fault reset of every drive in FAULT, acknowledgement of every EMCY, and one more
         configuration attempt of every INCOMPATIBLE drive (its settings may have changed).
         """
         with self._table.lock:

@@ -40,7 +40,7 @@ class Watchdogs:
         self._zeroed_velocity: dict[int, float] = {}
 
     def excuse(self, unobserved: float, now: float) -> None:
-        """This process could not receive for ``unobserved`` seconds.
+        """Excuse ``unobserved`` seconds in which this process could not receive.
 
         The heartbeat watch resumes where it stood (lock held). The drives' heartbeats of that
         time wait in the receive queue, or, with the drives emulated in this process, were not

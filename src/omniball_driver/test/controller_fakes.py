@@ -138,7 +138,7 @@ def drive_table(journal: list[tuple], controller_settings: ControllerSettings,
 
 def make_operational(drive: DriveRecord, now: float, state: State | None = None,
                      setup: DriveSetup | None = None) -> None:
-    """Configured at ``now`` (with ``setup``), and reporting ``state`` if given."""
+    """Make the drive configured at ``now`` (with ``setup``), and reporting ``state`` if given."""
     drive.take_setup(setup or drive_setup(), now)
     if state is not None:
         drive.statusword = statusword_for(state)

@@ -170,9 +170,11 @@ def test_new_setpoint_fails_to_go_out_within_the_inhibit_time(rig):
 
 
 def test_new_setpoint_succeeds_reaching_the_bus_after_a_refresh_decided_before_it(rig):
-    """A setpoint set on another thread while the cycle sends its refresh goes out after
-    that refresh, not between its frames: else the drive would be left on the older value
-    until the next cycle.
+    """Check that a setpoint set during the cycle's refresh goes out after that refresh.
+
+    A setpoint set on another thread while the cycle sends its refresh goes out after that
+    refresh, not between its frames: else the drive would be left on the older value until
+    the next cycle.
     """
     rig.running(1.0)
     rig.loop.set_setpoints([1.0, 1.0], torque=False, now=0.99)

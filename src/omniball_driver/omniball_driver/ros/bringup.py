@@ -1,8 +1,10 @@
-"""bringup: the whole suite in one process — cmd_vel_node, driver_node and dynamics_node on
-one single-threaded executor, with the shared parameter file. On a machine without a CAN bus
-the driver falls back to its embedded simulator, so this runs anywhere, and says so (a WARN
-every 10 s, every driver status "SIMULATED: no bus on can0 (reason)"); ``can_interface:=
-virtual`` runs the simulator on purpose, ``fallback_to_sim:=false`` waits for the bus.
+"""bringup: the whole suite in one process.
+
+cmd_vel_node, driver_node and dynamics_node on one single-threaded executor, with the
+shared parameter file. On a machine without a CAN bus the driver falls back to its embedded
+simulator, so this runs anywhere, and says so (a WARN every 10 s, every driver status
+"SIMULATED: no bus on can0 (reason)"); ``can_interface:=virtual`` runs the simulator on
+purpose, ``fallback_to_sim:=false`` waits for the bus.
 
     ros2 run omniball_driver bringup --ros-args -p can_interface:=virtual
     ros2 run omniball_driver bringup --ros-args -p fallback_to_sim:=false \

@@ -1,5 +1,6 @@
-"""driver_node's /diagnostics: one status per drive and one for the bus, each built from
-the controller's status.
+"""driver_node's /diagnostics: one status per drive and one for the bus.
+
+Each is built from the controller's status.
 """
 
 from __future__ import annotations
