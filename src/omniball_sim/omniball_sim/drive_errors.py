@@ -66,8 +66,9 @@ class DriveErrors:
         return error_register_for(self._active)
 
     def error_code(self, device: DeviceStateMachine) -> int:
-        """0x603F: the fault being handled, else the last error reported while any is
-        active, else 0.
+        """Return 0x603F: the fault being handled, else the last error reported, else 0.
+
+        The last error reported counts while any is active.
         """
         if device.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             return device.fault_code
@@ -101,9 +102,11 @@ class DriveErrors:
         self.abort_connection(device, report=code)
 
     def abort_connection(self, device: DeviceStateMachine, report: int | None) -> None:
-        """What 0x6007 prescribes when the master is lost (``report``: its EMCY code) or NMT
-        stops or resets the node (None: option 1 then quick-stops, there being no fault to
-        report); a drive without 0x6007 quick-stops, its fixed reaction.
+        """Do what 0x6007 prescribes when the master is lost or NMT stops or resets the node.
+
+        ``report``: the EMCY code of a lost master; None when NMT stops or resets the node
+        (option 1 then quick-stops, there being no fault to report). A drive without 0x6007
+        quick-stops, its fixed reaction.
         """
         option = AbortConnectionOption(self._objects.value_or(AbortConnectionOption.QUICK_STOP,
                                                               cia402.ABORT_CONNECTION_OPTION))

@@ -261,7 +261,7 @@ class EmulatedDrive:
         self._pdos.service(now)
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
-        """The drive did not run for ``seconds`` up to ``now`` (its process stalled).
+        """Skip ``seconds`` up to ``now`` in which the drive did not run (its process stalled).
 
         That time does not count towards the RPDO deadlines, the heartbeat consumers and the
         life guarding.
@@ -276,7 +276,7 @@ class EmulatedDrive:
             self._errors.raise_fault(self.device, code, persistent)
 
     def set_quick_stop_input(self, asserted: bool) -> None:
-        """The drive's quick-stop input (an emergency-stop chain, STO).
+        """Set the drive's quick-stop input (an emergency-stop chain, STO).
 
         Asserted, the drive quick-stops by itself, with no EMCY, and cannot be enabled until it
         is released.
@@ -301,8 +301,9 @@ class EmulatedDrive:
             self._coupling.on_written(index)
 
     def _configure_communication(self, fresh: bool = False) -> None:
-        """Rebuild PDO channels, heartbeat consumers, guarding and the SYNC id from the OD,
-        and the CAN ids the drive listens to with them; ``fresh`` forgets what the channels
+        """Rebuild PDO channels, heartbeat consumers, guarding and the SYNC id from the OD.
+
+        And the CAN ids the drive listens to with them. ``fresh`` forgets what the channels
         and consumers had counted and armed (a boot), else unchanged ones keep it.
         """
         self._pdos.configure(fresh)

@@ -29,8 +29,9 @@ MILLI = 1000.0
 
 
 def saturate(value: float, od: objectdictionary.ODVariable) -> int:
-    """``value`` rounded into the range of the signed integer object ``od``, symmetric
-    about zero.
+    """Return ``value`` rounded into the range of the signed integer object ``od``.
+
+    The range is symmetric about zero.
     """
     limit = 2 ** (len(od) - 1) - 1
     return int(max(-limit, min(limit, round(value))))
@@ -87,8 +88,9 @@ class MotorCoupling:
 
     # -- physics step ---------------------------------------------------------------------
     def power_stage(self, device: DeviceStateMachine, dt: float) -> tuple[bool, float, float]:
-        """(bridge on, velocity demand [rad/s], feedforward torque [N·m]) at the motor for
-        the next ``dt`` seconds, the state machine's ramps advanced by them.
+        """Return (bridge on, velocity demand [rad/s], feedforward torque [N·m]) at the motor.
+
+        For the next ``dt`` seconds, the state machine's ramps advanced by them.
         """
         command = device.update(dt, self.velocity_increments)
         feedforward = self._torque_offset if command.feedforward else 0.0

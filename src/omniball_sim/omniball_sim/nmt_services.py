@@ -118,7 +118,7 @@ class NmtServices:
         node.nmt.stop_heartbeat()
 
     def prepare_for_access(self, index: int) -> None:
-        """An SDO request for ``index`` is about to be served.
+        """Prepare for an SDO request for ``index`` that is about to be served.
 
         canopen replaces the heartbeat task on a write of 0x1017, so keep the thread of the
         current one.
@@ -185,7 +185,7 @@ class NmtServices:
             self._master_watch_recovered()
 
     def on_guard_request(self, dlc: int, now: float) -> None:
-        """A remote frame on 0x700 + node id.
+        """Handle a remote frame on 0x700 + node id.
 
         Answer it (node guarding) unless the drive produces a heartbeat, which CiA 301 makes
         exclusive of guarding.
@@ -218,7 +218,7 @@ class NmtServices:
             self._master_lost(EMCY_HEARTBEAT)
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
-        """The drive did not run for ``seconds`` up to ``now``.
+        """Skip ``seconds`` up to ``now`` in which the drive did not run.
 
         That time does not count towards the heartbeat consumers and the life guarding.
         """
@@ -228,7 +228,7 @@ class NmtServices:
         self._guarding.skip_unobserved(seconds, now)
 
     def _master_watch_recovered(self) -> None:
-        """A heartbeat consumer or the life guarding hears the master again.
+        """Handle a heartbeat consumer or the life guarding hearing the master again.
 
         EMCY 0x8130 is cleared once neither is still missing it (both report that one code).
         """

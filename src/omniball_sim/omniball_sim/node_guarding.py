@@ -47,7 +47,7 @@ class NodeGuarding:
         return self.guard_time * self.life_time_factor
 
     def configure(self, guard_time_ms: int, life_time_factor: int) -> None:
-        """New 0x100C [ms] and 0x100D.
+        """Take new 0x100C [ms] and 0x100D.
 
         An armed watch keeps its last request and counts the new life time from it; a zero in
         either disarms it until the next request.
@@ -70,7 +70,7 @@ class NodeGuarding:
         return response
 
     def check(self, now: float) -> bool:
-        """True once when the node life time has passed since the last request."""
+        """Return True once when the node life time has passed since the last request."""
         if self.lost or self._last_request is None or \
                 now - self._last_request <= self.life_time:
             return False
@@ -78,6 +78,6 @@ class NodeGuarding:
         return True
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
-        """The slave did not run for ``seconds`` up to ``now``: that time does not count."""
+        """Skip ``seconds`` up to ``now`` in which the slave did not run: they do not count."""
         if self._last_request is not None:
             self._last_request = min(now, self._last_request + seconds)

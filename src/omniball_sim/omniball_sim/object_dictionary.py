@@ -56,7 +56,7 @@ class DriveObjects:
 
     # -- life cycle -----------------------------------------------------------------------
     def boot(self, keep_application: bool, read_live: ReadLive) -> None:
-        """A new node from the EDS defaults, joined to the network in place of the old one.
+        """Make a new node from the EDS defaults, joined to the network in place of the old one.
 
         :param keep_application: a reset of communication: the application area keeps its
             values.
@@ -83,8 +83,9 @@ class DriveObjects:
 
     @property
     def nmt_state(self) -> str:
-        """NMT state name as canopen spells it (:data:`~omniball_sim.nmt_protocol.OFF`
-        while unpowered).
+        """NMT state name as canopen spells it.
+
+        :data:`~omniball_sim.nmt_protocol.OFF` while unpowered.
         """
         return self.node.nmt.state if self.node is not None else OFF
 

@@ -167,7 +167,7 @@ class PdoEngine:
 
     def _channels(self, communication: tuple[int, ...],
                   mapping: tuple[int, ...]) -> list[tuple[int, PdoChannel]]:
-        """(number, channel) of each PDO whose two records the EDS has."""
+        """Return (number, channel) of each PDO whose two records the EDS has."""
         return [(number, read_channel(self._objects, number, comm, mapped))
                 for number, (comm, mapped) in enumerate(zip(communication, mapping), start=1)
                 if self._objects.has(comm) and self._objects.has(mapped)]
@@ -180,8 +180,9 @@ class PdoEngine:
 
     # -- frames ---------------------------------------------------------------------------
     def on_sync(self, data: bytes, now: float) -> None:
-        """SYNC: sample and send the synchronous TPDOs, then apply the synchronous RPDOs
-        received since the last one.
+        """SYNC: sample and send the synchronous TPDOs, then apply the synchronous RPDOs.
+
+        The RPDOs applied are those received since the last SYNC.
         """
         if len(data) > SYNC_MAX_LENGTH or not self._operational():
             return
@@ -272,7 +273,7 @@ class PdoEngine:
                 self._send_tpdo(state, self._tpdo_data(state.channel))
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
-        """The drive did not run for ``seconds`` up to ``now``.
+        """Skip ``seconds`` up to ``now`` in which the drive did not run.
 
         That time does not count towards the RPDO deadlines.
         """
@@ -281,7 +282,7 @@ class PdoEngine:
                 state.last_heard = min(now, state.last_heard + seconds)
 
     def disarm(self) -> None:
-        """The node left OPERATIONAL.
+        """Disarm: the node left OPERATIONAL.
 
         Pending RPDOs are dropped, deadlines disarmed until each RPDO arrives again.
         """

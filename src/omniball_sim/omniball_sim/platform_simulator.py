@@ -187,7 +187,7 @@ class PlatformSimulator:
     # -- inputs ---------------------------------------------------------------------------
     def set_drive_command(self, axis: int, powered: bool, velocity: float,
                           feedforward_torque: float) -> None:
-        """What drive ``axis`` (0: roller 1, 1: roller 2) does.
+        """Set what drive ``axis`` (0: roller 1, 1: roller 2) does.
 
         Its velocity loop tracks ``velocity`` [rad/s at the motor] with ``feedforward_torque``
         [N·m at the motor] added; unpowered, the bridge is off and the motor coasts.
@@ -223,8 +223,10 @@ class PlatformSimulator:
         self.ball_stuck = stuck
 
     def set_obstacle(self, blocked: tuple[float, float] | None) -> None:
-        """An obstacle holds the platform from moving along ``blocked`` (a unit vector in
-        odom), whatever the rollers do; None: nothing holds it.
+        """Set an obstacle that holds the platform from moving along ``blocked``.
+
+        ``blocked`` is a unit vector in odom; the platform is held whatever the rollers do.
+        None: nothing holds it.
         """
         self.obstacle = blocked
 
@@ -393,7 +395,7 @@ class PlatformSimulator:
             self._grip_again()
 
     def _grip_again(self) -> None:
-        """The slip reversed within the step: stick, conserving generalised momentum."""
+        """Stick, conserving generalised momentum: the slip reversed within the step."""
         momentum = self._spin_inertia @ self.roller_speeds + \
             self._mass * self._jacobian.T @ self.platform_velocity
         self.roller_speeds = self.model.inverse_inertia_matrix @ momentum

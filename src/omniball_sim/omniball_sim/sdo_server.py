@@ -62,7 +62,7 @@ class SdoServer:
         self._tx_cob_id = cia402.SDO_TX_BASE + objects.node_id
 
     def on_request(self, data: bytes) -> None:
-        """A frame on :attr:`rx_cob_id`.
+        """Handle a frame on :attr:`rx_cob_id`.
 
         What it stores is left to act on
         (:meth:`~omniball_sim.object_dictionary.DriveObjects.take_written`).

@@ -37,8 +37,10 @@ DRIVE_COUNT = NODE_IDS.length
 
 @dataclass(frozen=True)
 class DriveEdsSpec(ParameterSpec):
-    """``drive_eds``: a string array with none, one or one entry per drive, each a shipped
-    dictionary's name or the path of a file (:func:`omniball_sim.drive_eds.eds_paths_for`).
+    """``drive_eds``: a string array with none, one or one entry per drive.
+
+    Each entry is a shipped dictionary's name or the path of a file
+    (:func:`omniball_sim.drive_eds.eds_paths_for`).
 
     Whether the files describe drives a node can use is the node's to find: the driver's
     cross-check asks what its master needs, sim_node reports (and retries) a dictionary its

@@ -162,7 +162,7 @@ class VirtualRobot:
                 self._drive(node_id).power_on(now)
 
     def inject_fault(self, node_id: int, code: int = 0x5000, persistent: bool = False) -> None:
-        """A drive fault with EMCY ``code``: fault reaction, FAULT, EMCY frame, 0x603F.
+        """Inject a drive fault with EMCY ``code``: fault reaction, FAULT, EMCY frame, 0x603F.
 
         :param persistent: the cause stays until :meth:`clear_fault`; a fault reset before
             that leaves the drive in FAULT.
@@ -195,8 +195,9 @@ class VirtualRobot:
             self.simulator.set_ball_stuck(stuck)
 
     def set_floor_traction(self, traction_coefficient: float | None) -> None:
-        """Override the floor's μ_T (e.g. 0.05: the ball slips under normal accelerations;
-        0: no grip at all); None restores the configured value.
+        """Override the floor's μ_T; None restores the configured value.
+
+        E.g. 0.05: the ball slips under normal accelerations; 0: no grip at all.
         """
         with self._lock:
             self._advance(time.monotonic())
@@ -209,8 +210,9 @@ class VirtualRobot:
             self.simulator.set_platform(platform)
 
     def set_floor(self, layout: FloorLayout) -> None:
-        """An obstacle and a low-friction patch on the floor from now on
-        (:mod:`omniball_sim.floor_features`); ``FloorLayout()``: neither.
+        """Set an obstacle and a low-friction patch on the floor from now on.
+
+        See :mod:`omniball_sim.floor_features`; ``FloorLayout()``: neither.
         """
         with self._lock:
             if self._running:

@@ -29,8 +29,10 @@ THREAD_GRACE = 5.0
 
 @dataclass
 class VirtualBus:
-    """A network for the code under test and the bus of the other end, which receives
-    every frame the network sends (the virtual interface does not echo to the sender).
+    """A network for the code under test and the bus of the other end.
+
+    The bus of the other end receives every frame the network sends (the virtual interface
+    does not echo to the sender).
     """
 
     network: canopen.Network
@@ -55,7 +57,7 @@ def bus():
 
 
 def nothing_live(index: int, subindex: int, od: objectdictionary.ODVariable) -> None:
-    """A read callback for tests without live objects: every value comes from the store."""
+    """Serve as the read callback of tests without live objects: values come from the store."""
     return None
 
 

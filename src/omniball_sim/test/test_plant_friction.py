@@ -1,5 +1,6 @@
-"""The simulator's plant with drive-train friction (DESIGN §3a), and a plant parameter file
-apart from the suite's model (``plant_params_file``).
+"""The simulator's plant with drive-train friction (DESIGN §3a), and its own parameter file.
+
+The plant parameter file is apart from the suite's model (``plant_params_file``).
 
 Friction values: b = 0.002 N·m·s/rad, c = 0.05 N·m at each roller, σ(w) = tanh(w / 0.5);
 the dissipated power b w² + c σ(w) w is computed here with math.tanh, not by the plant.

@@ -1,5 +1,6 @@
-"""Publishes the simulator's ground truth as nav_msgs/Odometry (odom → base_link), and
-checks the odometry against it.
+"""Publishes the simulator's ground truth as nav_msgs/Odometry, and checks odometry against it.
+
+The ground truth is odom → base_link.
 
 Used by ``sim_node`` and by any node that embeds the simulator (the driver's fallback):
 give it the node and a function returning :class:`GroundTruth`; it publishes on the

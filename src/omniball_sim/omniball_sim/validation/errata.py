@@ -1,5 +1,6 @@
-"""The paper's printed equations that are wrong, what the code uses instead, and a number
-that shows the difference for each (DESIGN §2–3).
+"""The paper's printed equations that are wrong, and what the code uses instead.
+
+For each, a number that shows the difference (DESIGN §2–3).
 """
 
 from __future__ import annotations
