@@ -36,9 +36,10 @@ MOTION_TIMEOUT = 5.0
 
 
 class TappedBus(VirtualBus):
-    """The driver's virtual bus, noting each frame it sends or receives with the monotonic
-    time it did: the moment the driver's load meter stamps the frame, give or take the one
-    frame each driver thread has between the two.
+    """The driver's virtual bus, noting each frame it sends or receives with the time it did.
+
+    The monotonic time: the moment the driver's load meter stamps the frame, give or take the
+    one frame each driver thread has between the two.
     """
 
     def __init__(self, channel: str, seen: list[tuple[float, can.Message]]) -> None:
@@ -143,8 +144,10 @@ class Rig:
             return self.robot.simulator.motor_state(axis).velocity
 
     def steady(self, condition, what: str, agree=lambda a, b: True, count: int = 5):
-        """Return the joints of the last feedback once ``count`` sets in a row delivered from now
-        on, both joints measured, meet ``condition`` and ``agree`` with the first of them.
+        """Return the joints of the last feedback once ``count`` sets in a row are steady.
+
+        Steady: ``count`` sets in a row delivered from now on, both joints measured, meet
+        ``condition`` and ``agree`` with the first of them.
         """
         seen = len(self.feedback)
         found = []

@@ -618,8 +618,9 @@ def markdown_table(cases: tuple[Case, ...] = CASES) -> str:
 
 
 def with_table(document: str, table: str | None = None) -> str:
-    """Return the document with the text between the markers replaced by the table (the markers are
-    appended first if the document has none).
+    """Return the document with the text between the markers replaced by the table.
+
+    The markers are appended first if the document has none.
     """
     table = markdown_table() if table is None else table
     if START_MARKER not in document:

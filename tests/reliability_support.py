@@ -138,8 +138,10 @@ class Probe:
 
 
 class Stream:
-    """Publishes ``send()`` at ``rate`` on a thread of its own while open, as a teleop or
-    cmd_vel_node would: the command stays fresh while the test waits for something else.
+    """Publishes ``send()`` at ``rate`` on a thread of its own while open.
+
+    As a teleop or cmd_vel_node would: the command stays fresh while the test waits for
+    something else.
     """
 
     def __init__(self, send: Callable[[], None], rate: float = 50.0) -> None:
@@ -181,8 +183,10 @@ def near(expected: list[float], tolerance: float) -> Callable[[list[float]], boo
 
 
 def settled_since(inbox: Inbox, since: float, condition: Callable[[object], bool]) -> float | None:
-    """When (monotonic) the state of the first message stamped after ``since`` from which on
-    every message satisfies ``condition`` was published; None if the last one does not.
+    """Return when (monotonic) the messages after ``since`` came to satisfy ``condition``.
+
+    That is, when the state of the first message stamped after ``since`` from which on every
+    message satisfies ``condition`` was published; None if the last one does not.
 
     By header stamp, not arrival: a reliable reader holds back the samples after a lost
     one until the repair comes, and they then arrive together, long after they were sent.
@@ -201,15 +205,17 @@ def settled_since(inbox: Inbox, since: float, condition: Callable[[object], bool
 
 
 def published_at(msg) -> float:
-    """Return the monotonic time a message was stamped, to compare with this process's
-    time.monotonic() readings.
+    """Return the monotonic time a message was stamped.
+
+    To compare with this process's time.monotonic() readings.
     """
     return stamp_seconds(msg) + time.monotonic() - time.time()
 
 
 class Suite:
-    """cmd_vel_node, driver_node (embedded simulator) and dynamics_node, as bringup runs
-    them, in the test's ``ros`` context; pass None to leave one out, or its overrides.
+    """cmd_vel_node, driver_node (embedded simulator) and dynamics_node, as bringup runs them.
+
+    In the test's ``ros`` context; pass None to leave one out, or its overrides.
     ``truth``: the probe reads sim/ground_truth (see :class:`Probe`).
     """
 

@@ -50,7 +50,7 @@ class Rig:
         return self.network.bus
 
     def start_sync(self, period: float = SYNC_PERIOD) -> None:
-        """The master's SYNC producer, started once."""
+        """Start the master's SYNC producer, once."""
         if not self.sync_running:
             self.network.sync.start(period)
             self.sync_running = True

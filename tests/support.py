@@ -81,8 +81,10 @@ def wait_for(condition: Callable[[], bool], timeout: float, what: str,
 
 
 def status_values(messages: list, suffix: str) -> dict[str, object]:
-    """Return the newest /diagnostics status whose name ends in ``suffix`` among ``messages``
-    (DiagnosticArray): its values, and '_level' and '_message'; {} when there is none.
+    """Return the newest /diagnostics status whose name ends in ``suffix`` among ``messages``.
+
+    ``messages`` are DiagnosticArray. Returned: its values, and '_level' and '_message';
+    {} when there is none.
     """
     for array in reversed(messages):
         for status in array.status:
@@ -128,9 +130,10 @@ class FrameRecorder(can.Listener):
             return [m for t, m in self.frames if m.arbitration_id == can_id and t >= since]
 
     def sent(self, can_id: int, since: float = 0.0) -> list[tuple[float, can.Message]]:
-        """(when it was sent, frame) of every frame with ``can_id`` sent from ``since`` on
-        (monotonic). By the stamp the virtual bus gives a frame as it is sent, not by when
-        this recorder's thread got to it, which a loaded machine can delay.
+        """Return (when it was sent, frame) of every frame with ``can_id`` sent from ``since`` on.
+
+        ``since`` is monotonic. By the stamp the virtual bus gives a frame as it is sent, not
+        by when this recorder's thread got to it, which a loaded machine can delay.
         """
         offset = time.monotonic() - time.time()
         with self._lock:
@@ -140,8 +143,9 @@ class FrameRecorder(can.Listener):
 
     def wait_for(self, can_id: int, predicate: Callable[[can.Message], bool] = lambda m: True,
                  since: float = 0.0, timeout: float = 10.0, what: str = '') -> can.Message:
-        """Return the first frame with ``can_id`` arrived at or after ``since`` matching
-        ``predicate``.
+        """Return the first frame with ``can_id`` arrived at or after ``since`` matching it.
+
+        Matching ``predicate``.
         """
         found: list[can.Message] = []
 
@@ -213,8 +217,10 @@ class Inbox:
 
 
 class SpunContext:
-    """One rclpy context (one DDS participant, as one process has) and the thread, named
-    ``name``, spinning its nodes on an executor of ``executor_class``.
+    """One rclpy context and the thread spinning its nodes on an executor.
+
+    The context is one DDS participant, as one process has; the thread is named ``name``,
+    and the executor is of ``executor_class``.
     """
 
     def __init__(self, domain_id: int, name: str,
@@ -268,8 +274,9 @@ class RosHarness:
         return self._system.add(node)
 
     def node(self, name: str) -> Node:
-        """Return a plain node, in its own participant, for the test's publishers and
-        subscriptions.
+        """Return a plain node for the test's publishers and subscriptions.
+
+        The node is in its own participant.
         """
         return self._probe.add(Node(name, context=self._probe.context))
 

@@ -42,7 +42,9 @@ def test_quick_benchmark_succeeds_writing_the_table_and_json(tmp_path):
 
 
 def test_quick_latency_benchmark_succeeds_for_every_place_the_twist_comes_from(tmp_path):
-    """The Twist published in bringup's process (benchmarks/bringup_with_teleop.py), from
+    """Check that the quick latency benchmark succeeds for every place the Twist comes from.
+
+    The Twist published in bringup's process (benchmarks/bringup_with_teleop.py), from
     another process into bringup, and into one process per node: each run matched Twists to
     RPDO1 frames and the table gives each sent-at-once figure its target, or none.
     """

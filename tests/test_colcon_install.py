@@ -1,6 +1,8 @@
-"""The workspace builds with colcon as on a full Jazzy install, the install tree has what
-`ros2 run` and `ros2 launch` look for (ament resource index, share/, lib/<pkg>/<exe>), and
-`colcon test` runs each package's unit tests (src/<pkg>/test/).
+"""The workspace builds with colcon, installs what ros2 finds, and `colcon test` runs.
+
+It builds as on a full Jazzy install, the install tree has what `ros2 run` and
+`ros2 launch` look for (ament resource index, share/, lib/<pkg>/<exe>), and `colcon test`
+runs each package's unit tests (src/<pkg>/test/).
 """
 
 from __future__ import annotations

@@ -1,4 +1,6 @@
-"""Configuration files agree with the parameter tables the nodes declare, the README lists
+"""Configuration files and README agree with the parameter tables, and the demo runs.
+
+Configuration files agree with the parameter tables the nodes declare, the README lists
 every parameter, every node keeps the tables' run-time rule, and the demo that `make run`
 starts drives its path and reports.
 """

@@ -1,7 +1,8 @@
-"""The real DriveController against the emulated drives on a python-can virtual bus (the
-rig of controller_rig.py). Expected values are derived by hand in the comments: with 4096
-increments per motor turn and gear ratio 4, one roller radian is 16384/2π = 2607.5946
-increments; the roller's rated torque is 4 × 0.12 = 0.48 N·m.
+"""The real DriveController against the emulated drives on a python-can virtual bus.
+
+The bus is the rig of controller_rig.py. Expected values are derived by hand in the
+comments: with 4096 increments per motor turn and gear ratio 4, one roller radian is
+16384/2π = 2607.5946 increments; the roller's rated torque is 4 × 0.12 = 0.48 N·m.
 """
 
 from __future__ import annotations

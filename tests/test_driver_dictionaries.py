@@ -46,8 +46,9 @@ NMT_RESET_COMMUNICATION = 0x82
 
 
 class LossyBus(can.BusABC):
-    """A virtual bus that loses every frame from the ids in ``deaf_to`` (a stuck SDO server,
-    say): what the driver on it does not hear, it must survive.
+    """A virtual bus that loses every frame from the ids in ``deaf_to``.
+
+    A stuck SDO server, say: what the driver on it does not hear, it must survive.
     """
 
     def __init__(self, channel: str, deaf_to: frozenset[int]) -> None:

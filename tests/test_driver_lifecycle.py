@@ -1,8 +1,9 @@
-"""The managed driver (driver_lifecycle_node), driven through its ~/change_state and
-~/get_state services as `ros2 lifecycle set` and Nav2's lifecycle manager drive it, on its
-embedded simulator: configure moves nothing, activate enables, deactivate stops and ignores
-setpoints while joint_states go on, cleanup closes the bus, shutdown stops safely; a
-configure no drive answers fails and stays unconfigured.
+"""The managed driver (driver_lifecycle_node), driven through its lifecycle services.
+
+Its ~/change_state and ~/get_state services, as `ros2 lifecycle set` and Nav2's lifecycle
+manager drive it, on its embedded simulator: configure moves nothing, activate enables,
+deactivate stops and ignores setpoints while joint_states go on, cleanup closes the bus,
+shutdown stops safely; a configure no drive answers fails and stays unconfigured.
 """
 
 from __future__ import annotations

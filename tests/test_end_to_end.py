@@ -82,8 +82,10 @@ def ready(arrays: list) -> bool:
 
 
 class PathDriver:
-    """Publishes the reference path on cmd_vel at 20 Hz, as a teleop or planner would, and
-    integrates the commands as they were sent (where they lead if handled without delay).
+    """Publishes the reference path on cmd_vel at 20 Hz, and integrates the commands sent.
+
+    It publishes as a teleop or planner would, and integrates the commands as they were sent
+    (where they lead if handled without delay).
     """
 
     def __init__(self, probe, stamped: bool) -> None:

@@ -1,4 +1,6 @@
-"""CachedWaitSetExecutor (omniball_kinematics.ros.cached_wait_set_executor): what rclpy's
+"""CachedWaitSetExecutor: what rclpy's SingleThreadedExecutor does, the wait set kept.
+
+CachedWaitSetExecutor (omniball_kinematics.ros.cached_wait_set_executor) does what rclpy's
 SingleThreadedExecutor does, with the wait set kept between waits. Each test runs with both
 executors: the cached one must behave as rclpy's does. make_executor
 (omniball_kinematics.ros.executor) runs it only on the rclpy it was verified on, and the

@@ -1,6 +1,7 @@
-"""Hostile input to cmd_vel_node and to the parameter tables (issue 26), sent over real DDS
-from other participants as a user's tools would: the node lives, nothing moves that should
-not, and the WARN or refusal says what was wrong.
+"""Hostile input to cmd_vel_node and to the parameter tables (issue 26).
+
+Sent over real DDS from other participants as a user's tools would: the node lives,
+nothing moves that should not, and the WARN or refusal says what was wrong.
 """
 
 from __future__ import annotations

@@ -1,6 +1,8 @@
-"""Hostile input to dynamics_node (issue 26, items 3, 4 and 6, and its crash item 1 for this
-node), sent over real DDS from another participant as a user's tools would: the node lives,
-/odom and the feedforward are not ruined, and the WARN or ERROR says what was wrong.
+"""Hostile input to dynamics_node (issue 26, items 3, 4 and 6, and its crash item 1).
+
+Crash item 1 is for this node. The input is sent over real DDS from another participant
+as a user's tools would: the node lives, /odom and the feedforward are not ruined, and the
+WARN or ERROR says what was wrong.
 
 R = 25 mm, α = π/4: Δφ = (1, 1) rad moves K·2 = 0.0353553 m ahead, K = (√2/2) R. Stamps
 of the "real" samples are taken from the probe's clock, the system clock dynamics_node
@@ -62,8 +64,9 @@ def counted(rig: Rig, suffix: str, expected: dict[str, int], what: str) -> dict[
 
 
 class Stream:
-    """A sender on the probe's executor, publishing ``make()`` at ``rate`` Hz, as a driver
-    or an IMU does; stopped on exit.
+    """A sender on the probe's executor, publishing ``make()`` at ``rate`` Hz.
+
+    As a driver or an IMU does; stopped on exit.
     """
 
     def __init__(self, rig: Rig, publisher, make, rate: float) -> None:
@@ -297,7 +300,9 @@ def test_set_pose_fails_on_absurd_values_and_odom_stays_finite(ros):
 
 # -- item 1 for dynamics_node: no field of a message can end the node --------------------
 def test_stamps_that_are_no_time_fail_to_end_the_executable(ros):
-    """Before: a setpoint stamped sec = −1 raised ValueError in Time(nanoseconds=…) and the
+    """Check that stamps that are no time fail to end the executable.
+
+    Before: a setpoint stamped sec = −1 raised ValueError in Time(nanoseconds=…) and the
     process exited; a joint sample so stamped did the same in the next odometry tick.
     """
     config = REPO / 'src/omniball_dynamics/config/dynamics_node.yaml'

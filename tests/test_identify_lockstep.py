@@ -1,5 +1,7 @@
-"""make identify's lockstep run (benchmarks/identify.py): the plant, the drives' velocity
-loops and dynamics_node's feedforward stepped together, without ROS or a scheduler.
+"""make identify's lockstep run (benchmarks/identify.py).
+
+The plant, the drives' velocity loops and dynamics_node's feedforward stepped together,
+without ROS or a scheduler.
 
 What it must show, each against a figure derived apart from it:
 

@@ -69,8 +69,9 @@ class Received:
 
 def publish_from_a_timer(node: Node, publisher, messages: list[JointState],
                          delivered_at_once: list[bool], received: Received) -> None:
-    """Publish one message per 10 ms tick from the executor thread, noting whether the
-    subscription's callback had run before publish() returned.
+    """Publish one message per 10 ms tick from the executor thread.
+
+    Noting whether the subscription's callback had run before publish() returned.
     """
     pending = iter(messages)
 

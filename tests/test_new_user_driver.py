@@ -119,8 +119,9 @@ class DelayedClock:
 
 
 class DelayedReadsDriver(DriverNode):
-    """driver_node whose clock reads are delayed now and then while a set is stamped, and
-    which records (SYNC time, stamp) of each joint_states it publishes.
+    """driver_node whose clock reads are delayed now and then while a set is stamped.
+
+    It records (SYNC time, stamp) of each joint_states it publishes.
     """
 
     def __init__(self, **kwargs) -> None:
@@ -334,8 +335,10 @@ def load_launch(monkeypatch, name: str):
 
 
 def run_launch(module, **arguments: str) -> list[Recorded]:
-    """Return the actions the launch's OpaqueFunction returns for ``arguments`` over the defaults;
-    first the declared arguments, by name, as the launch declared them.
+    """Return the actions the launch's OpaqueFunction returns for ``arguments``.
+
+    ``arguments`` are over the defaults. First the declared arguments, by name, as the
+    launch declared them.
     """
     actions = module.generate_launch_description().args[0]
     declared = {a.args[0]: a.kwargs for a in actions if type(a).__name__ ==

@@ -122,8 +122,10 @@ ROSDEP_KEYS = {
 
 
 def third_party_imports(paths) -> set[str]:
-    """Top-level modules imported by ``paths``, without the standard library's and modules
-    beside the importing file (a test's own helpers).
+    """Return the top-level modules imported by ``paths``, with no stdlib or neighbour modules.
+
+    Without the standard library's and modules beside the importing file (a test's own
+    helpers).
     """
     names = set()
     for path in paths:

@@ -49,8 +49,9 @@ SOCKETCAND_DRIVER = {'can_interface': 'socketcand', 'can_channel': 'can0',
 
 
 class Drives:
-    """Emulated drives on a fresh virtual channel, served by socketcand, and a recorder of
-    every frame on that channel.
+    """Emulated drives on a fresh virtual channel, served by socketcand.
+
+    And a recorder of every frame on that channel.
     """
 
     def __init__(self, name: str, powered_off: tuple[int, ...] = ()) -> None:
@@ -139,8 +140,9 @@ def emcy_codes(wire: FrameRecorder, node_id: int, since: float) -> set[int]:
 
 def longest_silences(server: SocketcandServer, since: float, count: int = 3
                      ) -> list[tuple[float, float]]:
-    """Return the longest gaps between frames the relay received from the master after ``since``:
-    (start, length) in seconds.
+    """Return the longest gaps between frames the relay received from the master after ``since``.
+
+    As (start, length) in seconds.
     """
     times = server.arrival_times(since)
     gaps = sorted(((later - earlier, earlier - since)

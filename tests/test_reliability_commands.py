@@ -203,8 +203,9 @@ def test_cmd_vel_node_dying_fails_to_leave_the_rollers_turning(ros, capfd, recor
 
 
 def zero_sent(wire: FrameRecorder, node_id: int, since: float) -> float | None:
-    """When the first RPDO1 to ``node_id`` with a zero target velocity after ``since`` was
-    sent (its stamp on the bus), None before there is one.
+    """Return when the first RPDO1 to ``node_id`` with a zero target velocity was sent.
+
+    The first after ``since``, by its stamp on the bus; None before there is one.
     """
     for sent, msg in wire.sent(0x200 + node_id, since):
         if len(msg.data) == 6 and int.from_bytes(bytes(msg.data[2:6]), 'little') == 0:

@@ -1,5 +1,7 @@
-"""The reliability table of doc/reliability.md is the table of tests/reliability_cases.py,
-every test it names exists, and every row of issue 6 has its case (no ROS needed).
+"""The reliability table of doc/reliability.md agrees with its cases and with issue 6.
+
+It is the table of tests/reliability_cases.py, every test it names exists, and every row
+of issue 6 has its case (no ROS needed).
 """
 
 from __future__ import annotations

@@ -42,8 +42,10 @@ SAMPLE_LAG = 0.5
 
 
 def left_enabled(wire: FrameRecorder, node_id: int, since: float) -> float | None:
-    """When the drive first reported (TPDO1 statusword, sampled on SYNC) a state other than
-    OPERATION ENABLED after ``since``, by the frame's send stamp; None before it has.
+    """Return when the drive first reported a state other than OPERATION ENABLED after ``since``.
+
+    Reported by TPDO1 statusword, sampled on SYNC; by the frame's send stamp; None before it
+    has.
     """
     for sent, msg in wire.sent(0x180 + node_id, since):
         statusword = int.from_bytes(bytes(msg.data[:2]), 'little')
@@ -66,7 +68,9 @@ def xy(msg) -> tuple[float, float]:
 
 
 def follows_the_truth(probe, since: float, start_odom, start_truth) -> None:
-    """Every odom since ``since`` has moved from ``start_odom`` as the ground truth had from
+    """Check that every odom since ``since`` follows the ground truth.
+
+    Every odom since ``since`` has moved from ``start_odom`` as the ground truth had from
     ``start_truth`` at some moment of the SAMPLE_LAG before its stamp, within 2 cm + 2 %:
     it may lag the truth by that much (see SAMPLE_LAG), never run ahead of it, nor jump.
     """
@@ -202,7 +206,7 @@ def test_drive_fault_fails_to_keep_either_running_and_reset_recovers(ros, capfd,
 
 
 def fault_reported_and_reset(suite: Suite, probe) -> None:
-    """The fault named, enable refused until reset_faults, then running again."""
+    """Check the fault is named, enable refused until reset_faults, then running again."""
     robot = suite.robot
     status = probe.wait_status('roller_1_joint drive',
                                lambda v: v.get('_message') == f'FAULT: {OVER_CURRENT}',
@@ -268,8 +272,10 @@ def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
 
 # -- joint states out of order or repeated --------------------------------------------------------
 class Echo:
-    """Republishes every joint_states message once more (a duplicate) and the one before it
-    again (out of order), as a second path or a replayed bag would.
+    """Republishes every joint_states message once more, and the one before it again.
+
+    Once more is a duplicate, the one before it again is out of order, as a second path or a
+    replayed bag would.
     """
 
     def __init__(self, ros) -> None:

@@ -152,8 +152,10 @@ class Watch:
 
 
 def rollers_at_rest_after(watch: Watch, switched: float, timeout: float = 5.0) -> float:
-    """Seconds from ``switched`` (monotonic) until the rollers were at rest, by the stamp
-    of the joint_states that first said so (its arrival can lag: reliable repairs).
+    """Return the seconds from ``switched`` (monotonic) until the rollers were at rest.
+
+    By the stamp of the joint_states that first said so (its arrival can lag: reliable
+    repairs).
     """
     def rest() -> bool:
         last = watch.joint_states.last()

@@ -89,8 +89,10 @@ def quiet(r: Rig, sets: int = QUIET_SETS) -> None:
 
 
 def eds_without(tmp_path: Path, indices: tuple[int, ...]) -> str:
-    """Return the generic drive's EDS less the objects ``indices`` (their sections and entries in
-    the object lists): a drive that lacks them, for the robot alone.
+    """Return the generic drive's EDS less the objects ``indices``.
+
+    Less their sections and entries in the object lists: a drive that lacks them, for the
+    robot alone.
     """
     text = Path(eds_path('generic')).read_text()
     names = {f'{index:04X}' for index in indices}

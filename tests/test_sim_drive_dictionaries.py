@@ -97,7 +97,9 @@ def abort_code(action) -> int:
 
 
 def start_and_enable(rig: Rig, node_id: int, velocity: int = 0) -> canopen.RemoteNode:
-    """Profile velocity mode, PDOs read back, NMT start (seen in the first TPDO1: a drive
+    """Start and enable a drive: profile velocity mode, PDOs read back, NMT start, enable.
+
+    Profile velocity mode, PDOs read back, NMT start (seen in the first TPDO1: a drive
     without heartbeat says nothing else), then the enable sequence by RPDO1.
     """
     node = rig.nodes[node_id]
