@@ -106,8 +106,9 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
 
 
 def _configurations(scenario: dict[str, object]) -> list[tuple[str, dict]]:
-    """Return the figures of each configuration a scenario ran (a layout, a rate, a traction),
-    without the bookkeeping run_scenarios adds beside them (load average, seconds).
+    """Return the figures of each configuration a scenario ran (a layout, a rate, a traction).
+
+    Without the bookkeeping run_scenarios adds beside them (load average, seconds).
     """
     return [(key, figures) for key, figures in scenario.items() if isinstance(figures, dict)]
 

@@ -1,5 +1,7 @@
-"""bringup with a Twist publisher in its own process, as a teleop or planner composed into
-it would be: the suite's three nodes and :class:`InProcessTeleop` on one executor.
+"""bringup with a Twist publisher in its own process, as a composed teleop or planner would be.
+
+The suite's three nodes and :class:`InProcessTeleop` on one executor, as a teleop or
+planner composed into bringup would be.
 
     .venv/bin/python -m benchmarks.bringup_with_teleop --ros-args -p benchmark_seed:=1
 

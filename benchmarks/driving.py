@@ -14,8 +14,9 @@ COMMAND_RATE = 20.0
 
 
 def path_of_length(length: float) -> tuple[Segment, ...]:
-    """Return the demo's multi-segment path (forward, left, back, diagonal) stretched to
-    ``length``.
+    """Return the demo's multi-segment path stretched to ``length``.
+
+    The path's segments: forward, left, back, diagonal.
     """
     return scaled(PAPER_FIG8_PATH, length)
 

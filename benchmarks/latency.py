@@ -53,8 +53,10 @@ class TwistSent:
 
 def _first_change(frames: list[Rpdo1], times: list[float], after: float,
                   cyclic_only: bool) -> float | None:
-    """Time of the first frame after ``after`` whose target differs from the steady value
-    (None if the value was not steady before or nothing changed in time).
+    """Return the time of the first frame after ``after`` whose target leaves the steady value.
+
+    The target differs from the steady value; None if the value was not steady before or
+    nothing changed in time.
     """
     index = bisect.bisect_right(times, after)
     if index == 0:

@@ -135,8 +135,9 @@ class Probe:
         publisher.publish(Empty())
 
     def wait_for_text(self, topic: str, timeout: float, alive: Callable[[], bool]) -> str:
-        """Return the std_msgs/String published once on ``topic`` with :data:`ANSWER_QOS` (also
-        one published before this call).
+        """Return the std_msgs/String published once on ``topic`` with :data:`ANSWER_QOS`.
+
+        Also one published before this call.
 
         :param alive: False once a suite process died (waiting ends with an error then).
         """
@@ -160,8 +161,9 @@ class Probe:
 
     # -- odometry and ground truth --------------------------------------------------------
     def record_poses(self, topic: str) -> list[tuple[int, float, float]]:
-        """From now on, (stamp [ns], x, y) of every Odometry message on ``topic`` is appended
-        to the returned list (read it after :meth:`stop_recording`).
+        """Record (stamp [ns], x, y) of every Odometry message on ``topic`` from now on.
+
+        Each is appended to the returned list (read it after :meth:`stop_recording`).
         """
         poses: list[tuple[int, float, float]] = []
 

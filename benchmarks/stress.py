@@ -1,6 +1,7 @@
-"""The suite on a loaded machine: one busy process per core (``tests/cpu_load.py``, what
-``make test-stress`` runs beside the tests) while Twists step as in
-:mod:`benchmarks.latency`, into bringup on its simulator.
+"""The suite on a loaded machine: one busy process per core while Twists step.
+
+The busy processes are ``tests/cpu_load.py``, what ``make test-stress`` runs beside the
+tests; the Twists step as in :mod:`benchmarks.latency`, into bringup on its simulator.
 
 Counted from the driver's CAN log: master-loss EMCYs (0x8130, 0x8250) the drives sent,
 every one a false stop (the master was alive); the SYNC period's deviation from 1/f; the
