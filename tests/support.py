@@ -143,9 +143,9 @@ class FrameRecorder(can.Listener):
 
     def wait_for(self, can_id: int, predicate: Callable[[can.Message], bool] = lambda m: True,
                  since: float = 0.0, timeout: float = 10.0, what: str = '') -> can.Message:
-        """Return the first frame with ``can_id`` arrived at or after ``since`` matching it.
+        """Return the first frame with ``can_id`` matching ``predicate``, at or after ``since``.
 
-        Matching ``predicate``.
+        The first frame arrived at or after ``since``.
         """
         found: list[can.Message] = []
 

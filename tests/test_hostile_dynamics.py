@@ -1,8 +1,8 @@
-"""Hostile input to dynamics_node (issue 26, items 3, 4 and 6, and its crash item 1).
+"""Hostile input to dynamics_node (issue 26), sent over real DDS as a user's tools would.
 
-Crash item 1 is for this node. The input is sent over real DDS from another participant
-as a user's tools would: the node lives, /odom and the feedforward are not ruined, and the
-WARN or ERROR says what was wrong.
+Issue 26, items 3, 4 and 6, and its crash item 1 for this node; sent over real DDS from
+another participant as a user's tools would: the node lives, /odom and the feedforward are
+not ruined, and the WARN or ERROR says what was wrong.
 
 R = 25 mm, α = π/4: Δφ = (1, 1) rad moves K·2 = 0.0353553 m ahead, K = (√2/2) R. Stamps
 of the "real" samples are taken from the probe's clock, the system clock dynamics_node

@@ -71,7 +71,7 @@ def publish_from_a_timer(node: Node, publisher, messages: list[JointState],
                          delivered_at_once: list[bool], received: Received) -> None:
     """Publish one message per 10 ms tick from the executor thread.
 
-    Noting whether the subscription's callback had run before publish() returned.
+    Note whether the subscription's callback had run before publish() returned.
     """
     pending = iter(messages)
 

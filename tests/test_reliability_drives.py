@@ -44,8 +44,8 @@ SAMPLE_LAG = 0.5
 def left_enabled(wire: FrameRecorder, node_id: int, since: float) -> float | None:
     """Return when the drive first reported a state other than OPERATION ENABLED after ``since``.
 
-    Reported by TPDO1 statusword, sampled on SYNC; by the frame's send stamp; None before it
-    has.
+    The state is the TPDO1 statusword, sampled on SYNC; the time is the frame's send stamp;
+    None before it has.
     """
     for sent, msg in wire.sent(0x180 + node_id, since):
         statusword = int.from_bytes(bytes(msg.data[:2]), 'little')
@@ -274,8 +274,7 @@ def test_position_wrap_succeeds_keeping_the_odometry_continuous(ros):
 class Echo:
     """Republishes every joint_states message once more, and the one before it again.
 
-    Once more is a duplicate, the one before it again is out of order, as a second path or a
-    replayed bag would.
+    A duplicate, then a message out of order, as a second path or a replayed bag would.
     """
 
     def __init__(self, ros) -> None:

@@ -68,7 +68,7 @@ class DriveErrors:
     def error_code(self, device: DeviceStateMachine) -> int:
         """Return 0x603F: the fault being handled, else the last error reported, else 0.
 
-        The last error reported counts while any is active.
+        The last error reported counts only while any error is active.
         """
         if device.state in (State.FAULT, State.FAULT_REACTION_ACTIVE):
             return device.fault_code

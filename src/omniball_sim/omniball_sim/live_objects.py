@@ -1,8 +1,8 @@
 """The objects an emulated drive computes when they are read instead of storing them.
 
-They are read by SDO or TPDO: statusword, mode display, position, velocity and torque
-actual, error code and error register. canopen asks :meth:`LiveObjects.read` before its
-data store.
+Statusword, mode display, position, velocity and torque actual, error code and error
+register, computed when read by SDO or TPDO. canopen asks :meth:`LiveObjects.read` before
+its data store.
 
 Not thread-safe by itself, like the rest of the drive: its owner serialises every call.
 """

@@ -78,6 +78,6 @@ class NodeGuarding:
         return True
 
     def skip_unobserved(self, seconds: float, now: float) -> None:
-        """Skip ``seconds`` up to ``now`` in which the slave did not run: they do not count."""
+        """Skip ``seconds`` up to ``now``, when the slave did not run: that time does not count."""
         if self._last_request is not None:
             self._last_request = min(now, self._last_request + seconds)

@@ -57,7 +57,7 @@ def bus():
 
 
 def nothing_live(index: int, subindex: int, od: objectdictionary.ODVariable) -> None:
-    """Serve as the read callback of tests without live objects: values come from the store."""
+    """Serve as read callback for tests without live objects: every value comes from the store."""
     return None
 
 
