@@ -56,6 +56,10 @@ AT_REST = 2.0
 #: After the stop command: the rollers come to rest and the last messages arrive.
 SETTLE = 2.0
 START_TIMEOUT = 60.0
+#: The drives' and the master's watch at 1 s, as the tests' rigs have it: slip is measured
+#: here, not the watch, and the shipped 0.35 s heartbeat timeout stopped the drives at
+#: start-up on a machine at load average 4 (the suite with use_imu, 2 cores).
+LENIENT_WATCH = {'heartbeat_timeout': 1.0, 'master_timeout': 1.0}
 ROSOUT_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
 SCENARIOS = {
@@ -147,7 +151,7 @@ def _drive_until(probe, watch: SlipWatch, speed: float, x_end: float, timeout: f
 def run_feature(name: str, workdir: Path) -> dict[str, object]:
     """Run one slip scenario (:data:`SCENARIOS`): latency, both odometries' end errors."""
     floor, speed, feature_x = SCENARIOS[name]
-    with suite_on_own_domain(Layout.ONE_PROCESS, {'use_imu': True, **floor},
+    with suite_on_own_domain(Layout.ONE_PROCESS, {**LENIENT_WATCH, 'use_imu': True, **floor},
                              workdir) as (suite, probe):
         watch = SlipWatch(probe)
         probe.wait_until_driving(START_TIMEOUT, suite.alive)
@@ -185,7 +189,7 @@ def _random_twists(seed: int, limit: float, count: int) -> list[tuple[float, flo
 def run_false_slip(slope_deg: float, seconds: float, workdir: Path) -> dict[str, object]:
     """Drive the demo path and random Twists on a floor that grips; count slip events."""
     slope = math.radians(slope_deg)
-    parameters = {'use_imu': True, 'imu_seed': 11, 'slope_angle': slope}
+    parameters = {**LENIENT_WATCH, 'use_imu': True, 'imu_seed': 11, 'slope_angle': slope}
     if slope_deg:
         parameters['max_linear_accel'] = 1.0
     laps = max(1, round(0.5 * seconds / sum(s.duration for s in PAPER_FIG8_PATH)))
