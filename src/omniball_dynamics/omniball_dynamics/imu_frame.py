@@ -71,8 +71,11 @@ class ImuMounting:
 
 def base_specific_force(force: tuple[float, float], yaw_rate: float, yaw_acceleration: float,
                         mounting: ImuMounting) -> tuple[float, float]:
-    """The in-plane specific force at base_link's origin [m/s²] from an accelerometer's
-    x and y in imu_link: turned into base_link, the lever-arm terms taken off."""
+    """Return the in-plane specific force at base_link's origin [m/s²].
+
+    From an accelerometer's x and y in imu_link: turned into base_link, the lever-arm terms
+    taken off.
+    """
     c, s = math.cos(mounting.yaw), math.sin(mounting.yaw)
     fx = c * force[0] - s * force[1]
     fy = s * force[0] + c * force[1]
@@ -83,8 +86,10 @@ def base_specific_force(force: tuple[float, float], yaw_rate: float, yaw_acceler
 
 def planar_gravity(slope_angle: float, slope_direction: float, heading: float
                    ) -> tuple[float, float]:
-    """What gravity adds to an in-plane specific force on the slope [m/s², base_link]:
-    g sin β along the uphill direction u = Rot(θ)ᵀ (cos ψ, sin ψ) (DESIGN §3)."""
+    """Return what gravity adds to an in-plane specific force on the slope [m/s², base_link].
+
+    g sin β along the uphill direction u = Rot(θ)ᵀ (cos ψ, sin ψ) (DESIGN §3).
+    """
     relative = slope_direction - heading
     along = GRAVITY * math.sin(slope_angle)
     return along * math.cos(relative), along * math.sin(relative)

@@ -19,11 +19,12 @@ The twist variance is not accumulated — a velocity error does not add up — b
 with speed (slip is proportional to speed), on top of a floor.
 
 While the ball slips, or the slip detector refuses the rollers' velocity before it is
-sure (:mod:`omniball_dynamics.slip_detector`), the rollers' motion is not the platform's: a step then moves by the fused velocity times the step's time
-(:class:`FusedMotion`), and the twist is that velocity with its variance. Its error is a
-velocity error that persists from step to step, so the position's standard deviation is
-taken to grow by σ_v Δt at each step (the steps' errors fully correlated: an upper bound)
-on x and y, from the slip's start; with grip back, the rollers' motion is integrated again.
+sure (:mod:`omniball_dynamics.slip_detector`), the rollers' motion is not the platform's:
+a step then moves by the fused velocity times the step's time (:class:`FusedMotion`), and
+the twist is that velocity with its variance. Its error is a velocity error that persists
+from step to step, so the position's standard deviation is taken to grow by σ_v Δt at each
+step (the steps' errors fully correlated: an upper bound) on x and y, from the slip's
+start; with grip back, the rollers' motion is integrated again.
 
 Samples that could not come from a working robot are refused with a reason: a stamp not
 after the last one (out of order or duplicate) or ahead of the reader's clock, a NaN or
@@ -169,7 +170,7 @@ class StampGate:
         return SampleRejection.REANCHORED
 
     def take(self, stamp_ns: int) -> None:
-        """The sample stamped ``stamp_ns`` was used: it is the last one."""
+        """Record that the sample stamped ``stamp_ns`` was used: it is the last one."""
         self.last_ns = stamp_ns
         self.refused_since_ns = None
 
@@ -239,7 +240,7 @@ class OdometryState:
 
 
 def wrap_angle(angle: float) -> float:
-    """The same angle in [−π, π)."""
+    """Return the same angle in [−π, π)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -280,7 +281,7 @@ class RollerOdometry:
     # -- configuration -------------------------------------------------------------------
     def configure(self, kinematics: RollerKinematics, max_roller_speed: float,
                   noise: OdometryNoise) -> None:
-        """New geometry, bound or noise model; the pose and the roller anchor stay."""
+        """Take a new geometry, bound or noise model; the pose and the roller anchor stay."""
         self.kinematics = kinematics
         self.max_roller_speed = float(max_roller_speed)
         self.noise = noise
@@ -326,7 +327,10 @@ class RollerOdometry:
         self._last_yaw_rate = None
 
     def _pose_covariance(self, covariance: np.ndarray | None) -> np.ndarray:
-        """The covariance set_pose takes, its variances floored; InvalidPose if none can be."""
+        """Return the covariance set_pose takes, its variances floored.
+
+        :raises InvalidPose: if none can be taken.
+        """
         if covariance is None:
             return self.noise.minimum_variance * np.eye(3)
         covariance = np.array(covariance, dtype=float)
@@ -443,8 +447,11 @@ class RollerOdometry:
         self._theta_at_last_sample = self._theta
 
     def _step(self, body_dx: float, body_dy: float, fused_growth: float = 0.0) -> None:
-        """Move by the body displacement with the midpoint heading; propagate P, adding
-        ``fused_growth`` [m²] on x and y for a displacement not measured by the rollers."""
+        """Move by the body displacement with the midpoint heading; propagate P.
+
+        Propagating P adds ``fused_growth`` [m²] on x and y for a displacement not measured
+        by the rollers.
+        """
         previous = self._theta_at_last_sample
         midpoint = previous + 0.5 * wrap_angle(self._theta - previous)
         c, s = math.cos(midpoint), math.sin(midpoint)

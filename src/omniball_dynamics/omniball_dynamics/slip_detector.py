@@ -1,5 +1,6 @@
-"""Slip of the ball, measured: the rollers' velocity against the IMU's accelerations
-(DESIGN §3b). The traction margin predicts slip from the demanded force; this measures it.
+"""Slip of the ball, measured: the rollers' velocity against the IMU's accelerations (DESIGN §3b).
+
+The traction margin predicts slip from the demanded force; this measures it.
 
 Model: a linear Kalman filter in base_link, stepped at every IMU sample and corrected by
 every roller sample.
@@ -219,7 +220,7 @@ class SlipDetector:
         self._started = False
 
     def configure(self, config: SlipConfig) -> None:
-        """New gate, time or noise model; the estimate is kept."""
+        """Take a new gate, time or noise model; the estimate is kept."""
         self.config = config
 
     # -- IMU -----------------------------------------------------------------------------
@@ -248,8 +249,10 @@ class SlipDetector:
         return fault
 
     def cannot_measure(self, reason: str) -> None:
-        """The IMU is not to be trusted (bad, silent, switched off): no slip is reported
-        until a good sample and a roller sample start the filter again."""
+        """Mark the IMU as not to be trusted (bad, silent, switched off).
+
+        No slip is reported until a good sample and a roller sample start the filter again.
+        """
         if self._events.started_ns is not None:
             self._end_event(self._events.latest_ns)
         self._initialised = self._outside = False
@@ -366,8 +369,10 @@ class SlipDetector:
         return self.status
 
     def _velocities_since(self, stamp_ns: int) -> list[np.ndarray]:
-        """The filter's velocities at the IMU samples within roller_stamp_uncertainty
-        before ``stamp_ns`` (none after it)."""
+        """Return the filter's velocities at the IMU samples shortly before ``stamp_ns``.
+
+        Those within roller_stamp_uncertainty before ``stamp_ns`` (none after it).
+        """
         start = stamp_ns - round(self.config.roller_stamp_uncertainty / NANOSECONDS)
         return [v for when, v in self._velocities if start <= when <= stamp_ns]
 

@@ -98,7 +98,7 @@ def printed_slope_torque(slope_angles: np.ndarray, parameters: PlatformParameter
 def slope_torque_curve(slope_angles: np.ndarray, kinematics: RollerKinematics,
                        parameters: PlatformParameters, climb_direction: float = 0.0,
                        speed: float = 0.0, acceleration: float = 0.0) -> SlopeTorqueCurve:
-    """The corrected torque of climbing each slope, beside the printed formula.
+    """Return the corrected torque of climbing each slope, beside the printed formula.
 
     The platform moves along ``climb_direction`` (in base_link; 0 is straight ahead) which is
     also the uphill direction, at ``speed`` [m/s] and ``acceleration`` [m/s²] along it. With

@@ -1,5 +1,6 @@
-"""The odometry while the ball slips: it integrates the fused velocity, not the rollers',
-and its position variance grows by σ_v Δt in standard deviation per step.
+"""The odometry while the ball slips: it integrates the fused velocity, not the rollers'.
+
+Its position variance grows by σ_v Δt in standard deviation per step.
 
 R = 25 mm, α = π/4: Δφ = (1, 1) rad is 2 K = 0.0353553 m ahead, K = (√2/2) R.
 """

@@ -1,6 +1,7 @@
-"""The slip detector on synthetic sensor data with a fixed seed: no false slip with the
-ICM-42688-P's noise and a bias on a flat floor and on a 10° slope; a blocked platform and a
-sliding one found in time; bad IMU input never taken for slip.
+"""The slip detector on synthetic sensor data with a fixed seed.
+
+No false slip with the ICM-42688-P's noise and a bias on a flat floor and on a 10° slope; a
+blocked platform and a sliding one found in time; bad IMU input never taken for slip.
 
 The IMU here is written from the definitions alone (not the simulator's model): the mean
 acceleration over each 5 ms sample period plus g sin β u, a constant bias of
@@ -57,8 +58,10 @@ class Rig:
         return float(force[0]), float(force[1])
 
     def run(self, duration: float, imu=None) -> None:
-        """Advance ``duration`` seconds; ``imu`` replaces the IMU's sample (or None to drop
-        it) when given: t → (fx, fy) | None."""
+        """Advance ``duration`` seconds.
+
+        ``imu`` replaces the IMU's sample (or None to drop it) when given: t → (fx, fy) | None.
+        """
         end = self.now_ns + round(duration * 1e9)
         detector = self.detector
         while self.now_ns < end:
@@ -118,7 +121,10 @@ def test_detector_fails_to_report_slip_on_noisy_biased_data(slope, motion):
 
 
 def blocked_after(t_block: float, t_free: float):
-    """The platform at 0.5 m/s along x, held still from t_block to t_free."""
+    """Return the platform's velocity as a function of time t [s].
+
+    0.5 m/s along x, held still from t_block to t_free.
+    """
     def velocity(t: float) -> tuple[float, float]:
         return (0.0, 0.0) if t_block <= t < t_free else (0.5, 0.0)
     return velocity

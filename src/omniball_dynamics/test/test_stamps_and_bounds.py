@@ -1,5 +1,7 @@
-"""Hostile input to the odometry and the feedforward, without ROS: stamps from the future,
-a clock that jumps, and values no robot produces (issue 26, items 4 and 6).
+"""Hostile input to the odometry and the feedforward, without ROS.
+
+Stamps from the future, a clock that jumps, and values no robot produces (issue 26, items 4
+and 6).
 
 R = 25 mm, α = π/4: Δφ = (1, 1) rad moves K·2 = 0.0353553 m ahead, K = (√2/2) R.
 """

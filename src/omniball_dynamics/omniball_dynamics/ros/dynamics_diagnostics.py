@@ -1,5 +1,7 @@
-"""dynamics_node's /diagnostics: the odometry status and the traction status of one
-diagnostics period, from the counters the node keeps for it (its window)."""
+"""dynamics_node's /diagnostics: the odometry status and the traction status.
+
+Each is of one diagnostics period, from the counters the node keeps for it (its window).
+"""
 
 from __future__ import annotations
 
@@ -48,7 +50,7 @@ def new_window() -> dict[str, float]:
 def odometry_status(name: str, window: dict[str, float], elapsed: float,
                     odometry: RollerOdometry, joints_silent_for: float | None, use_imu: bool,
                     tf_status: str, rejected: dict[str, Counter[str]]) -> DiagnosticStatus:
-    """What the odometry integrates, how often, and what it refused.
+    """Report what the odometry integrates, how often, and what it refused.
 
     :param elapsed: length of the window [s].
     :param joints_silent_for: time since the last accepted joint_states [s]; None: none yet.
@@ -96,8 +98,10 @@ def odometry_status(name: str, window: dict[str, float], elapsed: float,
 def traction_status(name: str, window: dict[str, float], elapsed: float, margin: float,
                     torque: tuple[float, float], clamped: int, rejected: Counter[str],
                     slip: SlipStatus | None = None, imu_silences: int = 0) -> DiagnosticStatus:
-    """How close the demanded motion comes to slipping, whether the ball slips (measured),
-    and the feedforward it gives.
+    """Report how close the demanded motion comes to slipping, and whether the ball slips.
+
+    Whether the ball slips is measured. It also reports the feedforward the demanded motion
+    gives.
 
     :param margin: the traction margin of the last setpoint.
     :param torque: the last feedforward torques [N·m].

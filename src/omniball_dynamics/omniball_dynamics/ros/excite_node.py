@@ -1,5 +1,6 @@
-"""excite: drive the running suite through ``cmd_vel`` with an exciting trajectory, and
-record what it does into a rosbag2 (``identify excite``; DESIGN §3a).
+"""excite: drive the running suite with an exciting trajectory, recording what it does.
+
+It drives through ``cmd_vel`` and records into a rosbag2 (``identify excite``; DESIGN §3a).
 
 Waits until ``joint_states`` carries both rollers (both drives are up), then publishes Twist on
 ``cmd_vel`` at :data:`COMMAND_RATE` along :class:`~omniball_dynamics.identification.
@@ -54,8 +55,10 @@ EXCITE_PARAMETERS: tuple[ParameterSpec, ...] = (
 
 
 class ExciteNode(Node):
-    """Records, waits for the drives, drives the excitation, stops; ``finished`` is set
-    with True when the bag is complete, False when the drives never came up.
+    """Records, waits for the drives, drives the excitation, stops.
+
+    ``finished`` is set with True when the bag is complete, False when the drives never came
+    up.
 
     :param duration: [s] of motion; output: the bag directory; storage: 'mcap' or 'sqlite3'.
     """
