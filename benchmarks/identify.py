@@ -65,6 +65,9 @@ PLANT_FILE = REPO / 'src/omniball_sim/config/plant_table1_friction.yaml'
 #: The plant's weighed mass: Table 1's 15 kg.
 PLANT_MASS = 15.0
 EXCITE_TIMEOUT_MARGIN = 60.0
+#: [s] the recorder waits for both drives: on a loaded machine the driver's SDO
+#: configuration of the emulated drives retries for 20 s and more.
+EXCITE_START_TIMEOUT = 120.0
 #: The round trip waits (up to QUIET_WAIT seconds) for the load average to fall below one
 #: per core: the suite's 100 Hz loop on a machine busy with more starves, and drops samples.
 QUIET_WAIT = 300.0
@@ -106,9 +109,10 @@ def excite_on_plant(bag: Path, duration: float, overrides: dict[str, object],
     try:
         result = subprocess.run(
             [str(VENV_BIN / 'identify'), 'excite', '--duration', str(duration), '--output',
-             str(bag), '--ros-args', '--params-file', str(shared_config_path())],
+             str(bag), '--ros-args', '--params-file', str(shared_config_path()), '-p',
+             f'excite_start_timeout:={yaml_float(EXCITE_START_TIMEOUT)}'],
             env=env, cwd=REPO, capture_output=True, text=True,
-            timeout=duration + EXCITE_TIMEOUT_MARGIN)
+            timeout=EXCITE_START_TIMEOUT + duration + EXCITE_TIMEOUT_MARGIN)
         (workdir / 'excite.out').write_text(result.stdout + result.stderr)
         if result.returncode != 0:
             print(suite.output_tail())
