@@ -1,6 +1,7 @@
-"""``make identify``: identify a simulated robot that is not the configured model, and show
-that the identified model serves it better (issue 21). Also the fit's speed for ``make
-bench``.
+"""``make identify``: identify a simulated robot that is not the configured model.
+
+It also shows that the identified model serves it better (issue 21). Also the fit's speed
+for ``make bench``.
 
 1. The suite (bringup, embedded simulator) runs with the configured model (the paper's
    11 kg, no friction) on a plant that differs: ``plant_table1_friction.yaml`` (Table 1's
@@ -104,8 +105,8 @@ def excite_on_plant(bag: Path, duration: float, overrides: dict[str, object],
     lease = DomainLease()
     env = _env(lease.domain_id)
     workdir.mkdir(parents=True, exist_ok=True)
-    suite = Suite(Layout.ONE_PROCESS, env, {'plant_params_file': str(PLANT_FILE),
-                                             **overrides}, workdir)
+    suite = Suite(Layout.ONE_PROCESS, env,
+                  {'plant_params_file': str(PLANT_FILE), **overrides}, workdir)
     try:
         result = subprocess.run(
             [str(VENV_BIN / 'identify'), 'excite', '--duration', str(duration), '--output',
@@ -124,7 +125,7 @@ def excite_on_plant(bag: Path, duration: float, overrides: dict[str, object],
 
 
 def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """The value of ``values`` in force at each of ``stamps`` (the latest one not after)."""
+    """Return the value of ``values`` in force at each of ``stamps`` (the latest not after)."""
     index = np.searchsorted(source_stamps, stamps, side='right') - 1
     held = values[np.clip(index, 0, None)]
     held[index < 0] = np.nan
@@ -133,9 +134,12 @@ def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> 
 
 def tracking_figures(bag: Path, model: PlatformModel,
                      cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
-    """A run's errors, both rollers, from its first setpoint on (:func:`errors_of`), and
-    ``joint_rate`` [Hz]: the rate at which /joint_states came, which shows whether the
-    suite kept up with its control_rate on this machine."""
+    """Return a run's errors (:func:`errors_of`) and ``joint_rate`` [Hz].
+
+    The errors are of both rollers, from the run's first setpoint on; ``joint_rate`` is the
+    rate at which /joint_states came, which shows whether the suite kept up with its
+    control_rate on this machine.
+    """
     joints = read_joint_states(bag).samples
     setpoints = read_joint_states(bag, '/roller_setpoints', require_effort=False).samples
     feedforward = read_joint_states(bag, '/feedforward_torque', require_effort=False).samples
@@ -152,7 +156,9 @@ def tracking_figures(bag: Path, model: PlatformModel,
 
 def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointSamples,
               model: PlatformModel, cutoff: float) -> dict[str, float]:
-    """- ``velocity_rms`` [rad/s]: setpoint in force at each joint sample − measured;
+    """Return the RMS of three errors of a run.
+
+    - ``velocity_rms`` [rad/s]: setpoint in force at each joint sample − measured;
     - ``torque_rms`` [N·m]: measured torque − what ``model`` (the one the run used)
       predicts from the measured motion, both filtered alike as the fit does;
     - ``feedforward_rms`` [N·m]: measured torque − the feedforward in force, raw: that is
@@ -176,11 +182,12 @@ def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointS
 
 def lockstep_figures(model: PlatformModel, duration: float, setpoint_rate: float | None
                      ) -> dict[str, float]:
-    """The run of :func:`excite_on_plant` without its scheduler: the same excitation, plant
-    and drive velocity loops (1 ms steps, as the embedded simulator integrates), and
-    dynamics_node's :class:`SetpointFeedforward` with ``model``, advanced in lockstep, so
-    no stalled thread delays a setpoint or a sample. Its errors are what the model and the
-    drive loop make of the excitation, on any machine.
+    """Return the errors of the run of :func:`excite_on_plant` without its scheduler.
+
+    The same excitation, plant and drive velocity loops (1 ms steps, as the embedded
+    simulator integrates), and dynamics_node's :class:`SetpointFeedforward` with ``model``,
+    advanced in lockstep, so no stalled thread delays a setpoint or a sample. Its errors are
+    what the model and the drive loop make of the excitation, on any machine.
 
     ``setpoint_rate`` [Hz]: cmd_vel_node's setpoints, taken by the drives at each SYNC
     (control_rate) and measured at it, as over CAN; None: the reference and the
@@ -234,7 +241,7 @@ def lockstep_figures(model: PlatformModel, duration: float, setpoint_rate: float
 
 
 def model_from(path: Path, overrides: dict[str, object] | None = None) -> PlatformModel:
-    """The model a parameter file (and overrides over it) gives the suite."""
+    """Return the model a parameter file (and overrides over it) gives the suite."""
     values = yaml.safe_load(path.read_text())['/**']['ros__parameters']
     values = {**values, **(overrides or {})}
     return PlatformModel(RollerKinematics(values['roller_radius'], values['roller_angle']),
@@ -242,16 +249,18 @@ def model_from(path: Path, overrides: dict[str, object] | None = None) -> Platfo
 
 
 def _plant_values() -> dict[str, object]:
-    """The suite's shared file with the plant file over it, as the simulator reads them."""
+    """Return the suite's shared file with the plant file over it, as the simulator reads them."""
     shared = yaml.safe_load(shared_config_path().read_text())['/**']['ros__parameters']
     plant = yaml.safe_load(PLANT_FILE.read_text())['/**']['ros__parameters']
     return {**shared, **plant}
 
 
 def plant_model() -> PlatformModel:
-    """The simulator's plant as a model: the plant file over the suite's shared file, the
-    rotor inertia reflected to the roller (gear² J_rotor added to I_W) as the simulator
-    adds it."""
+    """Return the simulator's plant as a model.
+
+    The plant file over the suite's shared file, the rotor inertia reflected to the roller
+    (gear² J_rotor added to I_W) as the simulator adds it.
+    """
     values = _plant_values()
     reflected = values['gear_ratio'] ** 2 * values['motor_rotor_inertia']
     parameters = PlatformParameters.from_values(
@@ -261,7 +270,7 @@ def plant_model() -> PlatformModel:
 
 
 def plant_truth() -> dict[str, float]:
-    """The identifiable quantities of the simulator's plant (:func:`plant_model`)."""
+    """Return the identifiable quantities of the simulator's plant (:func:`plant_model`)."""
     model = plant_model()
     parameters = model.parameters
     return {'roller_inertia': float(model.inertia_matrix[0, 0]),
@@ -272,8 +281,10 @@ def plant_truth() -> dict[str, float]:
 
 def round_trip(duration: float, workdir: Path, without_steps: bool = False
                ) -> dict[str, object]:
-    """Steps 1-5 of the module docstring; prints as it goes, returns the figures.
-    ``without_steps`` adds the lockstep run with a reference refreshed every 1 ms."""
+    """Run steps 1-5 of the module docstring; print as it goes, return the figures.
+
+    ``without_steps`` adds the lockstep run with a reference refreshed every 1 ms.
+    """
     workdir.mkdir(parents=True, exist_ok=True)
     first, second = workdir / 'configured.bag', workdir / 'identified.bag'
     identified = workdir / 'identified.yaml'
@@ -351,8 +362,11 @@ def print_figures(title: str, figures: dict[str, dict[str, float]]) -> None:
 
 
 def fit_speed(workdir: Path, minutes: float = 10.0, rate: float = 100.0) -> dict[str, float]:
-    """Seconds and peak memory of ``identify fit`` on a bag of ``minutes`` at ``rate``,
-    written by rosbags (MCAP) from the model's inverse dynamics, in a process of its own."""
+    """Return the seconds and peak memory of ``identify fit``, in a process of its own.
+
+    The fit is on a bag of ``minutes`` at ``rate``, written by rosbags (MCAP) from the model's
+    inverse dynamics.
+    """
     bag = workdir / f'fit_speed_{minutes:g}min.bag'
     if not bag.exists():
         _write_speed_bag(bag, minutes, rate)

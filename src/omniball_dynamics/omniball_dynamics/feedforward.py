@@ -63,7 +63,7 @@ class SetpointFeedforward:
         self._acceleration = np.zeros(2)
 
     def configure(self, model: PlatformModel, time_constant: float) -> None:
-        """New model or filter; the filter state and the last setpoint stay."""
+        """Take a new model or filter; the filter state and the last setpoint stay."""
         self.model = model
         self.time_constant = float(time_constant)
 
@@ -75,7 +75,7 @@ class SetpointFeedforward:
 
     def update(self, stamp_ns: int, roller_speeds: tuple[float, float], heading: float,
                now_ns: int | None = None) -> Feedforward | SampleRejection:
-        """The torque for this setpoint, or why the setpoint was refused.
+        """Return the torque for this setpoint, or why the setpoint was refused.
 
         :param stamp_ns: setpoint time [ns].
         :param roller_speeds: desired (w1, w2) [rad/s].

@@ -90,8 +90,9 @@ _DEFAULTS = defaults(PLATFORM_PARAMETERS)
 
 @dataclass(frozen=True)
 class PlatformParameters:
-    """Physical parameters; the defaults, those of :data:`PLATFORM_PARAMETERS`, reproduce
-    the paper's §5.2 values.
+    """Physical parameters.
+
+    The defaults, those of :data:`PLATFORM_PARAMETERS`, reproduce the paper's §5.2 values.
 
     The paper leaves C_rr, μ_T, λ and the slope unstated; the defaults here are assumptions:
     C_rr = 0.02 (rubber on concrete), μ_T = 0.8 (dry rubber on concrete), λ = 0.5 (the
@@ -123,7 +124,7 @@ class PlatformParameters:
 
     @classmethod
     def table1(cls, **overrides: float) -> PlatformParameters:
-        """The 15 kg robot of Table 1: the difference goes to the platform mass."""
+        """Return the 15 kg robot of Table 1: the difference goes to the platform mass."""
         base = cls(**overrides)
         wheels = base.mass_active_wheel + base.mass_passive_wheels
         return replace(base, mass_platform=TABLE1_TOTAL_MASS - wheels)
@@ -208,7 +209,7 @@ class PlatformModel:
         self.grip_limit = p.traction_coefficient * p.active_wheel_load_share * self.normal_force
 
     def uphill_direction(self, heading: float) -> np.ndarray:
-        """u = Rot(θ)ᵀ (cos ψ, sin ψ): the uphill unit vector in base_link."""
+        """Return u = Rot(θ)ᵀ (cos ψ, sin ψ): the uphill unit vector in base_link."""
         relative = self.parameters.slope_direction - heading
         return np.array([math.cos(relative), math.sin(relative)])
 
@@ -225,8 +226,10 @@ class PlatformModel:
         return self.friction_with_slope(roller_speeds)[0]
 
     def friction_with_slope(self, roller_speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(τ_f, ∂τ_f/∂w) per roller [N·m, N·m·s/rad], ∂τ_f/∂w = b + c (1 − σ²) / w_s:
-        what an implicit integrator of τ_f needs, σ evaluated once for both."""
+        """Return (τ_f, ∂τ_f/∂w) per roller [N·m, N·m·s/rad], ∂τ_f/∂w = b + c (1 − σ²) / w_s.
+
+        What an implicit integrator of τ_f needs, σ evaluated once for both.
+        """
         w = np.asarray(roller_speeds, dtype=float)
         sign = smooth_sign(w)
         b = self.parameters.roller_viscous_friction

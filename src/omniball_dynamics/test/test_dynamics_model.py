@@ -284,11 +284,11 @@ def test_feedforward_succeeds_following_a_new_model():
     # Reconfigured to a 0.2 rad slope straight ahead: the static term 0.378852 N·m appears.
     ff = SetpointFeedforward(model(), time_constant=0.0)
     ff.configure(model(slope_angle=0.2), 0.0)
-    assert ff.update(0, (0.0, 0.0), 0.0).torque == pytest.approx([0.378852, 0.378852],
-                                                                   abs=1e-6)
+    assert ff.update(0, (0.0, 0.0), 0.0).torque == pytest.approx(
+        [0.378852, 0.378852], abs=1e-6)
     ff.reset()
-    assert ff.update(0, (0.0, 0.0), 0.0).torque == pytest.approx([0.378852, 0.378852],
-                                                                   abs=1e-6)
+    assert ff.update(0, (0.0, 0.0), 0.0).torque == pytest.approx(
+        [0.378852, 0.378852], abs=1e-6)
 
 
 def test_table1_mass_succeeds_scaling_the_static_torque():

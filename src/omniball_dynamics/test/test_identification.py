@@ -49,8 +49,10 @@ def excitation(duration: float = 120.0, kinematics: RollerKinematics = QUARTER) 
 def simulated(duration: float = 120.0, plant: PlatformParameters = PLANT,
               kinematics: RollerKinematics = QUARTER, seed: int = 1,
               velocity: np.ndarray | None = None) -> JointSamples:
-    """Joint samples of the plant following the excitation (or ``velocity``), exactly by
-    inverse dynamics, with torque noise."""
+    """Return joint samples of the plant following the excitation (or ``velocity``).
+
+    Computed exactly by inverse dynamics, with torque noise.
+    """
     if velocity is None:
         t = np.arange(int(duration * RATE)) / RATE
         velocity = excitation(duration, kinematics).velocity(t)

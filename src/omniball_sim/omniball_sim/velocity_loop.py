@@ -62,7 +62,7 @@ class VelocityLoopParameters:
 
 
 def velocity_loop_parameters_from(values: dict[str, object]) -> VelocityLoopParameters:
-    """VelocityLoopParameters from a dictionary named as in :data:`VELOCITY_LOOP_PARAMETERS`."""
+    """Read VelocityLoopParameters from a dict named as in :data:`VELOCITY_LOOP_PARAMETERS`."""
     return VelocityLoopParameters(kp=float(values['velocity_loop_kp']),
                                   ki=float(values['velocity_loop_ki']),
                                   max_current=float(values['max_current']))

@@ -114,8 +114,10 @@ def read_joint_states(path: str | Path, topic: str = '/joint_states',
 
 
 def _roller_values(msg, joints: tuple[str, str]) -> tuple[float, ...] | str:
-    """(p1, p2, w1, w2, τ1, τ2) of a JointState (NaN for a field left empty, as REP 103's
-    "unknown"), or the reason it has none."""
+    """Return (p1, p2, w1, w2, τ1, τ2) of a JointState, or the reason it has none.
+
+    NaN for a field left empty, as REP 103's "unknown".
+    """
     names = list(msg.name)
     try:
         index = [names.index(joint) for joint in joints]

@@ -26,7 +26,7 @@ from omniball_dynamics.platform_model import PlatformModel
 
 
 def _share(text: str) -> float:
-    """A share of a limit: a number in (0, 1]."""
+    """Parse a share of a limit: a number in (0, 1]."""
     value = float(text)
     if not 0.0 < value <= 1.0:
         raise argparse.ArgumentTypeError(f'{text} is not in (0, 1]')

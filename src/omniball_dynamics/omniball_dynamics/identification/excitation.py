@@ -40,8 +40,11 @@ MIN_DURATION = 2.0 * RAMP + 1.0
 
 @dataclass(frozen=True)
 class Limits:
-    """What the trajectory stays within: platform speed [m/s] and acceleration [m/s²],
-    roller speed [rad/s], and the traction margin [-] it keeps."""
+    """What the trajectory stays within.
+
+    Platform speed [m/s] and acceleration [m/s²], roller speed [rad/s], and the traction
+    margin [-] it keeps.
+    """
 
     max_linear_speed: float
     max_linear_accel: float

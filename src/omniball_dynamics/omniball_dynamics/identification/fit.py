@@ -1,5 +1,7 @@
-"""Least-squares fit of τ = Y θ on prepared segments, its statistics, a held-out check, and
-the parameter values that reproduce the identified products (:mod:`.regressor`).
+"""Least-squares fit of τ = Y θ on prepared segments.
+
+Also its statistics, a held-out check, and the parameter values that reproduce the
+identified products (:mod:`.regressor`).
 
 Statistics: θ̂ = argmin ‖Y θ − τ‖ (columns scaled to unit norm first, which is also the
 matrix whose condition number is reported); residual variance s² = ‖r‖² / (n − p); the
@@ -79,10 +81,12 @@ class Identification:
         return next(e for e in self.estimates if e.name == name)
 
 
-def stacked(regressor: Regressor, prepared: Prepared) -> tuple[np.ndarray, np.ndarray,
-                                                             np.ndarray]:
-    """(time [s] per row, Y rows (2N, p), τ rows (2N,)) of all segments, roller by roller;
-    Y's columns filtered as the torques (:mod:`.samples`)."""
+def stacked(regressor: Regressor, prepared: Prepared
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return (time [s] per row, Y rows (2N, p), τ rows (2N,)) of all segments.
+
+    Roller by roller; Y's columns filtered as the torques (:mod:`.samples`).
+    """
     times, rows, torques = [], [], []
     width = len(regressor.names)
     for segment in prepared.segments:
@@ -238,8 +242,10 @@ def split(result: Identification, configured: PlatformParameters,
 
 
 def significant(value: float, error: float) -> str:
-    """``value`` to the digit of the second significant figure of ``error``: no digits
-    that the data does not determine."""
+    """Format ``value`` to the digit of the second significant figure of ``error``.
+
+    No digits that the data does not determine.
+    """
     if not (math.isfinite(error) and error > 0.0):
         return f'{value:.6g}'
     decimals = max(0, 1 - int(math.floor(math.log10(error))))
@@ -247,7 +253,7 @@ def significant(value: float, error: float) -> str:
 
 
 def table(result: Identification) -> str:
-    """The identified quantities, statistics and validation as the user reads them."""
+    """Format the identified quantities, statistics and validation as the user reads them."""
     lines = [f'{"quantity":<18} {"value":>12} {"std error":>10} {"95 % interval":>25}  '
              f'unit       meaning']
     for e in result.estimates:

@@ -52,9 +52,9 @@ def configured_values(path: str | Path | None) -> dict[str, Value]:
     return values
 
 
-def configured_model_inputs(values: dict[str, Value]) -> tuple[RollerKinematics,
-                                                                 PlatformParameters]:
-    """The kinematics and platform parameters named by ``values``.
+def configured_model_inputs(values: dict[str, Value]
+                            ) -> tuple[RollerKinematics, PlatformParameters]:
+    """Return the kinematics and platform parameters named by ``values``.
 
     :raises IdentificationError: a geometry that gives no roller Jacobian.
     """
@@ -66,8 +66,11 @@ def configured_model_inputs(values: dict[str, Value]) -> tuple[RollerKinematics,
 
 
 def yaml_float(value: float) -> str:
-    """``value`` as a YAML 1.1 float: PyYAML and ROS 2's parameter parser take ``5e-05``
-    for a string, so the mantissa always has a point (``5.0e-05``)."""
+    """Format ``value`` as a YAML 1.1 float.
+
+    PyYAML and ROS 2's parameter parser take ``5e-05`` for a string, so the mantissa always
+    has a point (``5.0e-05``).
+    """
     text = repr(value)
     mantissa, _, exponent = text.partition('e')
     if exponent and '.' not in mantissa:

@@ -141,15 +141,21 @@ class Regressor:
 
 @dataclass(frozen=True)
 class ExcitationCheck:
-    """How well a run excites each column: RMS in the column's unit, and the share of
-    it that the other columns do not explain (1 = orthogonal to them, 0 = collinear)."""
+    """How well a run excites each column.
+
+    RMS in the column's unit, and the share of it that the other columns do not explain
+    (1 = orthogonal to them, 0 = collinear).
+    """
 
     rms: dict[str, float]
     independence: dict[str, float]
 
     def shortfalls(self) -> list[str]:
-        """The reasons, one per quantity the run does not identify, with the motion that
-        would; empty when every column is excited."""
+        """Return the reasons, one per quantity the run does not identify.
+
+        Each comes with the motion that would identify it. The list is empty when every
+        column is excited.
+        """
         reasons = []
         for name, rms in self.rms.items():
             independence = self.independence[name]

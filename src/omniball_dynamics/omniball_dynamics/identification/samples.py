@@ -41,8 +41,11 @@ GAP_PERIODS = 5.0
 
 @dataclass(frozen=True)
 class JointSamples:
-    """Samples of both rollers as read: stamp [ns], position [rad], velocity [rad/s],
-    effort [N·m]; arrays of shape (N,) and (N, 2)."""
+    """Samples of both rollers as read.
+
+    Stamp [ns], position [rad], velocity [rad/s], effort [N·m]; arrays of shape (N,) and
+    (N, 2).
+    """
 
     stamps_ns: np.ndarray
     positions: np.ndarray

@@ -15,10 +15,10 @@ is importable and ``publish_tf`` is set, and /diagnostics once a second. Service
 
 Every message is checked before it is used, and a refused one is counted by source and
 reason (/diagnostics lists the counts) and named in a WARN, at most one a second per
-source, reason and kind of malformed message, that quotes a bounded part of it. No field of a message, however
-hostile, can raise in a callback: stamps before 1970 or with nanosec ≥ 10⁹ are refused,
-joint messages follow :mod:`omniball_kinematics.joint_message`, and every number has the
-bound of :mod:`omniball_dynamics.odometry`.
+source, reason and kind of malformed message, that quotes a bounded part of it. No field of
+a message, however hostile, can raise in a callback: stamps before 1970 or with nanosec
+≥ 10⁹ are refused, joint messages follow :mod:`omniball_kinematics.joint_message`, and every
+number has the bound of :mod:`omniball_dynamics.odometry`.
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ from omniball_kinematics.joint_message import (QUOTE_LIMIT, JointMessageFault, c
 from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
-                                                  IntraProcessSubscription)
+                                                   IntraProcessSubscription)
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 
@@ -86,15 +86,18 @@ SOURCES = ('joint_states', 'imu', 'roller_setpoints', 'set_pose')
 
 
 def stamp_nanoseconds(stamp: TimeMsg) -> int | None:
-    """A header stamp [ns]; None for one no clock gives (builtin_interfaces/Time: nanosec
-    below 10⁹; rclpy's Time: not before 1970), which would raise in a conversion later."""
+    """Return a header stamp [ns]; None for one no clock gives.
+
+    A clock gives nanosec below 10⁹ (builtin_interfaces/Time) and no time before 1970
+    (rclpy's Time); any other stamp would raise in a conversion later.
+    """
     if stamp.sec < 0 or not 0 <= stamp.nanosec < 1_000_000_000:
         return None
     return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def seconds(nanoseconds: int) -> str:
-    """A stamp for a log line, to the nanosecond (a float of 1.7e9 s keeps only µs)."""
+    """Format a stamp for a log line, to the nanosecond (a float of 1.7e9 s keeps only µs)."""
     return f'{nanoseconds // 1_000_000_000}.{nanoseconds % 1_000_000_000:09d} s'
 
 
@@ -218,8 +221,10 @@ class DynamicsNode(Node):
             self._tf_status = 'publishing'
 
     def _stamp(self, source: str, stamp: TimeMsg, now_ns: int) -> int | None:
-        """A message's stamp [ns], an unset (zero) one meaning now; None (refused, counted)
-        for one that is no time."""
+        """Return a message's stamp [ns], an unset (zero) one meaning now.
+
+        None (refused, counted) for one that is no time.
+        """
         nanoseconds = stamp_nanoseconds(stamp)
         if nanoseconds is None:
             self._refuse(source, BAD_STAMP, f'stamp sec={stamp.sec}, nanosec={stamp.nanosec} '
@@ -229,8 +234,11 @@ class DynamicsNode(Node):
 
     # -- refusals ------------------------------------------------------------------------
     def _refuse(self, source: str, reason: str, detail: str, variant: str = '') -> None:
-        """Count a refused message of ``source`` by ``reason`` and name it in a WARN, at most
-        one a second for each ``reason`` and ``variant`` (a kind of malformed message)."""
+        """Count a refused message of ``source`` by ``reason`` and name it in a WARN.
+
+        The WARN comes at most one a second for each ``reason`` and ``variant`` (a kind of
+        malformed message).
+        """
         self._rejected[source][reason] += 1
         self._window['setpoint rejections' if source == 'roller_setpoints'
                      else 'odometry rejections'] += 1
@@ -252,7 +260,7 @@ class DynamicsNode(Node):
 
     def _refuse_sample(self, source: str, reason: SampleRejection, stamp_ns: int,
                        now_ns: int, detail: str) -> None:
-        """A sample the odometry or the feedforward refused; an ERROR if it re-anchored."""
+        """Report a sample the odometry or the feedforward refused; an ERROR if it re-anchored."""
         lead = (stamp_ns - now_ns) * NANOSECONDS
         if reason is SampleRejection.REANCHORED:
             self._rejected[source][reason.value] += 1
@@ -354,7 +362,7 @@ class DynamicsNode(Node):
             self._fuse_imu(stamp_ns, msg, 0.0 if rate is None else rate)
 
     def _fuse_imu(self, stamp_ns: int, msg: Imu, rate: float) -> None:
-        """The IMU's in-plane specific force at base_link's origin into the slip detector."""
+        """Feed the IMU's in-plane specific force at base_link's origin into the slip detector."""
         variance = msg.linear_acceleration_covariance[0]
         variance = variance if math.isfinite(variance) and 0.0 < variance <= MAX_VARIANCE \
             else None
@@ -510,7 +518,8 @@ class DynamicsNode(Node):
         """Last word on shutdown: zero feedforward, so no drive keeps a stale torque offset.
 
         Waits (bounded) until the readers have it: the process ends right after, and a
-        sample not yet delivered then is lost with the publisher."""
+        sample not yet delivered then is lost with the publisher.
+        """
         self._publish_torque(self.get_clock().now().to_msg(), (0.0, 0.0))
         self._torque_publisher.wait_for_all_acked(Duration(seconds=SHUTDOWN_ACK_TIMEOUT))
 
@@ -533,7 +542,7 @@ class DynamicsNode(Node):
 
 
 def planar_covariance(covariance: np.ndarray) -> list[float]:
-    """A 3×3 covariance over (x, y, yaw) spread into ROS's 6×6 row-major list."""
+    """Spread a 3×3 covariance over (x, y, yaw) into ROS's 6×6 row-major list."""
     full = np.zeros((6, 6))
     np.fill_diagonal(full, UNOBSERVED_VARIANCE)
     index = (0, 1, 5)
