@@ -33,7 +33,7 @@ from geometry_msgs.msg import PoseWithCovarianceStamped, Quaternion, TransformSt
 from nav_msgs.msg import Odometry
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
@@ -73,6 +73,12 @@ UNOBSERVED_VARIANCE = MAX_VARIANCE
 #: An IMU silent for this long no longer steers the heading: it is held (and its variance
 #: grows with distance) until the IMU speaks again.
 IMU_TIMEOUT = 0.5
+#: The imu reader: best effort, as sensor data is published, but 50 deep (250 ms at 200 Hz)
+#: where rclpy's sensor-data profile keeps 5 (25 ms). An IMU publishes on its own clock
+#: whatever this node's executor does; every sample lost while the executor is busy is
+#: integrated as the mean of the next one, and a few lost in a row were enough for the slip
+#: detector to see slip that was not there.
+IMU_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: An orientation quaternion this far from unit norm is not an orientation (an IMU that
 #: leaves it zero without setting covariance[0] = -1).
 QUATERNION_NORM_TOLERANCE = 0.1
@@ -197,7 +203,7 @@ class DynamicsNode(Node):
     def _setup_imu(self) -> None:
         if self._params['use_imu'] and self._imu_subscription is None:
             self._imu_subscription = self.create_subscription(Imu, 'imu', self._on_imu,
-                                                              qos_profile_sensor_data)
+                                                              IMU_QOS)
         elif not self._params['use_imu'] and self._imu_subscription is not None:
             self.destroy_subscription(self._imu_subscription)
             self._imu_subscription = None
