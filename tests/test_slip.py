@@ -92,7 +92,7 @@ class SlipSuite:
                                       'slip measured (imu and rollers fused)')
 
     def status_after(self, since: float, what: str) -> dict:
-        """The traction status of the messages that arrived after ``since`` (monotonic)."""
+        """Return the traction status of the messages that arrived after ``since`` (monotonic)."""
         return traction_after(self.probe.diagnostics, since, what)
 
 
@@ -297,8 +297,11 @@ def test_launch_slip_succeeds_putting_the_floor_features_on_and_use_imu(monkeypa
 
 # -- bad IMU input ----------------------------------------------------------------------------
 class Feed:
-    """dynamics_node alone, fed by the test: rollers at 0.5 m/s ahead (100 Hz) and an IMU
-    (200 Hz) of a platform that follows them, until ``bad`` says otherwise."""
+    """dynamics_node alone, fed by the test: rollers and an IMU of a platform following them.
+
+    Rollers at 0.5 m/s ahead (100 Hz) and an IMU (200 Hz) of a platform that follows them,
+    until ``bad`` says otherwise.
+    """
 
     def __init__(self, ros) -> None:
         self.node = ros.add(DynamicsNode(context=ros.context, parameter_overrides=[

@@ -70,7 +70,7 @@ def _nodes(context):
     except PackageNotFoundError:
         return nodes
     description = robot_description(Dimensions.from_parameter_file(argument('config')),
-                                     os.path.basename(argument('config')))
+                                    os.path.basename(argument('config')))
     return nodes + [Node(package='robot_state_publisher', executable='robot_state_publisher',
                          namespace=argument('namespace'), output='screen',
                          parameters=[{'robot_description': description}])]

@@ -1,5 +1,7 @@
-"""What the demo records while it drives a reference path, and what it reports after: the
-commanded path, odometry and (on the simulator) ground truth, compared point by point.
+"""What the demo records while it drives a reference path, and what it reports after.
+
+It records, and reports after, the commanded path, odometry and (on the simulator) ground
+truth, compared point by point.
 
 Odometry and ground truth are compared at their header stamps (the time of the
 measurement), not at their arrival, so queueing between the nodes does not count as error.
@@ -32,13 +34,16 @@ class DemoTrack:
     slip_status: list[tuple[float, bool]] = field(default_factory=list)
 
     def commanded(self) -> np.ndarray:
-        """The ideal path (t, x, y): the commanded velocities integrated exactly."""
+        """Return the ideal path (t, x, y): the commanded velocities integrated exactly."""
         times, positions = commanded_positions(self.segments, rate=100.0)
         return np.column_stack((times, positions))
 
     def paired_error(self) -> np.ndarray:
-        """Distance [m] between odometry and ground truth at each odometry sample,
-        ground truth interpolated to the odometry times (empty without ground truth)."""
+        """Return the distance [m] between odometry and ground truth at each odometry sample.
+
+        Ground truth is interpolated to the odometry times; the result is empty without ground
+        truth.
+        """
         if len(self.ground_truth) < 2 or not self.odometry:
             return np.zeros(0)
         truth = np.array(self.ground_truth)
@@ -50,8 +55,10 @@ class DemoTrack:
         return np.hypot(odom[:, 1] - x, odom[:, 2] - y)
 
     def slip_spans(self) -> list[tuple[float, float]]:
-        """(start, end) [s] of each stretch the traction status said ``slipping``; one still
-        open at the last status ends there."""
+        """Return (start, end) [s] of each stretch the traction status said ``slipping``.
+
+        One still open at the last status ends there.
+        """
         spans: list[tuple[float, float]] = []
         start: float | None = None
         for t, slipping in self.slip_status:

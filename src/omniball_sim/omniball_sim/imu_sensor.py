@@ -83,8 +83,11 @@ DEFAULT_ERRORS = ImuErrors.from_values(defaults(IMU_SENSOR_PARAMETERS))
 
 @dataclass(frozen=True)
 class ImuReading:
-    """One sample in imu_link: specific force [m/s²], angular velocity [rad/s], and the
-    variance of each axis's white noise [(m/s²)², (rad/s)²]."""
+    """One sample in imu_link: specific force, angular velocity and noise variances.
+
+    Specific force [m/s²], angular velocity [rad/s], and the variance of each axis's white
+    noise [(m/s²)², (rad/s)²].
+    """
 
     specific_force: tuple[float, float, float]
     angular_velocity: tuple[float, float, float]
@@ -118,9 +121,11 @@ class ImuModel:
     def measure(self, time: float, velocity: tuple[float, float], yaw_rate: float,
                 heading: float, slope_angle: float = 0.0,
                 slope_direction: float = 0.0) -> ImuReading:
-        """The reading at ``time`` [s] of a platform moving at ``velocity`` (base_link,
-        m/s) and ``yaw_rate`` [rad/s] with heading ``heading`` [rad] in odom, on a floor
-        of slope β = ``slope_angle`` whose uphill heading in odom is ``slope_direction``.
+        """Return the reading at ``time`` [s] of a platform moving on a floor.
+
+        The platform moves at ``velocity`` (base_link, m/s) and ``yaw_rate`` [rad/s] with
+        heading ``heading`` [rad] in odom, on a floor of slope β = ``slope_angle`` whose
+        uphill heading in odom is ``slope_direction``.
 
         The first call, and one whose time is not after the last, takes the platform as not
         accelerating (there is no period to average over).

@@ -60,7 +60,7 @@ from omniball_kinematics.parameter_spec import (DRIVE_TRAIN_PARAMETERS, GEOMETRY
                                                 NODE_IDS)
 from omniball_kinematics.ros import diagnostics
 from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
-                                                  IntraProcessSubscription)
+                                                   IntraProcessSubscription)
 from omniball_kinematics.ros.parameters import DeclaredParameters
 from omniball_kinematics.ros.process import run_nodes
 from omniball_sim.floor_features import FLOOR_FEATURE_NAMES, FloorLayout
@@ -119,8 +119,11 @@ class SyncStamps:
         self._lock = threading.Lock()
 
     def stamp(self, sync: int, sync_time: float) -> int | None:
-        """The stamp [ns of ROS time] of the set of SYNC number ``sync``, sent at
-        ``sync_time`` (monotonic) [s]; None for one older than the last stamped."""
+        """Return the stamp [ns of ROS time] of the set of SYNC number ``sync``.
+
+        The set was sent at ``sync_time`` (monotonic) [s]; None for one older than the last
+        stamped.
+        """
         with self._lock:
             if sync <= self._last_sync:
                 return None
@@ -207,10 +210,12 @@ UNIT_PARAMETERS = frozenset(spec.name for spec in GEOMETRY_PARAMETERS + DRIVE_TR
 
 
 class DriverEndpoints:
-    """What driver_node is, whichever node class carries it: its parameters, topics,
-    services and diagnostics, and the controller it opens and closes. Mixed into a Node
-    (:class:`DriverNode`) or a LifecycleNode (``driver_lifecycle_node``), which decides when
-    :meth:`open_driver` and :meth:`close_driver` run."""
+    """What driver_node is, whichever node class carries it.
+
+    Its parameters, topics, services and diagnostics, and the controller it opens and closes.
+    Mixed into a Node (:class:`DriverNode`) or a LifecycleNode (``driver_lifecycle_node``),
+    which decides when :meth:`open_driver` and :meth:`close_driver` run.
+    """
 
     def setup_driver(self) -> None:
         """Declare everything; no bus is opened yet."""
@@ -272,8 +277,11 @@ class DriverEndpoints:
         return reason
 
     def open_driver(self, **overrides: object) -> None:
-        """Open the bus (or start the simulator) and start the controller, which configures
-        the drives; ``overrides`` replace ControllerSettings fields (enabling policy)."""
+        """Open the bus (or start the simulator) and start the controller.
+
+        The controller configures the drives; ``overrides`` replace ControllerSettings fields
+        (enabling policy).
+        """
         if self.unit_refusal:
             overrides = {**overrides, 'enable_on_start': False, 'auto_enable': False}
         self.controller = self._build_controller(overrides)
@@ -331,7 +339,7 @@ class DriverEndpoints:
                 'on purpose')
 
     def _make_simulator(self) -> str:
-        """The embedded simulator, its drives not yet powered up (``simulator.start()``)."""
+        """Make the embedded simulator, its drives not yet powered up (``simulator.start()``)."""
         p = self._params
         self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config_from(p.values),
                                            p['drive_eds'])
@@ -343,7 +351,7 @@ class DriverEndpoints:
         self._ground_truth_msg.header.frame_id = p['odom_frame']
         self._ground_truth_msg.child_frame_id = p['base_frame']
         self._odometry_check = OdometryCheck(self, self.simulator.robot.ground_truth,
-                                                p['use_intra_process_comms'])
+                                             p['use_intra_process_comms'])
         self.simulator.robot.set_floor(FloorLayout.from_values(p.values))
         # On a thread of its own, off the executor that takes the setpoints (up to 1 kHz):
         # a 200 Hz timer there delays them.
@@ -368,9 +376,11 @@ class DriverEndpoints:
             control_thread_priority=p['control_thread_priority'])
 
     def _reconfigure(self, changed: set[str]) -> None:
-        """What may change at run time besides max_roller_speed, read at every setpoint: the
-        floor under the embedded simulator's robot (slope, friction, an obstacle, a
-        low-friction patch) and the frames of its ground truth."""
+        """Apply what may change at run time besides max_roller_speed, read at every setpoint.
+
+        That is the floor under the embedded simulator's robot (slope, friction, an obstacle, a
+        low-friction patch) and the frames of its ground truth.
+        """
         p = self._params
         if changed & PLATFORM_NAMES and self.simulator is not None:
             self.simulator.robot.set_platform(simulator_config_from(p.values).platform)
@@ -396,8 +406,11 @@ class DriverEndpoints:
             self.controller.set_torque_offsets([0.0] * len(JOINT_NAMES))
 
     def _take(self, topic: str, msg: JointState, values) -> tuple[float, ...] | None:
-        """The message's values in joint order, or None after refusing it (the one rule of
-        every node: both joints, each once, exact names, finite values)."""
+        """Return the message's values in joint order, or None after refusing it.
+
+        Refusing follows the one rule of every node: both joints, each once, exact names,
+        finite values.
+        """
         taken = joint_values(msg.name, values, JOINT_NAMES)
         if isinstance(taken, JointMessageFault):
             reason = Rejected.MALFORMED if taken.malformed else Rejected.NON_FINITE
@@ -471,7 +484,7 @@ class DriverEndpoints:
 
     # -- feedback -------------------------------------------------------------------------
     def _on_feedback(self, feedback: Feedback) -> None:
-        """Controller thread, once per TPDO set: joint_states, then the simulator's truth.
+        """Publish joint_states, then the simulator's truth (controller thread, once per TPDO set).
 
         Published from the controller thread itself (rclpy publishers are thread-safe):
         the measurement goes out the moment it is complete, without waking the executor.
@@ -558,7 +571,7 @@ class DriverEndpoints:
             self._odometry_check = None
 
     def stop_safely(self) -> None:
-        """What the process does at its end (SIGINT, SIGTERM): the drives stopped safely."""
+        """Stop the drives safely: what the process does at its end (SIGINT, SIGTERM)."""
         self.close_driver()
 
     def destroy_node(self) -> None:
@@ -568,8 +581,10 @@ class DriverEndpoints:
 
 
 class DriverNode(DriverEndpoints, Node):
-    """The two roller drives on CAN (or the embedded simulator) as a ROS 2 node, running
-    from the moment it is made."""
+    """The two roller drives on CAN (or the embedded simulator) as a ROS 2 node.
+
+    It runs from the moment it is made.
+    """
 
     def __init__(self, **kwargs) -> None:
         Node.__init__(self, 'driver_node', **kwargs)
