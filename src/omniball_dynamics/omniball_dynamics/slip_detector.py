@@ -73,16 +73,12 @@ FROZEN_SAMPLES = 5
 #: one does over the time since its last sample. Starting afresh after a gap would take the
 #: rollers' velocity as the truth, and lose a slip under way.
 IMU_SILENT_AFTER = 0.5
-#: A roller sample further than this [s] behind the filter's time is not compared: the
+#: A roller sample further than this [s] from the filter's time is not compared then: the
 #: alignment by the last acceleration would be a guess (at the 2 m/s² limit, 0.05 s of it
-#: is already 0.1 m/s, five times the rollers' noise). One ahead of it waits for the IMU.
+#: is already 0.1 m/s, five times the rollers' noise). One ahead of the IMU waits for it.
 MAX_ALIGNMENT = 0.05
-#: A roller sample ahead of the filter's time by more than this [s] (two IMU periods at
-#: 200 Hz) waits for the IMU to come this close: extrapolating the last acceleration any
-#: further made the ends of acceleration ramps look like slip.
-MAX_LEAD = 0.01
-#: Roller samples kept waiting for the IMU (a second at 100 Hz; the IMU is silent, and the
-#: detector unable to measure, after IMU_SILENT_AFTER anyway).
+#: Roller samples kept waiting for a late IMU (a second at 100 Hz; the IMU is silent, and
+#: the detector unable to measure, after IMU_SILENT_AFTER anyway).
 PENDING_ROLLER_SAMPLES = 100
 
 SLIP_GATE = ParameterSpec(
@@ -301,7 +297,7 @@ class SlipDetector:
         self._acceleration = acceleration
         if self._initialised:
             self._step(dt, acceleration, force_variance)
-        while self._pending and (stamp_ns - self._pending[0][0]) * NANOSECONDS >= -MAX_LEAD:
+        while self._pending and self._aligned(self._pending[0][0]):
             self._compare(*self._pending.popleft())
         return None
 
@@ -332,12 +328,12 @@ class SlipDetector:
     def update_rollers(self, stamp_ns: int, velocity: tuple[float, float]) -> SlipStatus:
         """Compare one roller velocity J w [m/s, base_link] with the filter's.
 
-        A sample ahead of the IMU by more than :data:`MAX_LEAD` waits for the IMU samples
-        up to that, and is compared as they come (:meth:`update_imu`). They come late when
-        the executor that takes the IMU's messages falls behind its rate: it takes one
-        message a subscription per wait, so a 200 Hz IMU queues up while 100 Hz
-        joint_states do not. Dropped, no sample would be compared, and a slip would go
-        unseen for as long as the IMU lags.
+        A sample ahead of the IMU waits for the IMU samples up to its stamp, and is compared
+        as they come (:meth:`update_imu`). They come late when the executor that takes the
+        IMU's messages falls behind its rate: it takes one message a subscription per wait,
+        so a 200 Hz IMU queues up while 100 Hz joint_states do not. Compared at once, such
+        a sample would meet the velocity of an earlier time; dropped, none would be
+        compared, and a slip would go unseen for as long as the IMU lags.
         """
         z = np.array(velocity, dtype=float)
         if self._imu_ns is None:
@@ -346,11 +342,17 @@ class SlipDetector:
         if skew < -IMU_SILENT_AFTER:
             self.cannot_measure(f'imu silent for {-skew:.3f} s')
             return self.status
-        if self._pending or skew < -MAX_LEAD:
-            self._pending.append((stamp_ns, z))
-        elif skew <= MAX_ALIGNMENT:
-            self._compare(stamp_ns, z)
+        if self._pending or not self._aligned(stamp_ns):
+            if skew < -MAX_ALIGNMENT:
+                self._pending.append((stamp_ns, z))
+            # One behind the IMU by more than MAX_ALIGNMENT is not compared.
+            return self.status
+        self._compare(stamp_ns, z)
         return self.status
+
+    def _aligned(self, stamp_ns: int) -> bool:
+        """Whether a roller stamp is within MAX_ALIGNMENT of the filter's time."""
+        return abs((self._imu_ns - stamp_ns) * NANOSECONDS) <= MAX_ALIGNMENT
 
     def _compare(self, stamp_ns: int, z: np.ndarray) -> None:
         """Compare a roller velocity with the filter's at its stamp; step the slip events."""

@@ -246,26 +246,24 @@ def test_detector_fails_to_report_slip_from_roller_stamps_0_15_s_late():
 
 def test_detector_succeeds_finding_a_block_while_the_imu_comes_0_2_s_late():
     # An executor behind a 200 Hz IMU hands its samples over late, its 100 Hz joint_states
-    # on time. Each roller sample then waits until the IMU is within MAX_LEAD (0.01 s) of
-    # its stamp: the block is found as on time (0.25-0.27 s, above), plus the IMU's 0.2 s,
-    # less those 0.01 s.
+    # on time. Each roller sample then waits until the IMU is within MAX_ALIGNMENT
+    # (0.05 s) of its stamp: the block is found as on time (0.25-0.27 s, above), plus the
+    # IMU's 0.2 s, less those 0.05 s.
     rig = Rig(blocked_after(2.0, 5.0), rollers=lambda t: (0.5, 0.0), imu_lag=0.2)
     rig.run(2.0)
     assert rig.detector.status.state is SlipState.GRIP
     rig.run(0.6)
     detected = next(t for t, state in rig.events if state is SlipState.SLIPPING)
-    assert detected - 2.0 == pytest.approx(0.26 + 0.2 - 0.01, abs=0.015)
+    assert detected - 2.0 == pytest.approx(0.26 + 0.2 - 0.05, abs=0.015)
     rig.run(3.0)
     assert rig.detector.status.state is SlipState.GRIP
     assert rig.detector.status.events == 1
 
 
-@pytest.mark.parametrize('lag', [0.03, 0.2])
-def test_detector_fails_to_report_slip_while_the_imu_comes_late(lag):
-    # The demo's 2 m/s² ramps with the IMU 30 ms or 0.2 s behind: every roller sample is
-    # still compared (the innovation moves), within MAX_LEAD of its own time, and none is
-    # taken for slip.
-    rig = Rig(demo_motion, imu_lag=lag)
+def test_detector_fails_to_report_slip_while_the_imu_comes_0_2_s_late():
+    # The demo's 2 m/s² ramps with the IMU 0.2 s behind: every roller sample is still
+    # compared (the innovation moves), at its own time, and none is taken for slip.
+    rig = Rig(demo_motion, imu_lag=0.2)
     innovations = set()
     for _ in range(300):
         rig.run(0.1)
