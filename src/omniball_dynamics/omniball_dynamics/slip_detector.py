@@ -73,13 +73,10 @@ FROZEN_SAMPLES = 5
 #: one does over the time since its last sample. Starting afresh after a gap would take the
 #: rollers' velocity as the truth, and lose a slip under way.
 IMU_SILENT_AFTER = 0.5
-#: A roller sample further than this [s] from the filter's time is not compared then: the
+#: A roller sample further than this [s] from the filter's time is not compared: the
 #: alignment by the last acceleration would be a guess (at the 2 m/s² limit, 0.05 s of it
-#: is already 0.1 m/s, five times the rollers' noise). One ahead of the IMU waits for it.
+#: is already 0.1 m/s, five times the rollers' noise).
 MAX_ALIGNMENT = 0.05
-#: Roller samples kept waiting for a late IMU (a second at 100 Hz; the IMU is silent, and
-#: the detector unable to measure, after IMU_SILENT_AFTER anyway).
-PENDING_ROLLER_SAMPLES = 100
 
 SLIP_GATE = ParameterSpec(
     'slip_gate', 4.0,
@@ -221,9 +218,6 @@ class SlipDetector:
         self._velocities: collections.deque[tuple[int, np.ndarray]] = collections.deque()
         #: b has been started from the slope's gravity (it is kept from then on).
         self._started = False
-        #: Roller samples ahead of the IMU by more than MAX_ALIGNMENT, oldest first.
-        self._pending: collections.deque[tuple[int, np.ndarray]] = collections.deque(
-            maxlen=PENDING_ROLLER_SAMPLES)
 
     def configure(self, config: SlipConfig) -> None:
         """Take a new gate, time or noise model; the estimate is kept."""
@@ -261,7 +255,6 @@ class SlipDetector:
         """
         if self._events.started_ns is not None:
             self._end_event(self._events.latest_ns)
-        self._pending.clear()
         self._initialised = self._outside = False
         self._imu_ns = None
         self._reason = reason
@@ -295,15 +288,8 @@ class SlipDetector:
             return None
         self._imu_ns = stamp_ns
         self._acceleration = acceleration
-        if self._initialised:
-            self._step(dt, acceleration, force_variance)
-        while self._pending and self._aligned(self._pending[0][0]):
-            self._compare(*self._pending.popleft())
-        return None
-
-    def _step(self, dt: float, acceleration: np.ndarray, force_variance: float | None) -> None:
-        """Carry the state and its covariance over ``dt`` by one IMU sample."""
-        stamp_ns = self._imu_ns
+        if not self._initialised:
+            return None
         if force_variance is None or force_variance <= 0.0:
             force_variance = self.config.accel_noise_density ** 2 / dt
         transition = np.eye(4)
@@ -317,6 +303,7 @@ class SlipDetector:
         noise = np.diag([force_variance * dt * dt] * 2 +
                         [self.config.accel_bias_random_walk ** 2 * dt] * 2)
         self._p = transition @ self._p @ transition.T + noise
+        return None
 
     def _start_imu(self, stamp_ns: int, acceleration: np.ndarray) -> None:
         self._imu_ns = stamp_ns
@@ -326,38 +313,18 @@ class SlipDetector:
 
     # -- rollers -------------------------------------------------------------------------
     def update_rollers(self, stamp_ns: int, velocity: tuple[float, float]) -> SlipStatus:
-        """Compare one roller velocity J w [m/s, base_link] with the filter's.
-
-        A sample ahead of the IMU waits for the IMU samples up to its stamp, and is compared
-        as they come (:meth:`update_imu`). They come late when the executor that takes the
-        IMU's messages falls behind its rate: it takes one message a subscription per wait,
-        so a 200 Hz IMU queues up while 100 Hz joint_states do not. Compared at once, such
-        a sample would meet the velocity of an earlier time; dropped, none would be
-        compared, and a slip would go unseen for as long as the IMU lags.
-        """
+        """Compare one roller velocity J w [m/s, base_link] with the filter's."""
         z = np.array(velocity, dtype=float)
+        events = self._events
         if self._imu_ns is None:
             return self.status
         skew = (self._imu_ns - stamp_ns) * NANOSECONDS
         if skew < -IMU_SILENT_AFTER:
             self.cannot_measure(f'imu silent for {-skew:.3f} s')
             return self.status
-        if self._pending or not self._aligned(stamp_ns):
-            if skew < -MAX_ALIGNMENT:
-                self._pending.append((stamp_ns, z))
-            # One behind the IMU by more than MAX_ALIGNMENT is not compared.
+        if abs(skew) > MAX_ALIGNMENT:
+            # The IMU is late (or the rollers are): this sample is not compared.
             return self.status
-        self._compare(stamp_ns, z)
-        return self.status
-
-    def _aligned(self, stamp_ns: int) -> bool:
-        """Whether a roller stamp is within MAX_ALIGNMENT of the filter's time."""
-        return abs((self._imu_ns - stamp_ns) * NANOSECONDS) <= MAX_ALIGNMENT
-
-    def _compare(self, stamp_ns: int, z: np.ndarray) -> None:
-        """Compare a roller velocity with the filter's at its stamp; step the slip events."""
-        events = self._events
-        skew = (self._imu_ns - stamp_ns) * NANOSECONDS
         r = self.config.roller_velocity_noise ** 2
         # The current estimate at the roller stamp, by the last acceleration.
         now = self._x[:2] - (self._acceleration - self._x[2:]) * skew
@@ -368,7 +335,7 @@ class SlipDetector:
             self._p[0, 0] = self._p[1, 1] = r
             self._initialised = self._started = True
             self._reason = ''
-            return
+            return self.status
         events.latest_ns = stamp_ns
         innovation = min((z - v for v in self._velocities_since(stamp_ns)),
                          key=lambda y: float(y @ y), default=z - now)
@@ -399,6 +366,7 @@ class SlipDetector:
             self._correct(innovation, s, r)
             if stamp_ns - events.inside_since_ns >= slip_ns:
                 self._end_event(events.inside_since_ns)
+        return self.status
 
     def _velocities_since(self, stamp_ns: int) -> list[np.ndarray]:
         """Return the filter's velocities at the IMU samples shortly before ``stamp_ns``.

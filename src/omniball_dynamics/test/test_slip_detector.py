@@ -37,13 +37,8 @@ class Rig:
     :param rollers: t [s] → J w [m/s]; by default the platform's (the ball grips).
     """
 
-    def __init__(self, platform, rollers=None, slope=(0.0, 0.0), seed=1,
-                 imu_lag: float = 0.0) -> None:
+    def __init__(self, platform, rollers=None, slope=(0.0, 0.0), seed=1) -> None:
         self.platform = platform
-        #: Each IMU sample reaches the detector this long after its stamp [s] (a busy
-        #: executor working through the IMU's queue), the rollers' at once.
-        self.imu_lag_ns = round(imu_lag * 1e9)
-        self._imu_queue: list[tuple[int, tuple[float, float]]] = []
         self.rollers = rollers or platform
         self.gravity = planar_gravity(slope[0], slope[1], 0.0)
         self.rng = np.random.default_rng(seed)
@@ -75,11 +70,8 @@ class Rig:
             if phase % IMU_PERIOD_NS == 0:
                 force = self.imu_sample() if imu is None else imu(self.seconds())
                 if force is not None:
-                    self._imu_queue.append((self.now_ns, force))
-            while self._imu_queue and self._imu_queue[0][0] <= self.now_ns - self.imu_lag_ns:
-                stamp_ns, force = self._imu_queue.pop(0)
-                if detector.check_imu((*force, G, 0.0, 0.0, 0.0)) is None:
-                    detector.update_imu(stamp_ns, force, self.gravity, NOISE ** 2)
+                    if detector.check_imu((*force, G, 0.0, 0.0, 0.0)) is None:
+                        detector.update_imu(self.now_ns, force, self.gravity, NOISE ** 2)
             if phase == ROLLER_OFFSET_NS:
                 z = np.asarray(self.rollers(self.seconds())) + self.rng.normal(0.0, 0.002, 2)
                 status = detector.update_rollers(self.now_ns, (float(z[0]), float(z[1])))
@@ -242,32 +234,3 @@ def test_detector_fails_to_report_slip_from_roller_stamps_0_15_s_late():
     rig = Rig(demo_motion, rollers=lambda t: demo_motion(t - 0.15))
     rig.run(30.0)
     assert rig.detector.status.events == 0, rig.events
-
-
-def test_detector_succeeds_finding_a_block_while_the_imu_comes_0_2_s_late():
-    # An executor behind a 200 Hz IMU hands its samples over late, its 100 Hz joint_states
-    # on time. Each roller sample then waits until the IMU is within MAX_ALIGNMENT
-    # (0.05 s) of its stamp: the block is found as on time (0.25-0.27 s, above), plus the
-    # IMU's 0.2 s, less those 0.05 s.
-    rig = Rig(blocked_after(2.0, 5.0), rollers=lambda t: (0.5, 0.0), imu_lag=0.2)
-    rig.run(2.0)
-    assert rig.detector.status.state is SlipState.GRIP
-    rig.run(0.6)
-    detected = next(t for t, state in rig.events if state is SlipState.SLIPPING)
-    assert detected - 2.0 == pytest.approx(0.26 + 0.2 - 0.05, abs=0.015)
-    rig.run(3.0)
-    assert rig.detector.status.state is SlipState.GRIP
-    assert rig.detector.status.events == 1
-
-
-def test_detector_fails_to_report_slip_while_the_imu_comes_0_2_s_late():
-    # The demo's 2 m/s² ramps with the IMU 0.2 s behind: every roller sample is still
-    # compared (the innovation moves), at its own time, and none is taken for slip.
-    rig = Rig(demo_motion, imu_lag=0.2)
-    innovations = set()
-    for _ in range(300):
-        rig.run(0.1)
-        innovations.add(rig.detector.status.innovation)
-    status = rig.detector.status
-    assert status.events == 0, rig.events
-    assert status.state is SlipState.GRIP and len(innovations) > 250
