@@ -202,8 +202,8 @@ class DynamicsNode(Node):
 
     def _setup_imu(self) -> None:
         if self._params['use_imu'] and self._imu_subscription is None:
-            self._imu_subscription = self.create_subscription(Imu, 'imu', self._on_imu,
-                                                              IMU_QOS)
+            self._imu_subscription = self.create_subscription(Imu, 'imu',
+                                                              self._on_imu_messages, IMU_QOS)
         elif not self._params['use_imu'] and self._imu_subscription is not None:
             self.destroy_subscription(self._imu_subscription)
             self._imu_subscription = None
@@ -324,6 +324,26 @@ class DynamicsNode(Node):
             self._detector.update_rollers(
                 stamp_ns, self._kinematics.body_velocity_scalar(*velocities))
             self._note_slip_state()
+
+    def _on_imu_messages(self, msg: Imu) -> None:
+        """Take one IMU message, then every one waiting behind it in the reader.
+
+        rclpy's executor takes one message a subscription per wait: a 200 Hz IMU queues up
+        behind 100 Hz joint_states whenever the executor falls behind, and the slip
+        detector, which compares a roller sample only with the IMU of its own time (within
+        50 ms), then skips the rollers for as long as the IMU lags: a blocked ball went
+        unseen in bringup. Draining the reader here keeps the IMU as current as the rollers.
+        """
+        self._on_imu(msg)
+        subscription = self._imu_subscription
+        if subscription is None:
+            return
+        with subscription.handle:
+            for _ in range(IMU_QOS.depth):
+                taken = subscription.handle.take_message(Imu, False)
+                if taken is None:
+                    return
+                self._on_imu(taken[0])
 
     def _on_imu(self, msg: Imu) -> None:
         yaw = (quaternion_yaw(msg.orientation) if msg.orientation_covariance[0] != -1.0
