@@ -164,6 +164,18 @@ class BagRecorder:
         self._writer.write(self._connections[topic], received_ns, cdr)
         self.counts[topic] += 1
 
+    def record(self, topic: str, msgtype: str, received_ns: int, cdr: bytes) -> None:
+        """Write one message, declaring its topic with its type on first use.
+
+        Nothing is written once the bag is closed: a subscription can still deliver while
+        its node shuts down.
+        """
+        if self._writer is None:
+            return
+        if topic not in self._connections:
+            self.add_topic(topic, msgtype)
+        self.write(topic, received_ns, cdr)
+
     def close(self) -> None:
         """Finish the bag (metadata.yaml); idempotent."""
         if self._writer is not None:

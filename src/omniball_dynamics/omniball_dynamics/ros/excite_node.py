@@ -17,16 +17,16 @@ import time
 from pathlib import Path
 
 from geometry_msgs.msg import Twist
-from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, qos_profile_sensor_data
+from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message
 from rclpy.task import Future
-from sensor_msgs.msg import Imu, JointState
+from sensor_msgs.msg import JointState
 
 from omniball_dynamics.identification.bag_io import JOINT_NAMES, BagRecorder
 from omniball_dynamics.identification.excitation import Excitation, Limits
 from omniball_dynamics.platform_model import PLATFORM_PARAMETERS, PlatformParameters
+from omniball_dynamics.ros.bag_recording import SUITE_TOPICS, record_topics
 from omniball_kinematics.command_limiter import MAX_LINEAR_ACCEL, MAX_LINEAR_SPEED
 from omniball_kinematics.parameter_spec import (GEOMETRY_PARAMETERS, MAX_ROLLER_SPEED,
                                                 ParameterSpec)
@@ -34,15 +34,6 @@ from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_kinematics.ros.parameters import DeclaredParameters
 
 COMMAND_RATE = 50.0
-#: (relative topic, type, ROS type name, sensor-data QoS): what the bag holds.
-RECORDED = (
-    ('joint_states', JointState, 'sensor_msgs/msg/JointState', False),
-    ('roller_setpoints', JointState, 'sensor_msgs/msg/JointState', False),
-    ('feedforward_torque', JointState, 'sensor_msgs/msg/JointState', False),
-    ('cmd_vel', Twist, 'geometry_msgs/msg/Twist', False),
-    ('odom', Odometry, 'nav_msgs/msg/Odometry', False),
-    ('imu', Imu, 'sensor_msgs/msg/Imu', True),
-)
 
 EXCITE_PARAMETERS: tuple[ParameterSpec, ...] = (
     MAX_LINEAR_SPEED, MAX_LINEAR_ACCEL, MAX_ROLLER_SPEED, *GEOMETRY_PARAMETERS,
@@ -79,10 +70,7 @@ class ExciteNode(Node):
         self._cmd_vel = self.create_publisher(Twist, 'cmd_vel', QoSProfile(depth=10))
         self._twist = Twist()
         self._both_rollers = False
-        for topic, msg_type, type_name, sensor in RECORDED:
-            qos = qos_profile_sensor_data if sensor else QoSProfile(depth=100)
-            self.create_subscription(msg_type, topic, self._recorder_for(
-                self.resolve_topic_name(topic), type_name), qos, raw=True)
+        record_topics(self, self.recorder, SUITE_TOPICS, self._on_recorded)
         self._created = time.monotonic()
         self._start: float | None = None
         self.create_timer(1.0 / COMMAND_RATE, self._on_tick)
@@ -92,15 +80,10 @@ class ExciteNode(Node):
             f'm/s, {e.peak_accel:.2f} m/s², roller {e.peak_roller_speed:.1f} rad/s; '
             f'recording to {output}; waiting for joint_states')
 
-    def _recorder_for(self, topic: str, type_name: str):
-        def record(raw: bytes) -> None:
-            if topic not in self.recorder.counts:
-                self.recorder.add_topic(topic, type_name)
-            self.recorder.write(topic, self.get_clock().now().nanoseconds, raw)
-            if not self._both_rollers and topic.endswith('/joint_states'):
-                names = deserialize_message(raw, JointState).name
-                self._both_rollers = all(joint in names for joint in JOINT_NAMES)
-        return record
+    def _on_recorded(self, topic: str, raw: bytes) -> None:
+        if not self._both_rollers and topic.endswith('/joint_states'):
+            names = deserialize_message(raw, JointState).name
+            self._both_rollers = all(joint in names for joint in JOINT_NAMES)
 
     def _on_tick(self) -> None:
         if self.finished.done():
