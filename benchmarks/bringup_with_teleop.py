@@ -24,9 +24,9 @@ from std_msgs.msg import Empty, String
 
 from benchmarks.latency import SENT_TOPIC, START_TOPIC, step_twists
 from benchmarks.ros_probe import ANSWER_QOS, publish_twist
+from omniball_common.ros.process import run_nodes
 from omniball_driver.ros.bringup import SUITE
 from omniball_driver.shared_config import with_shared_config
-from omniball_kinematics.ros.process import run_nodes
 
 
 class InProcessTeleop(Node):

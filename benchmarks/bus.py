@@ -7,7 +7,7 @@ TPDO2; between cycles the setpoints and feedforward torques sent at once; heartb
 
 Jitter: the periods between the SYNC frames the driver sent, |period − 1/R|.
 Bus load: every logged frame (both directions) at its worst-case stuffed length
-(``omniball_driver.bus_statistics.frame_bits``), over the measurement window, as a share of
+(``omniball_driver.bus.statistics.frame_bits``), over the measurement window, as a share of
 1 Mbit/s. On the virtual bus frames take no wire time, so this is the load the same
 frames would put on a real 1 Mbit/s bus, against its physical limit of 100 %.
 """

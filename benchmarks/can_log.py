@@ -16,8 +16,8 @@ from pathlib import Path
 
 import can
 
-from omniball_driver.bus_statistics import frame_bits
-from omniball_kinematics import cia402
+from omniball_common import cia301
+from omniball_driver.bus.statistics import frame_bits
 
 _RPDO1 = struct.Struct('<Hi')   # controlword, target velocity 0x60FF (DESIGN §4)
 
@@ -65,7 +65,7 @@ def read_frames(path: Path) -> list[Frame]:
 
 def sync_times(frames: list[Frame]) -> list[float]:
     """Return the times of the SYNC frames the driver sent."""
-    return [f.timestamp for f in frames if f.transmitted and f.can_id == cia402.SYNC_COB_ID]
+    return [f.timestamp for f in frames if f.transmitted and f.can_id == cia301.SYNC_COB_ID]
 
 
 def rpdo1_frames(frames: list[Frame], node_id: int) -> list[Rpdo1]:
@@ -75,7 +75,7 @@ def rpdo1_frames(frames: list[Frame], node_id: int) -> list[Rpdo1]:
     (and RPDO2) to every drive and then SYNC, so the last RPDO1 before each SYNC is that
     cycle's; every other RPDO1 went out at once for a new setpoint.
     """
-    cob_id = cia402.RPDO1_BASE + node_id
+    cob_id = cia301.RPDO1_BASE + node_id
     found: list[list] = []
     last_since_sync: int | None = None
     for frame in frames:
@@ -85,7 +85,7 @@ def rpdo1_frames(frames: list[Frame], node_id: int) -> list[Rpdo1]:
             controlword, target = _RPDO1.unpack(frame.data)
             found.append([frame.timestamp, controlword, target, False])
             last_since_sync = len(found) - 1
-        elif frame.can_id == cia402.SYNC_COB_ID and last_since_sync is not None:
+        elif frame.can_id == cia301.SYNC_COB_ID and last_since_sync is not None:
             found[last_since_sync][3] = True
             last_since_sync = None
     return [Rpdo1(*entry) for entry in found]

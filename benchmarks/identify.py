@@ -41,8 +41,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from omniball_common.parameter_spec import defaults
+from omniball_driver.drive.units import DEFAULT_TORQUE_OFFSET_LIMIT
 from omniball_driver.shared_config import shared_config_path
-from omniball_driver.units import DEFAULT_TORQUE_OFFSET_LIMIT
 from omniball_dynamics.feedforward import SetpointFeedforward
 from omniball_dynamics.identification import zero_phase
 from omniball_dynamics.identification.bag_io import read_joint_states
@@ -53,10 +54,9 @@ from omniball_dynamics.identification.regressor import Regressor
 from omniball_dynamics.identification.samples import JointSamples, prepare
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
 from omniball_dynamics.ros.excite_node import EXCITE_PARAMETERS
-from omniball_kinematics.parameter_spec import defaults
 from omniball_kinematics.roller_kinematics import RollerKinematics
-from omniball_sim.platform_simulator import PlatformSimulator
-from omniball_sim.sim_parameters import simulator_config_from
+from omniball_sim.physics.platform_simulator import PlatformSimulator
+from omniball_sim.robot.parameters import simulator_config_from
 
 from benchmarks.ros_probe import REPO, DomainLease
 from benchmarks.suite import Layout, Suite

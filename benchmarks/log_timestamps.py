@@ -15,11 +15,11 @@ from pathlib import Path
 
 import can
 
-from omniball_driver.controller_settings import ControllerSettings
-from omniball_driver.drive_controller import DriveController
-from omniball_driver.embedded_simulator import EmbeddedSimulator
-from omniball_driver.units import DriveUnits
-from omniball_sim.platform_simulator import SimulatorConfig
+from omniball_driver.bus.embedded_simulator import EmbeddedSimulator
+from omniball_driver.controller.drive_controller import DriveController
+from omniball_driver.controller.settings import ControllerSettings
+from omniball_driver.drive.units import DriveUnits
+from omniball_sim.physics.platform_simulator import SimulatorConfig
 
 from benchmarks import stats
 from benchmarks.can_log import read_frames

@@ -9,9 +9,9 @@ import time
 
 import numpy as np
 
-from omniball_kinematics.parameter_spec import ROLLER_ANGLE, ROLLER_RADIUS
+from omniball_common.parameter_spec import ROLLER_ANGLE, ROLLER_RADIUS
 from omniball_kinematics.roller_kinematics import RollerKinematics
-from omniball_sim.platform_simulator import PlatformSimulator, SimulatorConfig
+from omniball_sim.physics.platform_simulator import PlatformSimulator, SimulatorConfig
 
 from benchmarks import stats
 

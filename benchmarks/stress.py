@@ -19,7 +19,7 @@ from benchmarks.can_log import read_frames, sync_times
 from benchmarks.latency import analyse, step_twists
 from benchmarks.ros_probe import load_tests_module
 from benchmarks.suite import Layout, suite_on_own_domain
-from omniball_kinematics import cia402
+from omniball_common import cia301, cia402
 
 MASTER_LOSS = {cia402.EMCY_HEARTBEAT, cia402.EMCY_RPDO_TIMEOUT}
 NODE_IDS = (1, 2)
@@ -52,7 +52,7 @@ def run_once(seconds: float, priority: int, workdir: Path) -> dict[str, object]:
     syncs = [t for t in sync_times(frames) if start <= t <= end]
     deviations = [1e3 * abs(b - a - 1.0 / CONTROL_RATE) for a, b in zip(syncs, syncs[1:])]
     losses = [f for f in frames if not f.transmitted and f.can_id in
-              {cia402.EMCY_BASE + n for n in NODE_IDS} and len(f.data) == 8 and
+              {cia301.EMCY_BASE + n for n in NODE_IDS} and len(f.data) == 8 and
               struct.unpack_from('<H', f.data)[0] in MASTER_LOSS]
     return {'workers': workers, 'load_seconds': seconds, 'priority': priority,
             'false_master_loss_emcys': len(losses),

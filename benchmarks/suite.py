@@ -60,7 +60,7 @@ def peak_rss_bytes(pid: int) -> int | None:
     return None
 
 
-#: Threads the suite names for the OS (omniball_kinematics.thread_names), and what they are.
+#: Threads the suite names for the OS (omniball_common.thread_names), and what they are.
 SIMULATOR_THREAD = 'simulator (emulated drives)'
 NAMED_THREADS = {
     'control-loop': 'control loop',

@@ -22,12 +22,12 @@ import pytest
 from can.interfaces.virtual import VirtualBus
 from support import FrameRecorder, wait_for
 
-from omniball_driver.controller_settings import ControllerSettings
-from omniball_driver.controller_status import Feedback, LinkState
-from omniball_driver.drive_controller import DriveController
+from omniball_driver.controller.drive_controller import DriveController
+from omniball_driver.controller.settings import ControllerSettings
+from omniball_driver.controller.status import Feedback, LinkState
+from omniball_driver.drive.units import DriveUnits
 from omniball_driver.errors import BusUnavailable
-from omniball_driver.units import DriveUnits
-from omniball_sim.virtual_robot import VirtualRobot
+from omniball_sim.robot.virtual_robot import VirtualRobot
 
 UNITS = DriveUnits(encoder_increments_per_rev=4096, gear_ratio=4.0, rated_torque=0.12)
 INCREMENTS_PER_RADIAN = 16384 / (2 * math.pi)

@@ -32,7 +32,7 @@ from support import FrameRecorder, Inbox, stamp_seconds, status_values, wait_for
 from omniball_driver.ros.driver_node import DriverNode
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
 from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
-from omniball_sim.virtual_robot import VirtualRobot
+from omniball_sim.robot.virtual_robot import VirtualRobot
 
 JOINTS = ['roller_1_joint', 'roller_2_joint']
 TIMEOUT = 10.0

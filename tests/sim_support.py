@@ -16,9 +16,9 @@ import can
 import canopen
 from support import FrameRecorder
 
-from omniball_kinematics.cia402 import State, state_from_statusword
-from omniball_sim.drive_eds import eds_path
-from omniball_sim.virtual_robot import VirtualRobot
+from omniball_common.cia402 import State, state_from_statusword
+from omniball_sim.firmware.eds_files import eds_path
+from omniball_sim.robot.virtual_robot import VirtualRobot
 
 SYNC_PERIOD = 0.01
 ENABLE_SEQUENCE = (0x06, 0x07, 0x0F)

@@ -18,12 +18,13 @@ import pytest
 from sensor_msgs.msg import JointState
 from support import REPO, VENV_BIN, Inbox, stop_process
 
-PACKAGES = ('omniball_kinematics', 'omniball_dynamics', 'omniball_sim', 'omniball_driver')
+PACKAGES = ('omniball_common', 'omniball_kinematics', 'omniball_dynamics', 'omniball_sim',
+            'omniball_driver')
 #: BUILD_TIMEOUT bounds the build; pytest-timeout counts the module fixture's setup into the
 #: first test, so its backstop must outlast the build.
 BUILD_TIMEOUT = 600
 pytestmark = pytest.mark.timeout(BUILD_TIMEOUT + 300)
-#: Bounds `colcon test` of the four packages' unit tests (about 10 s on the build machine).
+#: Bounds `colcon test` of the five packages' unit tests (about 10 s on the build machine).
 TEST_TIMEOUT = 300
 
 

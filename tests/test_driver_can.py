@@ -18,8 +18,8 @@ import pytest
 from controller_rig import BOOT_TIMEOUT, INCREMENTS_PER_RADIAN, MOTION_TIMEOUT, Rig
 from support import FrameRecorder
 
-from omniball_driver.controller_status import LinkState
-from omniball_kinematics.cia402 import State, state_from_statusword
+from omniball_common.cia402 import State, state_from_statusword
+from omniball_driver.controller.status import LinkState
 
 
 # -- boot and configuration ---------------------------------------------------------------

@@ -28,17 +28,17 @@ from reliability_cases import bound
 from sensor_msgs.msg import JointState
 from support import FrameRecorder, Inbox, status_values, wait_for
 
-from omniball_driver.controller_settings import ControllerSettings
-from omniball_driver.controller_status import Feedback, LinkState
-from omniball_driver.drive_check import check_drive
-from omniball_driver.drive_controller import DriveController
-from omniball_driver.drive_dictionary import drive_dictionary
-from omniball_driver.drive_link import DriveNode
+from omniball_common.cia402 import State
+from omniball_driver.controller.drive_controller import DriveController
+from omniball_driver.controller.settings import ControllerSettings
+from omniball_driver.controller.status import Feedback, LinkState
+from omniball_driver.drive.dictionary import drive_dictionary
+from omniball_driver.drive.link import DriveNode
+from omniball_driver.drive.units import DriveUnits
 from omniball_driver.ros.driver_node import DriverNode
-from omniball_driver.units import DriveUnits
-from omniball_kinematics.cia402 import State
-from omniball_sim.drive_eds import eds_path
-from omniball_sim.virtual_robot import VirtualRobot
+from omniball_driver.tools.compatibility_report import check_drive
+from omniball_sim.firmware.eds_files import eds_path
+from omniball_sim.robot.virtual_robot import VirtualRobot
 
 UNITS = DriveUnits(encoder_increments_per_rev=4096, gear_ratio=4.0, rated_torque=0.12)
 TIMEOUT = 10.0
@@ -349,7 +349,7 @@ def test_driver_node_succeeds_showing_what_the_minimal_drives_lack(ros):
 
 # -- check_drives ---------------------------------------------------------------------------
 def check_drives(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'omniball_driver.check_drives', *args],
+    return subprocess.run([sys.executable, '-m', 'omniball_driver.tools.check_drives', *args],
                           capture_output=True, text=True, timeout=60)
 
 

@@ -17,8 +17,8 @@ from rclpy.parameter import Parameter
 from reliability_support import Probe, SocketcandServer, Stream, at_rest, near
 from support import ROSOUT_QOS, Inbox, wait_for
 
+from omniball_common.cia402 import State as DriveState
 from omniball_driver.ros.driver_lifecycle_node import DriverLifecycleNode
-from omniball_kinematics.cia402 import State as DriveState
 
 TIMEOUT = 20.0
 SPEED = 5.0        # rad/s at each roller

@@ -19,9 +19,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 from support import REPO, Inbox, start_executable, status_values, stop_process, wait_for
 
+from omniball_common.cia402 import State
+from omniball_common.ros import diagnostics
 from omniball_driver.ros.driver_node import DriverNode
-from omniball_kinematics.ros import diagnostics
-from omniball_kinematics.cia402 import State
 
 JOINTS = ['roller_1_joint', 'roller_2_joint']
 CONFIG = REPO / 'src' / 'omniball_driver' / 'config' / 'driver_node.yaml'

@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_driver_can import Rig
 
-from omniball_driver.frame_check import FrameCheck
-from omniball_driver.position_unwrapper import PositionUnwrapper
-from omniball_driver.units import DriveUnits
+from omniball_driver.bus.frame_check import FrameCheck
+from omniball_driver.drive.position_unwrapper import PositionUnwrapper
+from omniball_driver.drive.units import DriveUnits
 
 UNITS = DriveUnits(encoder_increments_per_rev=4096, gear_ratio=4.0, rated_torque=0.12)
 FINITE = st.floats(allow_nan=False, allow_infinity=False)

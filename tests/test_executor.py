@@ -1,9 +1,9 @@
 """CachedWaitSetExecutor: what rclpy's SingleThreadedExecutor does, the wait set kept.
 
-CachedWaitSetExecutor (omniball_kinematics.ros.cached_wait_set_executor) does what rclpy's
+CachedWaitSetExecutor (omniball_common.ros.cached_wait_set_executor) does what rclpy's
 SingleThreadedExecutor does, with the wait set kept between waits. Each test runs with both
 executors: the cached one must behave as rclpy's does. make_executor
-(omniball_kinematics.ros.executor) runs it only on the rclpy it was verified on, and the
+(omniball_common.ros.executor) runs it only on the rclpy it was verified on, and the
 suite runs on rclpy's own executor anywhere else.
 """
 
@@ -27,15 +27,15 @@ from rclpy.qos import QoSProfile
 from std_msgs.msg import Int32
 from std_srvs.srv import Trigger
 
-from omniball_kinematics.ros import executor as executor_choice
-from omniball_kinematics.ros.cached_wait_set_executor import CachedWaitSetExecutor
-from omniball_kinematics.ros.executor import (make_executor, reason_internals_differ,
-                                              reason_unverified_version)
+from omniball_common.ros import executor as executor_choice
+from omniball_common.ros.cached_wait_set_executor import CachedWaitSetExecutor
+from omniball_common.ros.executor import (make_executor, reason_internals_differ,
+                                          reason_unverified_version)
 from support import Inbox, stop_process, wait_for
 
 #: bringup as its executable runs it, but with no rclpy verified for the cached executor.
 BRINGUP_ON_THE_STOCK_EXECUTOR = (
-    'from omniball_kinematics.ros import executor\n'
+    'from omniball_common.ros import executor\n'
     'executor.VERIFIED_RCLPY = (0, 0)\n'
     'from omniball_driver.ros.bringup import main\n'
     'main()\n')
@@ -323,7 +323,7 @@ SWITCH_INTERVAL_REPORTER = (
     'import sys\n'
     'from rclpy.node import Node\n'
     'from rclpy.task import Future\n'
-    'from omniball_kinematics.ros.process import run_nodes\n'
+    'from omniball_common.ros.process import run_nodes\n'
     'class Reporter(Node):\n'
     '    def __init__(self):\n'
     '        super().__init__("reporter")\n'

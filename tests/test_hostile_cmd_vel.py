@@ -19,15 +19,15 @@ from sensor_msgs.msg import JointState
 from support import (ROSOUT_QOS, Inbox, SpunContext, set_parameter_over_dds, status_values,
                      wait_for)
 
+from omniball_common.parameter_spec import ParameterSpec, Refusal, defaults
+from omniball_common.ros.parameters import DeclaredParameters
 from omniball_driver.ros.driver_node import DriverNode
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS
 from omniball_driver.ros.driver_parameters import cross_check as driver_cross_check
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS
 from omniball_dynamics.ros.dynamics_parameters import cross_check as dynamics_cross_check
-from omniball_kinematics.parameter_spec import ParameterSpec, Refusal, defaults
 from omniball_kinematics.ros.cmd_vel_node import CMD_VEL_PARAMETERS, CmdVelNode
 from omniball_kinematics.ros.cmd_vel_node import cross_check as cmd_vel_cross_check
-from omniball_kinematics.ros.parameters import DeclaredParameters
 
 R = 0.025
 SQRT2 = math.sqrt(2.0)

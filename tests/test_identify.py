@@ -3,7 +3,7 @@
 The executable on bags written by rosbags itself, the parameter file it writes loaded into
 dynamics_node, and the excitation recorded from the running suite.
 
-The plant is the simulator's own (omniball_sim.platform_simulator: DC motors, velocity
+The plant is the simulator's own (omniball_sim.physics.platform_simulator: DC motors, velocity
 loops, platform) with the shipped plant file, Table 1's robot with friction. Its true
 identifiable values, combined by hand (DESIGN §3 with R = 25 mm, r = 75 mm, gear 4, rotor
 1.4e-5 kg·m² reflected as 4² · 1.4e-5 = 2.24e-4 kg·m² at the roller):
@@ -29,8 +29,8 @@ from omniball_dynamics.identification.excitation import Excitation, Limits
 from omniball_dynamics.identification.parameter_file import write_parameter_file
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
 from omniball_kinematics.roller_kinematics import RollerKinematics
-from omniball_sim.platform_simulator import PlatformSimulator
-from omniball_sim.sim_parameters import plant_overrides, simulator_config_from
+from omniball_sim.physics.platform_simulator import PlatformSimulator
+from omniball_sim.robot.parameters import plant_overrides, simulator_config_from
 from support import REPO, Inbox, start_executable, stop_process, wait_for
 
 PLANT_FILE = REPO / 'src/omniball_sim/config/plant_table1_friction.yaml'
@@ -47,7 +47,7 @@ T0 = 1_700_000_000_000_000_000
 
 
 def identify(*arguments: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', 'omniball_dynamics.identification.cli',
+    return subprocess.run([sys.executable, '-m', 'omniball_dynamics.ros.identify',
                            *arguments], capture_output=True, text=True, timeout=120)
 
 
@@ -248,7 +248,7 @@ def test_excite_succeeds_recording_the_running_suite(ros, tmp_path):
     bag = tmp_path / 'excited'
     try:
         result = subprocess.run(
-            [sys.executable, '-m', 'omniball_dynamics.identification.cli', 'excite',
+            [sys.executable, '-m', 'omniball_dynamics.ros.identify', 'excite',
              '--duration', '8', '--output', str(bag), '--storage', 'sqlite3', '--ros-args',
              '--params-file', str(SHARED_CONFIG), '-p', 'excite_start_timeout:=120.0'],
             env=ros.env(), capture_output=True, text=True, timeout=240)

@@ -1,4 +1,4 @@
-"""Intra-process delivery (omniball_kinematics.ros.intra_process) over real DDS.
+"""Intra-process delivery (omniball_common.ros.intra_process) over real DDS.
 
 Nodes of one context are handed each other's messages, once each, while the topic stays
 published for other participants, and a publisher from elsewhere is heard again.
@@ -15,9 +15,9 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
-from omniball_kinematics.ros.cached_wait_set_executor import CachedWaitSetExecutor
-from omniball_kinematics.ros.intra_process import (PUBLISHER_CHECK_PERIOD, IntraProcessPublisher,
-                                                   IntraProcessSubscription)
+from omniball_common.ros.cached_wait_set_executor import CachedWaitSetExecutor
+from omniball_common.ros.intra_process import (PUBLISHER_CHECK_PERIOD, IntraProcessPublisher,
+                                               IntraProcessSubscription)
 from support import SpunContext, wait_for
 
 SPIN_THREAD = 'spin-intra-process'

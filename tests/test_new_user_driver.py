@@ -25,12 +25,12 @@ from sensor_msgs.msg import JointState
 from support import REPO, ROSOUT_QOS, Inbox, stamp_seconds, wait_for
 from test_driver_node import JOINTS, Probe, velocities_near, wait_enabled
 
-from omniball_driver.embedded_simulator import EmbeddedSimulator
+from omniball_common.ros import diagnostics
+from omniball_driver.bus.embedded_simulator import EmbeddedSimulator
 from omniball_driver.errors import BusUnavailable
 from omniball_driver.ros import driver_node
 from omniball_driver.ros.driver_node import (CLOCK_JUMP_BACK, SIMULATED_WARN_PERIOD,
                                              DriverNode, SyncStamps)
-from omniball_kinematics.ros import diagnostics
 
 TIMEOUT = 20.0
 LAUNCH = REPO / 'src' / 'omniball_driver' / 'launch'

@@ -12,7 +12,7 @@ import subprocess
 import pytest
 from support import REPO, VENV_BIN
 
-from omniball_driver import check_drives
+from omniball_driver.tools import check_drives
 
 #: The executables with arguments of their own (the nodes take ROS arguments only).
 TOOLS = ('robot_description', 'check_drives', 'validate', 'demo', 'identify')

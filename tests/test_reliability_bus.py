@@ -26,11 +26,11 @@ from reliability_support import (LENIENT_WATCH, UDP_ONLY, Probe, SocketcandServe
                                  Suite, at_rest, overrides, target_velocities, unique_channel)
 from support import FrameRecorder, start_executable, stop_process, wait_for
 
+from omniball_common.cia402 import State
+from omniball_common.ros import diagnostics
 from omniball_driver.ros.driver_node import DriverNode
-from omniball_kinematics.ros import diagnostics
-from omniball_kinematics.cia402 import State
-from omniball_sim.malformed_frames import frames_towards_drives, frames_towards_master
-from omniball_sim.virtual_robot import VirtualRobot
+from omniball_sim.robot.malformed_frames import frames_towards_drives, frames_towards_master
+from omniball_sim.robot.virtual_robot import VirtualRobot
 
 SPEED = 14.0                      # rad/s at each roller (0.5 m/s straight ahead)
 GEAR = 4.0

@@ -24,7 +24,7 @@ from sensor_msgs.msg import Imu, JointState
 from support import (REPO, FrameRecorder, set_parameter_over_dds, start_executable,
                      status_values, stop_process, wait_for)
 
-from omniball_kinematics.ros import diagnostics
+from omniball_common.ros import diagnostics
 
 CRUISE = 0.5 / (math.sqrt(2.0) * 0.025)     # 14.1421 rad/s at both rollers
 #: Largest setpoint change per cmd_vel_node step at 2 m/s², 50 Hz (dt capped at 2 periods).

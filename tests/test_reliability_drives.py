@@ -27,8 +27,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from support import FrameRecorder, Inbox, stamp_seconds, wait_for
 
-from omniball_kinematics.ros import diagnostics
-from omniball_kinematics.cia402 import State, state_from_statusword
+from omniball_common.cia402 import State, state_from_statusword
+from omniball_common.ros import diagnostics
 
 CRUISE = 0.5 / (math.sqrt(2.0) * 0.025)     # 14.1421 rad/s
 OVER_CURRENT = 'node 0x01: EMCY 0x2310 continuous over-current (error register 0x03)'

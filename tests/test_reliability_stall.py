@@ -27,8 +27,8 @@ from sensor_msgs.msg import JointState
 from sim_support import MASTER_TIMEOUT_MS, TIMEOUT, enable, make_rig, send_rpdo1, tpdo1
 from support import Inbox, start_executable, stop_process, wait_for
 
+from omniball_common.cia402 import State
 from omniball_driver.ros.driver_node import DriverNode
-from omniball_kinematics.cia402 import State
 
 JOINTS = ['roller_1_joint', 'roller_2_joint']
 CRUISE = 0.5 / (math.sqrt(2.0) * 0.025)     # 0.5 m/s: 14.1421 rad/s at both rollers

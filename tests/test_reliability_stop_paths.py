@@ -22,15 +22,15 @@ from controller_rig import Rig
 from reliability_cases import bound
 from support import FrameRecorder, wait_for
 
-from omniball_driver.bus_health import BusHealth
-from omniball_driver.control_loop import ControlLoop
-from omniball_driver.controller_status import LinkState
-from omniball_driver.drive_table import UNWATCHED
-from omniball_driver.feedback_assembly import FeedbackAssembly
-from omniball_driver.units import INT32_MAX, DriveUnits
-from omniball_driver.watchdogs import Watchdogs
-from omniball_kinematics.cia402 import State, state_from_statusword
-from omniball_sim.drive_eds import eds_path
+from omniball_common.cia402 import State, state_from_statusword
+from omniball_driver.controller.bus_health import BusHealth
+from omniball_driver.controller.control_loop import ControlLoop
+from omniball_driver.controller.drive_table import UNWATCHED
+from omniball_driver.controller.feedback_assembly import FeedbackAssembly
+from omniball_driver.controller.status import LinkState
+from omniball_driver.controller.watchdogs import Watchdogs
+from omniball_driver.drive.units import INT32_MAX, DriveUnits
+from omniball_sim.firmware.eds_files import eds_path
 
 CRUISE = 10.0
 #: The feedback sets a test watches for something that must not happen: 50 at the 100 Hz

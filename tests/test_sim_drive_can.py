@@ -16,7 +16,7 @@ import canopen
 import pytest
 from canopen.sdo import SdoAbortedError
 
-from omniball_kinematics.cia402 import State, state_from_statusword
+from omniball_common.cia402 import State, state_from_statusword
 from sim_support import (ENABLE_SEQUENCE, MASTER_TIMEOUT_MS, SDO_TIMEOUT, TIMEOUT, enable,
                          make_rig, operational, send_rpdo1, tpdo1, wait_state)
 from support import wait_for

@@ -21,15 +21,16 @@ from canopen.sdo import SdoAbortedError
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 
-from omniball_kinematics.cia402 import State
-from omniball_sim.drive_eds import (SHIPPED_DICTIONARIES, DriveEdsError, eds_path,
-                                    eds_paths_for, load_drive_dictionary, resolve_drive_eds)
-from omniball_sim.emulated_drive import EmulatedDrive
-from omniball_sim.node_guarding import NodeGuarding
-from omniball_sim.platform_simulator import SimulatorConfig
+from omniball_common.cia402 import State
+from omniball_sim.firmware.eds_files import (SHIPPED_DICTIONARIES, DriveEdsError, eds_path,
+                                             eds_paths_for, load_drive_dictionary,
+                                             resolve_drive_eds)
+from omniball_sim.firmware.emulated_drive import EmulatedDrive
+from omniball_sim.firmware.node_guarding import NodeGuarding
+from omniball_sim.physics.platform_simulator import SimulatorConfig
+from omniball_sim.robot.parameters import DRIVE_EDS_PARAMETER
+from omniball_sim.robot.virtual_robot import VirtualRobot
 from omniball_sim.ros.sim_node import SimNode
-from omniball_sim.sim_parameters import DRIVE_EDS_PARAMETER
-from omniball_sim.virtual_robot import VirtualRobot
 from sim_support import ENABLE_SEQUENCE, Rig, send_rpdo1, tpdo1, wait_state
 from support import FrameRecorder, Inbox, status_values, wait_for
 

@@ -12,7 +12,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 
-from omniball_sim.drive_eds import eds_path
+from omniball_sim.firmware.eds_files import eds_path
 from omniball_sim.ros.sim_node import SimNode
 from support import REPO, Inbox, start_executable, stop_process, wait_for
 

@@ -11,12 +11,12 @@ import time
 
 import pytest
 
+from omniball_common.cia402 import State
 from omniball_driver.ros.driver_node import DriverNode
 from omniball_driver.shared_config import shared_config_path
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
-from omniball_kinematics.cia402 import State
-from omniball_sim.malformed_frames import frames_towards_drives
-from omniball_sim.position_counter import wrap_int32
+from omniball_sim.firmware.position_counter import wrap_int32
+from omniball_sim.robot.malformed_frames import frames_towards_drives
 from sim_support import TIMEOUT, enable, make_rig, send_rpdo1, tpdo1
 from support import REPO, FrameRecorder, wait_for
 

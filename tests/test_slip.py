@@ -34,12 +34,12 @@ from sensor_msgs.msg import Imu, JointState
 from support import ROSOUT_QOS, Inbox, stamp_seconds, status_values, wait_for
 from test_new_user_driver import load_launch, run_launch
 
-from omniball_driver.embedded_simulator import EmbeddedSimulator
+from omniball_common.ros import diagnostics
+from omniball_driver.bus.embedded_simulator import EmbeddedSimulator
 from omniball_driver.ros import driver_node
 from omniball_driver.ros.driver_node import DriverNode
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
-from omniball_kinematics.ros import diagnostics
-from omniball_sim.floor_features import FloorLayout
+from omniball_sim.physics.floor_features import FloorLayout
 from omniball_sim.ros.sim_node import SimNode
 
 G = 9.80665

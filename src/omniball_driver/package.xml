@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>omniball_common</exec_depend>
   <exec_depend>omniball_kinematics</exec_depend>
   <exec_depend>omniball_dynamics</exec_depend>
   <exec_depend>omniball_sim</exec_depend>

@@ -31,8 +31,8 @@ setup(
             'driver_lifecycle_node = omniball_driver.ros.driver_lifecycle_node:main',
             'bringup = omniball_driver.ros.bringup:main',
             'demo = omniball_driver.ros.demo:main',
-            'check_drives = omniball_driver.check_drives:main',
-            'robot_description = omniball_driver.robot_description:main',
+            'check_drives = omniball_driver.tools.check_drives:main',
+            'robot_description = omniball_driver.tools.robot_description:main',
         ],
     },
 )

@@ -27,7 +27,7 @@ setup(
     entry_points={
         'console_scripts': [
             'dynamics_node = omniball_dynamics.ros.dynamics_node:main',
-            'identify = omniball_dynamics.identification.cli:main',
+            'identify = omniball_dynamics.ros.identify:main',
         ],
     },
 )

@@ -8,7 +8,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    # The emulated drives' EDS is read at run time (omniball_sim.drive_eds.eds_path).
+    # The emulated drives' EDS is read at run time (omniball_sim.firmware.eds_files.eds_path).
     package_data={package_name: ['data/*.eds']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),

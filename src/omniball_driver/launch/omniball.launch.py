@@ -16,7 +16,7 @@ sizes, roller angle).
 
 ``slip`` (``none``, ``obstacle``, ``patch``) puts a wall or a low-friction patch on the
 simulator's floor, on the demo path's first leg, and turns on ``use_imu`` so that
-dynamics_node measures the slip (:mod:`omniball_driver.slip_scenarios`); the floor is the
+dynamics_node measures the slip (:mod:`omniball_driver.demo.slip_scenarios`); the floor is the
 simulator's, so on a real bus only ``use_imu`` changes.
 """
 
@@ -28,8 +28,8 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from omniball_driver.robot_description import Dimensions, robot_description
-from omniball_driver.slip_scenarios import SLIP_SCENARIOS
+from omniball_driver.demo.slip_scenarios import SLIP_SCENARIOS
+from omniball_driver.tools.robot_description import Dimensions, robot_description
 
 #: The driver's parameters for each ``sim`` choice: ``true`` selects the simulator's
 #: interface; ``auto`` and ``false`` keep the bus, with or without the fallback.

@@ -1,6 +1,6 @@
 """Decoding what a drive says went wrong: EMCY frames and SDO abort codes.
 
-EMCY codes are described from the CiA 301 / 402 table in ``omniball_kinematics.cia402``
+EMCY codes are described from the CiA 301 / 402 table in ``omniball_common.cia402``
 (shared with the emulated drives); SDO abort codes from canopen's own table.
 """
 
@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 from canopen.sdo.exceptions import SdoAbortedError
 
-from omniball_kinematics.cia402 import EMCY_HEARTBEAT, EMCY_RPDO_TIMEOUT, describe_emcy
+from omniball_common.cia402 import EMCY_HEARTBEAT, EMCY_RPDO_TIMEOUT, describe_emcy
 
 MASTER_LOSS_CODES = frozenset({EMCY_HEARTBEAT, EMCY_RPDO_TIMEOUT})
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from omniball_kinematics.package_files import shipped_file
+from omniball_common.package_files import shipped_file
 
 SHARED_CONFIG_NAME = 'omniball.yaml'
 

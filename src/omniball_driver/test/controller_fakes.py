@@ -14,14 +14,14 @@ from __future__ import annotations
 import dataclasses
 import math
 
-from omniball_driver.controller_settings import ControllerSettings
-from omniball_driver.drive_capabilities import MasterWatch, capabilities
-from omniball_driver.drive_configuration import DriveSetup
-from omniball_driver.drive_dictionary import drive_dictionary
-from omniball_driver.drive_table import DriveRecord, DriveTable
-from omniball_driver.stop_policy import StopPolicy
-from omniball_driver.units import DriveUnits
-from omniball_kinematics.cia402 import State, statusword_for
+from omniball_common.cia402 import State, statusword_for
+from omniball_driver.controller.drive_table import DriveRecord, DriveTable
+from omniball_driver.controller.settings import ControllerSettings
+from omniball_driver.controller.stop_policy import StopPolicy
+from omniball_driver.drive.capabilities import MasterWatch, capabilities
+from omniball_driver.drive.configuration import DriveSetup
+from omniball_driver.drive.dictionary import drive_dictionary
+from omniball_driver.drive.units import DriveUnits
 
 UNITS = DriveUnits(encoder_increments_per_rev=4096, gear_ratio=4.0, rated_torque=0.12)
 INCREMENTS_PER_RADIAN = 16384 / (2 * math.pi)

@@ -8,9 +8,9 @@ import can
 import pytest
 from controller_fakes import GENERIC, PolicyRig, drive_setup, make_operational
 
-from omniball_driver.bus_health import CAN_ERR_BUSOFF, BusHealth
-from omniball_driver.controller_status import LinkState
-from omniball_kinematics.cia402 import POSITION_ACTUAL, TORQUE_ACTUAL, State
+from omniball_common.cia402 import POSITION_ACTUAL, TORQUE_ACTUAL, State
+from omniball_driver.controller.bus_health import CAN_ERR_BUSOFF, BusHealth
+from omniball_driver.controller.status import LinkState
 
 #: Controller problem (linux/can/error.h CAN_ERR_CRTL): an error frame that is not bus-off.
 CAN_ERR_CRTL = 0x04

@@ -13,7 +13,7 @@ import pytest
 from canopen.objectdictionary.datatypes import (INTEGER8, INTEGER16, INTEGER32, UNSIGNED8,
                                                 UNSIGNED16, UNSIGNED32)
 
-from omniball_driver.check_drives import main
+from omniball_driver.tools.check_drives import main
 
 # The objects of a drive the driver can run, with their CiA 402 / CiA 301 types: the six
 # required ones, guarding for the master watch, torque offset and torque actual.

@@ -13,13 +13,13 @@ import can
 import pytest
 from controller_fakes import FakeNetwork, PolicyRig, drive_setup, make_operational
 
-from omniball_driver.bus_health import BusHealth
-from omniball_driver.control_loop import ControlLoop
-from omniball_driver.controller_status import LinkState
-from omniball_driver.drive_link import PositionFeedback, VelocityFeedback
-from omniball_driver.feedback_assembly import FeedbackAssembly
-from omniball_driver.watchdogs import Watchdogs
-from omniball_kinematics.cia402 import State
+from omniball_common.cia402 import State
+from omniball_driver.controller.bus_health import BusHealth
+from omniball_driver.controller.control_loop import ControlLoop
+from omniball_driver.controller.feedback_assembly import FeedbackAssembly
+from omniball_driver.controller.status import LinkState
+from omniball_driver.controller.watchdogs import Watchdogs
+from omniball_driver.drive.link import PositionFeedback, VelocityFeedback
 
 QUICK_STOP, DISABLE_VOLTAGE, ENABLE_OPERATION = 0x02, 0x00, 0x0F
 MASTER_HEARTBEAT = ('frame', 0x77F, b'\x05')          # node 0x7F, NMT OPERATIONAL

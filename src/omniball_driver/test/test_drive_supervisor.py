@@ -14,14 +14,14 @@ import can
 import pytest
 from controller_fakes import FakeNetwork, PolicyRig, drive_setup, make_operational
 
-from omniball_driver.bus_health import BusHealth
-from omniball_driver.controller_status import LinkState
-from omniball_driver.drive_capabilities import IncompatibleDrive, MasterWatch
-from omniball_driver.drive_link import NMT_BOOT_UP, NMT_OPERATIONAL
-from omniball_driver.drive_supervisor import DriveSupervisor
-from omniball_driver.drive_table import UNWATCHED
+from omniball_common import cia301
+from omniball_common.cia402 import State
+from omniball_driver.controller.bus_health import BusHealth
+from omniball_driver.controller.drive_table import UNWATCHED
+from omniball_driver.controller.status import LinkState
+from omniball_driver.controller.supervisor import DriveSupervisor
+from omniball_driver.drive.capabilities import IncompatibleDrive, MasterWatch
 from omniball_driver.errors import BusUnavailable, SdoFailure
-from omniball_kinematics.cia402 import State
 
 NMT_PRE_OPERATIONAL = 0x7F
 ABSENT = SdoFailure(1, 'read', 0x1000, 0, 'timed out after 3 tries')
@@ -104,7 +104,7 @@ def test_configure_fails_for_an_incompatible_drive_until_it_boots_again(rig):
     rig.supervisor.supervise_once()                   # node 2's turn; node 1 is not due
     assert rig.sent() == [('configure', 2), ('start', 2)]
     rig.first.link.configured = drive_setup()
-    rig.heartbeat(1, NMT_BOOT_UP)                     # it booted by itself
+    rig.heartbeat(1, cia301.NMT_BOOT_UP)                     # it booted by itself
     assert rig.first.state is LinkState.UNCONFIGURED
     assert rig.first.problem == 'booted; configuring it' and rig.table.rescheduled.is_set()
     rig.supervisor.supervise_once()
@@ -140,7 +140,7 @@ def test_configured_succeeds_logging_a_drive_that_cannot_watch_the_master(rig, c
 def test_boot_up_succeeds_stopping_both_when_a_running_drive_rebooted(rig):
     for drive in rig.table.drives:
         make_operational(drive, time.monotonic(), State.OPERATION_ENABLED)
-    rig.heartbeat(2, NMT_BOOT_UP)
+    rig.heartbeat(2, cia301.NMT_BOOT_UP)
     assert rig.second.state is LinkState.UNCONFIGURED and rig.second.statusword is None
     assert rig.second.problem == 'rebooted; configuring it'
     assert rig.sent() == [('suspend', 2)]
@@ -161,7 +161,7 @@ def test_heartbeat_succeeds_judging_pre_operational_only_once_settled(rig):
 def test_heartbeat_succeeds_bringing_back_a_lost_drive_at_once(rig):
     rig.first.state, rig.first.lost_reason = LinkState.LOST, 'no heartbeat for 0.36 s'
     rig.first.next_attempt = time.monotonic() + 5.0
-    rig.heartbeat(1, NMT_OPERATIONAL, by_itself=False)
+    rig.heartbeat(1, cia301.NMT_OPERATIONAL, by_itself=False)
     assert rig.first.state is LinkState.UNCONFIGURED and rig.first.lost_reason is None
     assert rig.first.next_attempt <= time.monotonic()
     assert rig.first.problem == 'is back; configuring it'
@@ -169,11 +169,11 @@ def test_heartbeat_succeeds_bringing_back_a_lost_drive_at_once(rig):
 
 def test_heartbeat_fails_to_hurry_a_drive_whose_boot_up_we_asked_for(rig):
     rig.first.next_attempt = later = time.monotonic() + 0.4
-    rig.heartbeat(1, NMT_BOOT_UP, by_itself=False)    # the answer to our reset
+    rig.heartbeat(1, cia301.NMT_BOOT_UP, by_itself=False)    # the answer to our reset
     assert rig.first.next_attempt == later and rig.first.problem is None
     rig.first.state = LinkState.CONFIGURING
     rig.first.backoff.next_delay()
-    rig.heartbeat(1, NMT_BOOT_UP)                     # booted during an attempt
+    rig.heartbeat(1, cia301.NMT_BOOT_UP)                     # booted during an attempt
     assert rig.first.backoff.next_delay() == 0.2      # retried without growing delay
 
 
@@ -181,8 +181,8 @@ def test_heartbeat_succeeds_only_noted_while_shutting_down(rig):
     make_operational(rig.first, time.monotonic())
     with rig.table.lock:
         rig.policy.shut_down()
-    rig.heartbeat(1, NMT_BOOT_UP)
-    assert rig.first.state is LinkState.OPERATIONAL and rig.first.nmt_state == NMT_BOOT_UP
+    rig.heartbeat(1, cia301.NMT_BOOT_UP)
+    assert rig.first.state is LinkState.OPERATIONAL and rig.first.nmt_state == cia301.NMT_BOOT_UP
 
 
 def test_reconnect_succeeds_with_back_off_then_resets_and_configures_again():

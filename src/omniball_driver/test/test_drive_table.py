@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from controller_fakes import drive_setup, drive_table, make_operational, settings
 
-from omniball_driver.controller_status import LinkState
-from omniball_driver.drive_capabilities import MasterWatch
-from omniball_kinematics.cia402 import State, statusword_for
+from omniball_common.cia402 import State, statusword_for
+from omniball_driver.controller.status import LinkState
+from omniball_driver.drive.capabilities import MasterWatch
 
 
 @pytest.fixture

@@ -8,17 +8,17 @@ import can
 import pytest
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from omniball_driver.bus_connection import Backoff, BusSettings, open_bus
-from omniball_driver.bus_statistics import (BusLoadMeter, PeriodJitterMeter, frame_bits,
+from omniball_common.cia402 import State
+from omniball_driver.bus.connection import Backoff, BusSettings, open_bus
+from omniball_driver.bus.frame_check import FrameCheck, Problem
+from omniball_driver.bus.frame_log import CanFrameLog
+from omniball_driver.bus.statistics import (BusLoadMeter, PeriodJitterMeter, frame_bits,
                                             message_bits)
-from omniball_driver.can_frame_log import CanFrameLog
-from omniball_driver.cia402_stepper import Cia402Stepper, Target
+from omniball_driver.drive.cia402_stepper import Cia402Stepper, Target
+from omniball_driver.drive.position_unwrapper import PositionUnwrapper
+from omniball_driver.drive.units import DriveUnits
 from omniball_driver.errors import BusUnavailable, DriverError, SdoAbort, SdoFailure
 from omniball_driver.fault_codes import EmcyReport, describe_sdo_abort
-from omniball_driver.frame_check import FrameCheck, Problem
-from omniball_driver.position_unwrapper import PositionUnwrapper
-from omniball_driver.units import DriveUnits
-from omniball_kinematics.cia402 import State
 
 UNITS = DriveUnits(encoder_increments_per_rev=4096, gear_ratio=4.0, rated_torque=0.12)
 

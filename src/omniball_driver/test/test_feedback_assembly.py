@@ -8,10 +8,10 @@ import pytest
 from controller_fakes import (GENERIC, INCREMENTS_PER_RADIAN, PolicyRig, drive_setup,
                               make_operational)
 
-from omniball_driver.controller_status import Feedback, LinkState
-from omniball_driver.drive_link import PositionFeedback, VelocityFeedback
-from omniball_driver.feedback_assembly import FeedbackAssembly
-from omniball_kinematics.cia402 import POSITION_ACTUAL, State, statusword_for
+from omniball_common.cia402 import POSITION_ACTUAL, State, statusword_for
+from omniball_driver.controller.feedback_assembly import FeedbackAssembly
+from omniball_driver.controller.status import Feedback, LinkState
+from omniball_driver.drive.link import PositionFeedback, VelocityFeedback
 
 ENABLED = statusword_for(State.OPERATION_ENABLED)
 #: TPDO2 with 0x6077 alone: the position is integrated from 0x606C.

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import threading
 
-from omniball_driver.realtime import request_for_this_thread
+from omniball_driver.controller.realtime import request_for_this_thread
 
 
 def in_a_thread(priority: int) -> tuple[str, int, int]:

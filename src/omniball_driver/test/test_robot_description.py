@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from urdf_parser_py.urdf import URDF
 
-from omniball_driver.robot_description import (Dimensions, ParameterFileError, main,
-                                               robot_description)
-from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, defaults
+from omniball_common.parameter_spec import GEOMETRY_PARAMETERS, defaults
+from omniball_driver.tools.robot_description import (Dimensions, ParameterFileError, main,
+                                                     robot_description)
 from omniball_kinematics.roller_kinematics import roller_jacobian
 from omniball_kinematics.sheth_uicker_frames import PlatformGeometry
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from omniball_driver.speed_limit import REFUSED_ABOVE, RollerSpeedLimit, scaled_to_limit
+from omniball_driver.controller.speed_limit import REFUSED_ABOVE, RollerSpeedLimit, scaled_to_limit
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 

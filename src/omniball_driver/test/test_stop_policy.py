@@ -5,12 +5,12 @@ from __future__ import annotations
 import pytest
 from controller_fakes import PolicyRig, drive_setup, make_operational
 
-from omniball_driver.cia402_stepper import Target
-from omniball_driver.controller_status import LinkState
-from omniball_driver.drive_capabilities import MasterWatch
-from omniball_driver.drive_table import UNWATCHED
+from omniball_common.cia402 import State, statusword_for
+from omniball_driver.controller.drive_table import UNWATCHED
+from omniball_driver.controller.status import LinkState
+from omniball_driver.drive.capabilities import MasterWatch
+from omniball_driver.drive.cia402_stepper import Target
 from omniball_driver.fault_codes import EmcyReport
-from omniball_kinematics.cia402 import State, statusword_for
 
 HEARTBEAT_LOST = 0x8130
 OVER_CURRENT = 0x2310

@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 from controller_fakes import PolicyRig, make_operational
 
-from omniball_driver.controller_status import LinkState
-from omniball_driver.watchdogs import Watchdogs
-from omniball_kinematics.cia402 import State
+from omniball_common.cia402 import State
+from omniball_driver.controller.status import LinkState
+from omniball_driver.controller.watchdogs import Watchdogs
 
 
 class Rig(PolicyRig):
@@ -79,7 +79,7 @@ def test_setpoint_watch_succeeds_taking_a_stream_ended_at_zero_for_a_stop(rig, c
     # residue of torque (its filtered ẇ decays, never reaching 0) at 1.0 s, then silence.
     rig.first.velocity_setpoint, rig.first.velocity_time = 0.0, 1.0
     rig.first.torque_setpoint, rig.first.torque_time = 1e-6, 1.0
-    with caplog.at_level('INFO', logger='omniball_driver.watchdogs'):
+    with caplog.at_level('INFO', logger='omniball_driver.controller.watchdogs'):
         rig.watchdogs.watch_setpoints(1.51)           # 0.51 s > setpoint_timeout 0.5 s
     assert rig.first.torque_setpoint == 0.0           # zeroed all the same
     assert rig.watchdogs.setpoint_timeouts == 0       # a stop is not a lost stream
@@ -91,7 +91,7 @@ def test_setpoint_watch_succeeds_taking_a_stream_ended_at_zero_for_a_stop(rig, c
 def test_setpoint_watch_fails_a_stream_lost_while_moving_with_a_warn(rig, caplog):
     rig.first.velocity_setpoint, rig.first.velocity_time = 2.0, 1.0
     rig.first.torque_setpoint, rig.first.torque_time = 0.05, 1.2
-    with caplog.at_level('INFO', logger='omniball_driver.watchdogs'):
+    with caplog.at_level('INFO', logger='omniball_driver.controller.watchdogs'):
         rig.watchdogs.watch_setpoints(1.51)           # the velocity 0.51 s old
         rig.watchdogs.watch_setpoints(1.71)           # the torque 0.51 s old, behind it
     # Both the lost velocity and the torque left behind it are the lost stream: WARN.

@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from omniball_kinematics.parameter_spec import ParameterSpec
+from omniball_common.parameter_spec import ParameterSpec
 
 from omniball_dynamics.platform_model import GRAVITY
 

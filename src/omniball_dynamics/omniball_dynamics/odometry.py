@@ -45,7 +45,7 @@ from enum import Enum
 
 import numpy as np
 
-from omniball_kinematics.parameter_spec import ParameterSpec
+from omniball_common.parameter_spec import ParameterSpec
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 LOGGER = logging.getLogger(__name__)

@@ -30,7 +30,7 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-from omniball_kinematics.parameter_spec import BALL_RADIUS, ParameterSpec, defaults
+from omniball_common.parameter_spec import BALL_RADIUS, ParameterSpec, defaults
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 GRAVITY = 9.80665

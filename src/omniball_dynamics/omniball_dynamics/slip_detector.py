@@ -56,11 +56,11 @@ from enum import Enum
 
 import numpy as np
 
-from omniball_kinematics.parameter_spec import ParameterSpec
+from omniball_common.parameter_spec import ParameterSpec
 
 from omniball_dynamics.imu_frame import IMU_ACCEL_PARAMETERS
+from omniball_dynamics.odometry import NANOSECONDS
 
-NANOSECONDS = 1e-9
 #: The same IMU values this many samples in a row are a frozen sensor. An ICM-42688-P at
 #: 200 Hz has a noise of about 2 LSB (±16 g) on each accelerometer axis and 0.7 LSB
 #: (±2000 °/s) on each gyro axis: two successive samples agree on all six axes with a

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from omniball_dynamics.feedforward import SetpointFeedforward
-from omniball_dynamics.slope_torque import slope_torque_curve
 from omniball_dynamics.platform_model import (COULOMB_SMOOTHING_SPEED, PlatformModel,
                                               PlatformParameters, reason_invalid, smooth_sign)
+from omniball_dynamics.slope_torque import slope_torque_curve
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 R = 0.025

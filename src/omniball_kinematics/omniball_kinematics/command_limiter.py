@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from enum import Enum
 
-from omniball_kinematics.parameter_spec import MAX_ROLLER_SPEED, ParameterSpec, Refusal, Value
+from omniball_common.parameter_spec import MAX_ROLLER_SPEED, ParameterSpec, Refusal, Value
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 #: Commands faster than this multiple of ``max_linear_speed`` are not scaled but refused:

@@ -18,9 +18,9 @@ import canopen
 import pytest
 from canopen import objectdictionary
 
-from omniball_kinematics.cia402 import PRODUCER_HEARTBEAT_TIME
-from omniball_sim.drive_eds import eds_path, load_drive_dictionary
-from omniball_sim.object_dictionary import DriveObjects
+from omniball_common.cia301 import PRODUCER_HEARTBEAT_TIME
+from omniball_sim.firmware.eds_files import eds_path, load_drive_dictionary
+from omniball_sim.firmware.object_dictionary import DriveObjects
 
 #: How long the threads a test started may take to end after it [s]: canopen's heartbeat
 #: task ends within one period (100 ms in the shipped EDS).

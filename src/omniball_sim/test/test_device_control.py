@@ -10,9 +10,9 @@ import struct
 
 import pytest
 
-from omniball_kinematics.cia402 import State
-from omniball_sim.device_control import DeviceControl
-from omniball_sim.drive_state_machine import QuickStopOption
+from omniball_common.cia402 import State
+from omniball_sim.firmware.cia402_state_machine import QuickStopOption
+from omniball_sim.firmware.device_control import DeviceControl
 
 
 @pytest.fixture

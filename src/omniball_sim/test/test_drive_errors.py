@@ -10,9 +10,9 @@ import struct
 
 import pytest
 
-from omniball_kinematics.cia402 import State
-from omniball_sim.drive_errors import DriveErrors, error_register_for
-from omniball_sim.drive_state_machine import DeviceStateMachine
+from omniball_common.cia402 import State
+from omniball_sim.firmware.cia402_state_machine import DeviceStateMachine
+from omniball_sim.firmware.error_handling import DriveErrors, error_register_for
 
 EMCY = 0x080 + 1
 OVERCURRENT = 0x2310         # class 0x2: current

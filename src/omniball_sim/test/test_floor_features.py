@@ -14,8 +14,8 @@ import math
 
 import pytest
 
-from omniball_sim.floor_features import Floor, FloorLayout
-from omniball_sim.platform_simulator import ContactMode, PlatformSimulator
+from omniball_sim.physics.floor_features import Floor, FloorLayout
+from omniball_sim.physics.platform_simulator import ContactMode, PlatformSimulator
 
 STEP = 0.001
 CRUISE = 0.5 / (math.sqrt(2.0) * 0.025)

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from omniball_dynamics.imu_frame import ImuMounting, base_specific_force
-from omniball_sim.imu_sensor import DEFAULT_ERRORS, ImuErrors, ImuModel
+from omniball_sim.physics.imu_sensor import DEFAULT_ERRORS, ImuErrors, ImuModel
 
 G = 9.80665
 TEN_DEGREES = math.radians(10.0)

@@ -11,10 +11,10 @@ import struct
 
 import pytest
 
-from omniball_sim.device_control import DeviceControl
-from omniball_sim.drive_errors import DriveErrors
-from omniball_sim.live_objects import LiveObjects
-from omniball_sim.motor_coupling import MotorCoupling
+from omniball_sim.firmware.device_control import DeviceControl
+from omniball_sim.firmware.error_handling import DriveErrors
+from omniball_sim.firmware.live_objects import LiveObjects
+from omniball_sim.firmware.motor_coupling import MotorCoupling
 
 
 class Drive:

@@ -10,8 +10,8 @@ import struct
 
 import pytest
 
-from omniball_sim.drive_state_machine import DeviceStateMachine
-from omniball_sim.motor_coupling import MotorCoupling
+from omniball_sim.firmware.cia402_state_machine import DeviceStateMachine
+from omniball_sim.firmware.motor_coupling import MotorCoupling
 
 INCREMENTS_PER_REV = 4096
 #: One motor revolution a second: 2π rad/s = 4096 increments/s.

@@ -11,7 +11,7 @@ from collections import Counter
 
 import pytest
 
-from omniball_sim.nmt_services import NmtServices
+from omniball_sim.firmware.nmt_services import NmtServices
 
 HEARTBEAT = 0x700 + 1
 MASTER = 0x05                      # the watched producer's node id

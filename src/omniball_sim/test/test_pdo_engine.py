@@ -12,7 +12,7 @@ from collections import Counter
 
 import pytest
 
-from omniball_sim.pdo_engine import PdoEngine, read_channel
+from omniball_sim.firmware.pdo_engine import PdoEngine, read_channel
 
 RPDO1, RPDO2, RPDO3 = 0x201, 0x301, 0x401
 TPDO1, TPDO2 = 0x181, 0x281

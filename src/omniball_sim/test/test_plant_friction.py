@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from omniball_common.parameter_spec import defaults
 from omniball_dynamics.platform_model import PlatformParameters
-from omniball_kinematics.parameter_spec import defaults
-from omniball_sim.platform_simulator import PlatformSimulator, SimulatorConfig
-from omniball_sim.sim_parameters import (PHYSICS_PARAMETERS, PLANT_PARAMS_FILE, PlantFileError,
-                                         plant_overrides, simulator_config_from)
+from omniball_sim.physics.platform_simulator import PlatformSimulator, SimulatorConfig
+from omniball_sim.robot.parameters import (PHYSICS_PARAMETERS, PLANT_PARAMS_FILE, PlantFileError,
+                                           plant_overrides, simulator_config_from)
 
 B = 0.002
 C = 0.05

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from omniball_sim.position_counter import PositionCounter, wrap_int32
+from omniball_sim.firmware.position_counter import PositionCounter, wrap_int32
 
 #: 4096 increments per revolution, the shipped drives' encoder.
 INCREMENTS_PER_RADIAN = 4096 / (2.0 * math.pi)

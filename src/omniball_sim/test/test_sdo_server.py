@@ -11,7 +11,7 @@ from collections import Counter
 
 import pytest
 
-from omniball_sim.sdo_server import SdoServer
+from omniball_sim.firmware.sdo_server import SdoServer
 
 SDO_TX = 0x580 + 1
 

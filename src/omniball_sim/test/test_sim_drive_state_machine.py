@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from omniball_kinematics.cia402 import State, state_from_statusword
-from omniball_sim.drive_state_machine import (STANDSTILL_TIMEOUT, DeviceStateMachine,
-                                              QuickStopOption)
+from omniball_common.cia402 import State, state_from_statusword
+from omniball_sim.firmware.cia402_state_machine import (STANDSTILL_TIMEOUT, DeviceStateMachine,
+                                                        QuickStopOption)
 
 DT = 0.001
 

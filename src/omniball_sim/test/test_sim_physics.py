@@ -18,9 +18,9 @@ import numpy as np
 import pytest
 
 from omniball_dynamics.platform_model import GRAVITY, PlatformParameters
-from omniball_sim.dc_motor import DCMotor, MotorParameters
-from omniball_sim.platform_simulator import PlatformSimulator, SimulatorConfig
-from omniball_sim.velocity_loop import VelocityLoop, VelocityLoopParameters
+from omniball_sim.physics.dc_motor import DCMotor, MotorParameters
+from omniball_sim.physics.platform_simulator import PlatformSimulator, SimulatorConfig
+from omniball_sim.physics.velocity_loop import VelocityLoop, VelocityLoopParameters
 
 MOTOR = MotorParameters()
 STEP = 0.001

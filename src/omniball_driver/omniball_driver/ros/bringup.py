@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import sys
 
+from omniball_common.ros.process import checked_arguments, run_nodes
 from omniball_driver.ros.driver_node import DriverNode
 from omniball_driver.shared_config import with_shared_config
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
 from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
-from omniball_kinematics.ros.process import checked_arguments, run_nodes
 
 SUITE = (CmdVelNode, DriverNode, DynamicsNode)
 

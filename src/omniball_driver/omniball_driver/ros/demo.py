@@ -9,12 +9,12 @@ process (as `bringup` does), plus the ``demo`` node, which
 3. prints a live status line: odometry against ground truth, roller speeds and torques,
    drive states,
 4. stops, prints a summary and writes a PNG of commanded path, odometry and ground truth,
-   with where dynamics_node reported slip marked (:mod:`omniball_driver.demo_track`),
+   with where dynamics_node reported slip marked (:mod:`omniball_driver.demo.track`),
 5. with ``demo_bag`` set, records the run as a rosbag2 there (:mod:`.demo_bag`).
 
 ``--slip obstacle`` (or ``patch``) puts a wall or a low-friction patch on the simulator's
 floor on the path's first leg and turns ``use_imu`` on
-(:mod:`omniball_driver.slip_scenarios`), as the launch argument ``slip:=`` does.
+(:mod:`omniball_driver.demo.slip_scenarios`), as the launch argument ``slip:=`` does.
 
 Ctrl-C at any point stops everything: zero command, drives disabled, the bag closed.
 
@@ -40,14 +40,14 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from omniball_driver.demo_track import DemoTrack
+from omniball_common.parameter_spec import ParameterSpec
+from omniball_common.ros.parameters import DeclaredParameters
+from omniball_common.ros.process import checked_arguments, run_nodes
+from omniball_driver.demo.slip_scenarios import SLIP_SCENARIOS, ros_arguments
+from omniball_driver.demo.track import DemoTrack
 from omniball_driver.ros.bringup import SUITE
 from omniball_driver.ros.demo_bag import DemoBag
 from omniball_driver.shared_config import with_shared_config
-from omniball_driver.slip_scenarios import SLIP_SCENARIOS, ros_arguments
-from omniball_kinematics.parameter_spec import ParameterSpec
-from omniball_kinematics.ros.parameters import DeclaredParameters
-from omniball_kinematics.ros.process import checked_arguments, run_nodes
 from omniball_kinematics.reference_path import PAPER_FIG8_PATH, command_at, duration, scaled
 
 COMMAND_RATE = 20.0

@@ -9,9 +9,9 @@ from enum import Enum
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from omniball_driver.controller_status import ControllerStatus, DriveStatus, LinkState
-from omniball_driver.drive_controller import UNWATCHED
-from omniball_kinematics.ros import diagnostics
+from omniball_common.ros import diagnostics
+from omniball_driver.controller.drive_controller import UNWATCHED
+from omniball_driver.controller.status import ControllerStatus, DriveStatus, LinkState
 
 
 def marked(status: DiagnosticStatus, level: bytes, prefix: str) -> DiagnosticStatus:

@@ -18,9 +18,9 @@ import time
 
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
-from omniball_driver.controller_status import LinkState
+from omniball_common.ros.process import run_nodes
+from omniball_driver.controller.status import LinkState
 from omniball_driver.ros.driver_node import DriverEndpoints
-from omniball_kinematics.ros.process import run_nodes
 
 #: How often configure looks at the drives while they are being configured [s].
 CONFIGURE_POLL = 0.05

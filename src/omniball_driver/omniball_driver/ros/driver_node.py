@@ -45,31 +45,28 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
-from omniball_driver.bus_connection import BusSettings, open_bus
-from omniball_driver.controller_status import Feedback
-from omniball_driver.controller_settings import ControllerSettings
-from omniball_driver.drive_controller import DriveController
-from omniball_driver.embedded_simulator import EmbeddedSimulator, master_dictionary_file
+from omniball_common.joint_message import JOINT_NAMES, JointMessageFault, joint_values, quote
+from omniball_common.parameter_spec import DRIVE_TRAIN_PARAMETERS, GEOMETRY_PARAMETERS, NODE_IDS
+from omniball_common.ros import diagnostics
+from omniball_common.ros.intra_process import IntraProcessPublisher, IntraProcessSubscription
+from omniball_common.ros.parameters import DeclaredParameters
+from omniball_common.ros.process import run_nodes
+from omniball_driver.bus.connection import BusSettings, open_bus
+from omniball_driver.bus.embedded_simulator import EmbeddedSimulator, master_dictionary_file
+from omniball_driver.controller.drive_controller import DriveController
+from omniball_driver.controller.settings import ControllerSettings
+from omniball_driver.controller.speed_limit import REFUSED_ABOVE, RollerSpeedLimit
+from omniball_driver.controller.status import Feedback
+from omniball_driver.drive.units import DriveUnits
 from omniball_driver.errors import BusUnavailable, DriverError
 from omniball_driver.ros.driver_diagnostics import bus_status, drive_status, marked
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS, cross_check
-from omniball_driver.speed_limit import REFUSED_ABOVE, RollerSpeedLimit
-from omniball_driver.units import DriveUnits
-from omniball_kinematics.joint_message import JointMessageFault, joint_values, quote
-from omniball_kinematics.parameter_spec import (DRIVE_TRAIN_PARAMETERS, GEOMETRY_PARAMETERS,
-                                                NODE_IDS)
-from omniball_kinematics.ros import diagnostics
-from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
-                                                   IntraProcessSubscription)
-from omniball_kinematics.ros.parameters import DeclaredParameters
-from omniball_kinematics.ros.process import run_nodes
-from omniball_sim.floor_features import FLOOR_FEATURE_NAMES, FloorLayout
+from omniball_sim.physics.floor_features import FLOOR_FEATURE_NAMES, FloorLayout
+from omniball_sim.robot.parameters import PLATFORM_NAMES, simulator_config_from
 from omniball_sim.ros.ground_truth import TOPIC as GROUND_TRUTH_TOPIC
 from omniball_sim.ros.ground_truth import OdometryCheck, fill_odometry
 from omniball_sim.ros.imu_publisher import ImuPublisher
-from omniball_sim.sim_parameters import PLATFORM_NAMES, simulator_config_from
 
-JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 #: The python-can interface that selects the embedded simulator.
 VIRTUAL_INTERFACE = 'virtual'
 #: A refused setpoint or torque is logged at most once in this long per topic and reason
@@ -194,7 +191,7 @@ class Rejected(Enum):
     A refused setpoint zeroes the velocity and torque commands, and no torque offset goes
     out until a setpoint is accepted again; a refused torque zeroes the torque offsets only
     (a bad feedforward need not stop the robot). MALFORMED is any shape that
-    :func:`~omniball_kinematics.joint_message.joint_values` refuses (the log line names it).
+    :func:`~omniball_common.joint_message.joint_values` refuses (the log line names it).
     """
 
     NON_FINITE = 'non-finite'

@@ -14,20 +14,19 @@ from pathlib import PurePath
 
 from can.io.logger import MESSAGE_WRITERS
 
-from omniball_driver.controller_settings import CONTROLLER_PARAMETERS
-from omniball_driver.drive_capabilities import IncompatibleDrive, capabilities
-from omniball_driver.drive_dictionary import drive_dictionary
-from omniball_driver.embedded_simulator import master_dictionary_file
+from omniball_common.parameter_spec import (CAN_BUS_PARAMETERS, DRIVE_TRAIN_PARAMETERS,
+                                            FRAME_PARAMETERS, GEOMETRY_PARAMETERS,
+                                            MAX_ROLLER_SPEED, USE_INTRA_PROCESS_COMMS,
+                                            ParameterSpec, Refusal, Value, frame_refusals)
+from omniball_driver.bus.embedded_simulator import master_dictionary_file
+from omniball_driver.controller.settings import CONTROLLER_PARAMETERS
+from omniball_driver.drive.capabilities import IncompatibleDrive, capabilities
+from omniball_driver.drive.dictionary import drive_dictionary
 from omniball_driver.errors import DriverError
 from omniball_dynamics.platform_model import PLATFORM_PARAMETERS
-from omniball_kinematics.parameter_spec import (CAN_BUS_PARAMETERS, DRIVE_TRAIN_PARAMETERS,
-                                                FRAME_PARAMETERS, GEOMETRY_PARAMETERS,
-                                                MAX_ROLLER_SPEED, USE_INTRA_PROCESS_COMMS,
-                                                ParameterSpec, Refusal, Value,
-                                                frame_refusals)
-from omniball_sim.floor_features import FLOOR_FEATURE_PARAMETERS
-from omniball_sim.imu_sensor import IMU_SENSOR_PARAMETERS
-from omniball_sim.sim_parameters import DRIVE_EDS_PARAMETER, SIMULATOR_ONLY_PARAMETERS
+from omniball_sim.physics.floor_features import FLOOR_FEATURE_PARAMETERS
+from omniball_sim.physics.imu_sensor import IMU_SENSOR_PARAMETERS
+from omniball_sim.robot.parameters import DRIVE_EDS_PARAMETER, SIMULATOR_ONLY_PARAMETERS
 
 FALLBACK_TO_SIM = ParameterSpec('fallback_to_sim', True,
                                 'run the embedded simulator when the CAN bus cannot be opened')

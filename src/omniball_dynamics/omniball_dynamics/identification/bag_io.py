@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+from omniball_common.joint_message import JOINT_NAMES
 from omniball_dynamics.identification.errors import BagUnreadable, IdentificationError
 from omniball_dynamics.identification.samples import JointSamples
 
 JOINT_STATE_TYPE = 'sensor_msgs/msg/JointState'
-JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 STORAGES = ('mcap', 'sqlite3')
 #: rosbag2 metadata version written: the one Jazzy's rosbag2 writes and reads.
 BAG_VERSION = 8

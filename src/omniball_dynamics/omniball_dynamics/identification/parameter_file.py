@@ -13,9 +13,9 @@ from pathlib import Path
 
 import yaml
 
+from omniball_common.parameter_spec import GEOMETRY_PARAMETERS, Value, defaults
 from omniball_dynamics.identification.errors import IdentificationError
 from omniball_dynamics.platform_model import PLATFORM_PARAMETERS, PlatformParameters
-from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, Value, defaults
 from omniball_kinematics.roller_kinematics import KinematicsError, RollerKinematics
 
 _UNITS = {spec.name: spec.unit for spec in GEOMETRY_PARAMETERS + PLATFORM_PARAMETERS}

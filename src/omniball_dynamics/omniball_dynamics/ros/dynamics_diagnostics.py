@@ -12,9 +12,9 @@ from diagnostic_msgs.msg import DiagnosticStatus
 
 from collections import Counter
 
+from omniball_common.ros import diagnostics
 from omniball_dynamics.odometry import HeadingSource, RollerOdometry, SampleRejection
 from omniball_dynamics.slip_detector import ImuFault, SlipState, SlipStatus
-from omniball_kinematics.ros import diagnostics
 
 #: joint_states silent for this long make the odometry stale in /diagnostics.
 JOINT_STATES_TIMEOUT = 1.0

@@ -17,7 +17,7 @@ Every message is checked before it is used, and a refused one is counted by sour
 reason (/diagnostics lists the counts) and named in a WARN, at most one a second per
 source, reason and kind of malformed message, that quotes a bounded part of it. No field of
 a message, however hostile, can raise in a callback: stamps before 1970 or with nanosec
-≥ 10⁹ are refused, joint messages follow :mod:`omniball_kinematics.joint_message`, and every
+≥ 10⁹ are refused, joint messages follow :mod:`omniball_common.joint_message`, and every
 number has the bound of :mod:`omniball_dynamics.odometry`.
 """
 
@@ -39,6 +39,11 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from omniball_common.joint_message import JOINT_NAMES, QUOTE_LIMIT, JointMessageFault, cut, joint_values, quote
+from omniball_common.ros import diagnostics
+from omniball_common.ros.intra_process import IntraProcessPublisher, IntraProcessSubscription
+from omniball_common.ros.parameters import DeclaredParameters
+from omniball_common.ros.process import SHUTDOWN_ACK_TIMEOUT, run_nodes
 from omniball_dynamics.feedforward import SetpointFeedforward
 from omniball_dynamics.imu_frame import ImuMounting, base_specific_force, planar_gravity
 from omniball_dynamics.odometry import (FUTURE_STAMP_TOLERANCE_NS, MAX_VARIANCE,
@@ -51,21 +56,13 @@ from omniball_dynamics.ros.dynamics_diagnostics import (BAD_STAMP, MALFORMED, ne
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS, cross_check
 from omniball_dynamics.slip_detector import (IMU_SILENT_AFTER, SlipConfig, SlipDetector,
                                              SlipState)
-from omniball_kinematics.joint_message import (QUOTE_LIMIT, JointMessageFault, cut,
-                                               joint_values, quote)
 from omniball_kinematics.roller_kinematics import RollerKinematics
-from omniball_kinematics.ros import diagnostics
-from omniball_kinematics.ros.intra_process import (IntraProcessPublisher,
-                                                   IntraProcessSubscription)
-from omniball_kinematics.ros.parameters import DeclaredParameters
-from omniball_kinematics.ros.process import run_nodes
 
 try:   # Full Jazzy has tf2_ros; the PyPI rclpy used here does not.
     from tf2_ros import TransformBroadcaster
 except ImportError:
     TransformBroadcaster = None
 
-JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 #: Variance reported for what this odometry does not observe (z, roll, pitch and their
 #: rates): large, so that a filter fusing /odom gives them no weight. The largest variance
 #: an input may carry, so that none claims to know less than "nothing".
@@ -82,8 +79,6 @@ IMU_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
 #: An orientation quaternion this far from unit norm is not an orientation (an IMU that
 #: leaves it zero without setting covariance[0] = -1).
 QUATERNION_NORM_TOLERANCE = 0.1
-#: How long shutdown waits for the readers to acknowledge the final zero torque [s].
-SHUTDOWN_ACK_TIMEOUT = 0.5
 #: At most one WARN per source and reason in this time [s]: a flood of bad messages is
 #: counted in full, and each kind of fault is still named.
 REJECTION_WARN_INTERVAL = 1.0

@@ -8,15 +8,14 @@ what the node logs at start and ``ros2 param set`` answers.
 
 from __future__ import annotations
 
+from omniball_common.parameter_spec import (BALL_RADIUS, FRAME_PARAMETERS, GEOMETRY_PARAMETERS,
+                                            ROLLER_ANGLE, ROLLER_RADIUS, USE_INTRA_PROCESS_COMMS,
+                                            ParameterSpec, Refusal, Value, frame_refusals)
 from omniball_dynamics.imu_frame import IMU_MOUNTING_PARAMETERS
 from omniball_dynamics.odometry import ODOMETRY_NOISE_PARAMETERS
 from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformParameters,
                                               reason_invalid)
 from omniball_dynamics.slip_detector import SLIP_DETECTOR_PARAMETERS
-from omniball_kinematics.parameter_spec import (BALL_RADIUS, FRAME_PARAMETERS,
-                                                GEOMETRY_PARAMETERS, ROLLER_ANGLE,
-                                                ROLLER_RADIUS, USE_INTRA_PROCESS_COMMS,
-                                                ParameterSpec, Refusal, Value, frame_refusals)
 from omniball_kinematics.roller_kinematics import KinematicsError, RollerKinematics
 
 #: What only dynamics_node declares.

@@ -23,15 +23,14 @@ from rclpy.serialization import deserialize_message
 from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
+from omniball_common.parameter_spec import GEOMETRY_PARAMETERS, MAX_ROLLER_SPEED, ParameterSpec
+from omniball_common.ros.parameters import DeclaredParameters
 from omniball_dynamics.identification.bag_io import JOINT_NAMES, BagRecorder
 from omniball_dynamics.identification.excitation import Excitation, Limits
 from omniball_dynamics.platform_model import PLATFORM_PARAMETERS, PlatformParameters
 from omniball_dynamics.ros.bag_recording import SUITE_TOPICS, record_topics
 from omniball_kinematics.command_limiter import MAX_LINEAR_ACCEL, MAX_LINEAR_SPEED
-from omniball_kinematics.parameter_spec import (GEOMETRY_PARAMETERS, MAX_ROLLER_SPEED,
-                                                ParameterSpec)
 from omniball_kinematics.roller_kinematics import RollerKinematics
-from omniball_kinematics.ros.parameters import DeclaredParameters
 
 COMMAND_RATE = 50.0
 

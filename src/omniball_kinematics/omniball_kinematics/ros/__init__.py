@@ -1,1 +1,1 @@
-"""rclpy side of omniball_kinematics: the cmd_vel node and helpers every node shares."""
+"""rclpy side of omniball_kinematics: the cmd_vel node."""

@@ -45,19 +45,18 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
+from omniball_common.joint_message import JOINT_NAMES, quote
+from omniball_common.parameter_spec import (GEOMETRY_PARAMETERS, USE_INTRA_PROCESS_COMMS,
+                                            ParameterSpec, Refusal, Value)
+from omniball_common.ros import diagnostics
+from omniball_common.ros.intra_process import IntraProcessPublisher
+from omniball_common.ros.parameters import DeclaredParameters
+from omniball_common.ros.process import SHUTDOWN_ACK_TIMEOUT, run_nodes
 from omniball_kinematics.command_limiter import (COMMAND_LIMIT_PARAMETERS, CommandLimiter,
                                                  CommandLimits, RejectReason, check_command,
                                                  stop_time_refusals)
-from omniball_kinematics.joint_message import quote
-from omniball_kinematics.parameter_spec import (GEOMETRY_PARAMETERS, USE_INTRA_PROCESS_COMMS,
-                                                ParameterSpec, Refusal, Value)
 from omniball_kinematics.roller_kinematics import RollerKinematics
-from omniball_kinematics.ros import diagnostics
-from omniball_kinematics.ros.intra_process import IntraProcessPublisher
-from omniball_kinematics.ros.parameters import DeclaredParameters
-from omniball_kinematics.ros.process import run_nodes
 
-JOINT_NAMES = ('roller_1_joint', 'roller_2_joint')
 TWIST_TYPE = 'geometry_msgs/msg/Twist'
 TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
 MESSAGE_CLASSES = {TWIST_TYPE: Twist, TWIST_STAMPED_TYPE: TwistStamped}
@@ -69,8 +68,6 @@ YAW_RATE_DEADBAND = 1e-6
 #: control loop. A tick in between does not count, so a planner's command (10-50 Hz) always
 #: goes out at once, whenever it arrives.
 SETPOINT_INHIBIT_TIME = 0.005
-#: How long shutdown waits for subscribers to acknowledge the final zero setpoint [s].
-SHUTDOWN_ACK_TIMEOUT = 0.5
 #: A TwistStamped stamped further than this ahead of the node's clock [s] is refused: the
 #: clocks of one robot agree to milliseconds (chrony, NTP, or one machine), so such a stamp
 #: comes from a clock that is wrong or is no time at all, and its age cannot be judged.

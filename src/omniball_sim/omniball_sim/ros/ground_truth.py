@@ -19,10 +19,10 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from omniball_kinematics.parameter_spec import BASE_FRAME, ODOM_FRAME
-from omniball_kinematics.ros import diagnostics
-from omniball_kinematics.ros.intra_process import IntraProcessSubscription
-from omniball_sim.platform_simulator import GroundTruth
+from omniball_common.parameter_spec import BASE_FRAME, ODOM_FRAME
+from omniball_common.ros import diagnostics
+from omniball_common.ros.intra_process import IntraProcessSubscription
+from omniball_sim.physics.platform_simulator import GroundTruth
 
 TOPIC = 'sim/ground_truth'
 #: The odometry is reported as diverging (WARN) when it is further from the ground truth

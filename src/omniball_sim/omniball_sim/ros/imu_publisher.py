@@ -2,8 +2,8 @@
 
 Used by ``sim_node`` and by any node that embeds the simulator (the driver's fallback):
 give it the node, a function returning what the IMU measures from (VirtualRobot's
-:meth:`~omniball_sim.virtual_robot.VirtualRobot.imu_truth`) and the parameter values of
-:data:`omniball_sim.imu_sensor.IMU_SENSOR_PARAMETERS`. The topic is relative, so
+:meth:`~omniball_sim.robot.virtual_robot.VirtualRobot.imu_truth`) and the parameter values of
+:data:`omniball_sim.physics.imu_sensor.IMU_SENSOR_PARAMETERS`. The topic is relative, so
 namespaces and remapping apply. Each message is stamped with the node's clock at the
 moment of the physics state it was sampled from (the physics advances in whole steps), so
 that the stamps' differences are the periods the readings average over: a velocity step
@@ -27,10 +27,10 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import Imu
 
+from omniball_common.thread_names import show_to_os
 from omniball_dynamics.imu_frame import ImuMounting
-from omniball_kinematics.thread_names import show_to_os
-from omniball_sim.imu_sensor import ImuErrors, ImuModel
-from omniball_sim.platform_simulator import GroundTruth
+from omniball_sim.physics.imu_sensor import ImuErrors, ImuModel
+from omniball_sim.physics.platform_simulator import GroundTruth
 
 TOPIC = 'imu'
 

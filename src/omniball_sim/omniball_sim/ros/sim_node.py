@@ -6,8 +6,8 @@ Each drive loads the EDS ``drive_eds`` names for it (a shipped dictionary or a f
 Publishes ``sim/ground_truth`` (nav_msgs/Odometry, ``odom_frame`` → ``base_frame``) at
 ``ground_truth_rate``, the platform's IMU on ``imu`` (sensor_msgs/Imu, REP 145) at
 ``imu_rate``, and /diagnostics once a second. An obstacle and a low-friction patch make the
-ball slip on purpose (:mod:`omniball_sim.floor_features`). If the bus cannot be opened, or the
-emulated drives cannot run a dictionary ``drive_eds`` names, the node stays up, reports why,
+ball slip on purpose (:mod:`omniball_sim.physics.floor_features`). If the bus cannot be opened, or
+the emulated drives cannot run a dictionary ``drive_eds`` names, the node stays up, reports why,
 and retries every :data:`BUS_RETRY_PERIOD` seconds.
 
 The floor under the robot (slope, rolling resistance, traction, obstacle and patch),
@@ -22,19 +22,20 @@ import os
 import can
 from rclpy.node import Node
 
-from omniball_kinematics.ros import diagnostics
-from omniball_kinematics.ros.parameters import DeclaredParameters
-from omniball_kinematics.ros.process import run_nodes
+from omniball_common.ros import diagnostics
+from omniball_common.ros.parameters import DeclaredParameters
+from omniball_common.ros.process import run_nodes
 
-from omniball_sim.drive_eds import DriveEdsError
-from omniball_sim.floor_features import FLOOR_FEATURE_NAMES, FLOOR_FEATURE_PARAMETERS, FloorLayout
-from omniball_sim.imu_sensor import IMU_SENSOR_PARAMETERS
-from omniball_sim.platform_simulator import GroundTruth
+from omniball_sim.firmware.eds_files import DriveEdsError
+from omniball_sim.physics.floor_features import (FLOOR_FEATURE_NAMES, FLOOR_FEATURE_PARAMETERS,
+                                                 FloorLayout)
+from omniball_sim.physics.imu_sensor import IMU_SENSOR_PARAMETERS
+from omniball_sim.physics.platform_simulator import GroundTruth
+from omniball_sim.robot.parameters import SIM_NODE_PARAMETERS as BUS_AND_PHYSICS_PARAMETERS
+from omniball_sim.robot.parameters import PLATFORM_NAMES, simulator_config_from
+from omniball_sim.robot.virtual_robot import VirtualRobot
 from omniball_sim.ros.ground_truth import GroundTruthPublisher
 from omniball_sim.ros.imu_publisher import ImuPublisher
-from omniball_sim.sim_parameters import SIM_NODE_PARAMETERS as BUS_AND_PHYSICS_PARAMETERS
-from omniball_sim.sim_parameters import PLATFORM_NAMES, simulator_config_from
-from omniball_sim.virtual_robot import VirtualRobot
 
 #: Seconds between attempts to open a bus that would not open.
 BUS_RETRY_PERIOD = 2.0

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from omniball_kinematics.roller_kinematics import RollerKinematics
 from omniball_kinematics.reference_path import Segment, command_at, commanded_positions
+from omniball_kinematics.roller_kinematics import RollerKinematics
 
 
 def printed_eq10_jacobian(roller_radius: float, roller_angle: float) -> np.ndarray:

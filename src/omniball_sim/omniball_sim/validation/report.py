@@ -22,15 +22,15 @@ matplotlib.use('Agg')  # files only: no display on a robot or a CI machine
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from omniball_common.parameter_spec import GEOMETRY_PARAMETERS, defaults  # noqa: E402
 from omniball_dynamics.platform_model import (COULOMB_SMOOTHING_SPEED, GRAVITY,  # noqa: E402
                                               PlatformModel, PlatformParameters)
 from omniball_dynamics.slope_torque import slope_torque_curve  # noqa: E402
-from omniball_kinematics.parameter_spec import GEOMETRY_PARAMETERS, defaults  # noqa: E402
+from omniball_kinematics.reference_path import PAPER_FIG8_PATH, path_length  # noqa: E402
 from omniball_kinematics.roller_kinematics import RollerKinematics  # noqa: E402
 from omniball_kinematics.sheth_uicker_frames import PlatformGeometry  # noqa: E402
-from omniball_kinematics.reference_path import PAPER_FIG8_PATH, path_length  # noqa: E402
-from omniball_sim.sim_parameters import (PLANT_PARAMS_FILE, TABLE1_FRICTION_PLANT,  # noqa: E402
-                                         shipped_config_file, simulator_config_from)
+from omniball_sim.robot.parameters import (PLANT_PARAMS_FILE, TABLE1_FRICTION_PLANT,  # noqa: E402
+                                           shipped_config_file, simulator_config_from)
 from omniball_sim.validation.congruence import Congruence, run_congruence  # noqa: E402
 from omniball_sim.validation.errata import Erratum, compute_errata  # noqa: E402
 from omniball_sim.validation.kinematic_validation import (KinematicValidation,  # noqa: E402

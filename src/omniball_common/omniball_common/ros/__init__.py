@@ -1,0 +1,1 @@
+"""rclpy plumbing every omniball node shares: executors, intra-process, parameters, process."""

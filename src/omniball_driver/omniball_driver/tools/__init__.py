@@ -1,0 +1,1 @@
+"""The driver's command-line tools: check_drives and robot_description."""

@@ -1,0 +1,1 @@
+"""Both emulated drives on one bus over one platform, the simulator's parameters, bad frames."""
