@@ -26,7 +26,7 @@ from omniball_driver.bus.statistics import (BusLoadMeter, PeriodJitterMeter, Rec
                                             message_bits)
 from omniball_driver.controller.drive_table import DriveTable
 from omniball_driver.controller.settings import ControllerSettings
-from omniball_driver.controller.status import BusStatus, LinkState
+from omniball_driver.controller.status import BusStatus
 from omniball_driver.controller.stop_policy import StopPolicy
 from omniball_driver.drive.configuration import DriveSetup
 
@@ -103,11 +103,7 @@ class BusHealth:
             self._table.connected = False
             self._last_error = reason
             for drive in self._table.drives:
-                if drive.state in (LinkState.OPERATIONAL, LinkState.CONFIGURING):
-                    drive.state = LinkState.UNCONFIGURED
-                    drive.problem = 'bus failed'
-                drive.link.suspend()
-                drive.forget_link()
+                drive.bus_failed()
             self._policy.fault(f'CAN bus failed: {reason}')
             self._table.changed.notify_all()
         self._table.rescheduled.set()

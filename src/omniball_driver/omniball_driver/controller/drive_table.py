@@ -75,7 +75,10 @@ class DriveRecord:
         self.setup: DriveSetup | None = None
         self.units = settings.units
         self.backoff = Backoff(settings.retry_delay, settings.max_retry_delay)
+        #: Changed only by the transitions below (the link-state machine).
         self.state = LinkState.UNCONFIGURED
+        #: The table's "look again" event for the supervisor (set by :meth:`DriveTable.add`).
+        self.rescheduled: threading.Event | None = None
         self.next_attempt = 0.0
         self.started_at = 0.0
         self.problem: str | None = None
@@ -158,6 +161,11 @@ class DriveRecord:
         """
         self.last_heartbeat = self.heard_at = now
 
+    def _reschedule(self) -> None:
+        """Have the supervisor look at the table again: an attempt is due sooner."""
+        if self.rescheduled is not None:
+            self.rescheduled.set()
+
     def forget_link(self) -> None:
         """Forget the link: the drive is (about to be) out of contact; nothing measured or sent."""
         self.statusword = None
@@ -166,6 +174,76 @@ class DriveRecord:
         self.unwrapper.rebase()
         self.velocity_command = self.torque_command = 0.0
         self.sent_rpdo1 = self.sent_rpdo2 = None
+
+    # -- the link-state machine: every change of ``state`` goes through these (lock held).
+    # UNCONFIGURED / LOST --start_configuring--> CONFIGURING --take_setup--> OPERATIONAL;
+    # a failed attempt goes back (INCOMPATIBLE when retrying cannot help); a silent drive is
+    # lost, a failed bus unconfigures all, a boot-up or a return configures at once.
+    def start_configuring(self) -> None:
+        """Take the drive for a configuration attempt (UNCONFIGURED or LOST → CONFIGURING)."""
+        self.state = LinkState.CONFIGURING
+
+    def lose(self, reason: str, now: float) -> None:
+        """Declare the operational drive lost: stop talking to it, retry after the back-off.
+
+        Its link keeps its stop frames going out (a drive whose transmitter died may still
+        listen); what was measured and sent is forgotten.
+        """
+        self.state = LinkState.LOST
+        self.problem = self.lost_reason = reason
+        self.link.suspend(stopping=True)
+        self.next_attempt = now + self.backoff.next_delay()
+        self.forget_link()
+        self._reschedule()
+
+    def configure_now(self, why: str, now: float) -> None:
+        """Have the drive configured at once, the back-off restarted (a boot-up, a return)."""
+        self.state = LinkState.UNCONFIGURED
+        self.link.suspend()
+        self.forget_link()
+        self.problem = f'{why}; configuring it'
+        self.lost_reason = None
+        self.backoff.reset()
+        self.next_attempt = now
+        self._reschedule()
+
+    def bus_failed(self) -> None:
+        """Take the failure of the bus: configure the drive again once the bus is reopened."""
+        if self.state in (LinkState.OPERATIONAL, LinkState.CONFIGURING):
+            self.state = LinkState.UNCONFIGURED
+            self.problem = 'bus failed'
+        self.link.suspend()
+        self.forget_link()
+
+    def configuration_failed(self, error: str, incompatible: bool, now: float) -> str:
+        """Record a failed attempt; return the problem as the user is told it.
+
+        An incompatible drive waits for a boot-up or ``reset_faults``; a lost one stays lost
+        with what the attempt met; either way the next try comes after the back-off.
+        """
+        self.link.suspend()
+        if incompatible:
+            self.state = LinkState.INCOMPATIBLE
+            self.next_attempt = math.inf
+            error += '; not retried until it boots again or ~/reset_faults is called'
+        else:
+            if self.lost_reason is not None:
+                self.state = LinkState.LOST
+                error = f'{self.lost_reason}; {error}'
+            else:
+                self.state = LinkState.UNCONFIGURED
+            self.next_attempt = now + self.backoff.next_delay()
+        self.problem = error
+        return error
+
+    def retry_incompatible(self, now: float) -> bool:
+        """Try an incompatible drive again at once (``reset_faults``); whether it was one."""
+        if self.state is not LinkState.INCOMPATIBLE:
+            return False
+        self.state = LinkState.UNCONFIGURED
+        self.next_attempt = now
+        self._reschedule()
+        return True
 
     def take_setup(self, setup: DriveSetup, now: float) -> None:
         """Record a configuration that succeeded at ``now``.
@@ -229,6 +307,7 @@ class DriveTable:
         """Add the next drive in joint order (before the controller starts)."""
         self.drives += (record,)
         self._by_id[record.node_id] = record
+        record.rescheduled = self.rescheduled
 
     def by_id(self, node_id: int) -> DriveRecord:
         return self._by_id[node_id]

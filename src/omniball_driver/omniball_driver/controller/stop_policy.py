@@ -228,11 +228,8 @@ class StopPolicy:
                 drive.emcy_latched = False
                 if drive.in_fault:
                     drive.stepper.request_fault_reset()
-                if drive.state is LinkState.INCOMPATIBLE:
+                if drive.retry_incompatible(time.monotonic()):
                     again.append(drive.name)
-                    drive.state = LinkState.UNCONFIGURED
-                    drive.next_attempt = time.monotonic()
-                    self._table.rescheduled.set()
             answers = ([f'fault reset: {", ".join(reset)}'] if reset else []) + (
                 [f'configuring {", ".join(again)} again'] if again else [])
             return True, '; '.join(answers) or 'no drive in fault'

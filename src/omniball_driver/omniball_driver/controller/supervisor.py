@@ -16,7 +16,6 @@ thread's alone.
 from __future__ import annotations
 
 import logging
-import math
 import threading
 import time
 from typing import Callable
@@ -142,14 +141,7 @@ class DriveSupervisor:
         """Have the drive configured at once (lock held)."""
         log = logger.warning if drive.configurations else logger.info
         log('node 0x%02X %s: configuring it', drive.node_id, why)
-        drive.state = LinkState.UNCONFIGURED
-        drive.link.suspend()
-        drive.forget_link()
-        drive.problem = f'{why}; configuring it'
-        drive.lost_reason = None
-        drive.backoff.reset()
-        drive.next_attempt = now
-        self._table.rescheduled.set()
+        drive.configure_now(why, now)
 
     # -- configuration (supervisor thread) -------------------------------------------------
     def _reset_communication(self) -> None:
@@ -176,7 +168,7 @@ class DriveSupervisor:
             due = [d for d in waiting if d.next_attempt <= now]
             if due:
                 drive = min(due, key=lambda d: d.next_attempt)
-                drive.state = LinkState.CONFIGURING
+                drive.start_configuring()
                 return drive, 0.0
             if waiting:
                 return None, min(d.next_attempt for d in waiting) - now
@@ -208,23 +200,11 @@ class DriveSupervisor:
             if error is None:
                 self._configured(drive, setup, now)
                 return
-            drive.link.suspend()
-            if incompatible:
-                # Trying again cannot help until the drive boots again or the user asks.
-                drive.state = LinkState.INCOMPATIBLE
-                drive.next_attempt = math.inf
-                error += '; not retried until it boots again or ~/reset_faults is called'
-            elif drive.lost_reason is not None:
-                # Still gone: it stays lost, with what the last attempt met.
-                drive.state = LinkState.LOST
-                error = f'{drive.lost_reason}; {error}'
-            else:
-                drive.state = LinkState.UNCONFIGURED
-            if error != drive.problem:
+            before = drive.problem
+            # An incompatible drive: trying again cannot help until it boots or the user asks.
+            error = drive.configuration_failed(error, incompatible, now)
+            if error != before:
                 logger.error('%s', error, exc_info=unexpected)
-            drive.problem = error
-            if not incompatible:
-                drive.next_attempt = now + drive.backoff.next_delay()
 
     def _configured(self, drive: DriveRecord, setup: DriveSetup, now: float) -> None:
         """Record a configuration that succeeded (lock held): the drive runs with ``setup``."""

@@ -11,7 +11,6 @@ import logging
 
 from omniball_driver.controller.drive_table import DriveTable
 from omniball_driver.controller.settings import ControllerSettings
-from omniball_driver.controller.status import LinkState
 from omniball_driver.controller.stop_policy import StopPolicy
 
 logger = logging.getLogger(__name__)
@@ -62,15 +61,9 @@ class Watchdogs:
         for drive in self._table.operational():
             silent = now - drive.last_heartbeat
             if silent > self._settings.heartbeat_timeout:
-                drive.state = LinkState.LOST
                 # The silence as it was, not as excused: that is what the user must know.
-                drive.problem = drive.lost_reason = \
-                    f'no heartbeat for {now - drive.heard_at:.2f} s'
-                drive.link.suspend(stopping=True)
-                drive.next_attempt = now + drive.backoff.next_delay()
-                drive.forget_link()
+                drive.lose(f'no heartbeat for {now - drive.heard_at:.2f} s', now)
                 self._policy.fault(f'{drive.name} lost: {drive.problem}')
-                self._table.rescheduled.set()
 
     def watch_setpoints(self, now: float) -> None:
         """Replace each setpoint older than ``setpoint_timeout`` by zero (lock held).
