@@ -5,8 +5,8 @@ node, enters each handle into a fresh ExitStack, sums NumberOfEntities over ever
 waitable (each publisher and subscription carries two QoS event handlers), allocates a
 new rcl wait set and fills it. With three nodes in one process that is ~70 entities,
 and the wait returns ~400 times a second (a message, a timer, and the guard condition
-each finished callback triggers), so this bookkeeping was the largest single cost of the
-suite: about 15 % of a core (py-spy, ``make bench``).
+each finished callback triggers), so this bookkeeping is the largest single cost of the
+suite (doc/benchmarks.md has the profile).
 
 This executor does the same waiting and dispatching, in the same order, but keeps the
 wait set and the entity lists while the entities stay the same: each wait compares a key
@@ -16,9 +16,8 @@ ones not ready). Any change (an entity created or destroyed, a callback group bu
 coroutine, a node added) makes the key differ and the cache is built anew, from the same
 entities rclpy would gather. The cache holds the entities, so no id in its key can be
 reused by a new object while it lives. Its callback handlers do not trigger the executor's
-guard condition as rclpy's do: that made the wait after nearly every callback return at
-once with nothing to do (at rest in bringup, 189 of 401 waits a second; 221 waits for 225
-callbacks without).
+guard condition as rclpy's do: that makes the wait after nearly every callback return at
+once with nothing to do.
 
 It relies on the executor internals of rclpy 7.1 (Jazzy): ``_make_handler``, ``_take_*``,
 ``_tasks``, ``_guard``, ``_sigint_gc``, ``_work_tracker``, and rclpy's Task;

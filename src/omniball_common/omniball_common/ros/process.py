@@ -38,11 +38,8 @@ from omniball_common.ros.executor import make_executor
 #: Python's thread switch interval in every omniball process [s] (CPython's default: 5 ms):
 #: the longest a thread that wants the GIL waits while another runs Python. The control
 #: thread wakes for each cycle and must take the GIL from the executor, the CAN receive
-#: thread or the emulated drives. Measured in pairs (make bench, SYNC period p99 at 200 Hz):
-#: 2.75 → 1.12 ms and 1.97 → 2.00 ms; Twist → RPDO1 in bringup no different (p99 2.87 / 3.01
-#: and 2.82 / 2.42 ms), now that a setpoint goes out from the executor's own thread (before
-#: that, 0.5 ms took it from 2.32 / 6.02 to 1.50 / 4.06 ms, p50 / p99). 0.1 ms tried: no
-#: better than 0.5 ms.
+#: thread or the emulated drives, so a shorter interval shortens its wait; below 0.5 ms
+#: nothing more is gained (doc/benchmarks.md has the SYNC period's tail for each value).
 SWITCH_INTERVAL = 0.0005
 #: How long a node's shutdown waits for its readers to acknowledge its final zero [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
@@ -85,13 +82,12 @@ def run_nodes(factories: Sequence[Callable[[], Node]], args: list[str] | None = 
 
     All nodes share one single-threaded executor. Every callback in omniball is short and
     never waits for the bus (CAN work has its own threads), so one executor thread is
-    enough, and it is the cheapest choice measured here: the whole suite in one process on
-    the simulator takes 53 % of a core on rclpy's SingleThreadedExecutor, 64 % on the
-    MultiThreadedExecutor (whose spinning also starved the CAN control thread into missed
-    SYNC deadlines), and rclpy's experimental EventsExecutor busy-loops at 100 % even for
-    one idle node. :mod:`omniball_common.ros.cached_wait_set_executor` keeps the
-    SingleThreadedExecutor's wait set between waits instead of rebuilding it, which takes
-    another 15 points off; :func:`make_executor` runs it where rclpy is the verified release.
+    enough, and it is the cheapest of rclpy's executors for this suite (the
+    MultiThreadedExecutor's spinning also starves the CAN control thread of the GIL, and the
+    experimental EventsExecutor busy-loops; doc/benchmarks.md compares them).
+    :mod:`omniball_common.ros.cached_wait_set_executor` keeps the SingleThreadedExecutor's
+    wait set between waits instead of rebuilding it; :func:`make_executor` runs it where
+    rclpy is the verified release.
 
     A node with a ``finished`` future (a demo, a scripted run) ends the run when that
     future completes.

@@ -7,8 +7,7 @@ send on that SYNC make up one feedback set. A new setpoint goes out between cycl
 the thread that sets it, if it changes what the drive holds (a repeated value waits for
 the cycle's refresh). Sent there rather than handed to the control thread, it skips that
 thread's wake-up and its wait for the GIL while the caller (driver_node's executor) goes on
-with the callbacks that follow: measured in pairs (``make bench``, Twist → RPDO1 in
-bringup, p50 / p99), 1.57 / 3.87 → 0.99 / 2.67 ms and 1.50 / 3.64 → 1.01 / 2.95 ms. The
+with the callbacks that follow (doc/benchmarks.md has the Twist → RPDO1 latency both ways). The
 caller never waits for the bus: python-can's ``send`` without a timeout does not wait
 (SocketCAN fails at once when the interface's queue is full), and a failed send marks the
 bus failed as the cycle's does.
