@@ -19,7 +19,7 @@ from omniball_driver.bus.embedded_simulator import EmbeddedSimulator
 from omniball_driver.controller.drive_controller import DriveController
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.drive.units import DriveUnits
-from omniball_sim.physics.platform_simulator import SimulatorConfig
+from omniball_sim.physics.simulator_records import SimulatorConfig
 
 from benchmarks import stats
 from benchmarks.can_log import read_frames

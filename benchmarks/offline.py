@@ -11,7 +11,8 @@ import numpy as np
 
 from omniball_common.parameter_spec import ROLLER_ANGLE, ROLLER_RADIUS
 from omniball_kinematics.roller_kinematics import RollerKinematics
-from omniball_sim.physics.platform_simulator import PlatformSimulator, SimulatorConfig
+from omniball_sim.physics.platform_simulator import PlatformSimulator
+from omniball_sim.physics.simulator_records import SimulatorConfig
 
 from benchmarks import stats
 

@@ -22,7 +22,8 @@ from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS
 from omniball_driver.shared_config import shared_config_path, with_shared_config
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS
-from omniball_kinematics.ros.cmd_vel_node import CMD_VEL_PARAMETERS, CmdVelNode
+from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
+from omniball_kinematics.ros.cmd_vel_parameters import CMD_VEL_PARAMETERS
 from omniball_sim.ros.sim_node import SIM_NODE_PARAMETERS, SimNode
 
 TABLES = {

@@ -26,8 +26,9 @@ from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS
 from omniball_driver.ros.driver_parameters import cross_check as driver_cross_check
 from omniball_dynamics.ros.dynamics_parameters import DYNAMICS_PARAMETERS
 from omniball_dynamics.ros.dynamics_parameters import cross_check as dynamics_cross_check
-from omniball_kinematics.ros.cmd_vel_node import CMD_VEL_PARAMETERS, CmdVelNode
-from omniball_kinematics.ros.cmd_vel_node import cross_check as cmd_vel_cross_check
+from omniball_kinematics.ros.cmd_vel_node import CmdVelNode
+from omniball_kinematics.ros.cmd_vel_parameters import CMD_VEL_PARAMETERS
+from omniball_kinematics.ros.cmd_vel_parameters import cross_check as cmd_vel_cross_check
 
 R = 0.025
 SQRT2 = math.sqrt(2.0)

@@ -248,7 +248,8 @@ COMMON_MODULES = {
     'ros/parameters', 'ros/process',
 }
 KINEMATICS_MODULES = {'command_limiter', 'reference_path', 'roller_kinematics',
-                      'sheth_uicker_frames', 'ros/cmd_vel_node'}
+                      'sheth_uicker_frames', 'ros/cmd_vel_messages', 'ros/cmd_vel_node',
+                      'ros/cmd_vel_parameters'}
 
 
 @pytest.mark.parametrize('package, expected', [('omniball_common', COMMON_MODULES),

@@ -27,7 +27,7 @@ from omniball_sim.firmware.eds_files import (SHIPPED_DICTIONARIES, DriveEdsError
                                              resolve_drive_eds)
 from omniball_sim.firmware.emulated_drive import EmulatedDrive
 from omniball_sim.firmware.node_guarding import NodeGuarding
-from omniball_sim.physics.platform_simulator import SimulatorConfig
+from omniball_sim.physics.simulator_records import SimulatorConfig
 from omniball_sim.robot.parameters import DRIVE_EDS_PARAMETER
 from omniball_sim.robot.virtual_robot import VirtualRobot
 from omniball_sim.ros.sim_node import SimNode

@@ -15,7 +15,8 @@ its own folder and the ones below it; tests/test_package_layout.py holds it):
 """
 
 from omniball_sim.firmware.emulated_drive import EmulatedDrive
-from omniball_sim.physics.platform_simulator import GroundTruth, PlatformSimulator, SimulatorConfig
+from omniball_sim.physics.platform_simulator import PlatformSimulator
+from omniball_sim.physics.simulator_records import GroundTruth, SimulatorConfig
 from omniball_sim.robot.virtual_robot import VirtualRobot
 
 __all__ = ['EmulatedDrive', 'GroundTruth', 'PlatformSimulator', 'SimulatorConfig',

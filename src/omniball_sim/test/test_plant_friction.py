@@ -18,7 +18,8 @@ import pytest
 
 from omniball_common.parameter_spec import defaults
 from omniball_dynamics.platform_model import PlatformParameters
-from omniball_sim.physics.platform_simulator import PlatformSimulator, SimulatorConfig
+from omniball_sim.physics.platform_simulator import PlatformSimulator
+from omniball_sim.physics.simulator_records import SimulatorConfig
 from omniball_sim.robot.parameters import (PHYSICS_PARAMETERS, PLANT_PARAMS_FILE, PlantFileError,
                                            plant_overrides, simulator_config_from)
 

@@ -19,7 +19,8 @@ import pytest
 
 from omniball_dynamics.platform_model import GRAVITY, PlatformParameters
 from omniball_sim.physics.dc_motor import DCMotor, MotorParameters
-from omniball_sim.physics.platform_simulator import PlatformSimulator, SimulatorConfig
+from omniball_sim.physics.platform_simulator import PlatformSimulator
+from omniball_sim.physics.simulator_records import SimulatorConfig
 from omniball_sim.physics.velocity_loop import VelocityLoop, VelocityLoopParameters
 
 MOTOR = MotorParameters()

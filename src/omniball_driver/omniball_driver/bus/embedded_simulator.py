@@ -19,7 +19,7 @@ from typing import Sequence
 import can
 
 from omniball_sim.firmware.eds_files import GENERIC, resolve_drive_eds
-from omniball_sim.physics.platform_simulator import SimulatorConfig
+from omniball_sim.physics.simulator_records import SimulatorConfig
 from omniball_sim.robot.virtual_robot import VirtualRobot
 
 _instances = itertools.count(1)

@@ -15,23 +15,8 @@ failed or been cut off, a WARN. A stream shorter than that (a single command, as
 *ended*: the stop it gets is what it asked for, an INFO. A stream that ends with a zero
 command needs no stop, and is not logged.
 
-Run-time changes that would weaken a stop are handled per parameter:
-
-- ``max_linear_accel`` / ``max_linear_speed`` (and ``max_yaw_accel`` / ``max_yaw_rate``):
-  refused when a stop from the speed limit would take longer than
-  :data:`~omniball_kinematics.command_limiter.MAX_STOP_TIME`. Every stop decelerates at
-  the acceleration limit, so the reliability bound of the watchdog stop is
-  ``cmd_vel_timeout`` + speed / accel: a pair that makes it minutes is no stop.
-- ``cmd_vel_timeout`` 0: taken (disabling the watchdog is a documented choice, e.g. for
-  senders whose clock is not synchronised), with one WARN, at start or at the set, saying
-  that a silent sender is then not caught at all and the TwistStamped age goes unchecked.
-- ``publish_rate``: its range starts at 5 Hz, so that the setpoints, this node's sign of
-  life to the driver, come at least 2.5 times within the driver's default
-  ``setpoint_timeout`` (0.5 s) while no command arrives; slower, the driver would time
-  them out between two ticks, stop the rollers and warn twice a second.
-- ``yaw_joint``: never a roller joint (the yaw setpoint would bypass every roller limit),
-  and only printable ASCII without spaces (a hidden character makes a name look like
-  another); at start a refused name falls back to '' (angular.z reported and ignored).
+How run-time changes that would weaken a stop are handled, parameter by parameter, is in
+:mod:`omniball_kinematics.ros.cmd_vel_parameters`.
 """
 
 from __future__ import annotations
@@ -46,20 +31,17 @@ from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
 
 from omniball_common.joint_message import JOINT_NAMES, quote
-from omniball_common.parameter_spec import (GEOMETRY_PARAMETERS, USE_INTRA_PROCESS_COMMS,
-                                            ParameterSpec, Refusal, Value)
 from omniball_common.ros import diagnostics
 from omniball_common.ros.intra_process import IntraProcessPublisher
 from omniball_common.ros.parameters import DeclaredParameters
 from omniball_common.ros.process import SHUTDOWN_ACK_TIMEOUT, run_nodes
-from omniball_kinematics.command_limiter import (COMMAND_LIMIT_PARAMETERS, CommandLimiter,
-                                                 CommandLimits, RejectReason, check_command,
-                                                 stop_time_refusals)
+from omniball_kinematics.command_limiter import (CommandLimiter, CommandLimits, RejectReason,
+                                                 check_command)
 from omniball_kinematics.roller_kinematics import RollerKinematics
+from omniball_kinematics.ros.cmd_vel_messages import (FIXED_TYPES, MESSAGE_CLASSES, TWIST_TYPE,
+                                                      stamp_refusal)
+from omniball_kinematics.ros.cmd_vel_parameters import CMD_VEL_PARAMETERS, cross_check
 
-TWIST_TYPE = 'geometry_msgs/msg/Twist'
-TWIST_STAMPED_TYPE = 'geometry_msgs/msg/TwistStamped'
-MESSAGE_CLASSES = {TWIST_TYPE: Twist, TWIST_STAMPED_TYPE: TwistStamped}
 #: |angular.z| below this is numerical noise from a planner, not a request to turn.
 YAW_RATE_DEADBAND = 1e-6
 #: A command this soon [s] after the last command that made a setpoint goes out with the
@@ -68,57 +50,6 @@ YAW_RATE_DEADBAND = 1e-6
 #: control loop. A tick in between does not count, so a planner's command (10-50 Hz) always
 #: goes out at once, whenever it arrives.
 SETPOINT_INHIBIT_TIME = 0.005
-#: A TwistStamped stamped further than this ahead of the node's clock [s] is refused: the
-#: clocks of one robot agree to milliseconds (chrony, NTP, or one machine), so such a stamp
-#: comes from a clock that is wrong or is no time at all, and its age cannot be judged.
-STAMP_AHEAD_TOLERANCE = 0.25
-NANOSECONDS_PER_SECOND = 1_000_000_000
-
-CMD_VEL_PARAMETERS: tuple[ParameterSpec, ...] = GEOMETRY_PARAMETERS + COMMAND_LIMIT_PARAMETERS + (
-    ParameterSpec('cmd_vel_timeout', 0.5,
-                  'stop when no command arrives for this long (a WARN when commands had been '
-                  'arriving for at least this long, an INFO after a single command or a '
-                  'shorter burst); TwistStamped older than this are dropped; 0 disables both',
-                  's', 0.0, 60.0, runtime=True),
-    ParameterSpec('publish_rate', 50.0, 'rate of roller_setpoints while no command arrives; '
-                  'at least 5 Hz, so that the driver (setpoint_timeout 0.5 s by default) sees '
-                  'a setpoint 2.5 times within its timeout', 'Hz', 5.0, 1000.0, runtime=True),
-    ParameterSpec('cmd_vel_type', 'auto',
-                  'message type on cmd_vel; auto follows the publishers on the topic', '',
-                  choices=('auto', 'twist', 'twist_stamped'), runtime=True),
-    ParameterSpec('yaw_joint', '',
-                  'if set, angular.z is forwarded as a third setpoint of this joint (a yaw '
-                  'axis such as the paper\'s manipulator), within max_yaw_rate and '
-                  'max_yaw_accel; never a roller joint; if empty it is reported and ignored',
-                  runtime=True),
-    USE_INTRA_PROCESS_COMMS,
-)
-
-FIXED_TYPES = {'twist': TWIST_TYPE, 'twist_stamped': TWIST_STAMPED_TYPE}
-
-
-def yaw_joint_problem(name: str) -> str | None:
-    """Why ``name`` cannot be the yaw axis's joint, or None (also for '', no yaw axis)."""
-    if name in JOINT_NAMES:
-        return (f'yaw_joint {name!r} is a roller joint: the yaw rate would drive that roller '
-                'directly, past every roller and platform limit; name the yaw axis\'s own '
-                'joint, or leave it empty')
-    if name and not (name.isascii() and name.isprintable() and ' ' not in name):
-        return (f'yaw_joint {quote(name)} has a space or a character that is not '
-                'printable ASCII: such a name can look like another joint\'s')
-    return None
-
-
-def cross_check(values: dict[str, Value]) -> list[Refusal]:
-    """Rules between (and beyond the ranges of) cmd_vel_node's parameters.
-
-    Stops that end within MAX_STOP_TIME, and a yaw joint that is not a roller.
-    """
-    refusals = stop_time_refusals(values)
-    reason = yaw_joint_problem(values['yaw_joint'])
-    if reason:
-        refusals.append(Refusal(('yaw_joint',), reason))
-    return refusals
 
 
 class CmdVelNode(Node):
@@ -253,30 +184,14 @@ class CmdVelNode(Node):
         self._command(msg.linear.x, msg.linear.y, msg.angular.z)
 
     def _on_twist_stamped(self, msg: TwistStamped) -> None:
-        # builtin_interfaces/Time allows what no time is (rclpy's Time.from_msg raises on a
-        # negative sec, and takes nanosec ≥ 10⁹ as more seconds): check the fields first.
         sec, nanosec = msg.header.stamp.sec, msg.header.stamp.nanosec
-        if sec < 0 or nanosec >= NANOSECONDS_PER_SECOND:
-            self._reject(RejectReason.MALFORMED_STAMP,
-                         f'TwistStamped header.stamp sec={sec} nanosec={nanosec} is no time '
-                         '(sec must be ≥ 0, nanosec < 1000000000)')
+        refusal = stamp_refusal(sec, nanosec, self.get_clock().now().nanoseconds,
+                                self._params['cmd_vel_timeout'])
+        if refusal is not None:
+            self._reject(*refusal)
             return
-        stamp = sec * NANOSECONDS_PER_SECOND + nanosec
-        timeout = self._params['cmd_vel_timeout']
-        if stamp == 0:
+        if sec == 0 and nanosec == 0:
             self._warn_unstamped()
-        elif timeout > 0.0:
-            age = (self.get_clock().now().nanoseconds - stamp) * 1e-9
-            if age > timeout:
-                self._reject(RejectReason.STALE, f'TwistStamped is {age:.3f} s old '
-                             f'(cmd_vel_timeout {timeout} s)')
-                return
-            if -age > STAMP_AHEAD_TOLERANCE:
-                self._reject(RejectReason.FUTURE_STAMP,
-                             f'TwistStamped is stamped {-age:.3f} s ahead of this node\'s '
-                             f'clock (more than {STAMP_AHEAD_TOLERANCE} s), so its age cannot '
-                             'be checked: is the sender\'s clock synchronised?')
-                return
         twist = msg.twist
         self._command(twist.linear.x, twist.linear.y, twist.angular.z)
 

@@ -29,7 +29,7 @@ from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformParam
 from omniball_sim.firmware.eds_files import (GENERIC, SHIPPED_DICTIONARIES, DriveEdsError,
                                              eds_paths_for)
 from omniball_sim.physics.dc_motor import MOTOR_PARAMETERS, motor_parameters_from
-from omniball_sim.physics.platform_simulator import SimulatorConfig
+from omniball_sim.physics.simulator_records import SimulatorConfig
 from omniball_sim.physics.velocity_loop import (VELOCITY_LOOP_PARAMETERS,
                                                 velocity_loop_parameters_from)
 

@@ -14,10 +14,9 @@ drive's receive interrupt does: while the frames being read are older than
 ``RECEIVE_LAG_TOLERANCE`` (this process fell behind the bus), no deadline is judged, since
 the master's frames of that time are still in the queue.
 
-Frame checking: NMT and SYNC are broadcast and checked here; everything else goes to the
-drive that listens to its id, which checks it, remote frames on 0x700 + node id (node
-guarding) included. Ids no powered drive consumes, other remote frames and error frames are
-counted here (:meth:`VirtualRobot.rejected_frames` adds both up).
+Frame checking: :mod:`omniball_sim.robot.frame_routing` checks the broadcasts and hands the
+rest to the drives, which check their own (:meth:`VirtualRobot.rejected_frames` adds both
+counts up).
 
 The bus belongs to the caller: :meth:`stop` leaves it open.
 """
@@ -34,7 +33,6 @@ from typing import Iterable, Sequence
 import can
 import canopen
 
-from omniball_common import cia301
 from omniball_common.cia402 import State
 from omniball_common.parameter_spec import NODE_IDS
 from omniball_common.thread_names import show_to_os
@@ -42,14 +40,14 @@ from omniball_dynamics.platform_model import PlatformParameters
 from omniball_sim.firmware.eds_files import eds_paths_for
 from omniball_sim.firmware.emulated_drive import EmulatedDrive
 from omniball_sim.firmware.frame_faults import FrameFault
-from omniball_sim.firmware.pdo_engine import SYNC_MAX_LENGTH
 from omniball_sim.physics.floor_features import Floor, FloorLayout
-from omniball_sim.physics.platform_simulator import GroundTruth, PlatformSimulator, SimulatorConfig
+from omniball_sim.physics.platform_simulator import PlatformSimulator
+from omniball_sim.physics.simulator_records import GroundTruth, SimulatorConfig
+from omniball_sim.robot.frame_routing import route_frame
 from omniball_sim.robot.malformed_frames import MalformedFrame, frames_towards_master
 
 logger = logging.getLogger(__name__)
 
-NMT_FRAME_LENGTH = 2
 #: Longest stretch of physics one advance integrates [s]; a longer stall (a debugger, a
 #: suspended process) is skipped rather than replayed in one burst.
 MAX_CATCH_UP = 0.5
@@ -360,44 +358,8 @@ class VirtualRobot:
             try:
                 now = time.monotonic()
                 self._advance(now)
-                self._route(msg, now)
+                route_frame(msg, self._drives, self._rejected, now)
             except Exception:  # noqa: BLE001 - the emulated drives must never stop listening
                 logger.exception('frame 0x%03X %s broke the simulation', msg.arbitration_id,
                                  bytes(msg.data).hex())
                 self._rejected[FrameFault.INVALID_CONTENT.value] += 1
-
-    def _route(self, msg: can.Message, now: float) -> None:
-        if msg.is_error_frame:
-            self._rejected[FrameFault.ERROR_FRAME.value] += 1
-            return
-        if msg.is_remote_frame:
-            guarded = self._drives.get(msg.arbitration_id - cia301.HEARTBEAT_BASE)
-            if guarded is None or msg.is_extended_id or \
-                    not guarded.on_guard_request(msg.dlc, now):
-                self._rejected[FrameFault.REMOTE_FRAME.value] += 1
-            return
-        if msg.is_extended_id:
-            self._rejected[FrameFault.EXTENDED_ID.value] += 1
-            return
-        can_id = msg.arbitration_id
-        data = bytes(msg.data)
-        if can_id == cia301.NMT_COB_ID:
-            if len(data) != NMT_FRAME_LENGTH:
-                self._rejected[FrameFault.WRONG_LENGTH.value] += 1
-            elif data[0] not in cia301.NMT_COMMANDS:
-                self._rejected[FrameFault.INVALID_CONTENT.value] += 1
-            else:
-                for drive in self._drives.values():
-                    drive.on_nmt(data[0], data[1], now)
-            return
-        if len(data) > SYNC_MAX_LENGTH and \
-                any(can_id == drive.sync_cob_id for drive in self._drives.values()):
-            self._rejected[FrameFault.WRONG_LENGTH.value] += 1
-            return
-        consumed = False
-        for drive in self._drives.values():
-            if can_id in drive.listen_ids:
-                consumed = True
-                drive.on_frame(can_id, data, now)
-        if not consumed:
-            self._rejected[FrameFault.UNKNOWN_ID.value] += 1

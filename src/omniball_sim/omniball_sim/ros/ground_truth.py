@@ -22,7 +22,7 @@ from rclpy.qos import QoSProfile
 from omniball_common.parameter_spec import BASE_FRAME, ODOM_FRAME
 from omniball_common.ros import diagnostics
 from omniball_common.ros.intra_process import IntraProcessSubscription
-from omniball_sim.physics.platform_simulator import GroundTruth
+from omniball_sim.physics.simulator_records import GroundTruth
 
 TOPIC = 'sim/ground_truth'
 #: The odometry is reported as diverging (WARN) when it is further from the ground truth

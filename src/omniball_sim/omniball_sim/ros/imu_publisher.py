@@ -30,7 +30,7 @@ from sensor_msgs.msg import Imu
 from omniball_common.thread_names import show_to_os
 from omniball_dynamics.imu_frame import ImuMounting
 from omniball_sim.physics.imu_sensor import ImuErrors, ImuModel
-from omniball_sim.physics.platform_simulator import GroundTruth
+from omniball_sim.physics.simulator_records import GroundTruth
 
 TOPIC = 'imu'
 

@@ -30,7 +30,7 @@ from omniball_sim.firmware.eds_files import DriveEdsError
 from omniball_sim.physics.floor_features import (FLOOR_FEATURE_NAMES, FLOOR_FEATURE_PARAMETERS,
                                                  FloorLayout)
 from omniball_sim.physics.imu_sensor import IMU_SENSOR_PARAMETERS
-from omniball_sim.physics.platform_simulator import GroundTruth
+from omniball_sim.physics.simulator_records import GroundTruth
 from omniball_sim.robot.parameters import SIM_NODE_PARAMETERS as BUS_AND_PHYSICS_PARAMETERS
 from omniball_sim.robot.parameters import PLATFORM_NAMES, simulator_config_from
 from omniball_sim.robot.virtual_robot import VirtualRobot

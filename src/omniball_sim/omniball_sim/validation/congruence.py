@@ -31,7 +31,8 @@ import numpy as np
 from omniball_dynamics.platform_model import PlatformModel
 from omniball_kinematics.command_limiter import CommandLimiter, CommandLimits
 from omniball_kinematics.reference_path import Segment, command_at, duration
-from omniball_sim.physics.platform_simulator import PlatformSimulator, SimulatorConfig
+from omniball_sim.physics.platform_simulator import PlatformSimulator
+from omniball_sim.physics.simulator_records import SimulatorConfig
 
 #: The limits cmd_vel_node applies by default (its parameters' defaults).
 DEFAULT_LIMITS = CommandLimits()
