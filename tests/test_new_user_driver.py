@@ -29,8 +29,8 @@ from omniball_common.ros import diagnostics
 from omniball_driver.bus.embedded_simulator import EmbeddedSimulator
 from omniball_driver.errors import BusUnavailable
 from omniball_driver.ros import driver_node
-from omniball_driver.ros.driver_node import (CLOCK_JUMP_BACK, SIMULATED_WARN_PERIOD,
-                                             DriverNode, SyncStamps)
+from omniball_driver.ros.driver_node import SIMULATED_WARN_PERIOD, DriverNode
+from omniball_driver.ros.sync_stamps import CLOCK_JUMP_BACK, SyncStamps
 
 TIMEOUT = 20.0
 LAUNCH = REPO / 'src' / 'omniball_driver' / 'launch'

@@ -4,9 +4,7 @@ From what its dictionary offers (:mod:`omniball_driver.drive.capabilities`) to w
 accepts.
 
 The drive is left PRE-OPERATIONAL, quick-stopped, in profile velocity mode, with its PDOs
-mapped by CiA 301's re-mapping sequence (COB-ID bit 31 set, sub 0 = 0, the entries, sub 0 =
-n, COB-ID valid again, keeping the bits the drive reports for RTR and frame format), and
-set to watch the master. Outcomes:
+mapped (:mod:`omniball_driver.drive.pdo_mapping`), and set to watch the master. Outcomes:
 
 - a refused optional setting costs its feature, with the drive's abort as the reason;
 - a refused required setting raises :class:`IncompatibleDrive` (retrying cannot help);
@@ -25,15 +23,14 @@ from canopen import RemoteNode
 from canopen.sdo import SdoVariable
 
 from omniball_common import cia301, cia402
-from omniball_driver.drive.capabilities import (OPTIONAL_FEEDBACK, DriveCapabilities,
-                                                IncompatibleDrive, MasterWatch, PdoLayout)
+from omniball_driver.drive.capabilities import (DriveCapabilities, IncompatibleDrive,
+                                                MasterWatch, PdoLayout)
 from omniball_driver.drive.dictionary import ABORT_CONNECTION_QUICK_STOP, CIA402_PROFILE
+from omniball_driver.drive.pdo_mapping import PdoMapper
 from omniball_driver.errors import BootError, SdoAbort
 
 logger = logging.getLogger(__name__)
 
-#: Abort codes meaning "this drive does not have that object" (CiA 301 Table 22).
-#: COB-ID bits (CiA 301 §7.5.2.35): PDO not valid, no RTR allowed, 29-bit frame.
 #: Sub-index of an RPDO's communication record that holds its deadline [ms].
 RPDO_DEADLINE_SUBINDEX = 5
 #: Poll interval while waiting for 0x6061 to show the new mode [s].
@@ -118,6 +115,7 @@ class DriveConfiguration:
         self._features: dict[str, str] = {}
         self._warnings: list[str] = []
         self._degraded: list[str] = []
+        self._pdos = PdoMapper(self._sdo, node.id, capabilities.missing, self._degrade)
 
     def run(self) -> DriveSetup:
         """Configure the drive; see the module docstring for what it raises."""
@@ -134,12 +132,12 @@ class DriveConfiguration:
         self._verify_mode()
         rated = self._rated_torque()
         for layout in (capabilities.rpdo1, capabilities.tpdo1):
-            self._required(f'map {layout.name}', lambda layout=layout: self._map(layout))
+            self._required(f'map {layout.name}', lambda layout=layout: self._pdos.map(layout))
         self._rpdo_deadline(capabilities.rpdo1)
-        rpdo2 = self._optional_pdo(capabilities.rpdo2, 'feedforward')
-        tpdo2 = self._feedback_pdo(capabilities.tpdo2)
+        rpdo2 = self._pdos.optional(capabilities.rpdo2, 'feedforward')
+        tpdo2 = self._pdos.feedback(capabilities.tpdo2)
         for receive, number in capabilities.unused_pdos:
-            self._switch_off(receive, number)
+            self._pdos.switch_off(receive, number)
         watch, guard_time = self._watch_master()
         heartbeat = self._heartbeat_producer(guarded=watch is MasterWatch.LIFE_GUARDING)
         self._lost_master_reaction()
@@ -223,24 +221,6 @@ class DriveConfiguration:
                           f'rated_torque parameter says {wanted} mN·m)')
         return actual
 
-    def _map(self, layout: PdoLayout) -> None:
-        """Re-map one PDO as CiA 301 does; the drive's own COB-ID bits 29 and 30 are kept.
-
-        By raw SDO with the types CiA 301 gives these records (COB-ID and entries
-        UNSIGNED32, the rest UNSIGNED8): many EDS files list only some of their entries.
-        """
-        communication, mapping = layout.communication, layout.mapping
-        current = int.from_bytes(self._sdo.upload(communication, 1)[:4], 'little')
-        kept = cia301.RTR_NOT_ALLOWED | cia301.COB_ID_EXTENDED
-        cob_id = layout.cob_id(self._node.id) | current & kept
-        self._download(communication, 1, cob_id | cia301.PDO_INVALID, 4)
-        self._download(communication, 2, layout.transmission_type, 1)
-        self._download(mapping, 0, 0, 1)
-        for subindex, entry in enumerate(layout.entries, start=1):
-            self._download(mapping, subindex, entry.mapping, 4)
-        self._download(mapping, 0, len(layout.entries), 1)
-        self._download(communication, 1, cob_id, 4)
-
     def _download(self, index: int, subindex: int, value: int, size: int) -> None:
         self._sdo.download(index, subindex, value.to_bytes(size, 'little'))
 
@@ -256,56 +236,6 @@ class DriveConfiguration:
         timeout_ms = self._settings.master_timeout_ms
         if timeout_ms:
             self._try_download(layout.communication, RPDO_DEADLINE_SUBINDEX, timeout_ms, 2)
-
-    def _optional_pdo(self, layout: PdoLayout | None, feature: str) -> PdoLayout | None:
-        if layout is None:
-            self._degrade(feature, self._capabilities.missing[feature])
-            return None
-        try:
-            self._map(layout)
-            return layout
-        except SdoAbort as error:
-            self._switch_off(layout.receive, layout.number)
-            self._degrade(feature, f'unavailable ({error})')
-            return None
-
-    def _feedback_pdo(self, layout: PdoLayout | None) -> PdoLayout | None:
-        """TPDO2 with what of 0x6064 and 0x6077 the drive maps.
-
-        An entry it refuses is dropped (its abort names the sub-index) and the rest mapped
-        again.
-        """
-        for index, (feature, without) in OPTIONAL_FEEDBACK.items():
-            if layout is None or index not in layout.indices():
-                self._degrade(feature, self._capabilities.missing.get(
-                    feature, f'{without} (no TPDO2)'))
-        while layout is not None:
-            try:
-                self._map(layout)
-                return layout
-            except SdoAbort as error:
-                refused = (layout.entries[error.subindex - 1].index
-                           if error.index == layout.mapping and
-                           1 <= error.subindex <= len(layout.entries) else None)
-                if refused is None:
-                    dropped, layout = layout.indices(), None
-                else:
-                    dropped, layout = (refused,), layout.without(refused)
-                for index in dropped:
-                    feature, without = OPTIONAL_FEEDBACK[index]
-                    self._degrade(feature, f'{without} ({error})')
-        self._switch_off(False, 2)
-        return None
-
-    def _switch_off(self, receive: bool, number: int) -> None:
-        """Mark a PDO not valid; a drive that cannot is left as it is (nothing maps it)."""
-        communication = (cia301.RPDO_COMMUNICATION if receive
-                         else cia301.TPDO_COMMUNICATION)[number - 1]
-        try:
-            current = int.from_bytes(self._sdo.upload(communication, 1)[:4], 'little')
-            self._download(communication, 1, current | cia301.PDO_INVALID, 4)
-        except SdoAbort:
-            pass
 
     def _watch_master(self) -> tuple[MasterWatch, float]:
         """0x1016 if the drive has it, else life guarding; (watch, guard request period).

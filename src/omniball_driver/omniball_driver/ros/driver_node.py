@@ -30,22 +30,17 @@ the bus and drive configuration is read once at start, and a change is refused.
 from __future__ import annotations
 
 import dataclasses
-import logging
-import math
 import threading
 import time
-from enum import Enum
-from typing import Callable
 
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from rclpy.publisher import Publisher
-from rclpy.time import Time
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
-from omniball_common.joint_message import JOINT_NAMES, JointMessageFault, joint_values, quote
+from omniball_common.joint_message import JOINT_NAMES
 from omniball_common.parameter_spec import DRIVE_TRAIN_PARAMETERS, GEOMETRY_PARAMETERS, NODE_IDS
 from omniball_common.ros import diagnostics
 from omniball_common.ros.intra_process import IntraProcessPublisher, IntraProcessSubscription
@@ -55,149 +50,25 @@ from omniball_driver.bus.connection import BusSettings, open_bus
 from omniball_driver.bus.embedded_simulator import EmbeddedSimulator, master_dictionary_file
 from omniball_driver.controller.drive_controller import DriveController
 from omniball_driver.controller.settings import ControllerSettings
-from omniball_driver.controller.speed_limit import REFUSED_ABOVE, RollerSpeedLimit
-from omniball_driver.controller.status import Feedback
+from omniball_driver.controller.speed_limit import RollerSpeedLimit
 from omniball_driver.drive.units import DriveUnits
 from omniball_driver.errors import BusUnavailable, DriverError
 from omniball_driver.ros.driver_diagnostics import bus_status, drive_status, marked
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS, cross_check
+from omniball_driver.ros.joint_state_feedback import FeedbackPublishing
+from omniball_driver.ros.log_forwarding import ToNodeLogger
+from omniball_driver.ros.setpoint_intake import Rejected, SetpointIntake
+from omniball_driver.ros.sync_stamps import SyncStamps
 from omniball_sim.physics.floor_features import FLOOR_FEATURE_NAMES, FloorLayout
 from omniball_sim.robot.parameters import PLATFORM_NAMES, simulator_config_from
 from omniball_sim.ros.ground_truth import TOPIC as GROUND_TRUTH_TOPIC
-from omniball_sim.ros.ground_truth import OdometryCheck, fill_odometry
+from omniball_sim.ros.ground_truth import OdometryCheck
 from omniball_sim.ros.imu_publisher import ImuPublisher
 
 #: The python-can interface that selects the embedded simulator.
 VIRTUAL_INTERFACE = 'virtual'
-#: A refused setpoint or torque is logged at most once in this long per topic and reason
-#: (each one is counted in /diagnostics) [s].
-REFUSAL_LOG_PERIOD = 1.0
 #: How often the log repeats that the simulator runs in place of the bus [s].
 SIMULATED_WARN_PERIOD = 10.0
-#: A ROS-time read bracketed by monotonic reads further apart than this was interrupted
-#: (the thread descheduled between them): it does not set the clock offset [s].
-TIGHT_READ = 0.5e-3
-#: Attempts at a tight read before the first offset is taken from the tightest.
-FIRST_READ_TRIES = 5
-#: ROS time going back by more than this is a jump (the system clock set back, a
-#: simulation restarted), which the stamps follow [s]; less is an offset re-measured a
-#: little lower, or /clock paused, and the stamps go on increasing.
-CLOCK_JUMP_BACK = 1.0
-
-
-class SyncStamps:
-    """joint_states stamps: the ROS time of the SYNC at which the drives sampled each set.
-
-    The controller times a SYNC on the monotonic clock; ROS time (the system clock, or
-    /clock under use_sim_time) is that plus an offset. Reading the two clocks one after the
-    other and subtracting puts whatever delay falls between the reads into the stamp: a
-    thread descheduled there stamps a set before the one published ahead of it. So the
-    offset is measured from a ROS-time read between two monotonic reads, and kept only from
-    reads close together (:data:`TIGHT_READ`); a stamp is the SYNC's monotonic time plus
-    the offset. A stamp that would not come after the last one (the offset re-measured
-    lower, /clock advancing in steps or paused) is 1 ns after it, so each stamp strictly
-    increases with its SYNC; only a jump of ROS time back by over :data:`CLOCK_JUMP_BACK`
-    takes the stamps back with it, as it does every node's clock. A set of an earlier SYNC
-    than one already stamped gets no stamp: published, it would go out of order.
-
-    Thread-safe: sets come from the bus notifier and from the control thread.
-
-    :param ros_now: ROS time [ns].
-    :param monotonic: the controller's clock [s].
-    """
-
-    def __init__(self, ros_now: Callable[[], int],
-                 monotonic: Callable[[], float] = time.monotonic) -> None:
-        self._ros_now = ros_now
-        self._monotonic = monotonic
-        self._offset: int | None = None
-        self._last: int | None = None
-        self._last_sync = -1
-        self._lock = threading.Lock()
-
-    def stamp(self, sync: int, sync_time: float) -> int | None:
-        """Return the stamp [ns of ROS time] of the set of SYNC number ``sync``.
-
-        The set was sent at ``sync_time`` (monotonic) [s]; None for one older than the last
-        stamped.
-        """
-        with self._lock:
-            if sync <= self._last_sync:
-                return None
-            self._last_sync = sync
-            self._measure()
-            stamp = max(0, round(sync_time * 1e9) + self._offset)
-            if self._last is not None and self._last - 1e9 * CLOCK_JUMP_BACK <= stamp \
-                    <= self._last:
-                stamp = self._last + 1
-            self._last = stamp
-            return stamp
-
-    def _measure(self) -> None:
-        """Re-measure the offset from a tight read; the first from the tightest of a few."""
-        tries = FIRST_READ_TRIES if self._offset is None else 1
-        best: tuple[float, int] | None = None
-        for _ in range(tries):
-            before = self._monotonic()
-            ros = self._ros_now()
-            after = self._monotonic()
-            spread = after - before
-            if best is None or spread < best[0]:
-                best = (spread, ros - round((before + after) * 0.5e9))
-            if spread <= TIGHT_READ:
-                break
-        if self._offset is None or best[0] <= TIGHT_READ:
-            self._offset = best[1]
-
-
-class _ToNodeLogger(logging.Handler):
-    """Forwards the libraries' Python logging to the node's rclpy logger.
-
-    rclpy fixes one severity per call site, so each level has its own call; canopen's
-    complaints about malformed frames (already counted here) are throttled.
-    """
-
-    LOGGERS = ('omniball_driver', 'omniball_sim', 'canopen')
-
-    def __init__(self, node: Node) -> None:
-        super().__init__(logging.INFO)
-        self._logger = node.get_logger()
-        for name in self.LOGGERS:
-            library = logging.getLogger(name)
-            library.addHandler(self)
-            library.propagate = False
-            library.setLevel(logging.WARNING if name == 'canopen' else logging.INFO)
-
-    def emit(self, record: logging.LogRecord) -> None:
-        text = f'{record.name}: {record.getMessage()}'
-        if record.name.startswith('canopen'):
-            self._logger.warn(text, throttle_duration_sec=5.0)
-        elif record.levelno >= logging.ERROR:
-            self._logger.error(text)
-        elif record.levelno >= logging.WARNING:
-            self._logger.warn(text)
-        else:
-            self._logger.info(text)
-
-    def close(self) -> None:
-        for name in self.LOGGERS:
-            logging.getLogger(name).removeHandler(self)
-        super().close()
-
-
-class Rejected(Enum):
-    """Why a setpoint or torque message is refused (each counted in /diagnostics).
-
-    A refused setpoint zeroes the velocity and torque commands, and no torque offset goes
-    out until a setpoint is accepted again; a refused torque zeroes the torque offsets only
-    (a bad feedforward need not stop the robot). MALFORMED is any shape that
-    :func:`~omniball_common.joint_message.joint_values` refuses (the log line names it).
-    """
-
-    NON_FINITE = 'non-finite'
-    TOO_FAST = 'beyond any max_roller_speed'
-    MALFORMED = 'malformed'
-
 
 #: Parameters that say what a unit means on the bus (what one increment, per mille or
 #: node id is): one refused at start leaves the drives disabled, since the default could
@@ -206,17 +77,19 @@ UNIT_PARAMETERS = frozenset(spec.name for spec in GEOMETRY_PARAMETERS + DRIVE_TR
                             + (NODE_IDS,))
 
 
-class DriverEndpoints:
+class DriverEndpoints(SetpointIntake, FeedbackPublishing):
     """What driver_node is, whichever node class carries it.
 
-    Its parameters, topics, services and diagnostics, and the controller it opens and closes.
+    Its parameters, topics, services and diagnostics, and the controller it opens and closes;
+    the setpoint and torque callbacks are :class:`SetpointIntake`'s, the feedback callback
+    :class:`FeedbackPublishing`'s.
     Mixed into a Node (:class:`DriverNode`) or a LifecycleNode (``driver_lifecycle_node``),
     which decides when :meth:`open_driver` and :meth:`close_driver` run.
     """
 
     def setup_driver(self) -> None:
         """Declare everything; no bus is opened yet."""
-        self._log_forwarder = _ToNodeLogger(self)
+        self._log_forwarder = ToNodeLogger(self)
         self._params = DeclaredParameters(self, DRIVER_PARAMETERS, cross_check,
                                           on_change=self._reconfigure)
         p = self._params
@@ -388,71 +261,6 @@ class DriverEndpoints:
             self._ground_truth_msg.child_frame_id = p['base_frame']
 
     # -- commands -------------------------------------------------------------------------
-    def _refuse(self, topic: str, reason: Rejected, detail: str, msg: JointState,
-                values) -> None:
-        self._rejected[(topic, reason)] += 1
-        now = time.monotonic()
-        if now - self._refusal_logged.get((topic, reason), -math.inf) >= REFUSAL_LOG_PERIOD:
-            self._refusal_logged[(topic, reason)] = now
-            self.get_logger().warn(
-                f'{topic} refused ({reason.value}{detail}): names {quote(msg.name)}, values '
-                f'{quote(values)}; commanding zero')
-        if topic == 'setpoints':
-            self.controller.refuse_setpoints()
-        else:
-            self.controller.set_torque_offsets([0.0] * len(JOINT_NAMES))
-
-    def _take(self, topic: str, msg: JointState, values) -> tuple[float, ...] | None:
-        """Return the message's values in joint order, or None after refusing it.
-
-        Refusing follows the one rule of every node: both joints, each once, exact names,
-        finite values.
-        """
-        taken = joint_values(msg.name, values, JOINT_NAMES)
-        if isinstance(taken, JointMessageFault):
-            reason = Rejected.MALFORMED if taken.malformed else Rejected.NON_FINITE
-            detail = f': {taken.value}' if taken.malformed else ''
-            self._refuse(topic, reason, detail, msg, values)
-            return None
-        return taken
-
-    def _on_setpoints(self, msg: JointState) -> None:
-        if not self.taking_setpoints or self._closed:
-            return
-        speeds = self._take('setpoints', msg, msg.velocity)
-        if speeds is None:
-            return
-        # Above this node's max_roller_speed, both rollers are scaled down together (the
-        # direction kept); only a speed no node could have been allowed is refused.
-        limit = self._params['max_roller_speed']
-        limited = self._speed_limit.apply(speeds, limit)
-        if limited is None:
-            self._refuse('setpoints', Rejected.TOO_FAST, f' {REFUSED_ABOVE:g} rad/s', msg,
-                         msg.velocity)
-            return
-        if limited.announce:
-            self.get_logger().warn(limited.message(speeds, limit))
-        self.controller.set_velocity_setpoints(list(limited.speeds))
-
-    def _on_torques(self, msg: JointState) -> None:
-        if not self.taking_setpoints or self._closed:
-            return
-        torques = self._take('torques', msg, msg.effort)
-        if torques is None:
-            return
-        limit = self._units.max_roller_torque()
-        if any(abs(torque) > limit for torque in torques):
-            # Clamped in the conversion: a feedforward beyond the drives' peak is a model
-            # error, not a reason to stop; said once (a hard acceleration can reach it each
-            # time, and a WARN per ramp would bury the others), counted each time.
-            self._torque_clamped += 1
-            if self._torque_clamped == 1:
-                self.get_logger().warn(
-                    f'feedforward torque {quote(list(torques))} N·m beyond the drives\' '
-                    f'peak {limit:.3g} N·m: clamped (a model or parameter error; said once, '
-                    'each one counted in /diagnostics as torques clamped)')
-        self.controller.set_torque_offsets(list(torques))
-
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response
                    ) -> SetBool.Response:
         if self._closed or not self.taking_setpoints:
@@ -478,46 +286,6 @@ class DriverEndpoints:
         response.success, response.message = self.controller.reset_faults()
         self.get_logger().info(f'~/reset_faults: {response.message}')
         return response
-
-    # -- feedback -------------------------------------------------------------------------
-    def _on_feedback(self, feedback: Feedback) -> None:
-        """Publish joint_states, then the simulator's truth (controller thread, once per TPDO set).
-
-        Published from the controller thread itself (rclpy publishers are thread-safe):
-        the measurement goes out the moment it is complete, without waking the executor.
-        """
-        if self._closed:
-            return
-        with self._publishing:
-            # Stamped when the drives sampled it, at its SYNC: a set completed late (the
-            # process was descheduled) still says when the rollers stood where it says.
-            stamp = self._stamps.stamp(feedback.sync, feedback.sync_time)
-            if stamp is None:
-                # The control thread hands over an incomplete set after sending the next
-                # SYNC; descheduled there, the next set can overtake it. The newer positions
-                # already went out: this one would take them back in time.
-                self.get_logger().warn(
-                    f'joint_states: the set of SYNC {feedback.sync} came after a newer one: '
-                    'not published (it would go out of order)', throttle_duration_sec=1.0)
-                return
-            present = [(name, joint) for name, joint in zip(JOINT_NAMES, feedback.joints)
-                       if joint is not None]
-            if present:
-                # A lost drive leaves its joint out rather than reporting a stale value. A new
-                # message each time: the dynamics node of this process is handed this object.
-                msg = JointState(name=[name for name, _ in present])
-                msg.header.stamp = Time(nanoseconds=stamp,
-                                        clock_type=self.get_clock().clock_type).to_msg()
-                msg.position = [joint.position for _, joint in present]
-                msg.velocity = [joint.velocity for _, joint in present]
-                msg.effort = [joint.effort for _, joint in present]
-                self._joint_states.publish(msg)
-        # Built only for a listener: the truth is a test and demo aid, not for the robot.
-        if self._ground_truth is not None and self._ground_truth.get_subscription_count():
-            truth = self._ground_truth_msg
-            fill_odometry(truth, self.simulator.robot.ground_truth())
-            truth.header.stamp = self.get_clock().now().to_msg()
-            self._ground_truth.publish(truth)
 
     # -- diagnostics ----------------------------------------------------------------------
     def not_running(self) -> str:
