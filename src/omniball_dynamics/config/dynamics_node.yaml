@@ -28,7 +28,7 @@
     publish_tf: true            # needs tf2_ros (full Jazzy); logged once when absent
     odom_rate: 50.0             # Hz
     max_measured_roller_speed: 500.0  # rad/s: faster roller motion is a glitch
-    # Fixed (omniball_dynamics/odometry.py): a joint_states, imu or roller_setpoints stamp
+    # Fixed (omniball_dynamics/sample_checks.py): a joint_states, imu or roller_setpoints stamp
     # more than 0.1 s ahead of this node's clock is refused; a stream refused for its
     # stamps for 1 s is taken again, with an ERROR.
     position_variance_per_metre: 0.0001  # m²/m

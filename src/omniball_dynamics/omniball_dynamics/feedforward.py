@@ -16,7 +16,7 @@ difference of two successive setpoints over their stamps, then
 
 Setpoints whose stamp is not after the last one, or ahead of the reader's clock, are
 refused with a reason, and a stream refused for its stamps for long is taken again, as in
-odometry (:class:`~omniball_dynamics.odometry.StampGate`).
+odometry (:class:`~omniball_dynamics.sample_checks.StampGate`).
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from omniball_dynamics.odometry import NANOSECONDS, SampleRejection, StampGate
 from omniball_dynamics.platform_model import PlatformModel, TractionState
+from omniball_dynamics.sample_checks import NANOSECONDS, SampleRejection, StampGate
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,7 @@
 """Slip of the ball, measured: the rollers' velocity against the IMU's accelerations (DESIGN §3b).
 
-The traction margin predicts slip from the demanded force; this measures it.
+The traction margin predicts slip from the demanded force; this measures it, and reports
+what it finds as :mod:`omniball_dynamics.slip_status` defines it.
 
 Model: a linear Kalman filter in base_link, stepped at every IMU sample and corrected by
 every roller sample.
@@ -52,14 +53,14 @@ from __future__ import annotations
 import collections
 import math
 from dataclasses import dataclass
-from enum import Enum
 
 import numpy as np
 
 from omniball_common.parameter_spec import ParameterSpec
 
 from omniball_dynamics.imu_frame import IMU_ACCEL_PARAMETERS
-from omniball_dynamics.odometry import NANOSECONDS
+from omniball_dynamics.sample_checks import NANOSECONDS
+from omniball_dynamics.slip_status import ImuFault, SlipState, SlipStatus
 
 #: The same IMU values this many samples in a row are a frozen sensor. An ICM-42688-P at
 #: 200 Hz has a noise of about 2 LSB (±16 g) on each accelerometer axis and 0.7 LSB
@@ -67,8 +68,8 @@ from omniball_dynamics.odometry import NANOSECONDS
 #: chance near 2e-4, five in a row near 1e-15.
 FROZEN_SAMPLES = 5
 #: An IMU silent for this long [s] leaves the detector unable to measure, as it leaves the
-#: heading held (dynamics_node's IMU_TIMEOUT). A shorter gap (a late sample: a busy
-#: executor, an IMU driver reading its FIFO in a burst) is integrated with the sample's
+#: heading held (IMU_TIMEOUT of dynamics_node's imu intake). A shorter gap (a late sample:
+#: a busy executor, an IMU driver reading its FIFO in a burst) is integrated with the sample's
 #: acceleration: exact for an IMU that reports the mean over its period, as the simulated
 #: one does over the time since its last sample. Starting afresh after a gap would take the
 #: rollers' velocity as the truth, and lose a slip under way.
@@ -101,22 +102,6 @@ SLIP_DETECTOR_PARAMETERS: tuple[ParameterSpec, ...] = (
     IMU_ACCEL_PARAMETERS)
 
 
-class SlipState(Enum):
-    """What the detector knows of the contact."""
-
-    NOT_MEASURED = 'cannot be measured'
-    GRIP = 'false'
-    SLIPPING = 'true'
-
-
-class ImuFault(Enum):
-    """Why an IMU sample was refused by the detector."""
-
-    NON_FINITE = 'non_finite'
-    FROZEN = 'frozen'
-    OUT_OF_ORDER = 'out_of_order'
-
-
 @dataclass(frozen=True)
 class SlipConfig:
     """The detector's parameters (see the specs)."""
@@ -132,40 +117,6 @@ class SlipConfig:
     @classmethod
     def from_values(cls, values: dict[str, object]) -> SlipConfig:
         return cls(*(float(values[spec.name]) for spec in SLIP_DETECTOR_PARAMETERS))
-
-
-@dataclass(frozen=True)
-class SlipStatus:
-    """The detector after its last sample.
-
-    :ivar reason: why slip cannot be measured ('' while it can).
-    :ivar velocity: the fused platform velocity in base_link [m/s].
-    :ivar velocity_covariance: its 2×2 covariance [m²/s²].
-    :ivar bias: b, the in-plane reading at rest (accelerometer bias + slope) [m/s², base_link].
-    :ivar slip_speed: |J w − v| at the last roller sample [m/s] (0 when not measured).
-    :ivar innovation: d of the last roller sample [σ].
-    :ivar events: slip events so far.
-    :ivar slip_duration: total time slipping so far, the current event included [s].
-    :ivar last_duration: length of the last event that ended [s], 0 before one.
-    :ivar rollers_refused: the last roller sample was outside the gate (or the ball slips):
-        the fused velocity is then the better one to integrate.
-    """
-
-    state: SlipState
-    reason: str
-    velocity: tuple[float, float]
-    velocity_covariance: np.ndarray
-    bias: tuple[float, float]
-    slip_speed: float
-    innovation: float
-    events: int
-    slip_duration: float
-    last_duration: float
-    rollers_refused: bool
-
-    @property
-    def slipping(self) -> bool:
-        return self.state is SlipState.SLIPPING
 
 
 @dataclass

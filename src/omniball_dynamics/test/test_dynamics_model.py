@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from omniball_dynamics.feedforward import SetpointFeedforward
-from omniball_dynamics.odometry import SampleRejection
 from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformModel,
                                               PlatformParameters, reason_invalid)
+from omniball_dynamics.sample_checks import SampleRejection
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 R = 0.025

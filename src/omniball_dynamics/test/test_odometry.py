@@ -11,8 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from omniball_dynamics.odometry import (HeadingSource, OdometryNoise, RollerOdometry,
-                                        SampleRejection, wrap_angle, yaw_from_quaternion)
+from omniball_dynamics.odometry import RollerOdometry, wrap_angle, yaw_from_quaternion
+from omniball_dynamics.odometry_types import HeadingSource, OdometryNoise
+from omniball_dynamics.sample_checks import SampleRejection
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 R = 0.025

@@ -11,7 +11,8 @@ import math
 
 import pytest
 
-from omniball_dynamics.odometry import FusedMotion, OdometryNoise, RollerOdometry
+from omniball_dynamics.odometry import RollerOdometry
+from omniball_dynamics.odometry_types import FusedMotion, OdometryNoise
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 K = math.sqrt(2.0) / 2.0 * 0.025

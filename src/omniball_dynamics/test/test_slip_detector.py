@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 
 from omniball_dynamics.imu_frame import planar_gravity
-from omniball_dynamics.slip_detector import (FROZEN_SAMPLES, ImuFault, SlipConfig,
-                                             SlipDetector, SlipState)
+from omniball_dynamics.slip_detector import FROZEN_SAMPLES, SlipConfig, SlipDetector
+from omniball_dynamics.slip_status import ImuFault, SlipState
 
 G = 9.80665
 IMU_PERIOD_NS = 5_000_000

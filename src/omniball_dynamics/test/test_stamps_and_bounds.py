@@ -14,11 +14,13 @@ import numpy as np
 import pytest
 
 from omniball_dynamics.feedforward import SetpointFeedforward
-from omniball_dynamics.odometry import (FUTURE_STAMP_TOLERANCE_NS, MAX_POSITION, MAX_VARIANCE,
-                                        MAX_YAW_RATE, STAMP_REANCHOR_TIMEOUT_NS, InvalidPose,
-                                        OdometryNoise, RollerOdometry, SampleRejection,
-                                        StampGate)
+from omniball_dynamics.odometry import RollerOdometry
+from omniball_dynamics.odometry_types import OdometryNoise
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
+from omniball_dynamics.sample_checks import (FUTURE_STAMP_TOLERANCE_NS, MAX_POSITION,
+                                             MAX_VARIANCE, MAX_YAW_RATE,
+                                             STAMP_REANCHOR_TIMEOUT_NS, InvalidPose,
+                                             SampleRejection, StampGate)
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
 KINEMATICS = RollerKinematics(0.025, math.pi / 4)

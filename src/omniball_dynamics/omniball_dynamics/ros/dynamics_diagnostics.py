@@ -13,8 +13,10 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from collections import Counter
 
 from omniball_common.ros import diagnostics
-from omniball_dynamics.odometry import HeadingSource, RollerOdometry, SampleRejection
-from omniball_dynamics.slip_detector import ImuFault, SlipState, SlipStatus
+from omniball_dynamics.odometry import RollerOdometry
+from omniball_dynamics.odometry_types import HeadingSource
+from omniball_dynamics.sample_checks import SampleRejection
+from omniball_dynamics.slip_status import ImuFault, SlipState, SlipStatus
 
 #: joint_states silent for this long make the odometry stale in /diagnostics.
 JOINT_STATES_TIMEOUT = 1.0
@@ -35,7 +37,7 @@ IMU_REJECTIONS = TIMING_REJECTIONS + tuple(r.value for r in (
     SampleRejection.NO_HEADING, SampleRejection.IMPOSSIBLE_YAW_RATE,
     SampleRejection.IMPOSSIBLE_VARIANCE)) + (ImuFault.FROZEN.value,)
 SETPOINT_REJECTIONS = TIMING_REJECTIONS + (SampleRejection.IMPOSSIBLE_SPEED.value, MALFORMED)
-#: dynamics_node's own (frame, orientation), then odometry.InvalidPose's reasons.
+#: dynamics_node's own (frame, orientation), then sample_checks.InvalidPose's reasons.
 SET_POSE_REJECTIONS = ('wrong_frame', 'bad_orientation', 'non_finite', 'impossible_position',
                        'impossible_variance', 'not_symmetric', 'not_positive_semidefinite')
 

@@ -12,7 +12,7 @@ from omniball_common.parameter_spec import (BALL_RADIUS, FRAME_PARAMETERS, GEOME
                                             ROLLER_ANGLE, ROLLER_RADIUS, USE_INTRA_PROCESS_COMMS,
                                             ParameterSpec, Refusal, Value, frame_refusals)
 from omniball_dynamics.imu_frame import IMU_MOUNTING_PARAMETERS
-from omniball_dynamics.odometry import ODOMETRY_NOISE_PARAMETERS
+from omniball_dynamics.odometry_types import ODOMETRY_NOISE_PARAMETERS
 from omniball_dynamics.platform_model import (PLATFORM_PARAMETERS, PlatformParameters,
                                               reason_invalid)
 from omniball_dynamics.slip_detector import SLIP_DETECTOR_PARAMETERS
