@@ -498,7 +498,7 @@ def test_life_guarding_succeeds_discounting_a_stall_of_the_drive():
     bus = can.Bus(interface='virtual', channel=f'dict-stall-{uuid.uuid4().hex[:8]}')
     try:
         drive = EmulatedDrive(1, canopen.Network(bus), eds_path('minimal'), 4096, 0.12)
-        drive.power_on(0.0)
+        drive.power_on()
         drive.on_frame(0x601, _expedited_download(0x100C, 0, struct.pack('<H', 50)), 0.0)
         drive.on_frame(0x601, _expedited_download(0x100D, 0, b'\x03'), 0.0)
         drive.service(5.0)

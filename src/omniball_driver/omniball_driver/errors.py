@@ -27,6 +27,18 @@ class BootError(DriverError):
     """A drive could not be brought up (not found, refused a setting, wrong mode)."""
 
 
+class IncompatibleDrive(DriverError):
+    """The drive lacks, or refuses, something motion needs.
+
+    Configuring it again cannot help until the drive changes (it boots again) or the user asks
+    (``~/reset_faults``).
+    """
+
+
+class DictionaryError(DriverError):
+    """A drive dictionary file that cannot be read."""
+
+
 def _object(index: int, subindex: int) -> str:
     return f'0x{index:04X}:{subindex:02X}'
 

@@ -20,8 +20,8 @@ from omniball_driver.controller.bus_health import BusHealth
 from omniball_driver.controller.drive_table import UNWATCHED
 from omniball_driver.controller.status import LinkState
 from omniball_driver.controller.supervisor import DriveSupervisor
-from omniball_driver.drive.capabilities import IncompatibleDrive, MasterWatch
-from omniball_driver.errors import BusUnavailable, SdoFailure
+from omniball_driver.drive.capabilities import MasterWatch
+from omniball_driver.errors import BusUnavailable, IncompatibleDrive, SdoFailure
 
 NMT_PRE_OPERATIONAL = 0x7F
 ABSENT = SdoFailure(1, 'read', 0x1000, 0, 'timed out after 3 tries')

@@ -32,10 +32,9 @@ from omniball_driver.controller.drive_table import UNWATCHED, DriveRecord, Drive
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.controller.status import LinkState
 from omniball_driver.controller.stop_policy import StopPolicy
-from omniball_driver.drive.capabilities import IncompatibleDrive
 from omniball_driver.drive.configuration import DriveSetup
 from omniball_driver.drive.link import nmt_state_name
-from omniball_driver.errors import DriverError, UnexpectedErrors
+from omniball_driver.errors import DriverError, IncompatibleDrive, UnexpectedErrors
 
 logger = logging.getLogger(__name__)
 

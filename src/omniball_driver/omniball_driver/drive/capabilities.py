@@ -19,6 +19,7 @@ from enum import Enum
 from canopen.objectdictionary import ODArray, ObjectDictionary, ODRecord, ODVariable
 
 from omniball_common import cia301, cia402
+from omniball_driver.errors import IncompatibleDrive
 
 #: Transmission types (CiA 301 §7.5.2.35): on every SYNC, and event-driven (asynchronous).
 
@@ -35,14 +36,6 @@ REQUIRED_OBJECTS = {
     cia402.TARGET_VELOCITY: 'target velocity',
     cia402.VELOCITY_ACTUAL: 'velocity actual',
 }
-
-
-class IncompatibleDrive(Exception):
-    """The drive lacks, or refuses, something motion needs.
-
-    Configuring it again cannot help until the drive changes (it boots again) or the user asks
-    (``~/reset_faults``).
-    """
 
 
 class MasterWatch(Enum):

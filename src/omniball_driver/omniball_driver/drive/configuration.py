@@ -23,11 +23,10 @@ from canopen import RemoteNode
 from canopen.sdo import SdoVariable
 
 from omniball_common import cia301, cia402
-from omniball_driver.drive.capabilities import (DriveCapabilities, IncompatibleDrive,
-                                                MasterWatch, PdoLayout)
+from omniball_driver.drive.capabilities import DriveCapabilities, MasterWatch, PdoLayout
 from omniball_driver.drive.dictionary import ABORT_CONNECTION_QUICK_STOP, CIA402_PROFILE
 from omniball_driver.drive.pdo_mapping import PdoMapper
-from omniball_driver.errors import BootError, SdoAbort
+from omniball_driver.errors import BootError, IncompatibleDrive, SdoAbort
 
 logger = logging.getLogger(__name__)
 
@@ -141,7 +140,7 @@ class DriveConfiguration:
         watch, guard_time = self._watch_master()
         heartbeat = self._heartbeat_producer(guarded=watch is MasterWatch.LIFE_GUARDING)
         self._lost_master_reaction()
-        self._describe(capabilities, rpdo2, tpdo2, rated)
+        self._describe(rpdo2, tpdo2, rated)
         for warning in self._warnings:
             logger.warning('%s', warning)
         return DriveSetup(capabilities.rpdo1, capabilities.tpdo1, rpdo2, tpdo2, rated, watch,
@@ -345,8 +344,7 @@ class DriveConfiguration:
                 return False
             raise
 
-    def _describe(self, capabilities: DriveCapabilities, rpdo2: PdoLayout | None,
-                  tpdo2: PdoLayout | None, rated: int) -> None:
+    def _describe(self, rpdo2: PdoLayout | None, tpdo2: PdoLayout | None, rated: int) -> None:
         if rpdo2 is not None:
             bits = rpdo2.entries[0].bits
             self._features['feedforward'] = f'torque offset 0x60B2 in RPDO2 ({bits} bits)'

@@ -20,7 +20,7 @@ from canopen.objectdictionary.datatypes import (INTEGER8, INTEGER16, INTEGER32, 
                                                 UNSIGNED16, UNSIGNED32)
 
 from omniball_common import cia301, cia402
-from omniball_driver.errors import DriverError
+from omniball_driver.errors import DictionaryError
 
 #: Low 16 bits of 0x1000 of a drive that implements CiA 402.
 CIA402_PROFILE = 402
@@ -97,10 +97,6 @@ def generic_dictionary() -> ObjectDictionary:
             map_record[0].access_type = 'rw'
             dictionary.add_object(map_record)
     return dictionary
-
-
-class DictionaryError(DriverError):
-    """A drive dictionary file that cannot be read."""
 
 
 def drive_dictionary(eds: str, node_id: int) -> ObjectDictionary:

@@ -22,11 +22,10 @@ from canopen.sdo import SdoClient
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
 from omniball_common import cia301, cia402
-from omniball_driver.drive.capabilities import (DriveCapabilities, IncompatibleDrive, PdoLayout,
-                                                capabilities)
+from omniball_driver.drive.capabilities import DriveCapabilities, PdoLayout, capabilities
 from omniball_driver.drive.configuration import (ConfigurationSettings, DriveConfiguration,
                                                  DriveSetup)
-from omniball_driver.errors import SdoAbort, SdoFailure
+from omniball_driver.errors import IncompatibleDrive, SdoAbort, SdoFailure
 from omniball_driver.fault_codes import EmcyReport
 
 #: A node guard response carries the NMT state in bits 0-6 and the toggle bit in bit 7.

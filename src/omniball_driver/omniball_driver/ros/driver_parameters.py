@@ -20,9 +20,9 @@ from omniball_common.parameter_spec import (CAN_BUS_PARAMETERS, DRIVE_TRAIN_PARA
                                             ParameterSpec, Refusal, Value, frame_refusals)
 from omniball_driver.bus.embedded_simulator import master_dictionary_file
 from omniball_driver.controller.settings import CONTROLLER_PARAMETERS
-from omniball_driver.drive.capabilities import IncompatibleDrive, capabilities
+from omniball_driver.drive.capabilities import capabilities
 from omniball_driver.drive.dictionary import drive_dictionary
-from omniball_driver.errors import DriverError
+from omniball_driver.errors import DriverError, IncompatibleDrive
 from omniball_dynamics.platform_model import PLATFORM_PARAMETERS
 from omniball_sim.physics.floor_features import FLOOR_FEATURE_PARAMETERS
 from omniball_sim.physics.imu_sensor import IMU_SENSOR_PARAMETERS

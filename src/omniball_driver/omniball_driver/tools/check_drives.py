@@ -32,10 +32,10 @@ from omniball_driver.bus.connection import BusSettings, open_bus
 from omniball_driver.bus.embedded_simulator import (GENERIC_DICTIONARY, EmbeddedSimulator,
                                                     drive_eds_file, master_dictionary_file)
 from omniball_driver.controller.settings import CONTROLLER_PARAMETERS, ControllerSettings
-from omniball_driver.drive.dictionary import DictionaryError, drive_dictionary
+from omniball_driver.drive.dictionary import drive_dictionary
 from omniball_driver.drive.link import DriveNode
 from omniball_driver.drive.units import DriveUnits
-from omniball_driver.errors import DriverError, SdoFailure
+from omniball_driver.errors import DictionaryError, DriverError, SdoFailure
 from omniball_driver.tools.compatibility_report import (DriveReport, check_dictionary, check_drive,
                                                         format_report)
 

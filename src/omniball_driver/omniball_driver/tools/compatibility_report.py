@@ -23,11 +23,11 @@ from canopen.objectdictionary.datatypes import (DOMAIN, INTEGER8, INTEGER16, INT
 from canopen.sdo.exceptions import SdoAbortedError
 
 from omniball_common import cia301, cia402
-from omniball_driver.drive.capabilities import (REQUIRED_OBJECTS, IncompatibleDrive, MasterWatch,
-                                                capabilities, master_watches)
+from omniball_driver.drive.capabilities import (REQUIRED_OBJECTS, MasterWatch, capabilities,
+                                                master_watches)
 from omniball_driver.drive.configuration import ConfigurationSettings, DriveConfiguration
 from omniball_driver.drive.dictionary import CIA402_PROFILE, IDENTITY_FIELDS
-from omniball_driver.errors import DriverError
+from omniball_driver.errors import DriverError, IncompatibleDrive
 from omniball_driver.fault_codes import describe_sdo_abort
 
 #: Optional objects: what the driver does with each, and what is lost without it.

@@ -112,7 +112,7 @@ class EmulatedDrive:
         self._listen_ids: frozenset[int] = frozenset()
 
     # -- power ----------------------------------------------------------------------------
-    def power_on(self, now: float) -> None:
+    def power_on(self) -> None:
         """Power returns: boot from the default OD, send boot-up, enter PRE-OPERATIONAL."""
         if self.powered:
             return
@@ -196,7 +196,7 @@ class EmulatedDrive:
         self._coupling.preset_position(increments)
 
     # -- frames ---------------------------------------------------------------------------
-    def on_nmt(self, command: int, target: int, now: float) -> None:
+    def on_nmt(self, command: int, target: int) -> None:
         """Handle an NMT frame for all nodes (``target`` 0) or one.
 
         Checked by the owner (broadcast).

@@ -45,7 +45,7 @@ def route_frame(msg: can.Message, drives: Mapping[int, EmulatedDrive],
             rejected[FrameFault.INVALID_CONTENT.value] += 1
         else:
             for drive in drives.values():
-                drive.on_nmt(data[0], data[1], now)
+                drive.on_nmt(data[0], data[1])
         return
     # A SYNC longer than its counter byte is no SYNC: no drive may act on it.
     if len(data) > SYNC_MAX_LENGTH and \

@@ -114,9 +114,8 @@ class VirtualRobot:
             self._running = True
             self._stopping.clear()
             self._physics_time = self._last_run = time.monotonic()
-            now = self._physics_time
             for drive in self._drives.values():
-                drive.power_on(now)
+                drive.power_on()
         self._thread = threading.Thread(target=self._run, daemon=True, name='emulated-drives')
         self._thread.start()
         show_to_os(self._thread)
@@ -156,7 +155,7 @@ class VirtualRobot:
             now = time.monotonic()
             self._advance(now)
             if self._running:
-                self._drive(node_id).power_on(now)
+                self._drive(node_id).power_on()
 
     def inject_fault(self, node_id: int, code: int = 0x5000, persistent: bool = False) -> None:
         """Inject a drive fault with EMCY ``code``: fault reaction, FAULT, EMCY frame, 0x603F.
