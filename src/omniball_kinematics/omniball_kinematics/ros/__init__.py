@@ -1,1 +1,1 @@
-"""rclpy side of omniball_kinematics: the cmd_vel node."""
+"""rclpy side of omniball_kinematics: cmd_vel_node, its parameters and its Twist checks."""
