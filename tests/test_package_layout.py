@@ -61,7 +61,8 @@ ALLOWED = {
 SIMULATOR_ADAPTER = 'omniball_driver.bus.embedded_simulator'
 
 
-def imported_packages(path) -> set[str]:
+def package_imports(path) -> set[str]:
+    """Return the dotted omniball modules ``path`` imports (``from a import b`` as a.b too)."""
     tree = ast.parse(path.read_text())
     names = set()
     for node in ast.walk(tree):
@@ -69,7 +70,14 @@ def imported_packages(path) -> set[str]:
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
             names.add(node.module)
-    return {name.split('.')[0] for name in names if name.startswith('omniball_')}
+            names.update(f'{node.module}.{alias.name}' for alias in node.names
+                         if alias.name.islower())
+    return {name for name in names if name.startswith('omniball_')}
+
+
+def imported_packages(path) -> set[str]:
+    """Return the omniball packages ``path`` imports."""
+    return {name.split('.')[0] for name in package_imports(path)}
 
 
 @pytest.mark.parametrize('package', PACKAGES)
@@ -193,20 +201,6 @@ def _folder(module: str) -> str:
     if rest and (REPO / 'src' / package / package / rest[0]).is_dir():
         return rest[0]
     return ''
-
-
-def package_imports(path) -> set[str]:
-    """Return the dotted omniball modules ``path`` imports (``from a import b`` as a.b too)."""
-    tree = ast.parse(path.read_text())
-    names = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
-            names.add(node.module)
-            names.update(f'{node.module}.{alias.name}' for alias in node.names
-                         if alias.name.islower())
-    return {name for name in names if name.startswith('omniball_')}
 
 
 @pytest.mark.parametrize('package', PACKAGES)
