@@ -41,7 +41,7 @@ $(STAMP): requirements.txt requirements-dev.txt \
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check --no-deps \
 		--no-build-isolation $(foreach p,$(PACKAGES),-e src/$(p))
 	@# setup.cfg puts executables in lib/<pkg> for `ros2 run`; link them into bin too.
-	@for p in $(PACKAGES); do for exe in $(VENV)/lib/$$p/*; do \
+	@for p in $(PACKAGES); do for exe in $(VENV)/lib/$$p/*; do [ -e "$$exe" ] || continue; \
 		ln -sf ../lib/$$p/$$(basename $$exe) $(BIN)/$$(basename $$exe); done; done
 	@touch $@
 
