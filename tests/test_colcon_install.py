@@ -36,7 +36,7 @@ def declared_executables(package: str) -> list[str]:
             for key, value in zip(node.keys, node.values):
                 if isinstance(key, ast.Constant) and key.value == 'console_scripts':
                     return [ast.literal_eval(e).split('=')[0].strip() for e in value.elts]
-    raise AssertionError(f'{package}/setup.py declares no console_scripts')
+    return []   # a library package (omniball_common): nothing to run
 
 
 @pytest.fixture(scope='module')

@@ -118,11 +118,14 @@ def test_check_drives_fails_on_a_missing_dictionary_before_opening_the_bus(monke
 
 
 def test_tools_succeed_being_every_console_script_but_the_nodes():
-    # The tools above are the console_scripts of the four setup.py with arguments of their
-    # own; a new one must join TOOLS (and BAD_ARGUMENTS) or be a node.
+    # The tools above are the console_scripts of the packages' setup.py with arguments of
+    # their own; a new one must join TOOLS (and BAD_ARGUMENTS) or be a node. omniball_common
+    # has no executable.
     scripts = set()
     for setup in sorted((REPO / 'src').glob('*/setup.py')):
         text = setup.read_text()
+        if "'console_scripts': [" not in text:
+            continue
         block = text[text.index("'console_scripts': ["):].split(']', 1)[0]
         scripts |= {line.split('=')[0].strip(" '") for line in block.splitlines()[1:]
                     if '=' in line}

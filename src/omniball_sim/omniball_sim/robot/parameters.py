@@ -73,7 +73,7 @@ TABLE1_FRICTION_PLANT = 'plant_table1_friction.yaml'
 
 def shipped_config_file(name: str) -> Path:
     """share/omniball_sim/config/``name``, installed or beside the sources."""
-    return shipped_file('omniball_sim', f'config/{name}', Path(__file__).resolve().parents[1])
+    return shipped_file('omniball_sim', f'config/{name}', Path(__file__).resolve().parents[2])
 
 
 class PlantFileError(ValueError):
