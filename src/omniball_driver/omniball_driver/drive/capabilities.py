@@ -21,12 +21,9 @@ from canopen.objectdictionary import ODArray, ObjectDictionary, ODRecord, ODVari
 from omniball_common import cia301, cia402
 from omniball_driver.errors import IncompatibleDrive
 
-#: Transmission types (CiA 301 §7.5.2.35): on every SYNC, and event-driven (asynchronous).
-
 #: PDOs 1 and 2 are used; 3 and 4, where the drive has them, are switched off so that no
 #: vendor default mapping keeps transmitting unasked.
 UNUSED_PDO_NUMBERS = (3, 4)
-
 
 REQUIRED_OBJECTS = {
     cia402.CONTROLWORD: 'controlword',

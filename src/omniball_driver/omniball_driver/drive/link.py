@@ -28,7 +28,6 @@ from omniball_driver.drive.configuration import (ConfigurationSettings, DriveCon
 from omniball_driver.errors import IncompatibleDrive, SdoAbort, SdoFailure
 from omniball_driver.fault_codes import EmcyReport
 
-#: A node guard response carries the NMT state in bits 0-6 and the toggle bit in bit 7.
 #: Node guarding: the request is a remote frame asking for the one-byte state.
 GUARD_REQUEST_DLC = 1
 

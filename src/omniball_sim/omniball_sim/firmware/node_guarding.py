@@ -23,7 +23,8 @@ from omniball_common import cia301
 from omniball_sim.firmware.nmt_protocol import OPERATIONAL, PRE_OPERATIONAL, STOPPED
 
 #: NMT state bits 0-6 of a guarding answer (CiA 301 Table 49), by canopen's state names.
-NMT_STATE_CODES = {STOPPED: 0x04, OPERATIONAL: 0x05, PRE_OPERATIONAL: 0x7F}
+NMT_STATE_CODES = {STOPPED: cia301.NMT_STOPPED, OPERATIONAL: cia301.NMT_OPERATIONAL,
+                   PRE_OPERATIONAL: cia301.NMT_PRE_OPERATIONAL}
 MILLISECONDS = 1000.0
 
 

@@ -41,7 +41,6 @@ from omniball_sim.firmware.object_dictionary import DriveObjects
 
 logger = logging.getLogger(__name__)
 
-#: COB-ID SYNC (CiA 301); not in the CiA 402 tables because only the drive reads it.
 #: A SYNC carries nothing or its 1-byte counter.
 SYNC_MAX_LENGTH = 1
 #: Highest synchronous transmission type; above it PDOs are event driven.

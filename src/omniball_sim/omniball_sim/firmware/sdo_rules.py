@@ -39,10 +39,8 @@ from omniball_sim.firmware.cia402_state_machine import SUPPORTED_MODES, QuickSto
 from omniball_sim.firmware.eds_files import EmulationQuirks
 from omniball_sim.firmware.nmt_protocol import PRE_OPERATIONAL
 
-
 RPDO_TRANSMISSION_TYPES = frozenset(range(241)) | {254, 255}
 TPDO_TRANSMISSION_TYPES = frozenset(range(241)) | {254, 255}
-#: Offset from a PDO's mapping record to its communication record (0x1600 → 0x1400).
 
 #: SDO initiate download (client command specifier 1), its expedited and size bits.
 INITIATE_DOWNLOAD = 0x20
