@@ -1,6 +1,6 @@
 """``make bench``: run every benchmark, print the table, write the JSON.
 
-    .venv/bin/python -m benchmarks                 # everything, about 10 minutes
+    .venv/bin/python -m benchmarks                 # everything, about 35 minutes
     .venv/bin/python -m benchmarks --quick         # one short run of each (a smoke test)
     .venv/bin/python -m benchmarks --only latency,offline --markdown
 
