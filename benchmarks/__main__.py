@@ -44,7 +44,7 @@ LATENCY_TARGETS_MS = {'one_process_teleop': 2.0, 'one_process': 3.0}
 
 
 def _plan(quick: bool) -> dict[str, float]:
-    """Return the runs and durations: the full plan takes about 11 minutes on 2 cores."""
+    """Return the runs and durations: the full plan takes about 35 minutes on 2 cores."""
     if quick:
         return {'runs': 1, 'hop_messages': 200, 'latency_s': 6.0, 'bus_runs': 1,
                 'bus_s': 5.0, 'method_s': 2.0, 'resource_runs': 1, 'driving_s': 5.0,
