@@ -83,3 +83,9 @@ SDO_ABORT_GENERAL_ERROR = 0x08000000
 SDO_ABORT_DEVICE_STATE = 0x08000022
 #: "This drive does not have that object": the object, or the sub-index.
 SDO_ABSENT_OBJECT_ABORTS = frozenset({SDO_ABORT_NO_OBJECT, SDO_ABORT_NO_SUBINDEX})
+
+
+def pdo_records(receive: bool, number: int) -> tuple[int, int]:
+    """Return the communication and mapping record indices of RPDO or TPDO ``number`` (1-4)."""
+    return ((RPDO_COMMUNICATION if receive else TPDO_COMMUNICATION)[number - 1],
+            (RPDO_MAPPING if receive else TPDO_MAPPING)[number - 1])

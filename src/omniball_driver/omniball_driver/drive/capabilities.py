@@ -81,12 +81,11 @@ class PdoLayout:
 
     @property
     def communication(self) -> int:
-        records = cia301.RPDO_COMMUNICATION if self.receive else cia301.TPDO_COMMUNICATION
-        return records[self.number - 1]
+        return cia301.pdo_records(self.receive, self.number)[0]
 
     @property
     def mapping(self) -> int:
-        return (cia301.RPDO_MAPPING if self.receive else cia301.TPDO_MAPPING)[self.number - 1]
+        return cia301.pdo_records(self.receive, self.number)[1]
 
     @property
     def name(self) -> str:
@@ -160,9 +159,7 @@ def _has_pdo(dictionary: ObjectDictionary, receive: bool, number: int, entries: 
     Many EDS files list only the first entries of a mapping record, so sub 0's limit is what
     counts.
     """
-    communication = (cia301.RPDO_COMMUNICATION if receive
-                     else cia301.TPDO_COMMUNICATION)[number - 1]
-    mapping = (cia301.RPDO_MAPPING if receive else cia301.TPDO_MAPPING)[number - 1]
+    communication, mapping = cia301.pdo_records(receive, number)
     record = dictionary.get(mapping)
     if communication not in dictionary or not isinstance(record, ODRecord | ODArray) or \
             0 not in record:

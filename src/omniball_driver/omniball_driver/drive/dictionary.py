@@ -86,13 +86,12 @@ def generic_dictionary() -> ObjectDictionary:
     communication = [('COB-ID', UNSIGNED32, 'rw'), ('Transmission type', UNSIGNED8, 'rw')]
     mapping = [(f'Mapped object {n}', UNSIGNED32, 'rw') for n in range(1, _MAPPING_ENTRIES + 1)]
     for number in range(1, 5):
-        for kind, com_base, map_base in (
-                ('Receive', cia301.RPDO_COMMUNICATION[0], cia301.RPDO_MAPPING[0]),
-                ('Transmit', cia301.TPDO_COMMUNICATION[0], cia301.TPDO_MAPPING[0])):
+        for kind, receive in (('Receive', True), ('Transmit', False)):
+            communication_index, mapping_index = cia301.pdo_records(receive, number)
             dictionary.add_object(_record(f'{kind} PDO {number} communication parameter',
-                                          com_base + number - 1, communication))
-            map_record = _record(f'{kind} PDO {number} mapping parameter',
-                                 map_base + number - 1, mapping)
+                                          communication_index, communication))
+            map_record = _record(f'{kind} PDO {number} mapping parameter', mapping_index,
+                                 mapping)
             # The number of mapped objects is written (0 while re-mapping), unlike most sub 0.
             map_record[0].access_type = 'rw'
             dictionary.add_object(map_record)

@@ -95,8 +95,7 @@ class PdoMapper:
 
     def switch_off(self, receive: bool, number: int) -> None:
         """Mark a PDO not valid; a drive that cannot is left as it is (nothing maps it)."""
-        communication = (cia301.RPDO_COMMUNICATION if receive
-                         else cia301.TPDO_COMMUNICATION)[number - 1]
+        communication, _ = cia301.pdo_records(receive, number)
         try:
             current = int.from_bytes(self._sdo.upload(communication, 1)[:4], 'little')
             self._download(communication, 1, current | cia301.PDO_INVALID, 4)
