@@ -39,6 +39,11 @@ IMU_TIMEOUT = 0.5
 IMU_QOS = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
+def _usable_variance(variance: float) -> bool:
+    """Whether a covariance entry is a variance to weigh by: finite, positive, bounded."""
+    return math.isfinite(variance) and 0.0 < variance <= MAX_VARIANCE
+
+
 class ImuIntake:
     """The node's imu subscription, while ``use_imu`` is set, and what it feeds.
 
@@ -155,16 +160,14 @@ class ImuIntake:
     def _fuse(self, stamp_ns: int, msg: Imu, rate: float) -> None:
         """Feed the IMU's in-plane specific force at base_link's origin into the slip detector."""
         variance = msg.linear_acceleration_covariance[0]
-        variance = variance if math.isfinite(variance) and 0.0 < variance <= MAX_VARIANCE \
-            else None
+        variance = variance if _usable_variance(variance) else None
         yaw_acceleration = 0.0
         last = self._last_imu_rate
         if last is not None and 0 < stamp_ns - last[0] <= IMU_SILENT_AFTER / NANOSECONDS:
             dt = (stamp_ns - last[0]) * NANOSECONDS
             yaw_acceleration = (rate - last[1]) / dt
             rate_variance = msg.angular_velocity_covariance[8]
-            if variance is not None and math.isfinite(rate_variance) and \
-                    0.0 < rate_variance <= MAX_VARIANCE:
+            if variance is not None and _usable_variance(rate_variance):
                 # The lever arm's tangential term differentiates two gyro samples: their
                 # noise, 2 σ_ω² / Δt² times r², adds to the force's.
                 arm = self._mounting.x ** 2 + self._mounting.y ** 2
