@@ -31,9 +31,15 @@ TORQUE_ACTUAL = 0x6077
 PROFILE_DECELERATION = 0x6084
 QUICK_STOP_DECELERATION = 0x6085
 TORQUE_OFFSET = 0x60B2
+#: Record: sub 1 the period's digits (UNSIGNED8), sub 2 its power of ten (INTEGER8) [s].
+INTERPOLATION_TIME_PERIOD = 0x60C2
 TARGET_VELOCITY = 0x60FF
 
 PROFILE_VELOCITY_MODE = 3
+CYCLIC_SYNC_VELOCITY_MODE = 9
+#: What the master can ask a drive to run, by its name in the parameters.
+VELOCITY_MODES = {'profile_velocity': PROFILE_VELOCITY_MODE,
+                  'cyclic_sync_velocity': CYCLIC_SYNC_VELOCITY_MODE}
 
 
 class State(Enum):
@@ -197,3 +203,21 @@ def describe_emcy(code: int) -> str:
     if code & 0xFF00 == 0xFF00:
         return f'manufacturer specific (0x{code:04X})'
     return f'unknown error 0x{code:04X}'
+
+
+def interpolation_period_digits(period: float) -> tuple[int, int]:
+    """Return 0x60C2's (digits, power of ten) nearest to ``period`` [s].
+
+    The finest power of ten whose digits still fit UNSIGNED8: 10 ms is (100, -4), 5 ms
+    (50, -4), 3.33 ms (33, -4).
+    """
+    for power in range(-6, 1):
+        digits = round(period / 10.0 ** power)
+        if digits <= 0xFF:
+            return digits, power
+    raise ValueError(f'an interpolation period of {period} s does not fit 0x60C2')
+
+
+def interpolation_period_from(digits: int, power: int) -> float:
+    """Return the period [s] 0x60C2's sub-indices 1 and 2 name."""
+    return digits * 10.0 ** power

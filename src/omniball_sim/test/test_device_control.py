@@ -91,3 +91,10 @@ def test_reset_succeeds_with_a_new_state_machine(control):
     control.reset()
     assert control.device.state is State.NOT_READY_TO_SWITCH_ON
     assert control.device.fault_code == 0
+
+
+def test_interpolation_period_succeeds_from_0x60c2_digits_and_power(objects, control):
+    objects.store(0x60C2, 1, struct.pack('<B', 25))
+    objects.store(0x60C2, 2, struct.pack('<b', -4))
+    control.on_written(0x60C2)
+    assert control.device.interpolation_period == pytest.approx(0.0025)

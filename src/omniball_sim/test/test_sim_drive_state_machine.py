@@ -164,3 +164,63 @@ def test_halt_succeeds_decelerating_with_profile_deceleration_and_resuming():
     assert demand == 0.0 and device.state is State.OPERATION_ENABLED
     device.apply_controlword(0x0F)
     assert device.update(DT, 0.0).velocity_demand == 3000.0
+
+
+def interpolating(period: float) -> DeviceStateMachine:
+    """Return an enabled drive in cyclic synchronous velocity, ``period`` [s] in 0x60C2."""
+    device = enabled()
+    device.apply_mode(9)
+    device.interpolation_period = period
+    return device
+
+
+def test_cyclic_sync_velocity_succeeds_reaching_each_target_in_a_line_over_the_period():
+    device = interpolating(0.01)
+    device.target_velocity = 1000.0
+    assert device.update(DT, 0.0).velocity_demand == 0.0   # taken at the SYNC, not before
+    device.on_sync()
+    demands = [device.update(DT, 0.0).velocity_demand for _ in range(12)]
+    # Ten 1 ms steps from 0 to 1000: 100 increments/s per step, the target from the 11th.
+    assert demands == pytest.approx([0.0, 100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0,
+                                     800.0, 900.0, 1000.0, 1000.0])
+    # The next SYNC's target: its line starts at the one before, so the demand is continuous.
+    device.target_velocity = 2000.0
+    device.on_sync()
+    assert device.update(DT, 0.0).velocity_demand == pytest.approx(1000.0)
+    assert device.update(DT, 0.0).velocity_demand == pytest.approx(1100.0)
+
+
+def test_cyclic_sync_velocity_succeeds_starting_a_new_line_where_the_last_one_is():
+    device = interpolating(0.01)
+    device.target_velocity = 1000.0
+    device.on_sync()
+    for _ in range(5):
+        device.update(DT, 0.0)              # half way: 500 at the start of the next step
+    device.target_velocity = 0.0
+    device.on_sync()
+    # From 500 back to 0 over the period: 50 increments/s per step.
+    demands = [device.update(DT, 0.0).velocity_demand for _ in range(3)]
+    assert demands == pytest.approx([500.0, 450.0, 400.0])
+
+
+def test_cyclic_sync_velocity_succeeds_from_the_halted_demand_when_the_halt_ends():
+    device = interpolating(0.01)
+    device.target_velocity = 1000.0
+    device.on_sync()
+    for _ in range(20):
+        device.update(DT, 0.0)
+    device.apply_controlword(0x010F)        # halt: the slow-down ramp 0x6084
+    halted = [device.update(DT, 0.0).velocity_demand for _ in range(3)][-1]
+    assert halted == pytest.approx(1000.0 - 3 * device.profile_deceleration * DT)
+    device.apply_controlword(0x000F)        # halt ends: a line from there, not a jump
+    resumed = device.update(DT, 0.0).velocity_demand
+    assert resumed == pytest.approx(halted)
+    assert device.update(DT, 0.0).velocity_demand == pytest.approx(
+        halted + (1000.0 - halted) / 10)
+
+
+def test_cyclic_sync_velocity_succeeds_taking_the_target_at_once_without_a_period():
+    device = interpolating(0.0)
+    device.target_velocity = 1000.0
+    device.on_sync()
+    assert device.update(DT, 0.0).velocity_demand == 1000.0

@@ -1,4 +1,4 @@
-"""The drive side of CiA 402 in profile velocity mode: power state machine and velocity demand.
+"""The drive side of CiA 402 in the velocity modes: power state machine and velocity demand.
 
 Pure logic, no CAN and no physics: the emulated drive feeds it controlwords, faults and
 communication events, and each physics step asks it what the power stage should do
@@ -10,13 +10,20 @@ increments/s², the units of the object dictionary.
 
 Behaviour chosen where CiA 402 leaves it to the device, as common drives do:
 
-- the velocity demand follows 0x60FF without a profile ramp (the master limits
-  acceleration); the slow-down ramp 0x6084 serves halt (controlword bit 8) and quick-stop
+- in profile velocity mode the velocity demand follows 0x60FF without a profile ramp (the
+  master limits acceleration);
+- in cyclic synchronous velocity mode 0x60FF is taken at each SYNC (:meth:`DeviceStateMachine.
+  on_sync`), whenever it came, and the demand goes from where it is to it in a straight
+  line over the interpolation period 0x60C2, as drives interpolate the master's cyclic
+  targets: with a target each SYNC period, the velocity loop follows a ramp, not a
+  staircase, and the torque offset taken at the same SYNC is the torque of that ramp.
+  Without a period (0x60C2 zero) the target is the demand from its SYNC on;
+- the slow-down ramp 0x6084 serves halt (controlword bit 8) and quick-stop
   options 1 and 5, the quick-stop ramp 0x6085 serves options 2 and 6 and the fault reaction;
 - a ramp to standstill ends when |velocity actual| ≤ :data:`STANDSTILL_VELOCITY`, or
   :data:`STANDSTILL_TIMEOUT` after the demand reached zero (a motor that cannot stop, e.g.
   pushed downhill beyond its current limit, still ends up disabled);
-- in any mode but profile velocity the enabled drive holds zero velocity;
+- in any other mode the enabled drive holds zero velocity;
 - a quick-stop input (a digital input wired to the drive, as STO or an emergency-stop
   chain is): asserted, it acts as the quick stop command, with no fault and no EMCY, and
   while it stays asserted the drive refuses every transition towards OPERATION ENABLED.
@@ -28,7 +35,8 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
-from omniball_common.cia402 import (PROFILE_VELOCITY_MODE, STATUSWORD_REMOTE,
+from omniball_common.cia402 import (CYCLIC_SYNC_VELOCITY_MODE, PROFILE_VELOCITY_MODE,
+                                    STATUSWORD_REMOTE,
                                     STATUSWORD_TARGET_REACHED, TRANSITIONS, Command, State,
                                     command_from_controlword, statusword_for)
 
@@ -51,7 +59,8 @@ POWERING_STATES = frozenset({State.READY_TO_SWITCH_ON, State.SWITCHED_ON,
                              State.OPERATION_ENABLED})
 
 NO_MODE = 0
-SUPPORTED_MODES = frozenset({NO_MODE, PROFILE_VELOCITY_MODE})
+SUPPORTED_MODES = frozenset({NO_MODE, PROFILE_VELOCITY_MODE, CYCLIC_SYNC_VELOCITY_MODE})
+VELOCITY_MODES = frozenset({PROFILE_VELOCITY_MODE, CYCLIC_SYNC_VELOCITY_MODE})
 
 
 class QuickStopOption(IntEnum):
@@ -106,6 +115,11 @@ class DeviceStateMachine:
         self._controlword = 0
         self._demand = 0.0
         self._zero_demand_time = 0.0
+        #: [s] 0x60C2 in cyclic synchronous velocity mode; 0 takes each target at once.
+        self.interpolation_period = 0.0
+        self._ramp = TargetRamp()
+        #: 0x60FF as the last SYNC took it (cyclic synchronous velocity).
+        self._cycle_target = 0.0
 
     # -- inputs ---------------------------------------------------------------------------
     def finish_initialisation(self) -> None:
@@ -133,6 +147,11 @@ class DeviceStateMachine:
         self.mode_of_operation = mode
         # Switching takes effect at once: this drive has no mode-change delay.
         self.mode_display = mode
+
+    def on_sync(self) -> None:
+        """SYNC: in cyclic synchronous velocity the target of the coming period is taken."""
+        if self.mode_display == CYCLIC_SYNC_VELOCITY_MODE:
+            self._cycle_target = self.target_velocity
 
     def quick_stop(self) -> None:
         """Quick-stop the drive by itself (as if commanded), e.g. on losing its master."""
@@ -197,6 +216,9 @@ class DeviceStateMachine:
                 self._ramp_to_zero(self.profile_deceleration, dt)
             elif self.mode_display == PROFILE_VELOCITY_MODE:
                 self._demand = self.target_velocity
+            elif self.mode_display == CYCLIC_SYNC_VELOCITY_MODE:
+                self._demand = self._ramp.demand(self._demand, self._cycle_target,
+                                                 self.interpolation_period, dt)
             else:
                 self._demand = 0.0
             return PowerStageCommand(True, self._demand, feedforward=True)
@@ -243,7 +265,7 @@ class DeviceStateMachine:
             word |= STATUSWORD_SPEED_ZERO
         if self.state is State.OPERATION_ENABLED:
             halted = bool(self._controlword & CONTROLWORD_HALT)
-            target = 0.0 if halted or self.mode_display != PROFILE_VELOCITY_MODE \
+            target = 0.0 if halted or self.mode_display not in VELOCITY_MODES \
                 else self.target_velocity
             if abs(velocity_actual - target) <= VELOCITY_WINDOW:
                 word |= STATUSWORD_TARGET_REACHED
@@ -253,3 +275,38 @@ class DeviceStateMachine:
                 abs(velocity_actual) <= STANDSTILL_VELOCITY:
             word |= STATUSWORD_TARGET_REACHED
         return word
+
+
+class TargetRamp:
+    """The line to each new target, over one period, from where the line before it was.
+
+    A target that comes as the period of the one before ends (the next SYNC) starts its line
+    from that target: the demand is continuous and reaches each target when the next one
+    comes. A demand something else moved (a halt, a stop, an enable) starts it from there.
+    """
+
+    def __init__(self) -> None:
+        self._target = 0.0
+        self._start = 0.0
+        self._elapsed = 0.0
+        self._returned: float | None = None
+
+    def demand(self, demand: float, target: float, period: float, dt: float) -> float:
+        """Return the demand for the next ``dt`` [s]: where the line is at its start.
+
+        The loop holds each step's demand for the step, so this is the line's value at the
+        step's start.
+        """
+        if demand != self._returned:
+            self._target, self._start, self._elapsed = demand, demand, period
+        if target != self._target:
+            self._target, self._start, self._elapsed = target, self._value(period), 0.0
+        value = self._value(period)
+        self._elapsed += dt
+        self._returned = value
+        return value
+
+    def _value(self, period: float) -> float:
+        if period <= 0.0 or self._elapsed >= period:
+            return self._target
+        return self._start + (self._target - self._start) * (self._elapsed / period)

@@ -1,6 +1,6 @@
 """The drive side of the CiA 402 objects.
 
-What 0x6040, 0x60FF, 0x6060 and the stop settings do to the drive's state machine
+What 0x6040, 0x60FF, 0x6060, 0x60C2 and the stop settings do to the drive's state machine
 (:mod:`omniball_sim.firmware.cia402_state_machine`).
 
 The state machine is pure logic; this module feeds it from the object dictionary: each
@@ -64,6 +64,7 @@ class DeviceControl:
         device.quick_stop_deceleration = float(value(cia402.QUICK_STOP_DECELERATION))
         device.target_velocity = float(value(cia402.TARGET_VELOCITY))
         device.apply_mode(value(cia402.MODES_OF_OPERATION))
+        self._load_interpolation_period()
 
     def on_written(self, index: int) -> None:
         """Act on a new value of ``index`` (any index; those not listed here are ignored)."""
@@ -81,3 +82,14 @@ class DeviceControl:
             device.apply_mode(value(cia402.MODES_OF_OPERATION))
         elif index in STOP_SETTINGS:
             self.load_settings()
+        elif index == cia402.INTERPOLATION_TIME_PERIOD:
+            self._load_interpolation_period()
+
+    def _load_interpolation_period(self) -> None:
+        """0x60C2 [s] to the state machine; 0 (take targets at once) without the object."""
+        objects = self._objects
+        if not objects.has(cia402.INTERPOLATION_TIME_PERIOD):
+            return
+        self.device.interpolation_period = cia402.interpolation_period_from(
+            objects.value(cia402.INTERPOLATION_TIME_PERIOD, 1),
+            objects.value(cia402.INTERPOLATION_TIME_PERIOD, 2))

@@ -225,10 +225,13 @@ class EmulatedDrive:
         """SYNC (length checked by the owner, it is broadcast).
 
         Sample and send the synchronous TPDOs, then apply the synchronous RPDOs received since
-        the last one.
+        the last one; in cyclic synchronous velocity the target and the torque offset of the
+        coming period are taken then, whenever their RPDOs came.
         """
         if self.powered:
             self._pdos.on_sync(data, now)
+            self.device.on_sync()
+            self._coupling.on_sync(self.device)
 
     def on_frame(self, can_id: int, data: bytes, now: float) -> None:
         """Handle a frame with one of :attr:`listen_ids` (SYNC goes to :meth:`on_sync_frame`)."""

@@ -63,6 +63,8 @@ class MotorCoupling:
         self.current_limited = False
         self._rated_torque = 0.0
         self._torque_offset = 0.0
+        #: 0x60B2 as the last SYNC took it (cyclic synchronous velocity) [N·m].
+        self._cycle_torque_offset = 0.0
 
     # -- settings from the object dictionary ----------------------------------------------
     def load_torque_settings(self) -> None:
@@ -86,6 +88,15 @@ class MotorCoupling:
         """0x60B2 at the motor [N·m] (per mille of the rated torque); 0 without 0x60B2."""
         return self._objects.value_or(0, cia402.TORQUE_OFFSET) / MILLI * self._rated_torque
 
+    def on_sync(self, device: DeviceStateMachine) -> None:
+        """SYNC: in cyclic synchronous velocity the torque offset of the coming period is taken.
+
+        With the target its line goes to (:meth:`DeviceStateMachine.on_sync`), so each
+        period's feedforward is the torque of its line.
+        """
+        if device.mode_display == cia402.CYCLIC_SYNC_VELOCITY_MODE:
+            self._cycle_torque_offset = self._torque_offset
+
     # -- physics step ---------------------------------------------------------------------
     def power_stage(self, device: DeviceStateMachine, dt: float) -> tuple[bool, float, float]:
         """Return (bridge on, velocity demand [rad/s], feedforward torque [N·m]) at the motor.
@@ -93,7 +104,9 @@ class MotorCoupling:
         For the next ``dt`` seconds, the state machine's ramps advanced by them.
         """
         command = device.update(dt, self.velocity_increments)
-        feedforward = self._torque_offset if command.feedforward else 0.0
+        offset = self._cycle_torque_offset \
+            if device.mode_display == cia402.CYCLIC_SYNC_VELOCITY_MODE else self._torque_offset
+        feedforward = offset if command.feedforward else 0.0
         return (command.powered, command.velocity_demand / self.increments_per_radian,
                 feedforward)
 

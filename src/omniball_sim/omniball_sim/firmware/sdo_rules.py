@@ -103,7 +103,9 @@ class SdoRules:
                 raise SdoAbortedError(cia301.SDO_ABORT_VALUE_TOO_LOW)
             if od.max is not None and value > od.max:
                 raise SdoAbortedError(cia301.SDO_ABORT_VALUE_TOO_HIGH)
-        if index == cia402.MODES_OF_OPERATION and value not in SUPPORTED_MODES:
+        if index == cia402.MODES_OF_OPERATION and (
+                value not in SUPPORTED_MODES or value == cia402.CYCLIC_SYNC_VELOCITY_MODE and
+                cia402.INTERPOLATION_TIME_PERIOD not in self._od):
             raise SdoAbortedError(cia301.SDO_ABORT_VALUE_RANGE)
         if index == cia402.QUICK_STOP_OPTION and \
                 value not in {option.value for option in QuickStopOption}:
