@@ -31,7 +31,9 @@ def test_boot_succeeds_with_design_configuration_read_back_from_the_drives(rig):
            'both drives OPERATIONAL')
     for node_id in (1, 2):
         value = lambda index, sub=0: r.drive_value(node_id, index, sub)  # noqa: E731
-        assert value(0x6060) == 3 and value(0x6061) == 3       # profile velocity, verified
+        # Cyclic synchronous velocity, verified, interpolating over the 10 ms SYNC period.
+        assert value(0x6060) == 9 and value(0x6061) == 9
+        assert (value(0x60C2, 1), value(0x60C2, 2)) == (100, -4)   # 100 × 10⁻⁴ s
         # RPDO1: 0x6040 (16 bit) + 0x60FF (32 bit), asynchronous (255), COB-ID 0x200 + id.
         assert [value(0x1600, s) for s in range(3)] == [2, 0x60400010, 0x60FF0020]
         assert value(0x1400, 1) == 0x200 + node_id and value(0x1400, 2) == 255
@@ -374,7 +376,7 @@ def test_drive_power_loss_succeeds_stopping_the_other_and_recovering_disabled(ri
     assert not accepted and 'node 0x02 lost' in message
     r.robot.power_on(2)          # boot-up with the default dictionary
     r.wait(lambda: r.drive_status(1).configurations == 2, 'node 2 configured again')
-    assert r.drive_value(2, 0x6060) == 3 and r.drive_value(2, 0x1A01, 1) == 0x60640020
+    assert r.drive_value(2, 0x6060) == 9 and r.drive_value(2, 0x1A01, 1) == 0x60640020
     assert r.robot.cia402_state(2) is State.SWITCH_ON_DISABLED   # back, but not enabled
     assert not r.controller.status().enable_requested
     r.enable()
@@ -569,12 +571,12 @@ def test_can_log_succeeds_decoding_every_frame_both_directions(rig, tmp_path, ex
         assert msg.arbitration_id in tx_ids | rx_ids, hex(msg.arbitration_id)
         assert msg.is_rx == (msg.arbitration_id in rx_ids), hex(msg.arbitration_id)
 
-    # Decoded in order for node 1: the expedited SDO write of 0x6060 = 3 (2F 60 60 00 03),
+    # Decoded in order for node 1: the expedited SDO write of 0x6060 = 9 (2F 60 60 00 09),
     # its confirmation (60 60 60 00), then NMT start (01 01); SYNC goes out meanwhile.
     def first(predicate, after: int = -1) -> int:
         return next(i for i, m in enumerate(frames) if i > after and predicate(m))
     write = first(lambda m: m.arbitration_id == 0x601
-                  and bytes(m.data[:5]) == bytes([0x2F, 0x60, 0x60, 0x00, 0x03]))
+                  and bytes(m.data[:5]) == bytes([0x2F, 0x60, 0x60, 0x00, 0x09]))
     confirm = first(lambda m: m.arbitration_id == 0x581
                     and bytes(m.data[:4]) == bytes([0x60, 0x60, 0x60, 0x00]), write)
     start = first(lambda m: m.arbitration_id == 0x000 and bytes(m.data) == b'\x01\x01',

@@ -173,7 +173,13 @@ def test_generic_drive_succeeds_with_every_feature(rig):
     assert features['position'] == 'position actual 0x6064 in TPDO2'
     assert features['effort'] == 'torque actual 0x6077 in TPDO2'
     assert features['master watch'] == ('heartbeat consumer 0x1016: master 0x7F, 300 ms')
+    assert features['velocity mode'].startswith('cyclic synchronous velocity (9)')
     assert r.drive(0).warnings == ()
+    with r.robot.locked():
+        # The SYNC period 10 ms (control_rate 100 Hz) as 100 × 10⁻⁴ s in 0x60C2.
+        assert r.robot.drive(1).value(0x6061) == 9
+        assert (r.robot.drive(1).value(0x60C2, 1), r.robot.drive(1).value(0x60C2, 2)) == \
+            (100, -4)
 
 
 def test_minimal_drive_succeeds_degrading_what_it_lacks(rig):
@@ -189,7 +195,12 @@ def test_minimal_drive_succeeds_degrading_what_it_lacks(rig):
     assert features['master watch'] == ('life guarding 0x100C/0x100D: guard time 100 ms × '
                                         'life time factor 3')
     assert features['lost master reaction'] == "the drive's own (no 0x6007)"
+    # No 0x60C2, no cyclic synchronous velocity: the drive refuses mode 9, and runs mode 3.
+    assert features['velocity mode'].startswith(
+        'profile velocity (3), each target a step: cyclic synchronous velocity refused'), \
+        features['velocity mode']
     with r.robot.locked():
+        assert r.robot.drive(2).value(0x6061) == 3
         assert r.robot.drive(2).value(0x100C) == 100
         assert r.robot.drive(2).value(0x100D) == 3
     # No feedforward frame is ever sent to it; effort is unknown, not zero (REP 103).
@@ -336,7 +347,8 @@ def test_driver_node_succeeds_showing_what_the_minimal_drives_lack(ros):
         values = status_values(diagnostics.messages, 'roller_2_joint drive')
         # Running, but told: WARN while degraded, each feature with what replaces it.
         assert values['_level'] == DiagnosticStatus.WARN, values
-        assert values['_message'] == 'operation enabled; degraded: feedforward, effort', values
+        assert values['_message'] == \
+            'operation enabled; degraded: velocity mode, feedforward, effort', values
         assert values['feedforward'].startswith('unavailable (torque offset 0x60B2'), values
         assert values['effort'].startswith('unknown (NaN in joint_states)'), values
         assert values['master watch'].startswith('life guarding'), values

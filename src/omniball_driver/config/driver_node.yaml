@@ -10,6 +10,7 @@
     can_bitrate: 1000000        # bit/s
     node_ids: [1, 2]            # roller_1_joint, roller_2_joint drives
     control_rate: 100.0         # Hz: SYNC, RPDO refresh, joint_states
+    velocity_mode: cyclic_sync_velocity  # drives interpolate each SYNC's target; or profile_velocity
     encoder_increments_per_rev: 4096  # per motor revolution
     gear_ratio: 4.0             # motor : roller turns
     rated_torque: 0.12          # N·m at the motor shaft (0x6076); torques are ‰ of it

@@ -24,6 +24,7 @@
     can_bitrate: 1000000        # bit/s
     node_ids: [1, 2]            # drives of roller_1_joint, roller_2_joint
     control_rate: 100.0         # Hz: SYNC, RPDO refresh, joint_states
+    velocity_mode: cyclic_sync_velocity  # drives interpolate each SYNC's target; or profile_velocity
     encoder_increments_per_rev: 4096
     gear_ratio: 4.0             # motor : roller turns
     rated_torque: 0.12          # N·m at the motor shaft (0x6076)
@@ -65,7 +66,8 @@
     max_measured_roller_speed: 500.0
     position_variance_per_metre: 0.0001
     heading_variance_per_metre: 0.0001
-    feedforward_accel_time_constant: 0.02
+    feedforward_accel_time_constant: 0.0  # s: no filter where the drives interpolate
+    feedforward_ramp_period: 0.01  # s: 1/control_rate, the drives' line to each target
     # The IMU at imu_link (dynamics_node; its errors: a TDK ICM-42688-P) and slip
     imu_x: 0.1                  # m, imu_link in base_link
     imu_y: 0.0                  # m

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from omniball_common import cia402
 from omniball_common.parameter_spec import CAN_BITRATE, NODE_IDS, ParameterSpec, defaults
 from omniball_driver.drive.configuration import ConfigurationSettings
 from omniball_driver.drive.link import LinkSettings
@@ -17,6 +18,11 @@ from omniball_driver.drive.units import DriveUnits
 CONTROLLER_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('control_rate', 100.0, 'SYNC rate, RPDO refresh and joint_states rate',
                   'Hz', 1.0, 1000.0),
+    ParameterSpec('velocity_mode', 'cyclic_sync_velocity', 'CiA 402 mode asked of the drives: '
+                  'cyclic synchronous velocity, where each drive interpolates from one SYNC\'s '
+                  'target to the next (a drive without it runs profile velocity, and says '
+                  'so), or profile velocity, where each target is a step',
+                  choices=tuple(cia402.VELOCITY_MODES)),
     ParameterSpec('can_log_file', '', 'log every CAN frame, both directions, to this file; '
                   'the extension names the format (.log .asc .blf .csv); empty: no log'),
     ParameterSpec('setpoint_timeout', 0.5, 'a roller setpoint or torque older than this is '
@@ -54,6 +60,8 @@ class ControllerSettings:
     :param units: roller ↔ drive unit conversion.
     :param node_ids: the drives, in joint order.
     :param control_rate: SYNC and RPDO refresh rate [Hz].
+    :param velocity_mode: the CiA 402 mode asked of the drives (a key of
+        :data:`~omniball_common.cia402.VELOCITY_MODES`).
     :param bitrate: the bus bit rate, for the load figure [bit/s].
     :param setpoint_timeout: a setpoint older than this is replaced by zero [s].
     :param heartbeat_period: the drives' producer heartbeat and the master's [s].
@@ -89,6 +97,7 @@ class ControllerSettings:
     units: DriveUnits
     node_ids: tuple[int, ...] = tuple(NODE_IDS.default)
     control_rate: float = _DEFAULTS['control_rate']
+    velocity_mode: str = _DEFAULTS['velocity_mode']
     bitrate: int = CAN_BITRATE.default
     setpoint_timeout: float = _DEFAULTS['setpoint_timeout']
     heartbeat_period: float = _DEFAULTS['heartbeat_period']
@@ -127,4 +136,6 @@ class ControllerSettings:
             producer_heartbeat_ms=heartbeat_ms, master_node_id=self.master_node_id,
             master_timeout_ms=round(self.master_timeout * 1000), guard_time_ms=heartbeat_ms,
             mode_timeout=self.mode_timeout,
-            rated_torque_mnm=round(self.units.rated_torque * 1000)))
+            rated_torque_mnm=round(self.units.rated_torque * 1000),
+            velocity_mode=cia402.VELOCITY_MODES[self.velocity_mode],
+            interpolation_period=1.0 / self.control_rate))

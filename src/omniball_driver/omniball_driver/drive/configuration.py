@@ -3,8 +3,10 @@
 From what its dictionary offers (:mod:`omniball_driver.drive.capabilities`) to what the drive
 accepts.
 
-The drive is left PRE-OPERATIONAL, quick-stopped, in profile velocity mode, with its PDOs
-mapped (:mod:`omniball_driver.drive.pdo_mapping`), and set to watch the master. Outcomes:
+The drive is left PRE-OPERATIONAL, quick-stopped, in the velocity mode asked (cyclic
+synchronous velocity with its interpolation period at the SYNC period, or profile velocity;
+a drive that refuses the first runs the second, degraded), with its PDOs mapped
+(:mod:`omniball_driver.drive.pdo_mapping`), and set to watch the master. Outcomes:
 
 - a refused optional setting costs its feature, with the drive's abort as the reason;
 - a refused required setting raises :class:`IncompatibleDrive` (retrying cannot help);
@@ -46,8 +48,11 @@ class ConfigurationSettings:
     :param master_timeout_ms: how soon the drive must notice a silent master (0x1016, or
         guard time × life time factor); 0: its RPDO deadline alone.
     :param guard_time_ms: 0x100C when the drive is life-guarded.
-    :param mode_timeout: how long 0x6061 may take to show profile velocity mode [s].
+    :param mode_timeout: how long 0x6061 may take to show the mode [s].
     :param rated_torque_mnm: 0x6076 [mN·m], the base of every torque per mille.
+    :param velocity_mode: 0x6060 asked: cyclic synchronous or profile velocity.
+    :param interpolation_period: 0x60C2 in cyclic synchronous velocity mode: the SYNC
+        period [s].
     """
 
     producer_heartbeat_ms: int
@@ -56,6 +61,8 @@ class ConfigurationSettings:
     guard_time_ms: int
     mode_timeout: float
     rated_torque_mnm: int
+    velocity_mode: int = cia402.CYCLIC_SYNC_VELOCITY_MODE
+    interpolation_period: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -126,9 +133,8 @@ class DriveConfiguration:
         # any other to SWITCH ON DISABLED, where disable voltage would let a moving one coast.
         self._required('quick stop', lambda: self._write(
             cia402.CONTROLWORD, cia402.CONTROLWORDS[cia402.Command.QUICK_STOP]))
-        self._required('select profile velocity mode', lambda: self._write(
-            cia402.MODES_OF_OPERATION, cia402.PROFILE_VELOCITY_MODE))
-        self._verify_mode()
+        mode = self._select_mode()
+        self._verify_mode(mode)
         rated = self._rated_torque()
         for layout in (capabilities.rpdo1, capabilities.tpdo1):
             self._required(f'map {layout.name}', lambda layout=layout: self._pdos.map(layout))
@@ -181,16 +187,45 @@ class DriveConfiguration:
             self._degrade('device type', f'0x{device_type:08X} names no CiA '
                           f'{CIA402_PROFILE} drive; configured by its CiA 402 objects')
 
-    def _verify_mode(self) -> None:
+    def _select_mode(self) -> int:
+        """Write 0x6060 (and 0x60C2 for cyclic synchronous velocity); return the mode set."""
+        if self._settings.velocity_mode == cia402.CYCLIC_SYNC_VELOCITY_MODE:
+            try:
+                self._write(cia402.MODES_OF_OPERATION, cia402.CYCLIC_SYNC_VELOCITY_MODE)
+                self._interpolation_period()
+                self._features['velocity mode'] = (
+                    'cyclic synchronous velocity (9): targets interpolated over each SYNC '
+                    'period')
+                return cia402.CYCLIC_SYNC_VELOCITY_MODE
+            except SdoAbort as error:
+                self._degrade('velocity mode', f'profile velocity (3), each target a step: '
+                              f'cyclic synchronous velocity refused ({error})')
+        self._required('select profile velocity mode', lambda: self._write(
+            cia402.MODES_OF_OPERATION, cia402.PROFILE_VELOCITY_MODE))
+        self._features.setdefault('velocity mode', 'profile velocity (3)')
+        return cia402.PROFILE_VELOCITY_MODE
+
+    def _interpolation_period(self) -> None:
+        """0x60C2 to the SYNC period; a drive without it interpolates over its own."""
+        digits, power = cia402.interpolation_period_digits(self._settings.interpolation_period)
+        if cia402.INTERPOLATION_TIME_PERIOD not in self._capabilities.has:
+            # Refusing the mode would cost more than a period the drive chose: it still
+            # interpolates, and CiA 402 has it default to the communication cycle.
+            self._degrade('interpolation period', 'the drive\'s own (no 0x60C2 in the '
+                          'dictionary)')
+            return
+        self._write(cia402.INTERPOLATION_TIME_PERIOD, digits, 1)
+        self._write(cia402.INTERPOLATION_TIME_PERIOD, power, 2)
+
+    def _verify_mode(self, wanted: int) -> None:
         deadline = time.monotonic() + self._settings.mode_timeout
         while True:
             mode = self._read(cia402.MODES_OF_OPERATION_DISPLAY)
-            if mode == cia402.PROFILE_VELOCITY_MODE:
+            if mode == wanted:
                 return
             if time.monotonic() > deadline:
                 raise BootError(
-                    f'{self._name}: 0x6061 shows mode {mode}, not '
-                    f'{cia402.PROFILE_VELOCITY_MODE} (profile velocity), '
+                    f'{self._name}: 0x6061 shows mode {mode}, not {wanted}, '
                     f'{self._settings.mode_timeout} s after writing 0x6060')
             time.sleep(MODE_POLL_INTERVAL)
 

@@ -81,6 +81,9 @@ def generic_dictionary() -> ObjectDictionary:
         dictionary.add_object(_variable(name, index, 0, data_type, access))
     dictionary.add_object(_record('Consumer heartbeat time', cia301.CONSUMER_HEARTBEAT_TIME,
                                   [('Consumer heartbeat time 1', UNSIGNED32, 'rw')]))
+    dictionary.add_object(_record('Interpolation time period', cia402.INTERPOLATION_TIME_PERIOD,
+                                  [('Interpolation time period value', UNSIGNED8, 'rw'),
+                                   ('Interpolation time index', INTEGER8, 'rw')]))
     dictionary.add_object(_record('Identity object', cia301.IDENTITY,
                                   [(name, UNSIGNED32, 'ro') for name in IDENTITY_FIELDS]))
     communication = [('COB-ID', UNSIGNED32, 'rw'), ('Transmission type', UNSIGNED8, 'rw')]

@@ -233,7 +233,8 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
         p = self._params
         return ControllerSettings(
             units=self._units, node_ids=tuple(p['node_ids']), control_rate=p['control_rate'],
-            bitrate=p['can_bitrate'], setpoint_timeout=p['setpoint_timeout'],
+            velocity_mode=p['velocity_mode'], bitrate=p['can_bitrate'],
+            setpoint_timeout=p['setpoint_timeout'],
             heartbeat_period=p['heartbeat_period'], heartbeat_timeout=p['heartbeat_timeout'],
             master_node_id=p['master_node_id'], master_timeout=p['master_timeout'],
             sdo_timeout=p['boot_timeout'], sdo_tries=p['boot_tries'],
