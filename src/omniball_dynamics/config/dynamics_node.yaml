@@ -54,5 +54,6 @@
     # this much later (0.15 + 0.1 s).
     roller_stamp_uncertainty: 0.15  # s
     # Feedforward
-    feedforward_accel_time_constant: 0.02  # s, filter on the setpoint derivative; 0 = off
+    feedforward_accel_time_constant: 0.0  # s, filter on the setpoint derivative; 0 = off
+    feedforward_ramp_period: 0.01  # s, 1/control_rate: the drives' line to each setpoint
     use_intra_process_comms: true  # hand messages to nodes of this process directly

@@ -2,7 +2,15 @@
 
 The setpoints are the motion the drives are about to follow, so differentiating them gives
 an acceleration that leads the measured motion by the drives' own lag. ẇ is the finite
-difference of two successive setpoints over their stamps, then
+difference of two successive setpoints over
+
+- ``ramp_period``, where the drives reach each new target in a straight line over it
+  (cyclic synchronous velocity, the SYNC period): that line's slope is the acceleration they
+  follow while the torque of the setpoint is applied, whatever the setpoints' stamps say,
+  and the speed it is computed at is the line's middle;
+- else (0) their stamps, the speed that of the setpoint;
+
+then
 
 - low-pass filtered (first order, time constant ``time_constant``; 0 turns it off): the
   setpoint stream of cmd_vel_node mixes periodic messages with ones sent on each command,
@@ -53,19 +61,24 @@ class SetpointFeedforward:
 
     :param model: the platform model (geometry, masses, slope).
     :param time_constant: [s] of the first-order filter on ẇ; 0 disables it.
+    :param ramp_period: [s] over which the drives reach each target; 0: the stamps'.
     """
 
-    def __init__(self, model: PlatformModel, time_constant: float) -> None:
+    def __init__(self, model: PlatformModel, time_constant: float,
+                 ramp_period: float = 0.0) -> None:
         self.model = model
         self.time_constant = float(time_constant)
+        self.ramp_period = float(ramp_period)
         self._stamps = StampGate()
         self._last_speeds: np.ndarray | None = None
         self._acceleration = np.zeros(2)
 
-    def configure(self, model: PlatformModel, time_constant: float) -> None:
-        """Take a new model or filter; the filter state and the last setpoint stay."""
+    def configure(self, model: PlatformModel, time_constant: float,
+                  ramp_period: float = 0.0) -> None:
+        """Take a new model, filter or ramp; the filter state and the last setpoint stay."""
         self.model = model
         self.time_constant = float(time_constant)
+        self.ramp_period = float(ramp_period)
 
     def reset(self) -> None:
         """Forget the last setpoint and its stamp: the next one is taken as steady (ẇ = 0)."""
@@ -95,15 +108,19 @@ class SetpointFeedforward:
         if reason is not None:
             return reason
         self._stamps.take(stamp_ns)
+        ramping = self.ramp_period > 0.0
+        speed_of_torque = speeds
         if last_stamp is not None and self._last_speeds is not None:
             dt = (stamp_ns - last_stamp) * NANOSECONDS
-            raw = (speeds - self._last_speeds) / dt
+            raw = (speeds - self._last_speeds) / (self.ramp_period if ramping else dt)
             gain = dt / (self.time_constant + dt)   # backward-Euler first-order filter
             self._acceleration = self._acceleration + gain * (raw - self._acceleration)
+            if ramping:
+                speed_of_torque = 0.5 * (speeds + self._last_speeds)
         self._last_speeds = speeds
         demanded = self._acceleration
         used, clamped = self._clamp(demanded)
-        torque = self.model.inverse_dynamics(speeds, used, heading)
+        torque = self.model.inverse_dynamics(speed_of_torque, used, heading)
         traction = self.model.traction(speeds, demanded, heading)
         return Feedforward(speeds, used, torque, traction, clamped)
 

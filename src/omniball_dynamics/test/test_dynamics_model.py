@@ -243,6 +243,19 @@ def test_feedforward_succeeds_differentiating_setpoints():
     assert not second.clamped
 
 
+def test_feedforward_succeeds_with_the_slope_of_the_drives_line():
+    # Drives that reach each target in a 10 ms line: (0, 0) then (0.5, 0.5) stamped 13 ms
+    # later (stamp jitter) is ẇ = 0.5 / 0.010 = 50 rad/s², not 0.5 / 0.013 = 38.5, and the
+    # speed of the torque is the line's middle, 0.25 rad/s: with b = 0.01 N·m·s/rad,
+    # τ = 1.038194 (H ẇ) + 0.0381389 (rolling resistance) + 0.0025 (b · 0.25) = 1.078833 N·m.
+    ff = SetpointFeedforward(model(roller_viscous_friction=0.01), time_constant=0.0,
+                             ramp_period=0.01)
+    ff.update(0, (0.0, 0.0), heading=0.0)
+    result = ff.update(13 * MS, (0.5, 0.5), heading=0.0)
+    assert result.roller_accelerations == pytest.approx([50.0, 50.0])
+    assert result.torque == pytest.approx([1.078833, 1.078833], abs=1e-6)
+
+
 def test_feedforward_succeeds_filtering_with_the_time_constant():
     # τ_f = 20 ms, dt = 20 ms: gain dt/(τ_f + dt) = 0.5, so a step in ẇ from 0 to 50 reads
     # 25, then 37.5 while the raw derivative stays 50.

@@ -76,7 +76,8 @@ class DynamicsNode(Node):
         self._odometry = RollerOdometry(kinematics, self._params['max_measured_roller_speed'],
                                         noise)
         self._feedforward = SetpointFeedforward(model,
-                                                self._params['feedforward_accel_time_constant'])
+                                                self._params['feedforward_accel_time_constant'],
+                                                self._params['feedforward_ramp_period'])
         self._detector = SlipDetector(SlipConfig.from_values(self._params.values))
         self._kinematics = kinematics
         self._clamped = 0
@@ -132,7 +133,8 @@ class DynamicsNode(Node):
         kinematics, model, noise = self._build()
         self._kinematics = kinematics
         self._odometry.configure(kinematics, self._params['max_measured_roller_speed'], noise)
-        self._feedforward.configure(model, self._params['feedforward_accel_time_constant'])
+        self._feedforward.configure(model, self._params['feedforward_accel_time_constant'],
+                                    self._params['feedforward_ramp_period'])
         self._detector.configure(SlipConfig.from_values(self._params.values))
         if 'odom_rate' in changed:
             self.destroy_timer(self._odom_timer)

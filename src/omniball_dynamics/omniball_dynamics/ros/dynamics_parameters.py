@@ -35,6 +35,11 @@ DYNAMICS_ONLY_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('feedforward_accel_time_constant', 0.02,
                   'first-order filter on the setpoint derivative ẇ (0 disables)', 's',
                   0.0, 1.0, runtime=True),
+    ParameterSpec('feedforward_ramp_period', 0.0,
+                  'the drives reach each setpoint in a straight line over this period: '
+                  '1/control_rate where they run cyclic synchronous velocity; ẇ is the '
+                  'step over it, at the line\'s middle speed; 0: ẇ over the setpoints\' stamps',
+                  's', 0.0, 1.0, runtime=True),
     USE_INTRA_PROCESS_COMMS,
 )
 
