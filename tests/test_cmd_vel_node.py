@@ -98,6 +98,25 @@ def test_limits_succeed_keeping_direction_and_acceleration_bound(ros):
     assert stamp_seconds(ramp[full]) - stamp_seconds(ramp[first]) >= 0.5 * ramp_time
 
 
+def test_ticks_fail_adding_setpoints_between_a_stream_of_commands(ros):
+    # 50 commands at 100 Hz against publish_rate 50 Hz: each command steps once (5 ms
+    # inhibit < 10 ms apart) and no tick adds a setpoint of its own in between: a tick
+    # would repeat the speeds at a moment that is not a command's, a pause in the line the
+    # drives follow. 25 ticks fall in the 0.5 s; the bound leaves five for a tick before the
+    # first command reaches the node and for gaps of a loaded machine's delivery (a tick
+    # after 20 ms without a command is the rule).
+    start_node(ros, max_linear_accel=50.0, cmd_vel_timeout=HOLD, publish_rate=50.0)
+    _, publisher, setpoints = rig(ros)
+    commands = 50
+    start = time.monotonic()
+    for k in range(commands):
+        time.sleep(max(0.0, start + k * 0.01 - time.monotonic()))   # pacing, not waiting
+        publisher.publish(twist(0.5, 0.2))
+    end = time.monotonic()
+    during = [t for t in setpoints.times if start <= t <= end]
+    assert 1 <= len(during) <= commands + 5, len(during)
+
+
 def test_watchdog_succeeds_stopping_after_timeout_within_decel(ros):
     start_node(ros, cmd_vel_timeout=0.5, max_linear_accel=8.0, publish_rate=100.0)
     _, publisher, setpoints = rig(ros)

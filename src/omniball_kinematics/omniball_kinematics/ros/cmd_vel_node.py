@@ -2,7 +2,11 @@
 
 Subscribes ``cmd_vel``; publishes ``roller_setpoints`` (sensor_msgs/JointState, velocity in
 rad/s at each roller) on every accepted command (at most one per
-:data:`SETPOINT_INHIBIT_TIME`) and at ``publish_rate``, and /diagnostics once a second.
+:data:`SETPOINT_INHIBIT_TIME`), at ``publish_rate`` while no command came for a period of it,
+and /diagnostics once a second. A tick between commands would send the same speeds again
+at a moment of its own: the drives, which interpolate from one SYNC's target to the next,
+and the feedforward, which takes the acceleration from successive setpoints, would see a
+pause in a steady ramp.
 All names are relative, so ``__ns`` and remapping apply.
 
 The watchdog stops the rollers when no command arrives for ``cmd_vel_timeout``, and tells a
@@ -276,7 +280,8 @@ class CmdVelNode(Node):
             if any(self._target):
                 self._target = (0.0, 0.0, 0.0)
                 self._report_silence(silent_for, timeout)
-        self._step()
+        if time.monotonic() - self._last_command_step >= 1.0 / self._params['publish_rate']:
+            self._step()
 
     def _report_silence(self, silent_for: float, timeout: float) -> None:
         """Report the stop for silence.
