@@ -15,15 +15,16 @@ for ``make bench``.
    add to the feedforward, and the rate at which joint_states came: a suite that did not
    keep up with its control_rate measures the scheduler's delays, not the model.
 5. The same figures from :func:`lockstep_figures`: the same excitation, plant, drive loops
-   and feedforward, stepped together without a scheduler. The drives take cmd_vel_node's
-   50 Hz setpoints at each SYNC, so the reference they track is a staircase; its steps
-   (ẇ × 20 ms each) set the velocity error, whichever model gives the feedforward: the
-   velocity loop answers a step within its own ~12 ms, and no feedforward torque can
-   make the roller jump. ``--without-steps`` adds the run on a reference refreshed every
-   1 ms, where the feedforward's model decides the error.
+   and feedforward, stepped together without a scheduler. ``identify excite`` commands on
+   each joint_states, so each SYNC period brings one setpoint. In cyclic synchronous
+   velocity (the shared file's ``velocity_mode``) the drives go to it in a line over the
+   period, and the feedforward is that line's torque: the model decides the error. In
+   profile velocity each target is a step that the velocity loop closes in its own ~12 ms
+   whatever the feedforward, and the steps (ẇ × 10 ms) set the error. ``--other-mode``
+   adds the lockstep run in the other mode.
 
     .venv/bin/python -m benchmarks.identify [--duration 90] [--workdir out/identify]
-    .venv/bin/python -m benchmarks.identify --without-steps  # and the stepless reference
+    .venv/bin/python -m benchmarks.identify --other-mode     # and the other velocity mode
     .venv/bin/python -m benchmarks.identify --fit-speed     # the 10-minute bag alone
 """
 
@@ -55,6 +56,7 @@ from omniball_dynamics.identification.samples import JointSamples, prepare
 from omniball_dynamics.platform_model import PlatformModel, PlatformParameters
 from omniball_dynamics.ros.excite_node import EXCITE_PARAMETERS
 from omniball_kinematics.roller_kinematics import RollerKinematics
+from omniball_sim.firmware.cia402_state_machine import TargetRamp
 from omniball_sim.physics.platform_simulator import PlatformSimulator
 from omniball_sim.robot.parameters import simulator_config_from
 
@@ -76,6 +78,8 @@ QUIET_WAIT = 300.0
 LOCKSTEP_STEP = 0.001
 #: The traction margin ``identify excite`` keeps by default.
 EXCITE_MARGIN = defaults(EXCITE_PARAMETERS)['excite_traction_margin']
+#: [s] the feedforward filter a profile-velocity suite ran with (its steps need it).
+PROFILE_VELOCITY_FILTER = 0.02
 #: A run whose joint_states came at less than this share of control_rate was starved.
 STARVED_SHARE = 0.9
 
@@ -132,13 +136,13 @@ def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> 
     return held
 
 
-def tracking_figures(bag: Path, model: PlatformModel,
+def tracking_figures(bag: Path, model: PlatformModel, demand_delay: float,
                      cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
     """Return a run's errors (:func:`errors_of`) and ``joint_rate`` [Hz].
 
     The errors are of both rollers, from the run's first setpoint on; ``joint_rate`` is the
     rate at which /joint_states came, which shows whether the suite kept up with its
-    control_rate on this machine.
+    control_rate on this machine. ``demand_delay``: see :func:`errors_of`.
     """
     joints = read_joint_states(bag).samples
     setpoints = read_joint_states(bag, '/roller_setpoints', require_effort=False).samples
@@ -150,15 +154,18 @@ def tracking_figures(bag: Path, model: PlatformModel,
     rate = np.count_nonzero(moving) / span
     figures = errors_of(JointSamples(joints.stamps_ns[moving], joints.positions[moving],
                                      joints.velocities[moving], joints.efforts[moving]),
-                        setpoints, feedforward, model, min(cutoff, rate / 4.0))
+                        setpoints, feedforward, model, min(cutoff, rate / 4.0), demand_delay)
     return {**figures, 'joint_rate': float(rate)}
 
 
 def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointSamples,
-              model: PlatformModel, cutoff: float) -> dict[str, float]:
+              model: PlatformModel, cutoff: float, demand_delay: float) -> dict[str, float]:
     """Return the RMS of three errors of a run.
 
-    - ``velocity_rms`` [rad/s]: setpoint in force at each joint sample − measured;
+    - ``velocity_rms`` [rad/s]: the drives' velocity demand at each joint sample − measured.
+      The demand is the setpoint in force ``demand_delay`` [s] before the sample: a drive
+      in cyclic synchronous velocity reaches a target one SYNC period after the SYNC that
+      took it (delay: that period), one in profile velocity takes it as it is (delay 0);
     - ``torque_rms`` [N·m]: measured torque − what ``model`` (the one the run used)
       predicts from the measured motion, both filtered alike as the fit does;
     - ``feedforward_rms`` [N·m]: measured torque − the feedforward in force, raw: that is
@@ -166,7 +173,8 @@ def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointS
       and the feedforward's timing, whatever the model.
     """
     t = joints.stamps_ns
-    speed_error = _held(t, setpoints.stamps_ns, setpoints.velocities) - joints.velocities
+    demand = _held(t - round(demand_delay * 1e9), setpoints.stamps_ns, setpoints.velocities)
+    speed_error = demand - joints.velocities
     loop_torque = joints.efforts - _held(t, feedforward.stamps_ns, feedforward.efforts)
     keep = np.all(np.isfinite(speed_error), axis=1) & np.all(np.isfinite(loop_torque), axis=1)
     regressor = Regressor(model.kinematics)
@@ -180,7 +188,13 @@ def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointS
     }
 
 
-def lockstep_figures(model: PlatformModel, duration: float, setpoint_rate: float | None
+def demand_delay_of(values: dict[str, object]) -> float:
+    """Return the delay [s] from a setpoint's SYNC to the drives' demand reaching it."""
+    return 1.0 / values['control_rate'] \
+        if values['velocity_mode'] == 'cyclic_sync_velocity' else 0.0
+
+
+def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool
                      ) -> dict[str, float]:
     """Return the errors of the run of :func:`excite_on_plant` without its scheduler.
 
@@ -189,10 +203,11 @@ def lockstep_figures(model: PlatformModel, duration: float, setpoint_rate: float
     advanced in lockstep, so no stalled thread delays a setpoint or a sample. Its errors are
     what the model and the drive loop make of the excitation, on any machine.
 
-    ``setpoint_rate`` [Hz]: cmd_vel_node's setpoints, taken by the drives at each SYNC
-    (control_rate) and measured at it, as over CAN; None: the reference and the
-    feedforward are refreshed at every 1 ms step, the drives' own loop rate, to show what
-    the feedforward does where the reference has no steps.
+    As in the suite, one setpoint per SYNC period (``identify excite`` commands on each
+    joint_states), taken by the drives at the next SYNC. ``interpolate``: the drives run
+    cyclic synchronous velocity, a line to each target over the SYNC period (the emulated
+    firmware's :class:`TargetRamp`), with the feedforward of that line; else profile
+    velocity, each target a step, with the feedforward of the shared file's filter.
     """
     values = _plant_values()
     kinematics = RollerKinematics(values['roller_radius'], values['roller_angle'])
@@ -201,25 +216,27 @@ def lockstep_figures(model: PlatformModel, duration: float, setpoint_rate: float
                                              values['max_roller_speed'], EXCITE_MARGIN),
                             PlatformParameters.from_values(values), kinematics)
     simulator = PlatformSimulator(simulator_config_from(values))
-    feedforward = SetpointFeedforward(model, values['feedforward_accel_time_constant'])
+    period = 1.0 / values['control_rate']
+    feedforward = SetpointFeedforward(model, 0.0, period) if interpolate else \
+        SetpointFeedforward(model, PROFILE_VELOCITY_FILTER)
+    ramps = (TargetRamp(), TargetRamp())
     # The driver clamps the torque offset to the drives' peak (units.py): so does this.
     peak = DEFAULT_TORQUE_OFFSET_LIMIT / 1000.0 * values['rated_torque'] * values['gear_ratio']
     steps = round(excitation.total / LOCKSTEP_STEP)
-    setpoint_steps = 1.0 if setpoint_rate is None else 1.0 / (setpoint_rate * LOCKSTEP_STEP)
-    sync = 1 if setpoint_rate is None else round(1.0 / (values['control_rate'] * LOCKSTEP_STEP))
-    next_setpoint, setpoint_count = 0, 0
+    sync = round(period / LOCKSTEP_STEP)
+    # The setpoint of a SYNC period is sent this long after its SYNC (the chain's latency).
+    setpoint_phase = sync // 3
     speeds, torque = np.zeros(2), np.zeros(2)
-    sent_speeds, sent_torque = np.zeros(2), np.zeros(2)
+    taken_speeds, taken_torque = np.zeros(2), np.zeros(2)
+    demand = np.zeros(2)
     setpoints, torques, samples = [], [], []
     for k in range(steps):
         stamp = k * round(LOCKSTEP_STEP * 1e9)
-        if k == next_setpoint:
+        if k % sync == setpoint_phase:
             speeds = kinematics.roller_speeds(excitation.velocity(k * LOCKSTEP_STEP))
             torque = np.clip(feedforward.update(stamp, tuple(speeds), 0.0).torque, -peak, peak)
             setpoints.append((stamp, speeds))
             torques.append((stamp, torque))
-            setpoint_count += 1
-            next_setpoint = round(setpoint_count * setpoint_steps)
         if k % sync == 0:
             # SYNC: the drives sample their feedback, then take the RPDOs received since.
             gear = values['gear_ratio']
@@ -227,8 +244,13 @@ def lockstep_figures(model: PlatformModel, duration: float, setpoint_rate: float
                             simulator.roller_speeds.copy(),
                             np.array([simulator.motor_state(a).torque * gear
                                       for a in range(2)])))
-            sent_speeds, sent_torque = speeds, torque
-        simulator.set_roller_speed_targets(*sent_speeds, tuple(sent_torque))
+            taken_speeds, taken_torque = speeds, torque
+        if interpolate:
+            demand = np.array([ramp.demand(d, w, period, LOCKSTEP_STEP)
+                               for ramp, d, w in zip(ramps, demand, taken_speeds)])
+        else:
+            demand = taken_speeds
+        simulator.set_roller_speed_targets(*demand, tuple(taken_torque))
         simulator.step(LOCKSTEP_STEP)
     nothing = np.full((len(setpoints), 2), np.nan)
     return errors_of(
@@ -237,7 +259,7 @@ def lockstep_figures(model: PlatformModel, duration: float, setpoint_rate: float
                      np.array([s[1] for s in setpoints]), nothing),
         JointSamples(np.array([s[0] for s in torques]), nothing, nothing,
                      np.array([s[1] for s in torques])),
-        model, zero_phase.DEFAULT_CUTOFF)
+        model, zero_phase.DEFAULT_CUTOFF, period if interpolate else 0.0)
 
 
 def model_from(path: Path, overrides: dict[str, object] | None = None) -> PlatformModel:
@@ -279,11 +301,11 @@ def plant_truth() -> dict[str, float]:
             'coulomb_friction': parameters.roller_coulomb_friction}
 
 
-def round_trip(duration: float, workdir: Path, without_steps: bool = False
+def round_trip(duration: float, workdir: Path, with_steps: bool = False
                ) -> dict[str, object]:
     """Run steps 1-5 of the module docstring; print as it goes, return the figures.
 
-    ``without_steps`` adds the lockstep run with a reference refreshed every 1 ms.
+    ``with_steps`` adds the lockstep run with the drives in the other velocity mode.
     """
     workdir.mkdir(parents=True, exist_ok=True)
     first, second = workdir / 'configured.bag', workdir / 'identified.bag'
@@ -313,10 +335,12 @@ def round_trip(duration: float, workdir: Path, without_steps: bool = False
     excite_on_plant(second, duration, overrides, workdir / 'run2')
     shared = shared_config_path()
     models = {'configured': model_from(shared), 'identified': model_from(shared, values)}
-    figures = {'configured': tracking_figures(first, models['configured']),
-               'identified': tracking_figures(second, models['identified'])}
+    plant_values = _plant_values()
+    delay = demand_delay_of(plant_values)
+    figures = {'configured': tracking_figures(first, models['configured'], delay),
+               'identified': tracking_figures(second, models['identified'], delay)}
     print_figures('the suite on the simulator (bringup, DDS, CAN), as recorded', figures)
-    rate = _plant_values()['control_rate']
+    rate = plant_values['control_rate']
     for name, run in figures.items():
         if run['joint_rate'] < STARVED_SHARE * rate:
             print(f'[identify] the {name} run sent joint_states at {run["joint_rate"]:.0f} Hz '
@@ -324,20 +348,21 @@ def round_trip(duration: float, workdir: Path, without_steps: bool = False
                   'velocity figure measures the delays, not the model')
     print('[identify] the same excitation, plant, drive loops and feedforward in lockstep '
           '(no scheduler; a minute or two):', flush=True)
-    setpoint_rate = _plant_values()['publish_rate']
-    lockstep = {name: lockstep_figures(model, duration, setpoint_rate)
+    interpolate = plant_values['velocity_mode'] == 'cyclic_sync_velocity'
+    lockstep = {name: lockstep_figures(model, duration, interpolate)
                 for name, model in {**models, 'plant': plant_model()}.items()}
-    print_figures(f'lockstep, setpoints at {setpoint_rate:g} Hz taken at each '
-                  f'{rate:g} Hz SYNC', lockstep)
+    print_figures(f'lockstep, a setpoint each {rate:g} Hz SYNC, {plant_values["velocity_mode"]}',
+                  lockstep)
     # The model the fit aims at: what no fit can better on this reference.
     print_figures('lockstep, the same, with the plant\'s own parameters as "identified"',
                   {'configured': lockstep['configured'], 'identified': lockstep['plant']})
-    if without_steps:
-        smooth = {name: lockstep_figures(model, duration, None)
-                  for name, model in {**models, 'plant': plant_model()}.items()}
-        print_figures('lockstep, a reference without steps (refreshed every 1 ms)', smooth)
-        print_figures('lockstep without steps, the plant\'s own parameters as "identified"',
-                      {'configured': smooth['configured'], 'identified': smooth['plant']})
+    if with_steps:
+        steps = {name: lockstep_figures(model, duration, not interpolate)
+                 for name, model in {**models, 'plant': plant_model()}.items()}
+        other = 'profile_velocity' if interpolate else 'cyclic_sync_velocity'
+        print_figures(f'lockstep, the drives in {other}', steps)
+        print_figures(f'lockstep in {other}, the plant\'s own parameters as "identified"',
+                      {'configured': steps['configured'], 'identified': steps['plant']})
     c, i = figures['configured'], figures['identified']
     halved = i['velocity_rms'] <= 0.5 * c['velocity_rms'] and \
         i['torque_rms'] <= 0.5 * c['torque_rms']
@@ -417,8 +442,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     parser.add_argument('--duration', type=float, default=90.0, help='[s] per excitation')
     parser.add_argument('--workdir', type=Path, default=REPO / 'out' / 'identify')
-    parser.add_argument('--without-steps', action='store_true',
-                        help='also the lockstep run on a reference without steps (minutes)')
+    parser.add_argument('--other-mode', action='store_true',
+                        help='also the lockstep run with the drives in the other velocity mode')
     parser.add_argument('--fit-speed', action='store_true',
                         help='only time the fit of a 10-minute 100 Hz bag')
     options = parser.parse_args()
@@ -428,7 +453,7 @@ def main() -> int:
         print(f'identify fit, 10 min at 100 Hz ({speed["messages"]} messages): '
               f'{speed["seconds"]:.1f} s, peak RSS {speed["peak_rss_mib"]:.0f} MiB')
         return 0
-    result = round_trip(options.duration, options.workdir, options.without_steps)
+    result = round_trip(options.duration, options.workdir, options.other_mode)
     return 0 if result['halved'] else 1
 
 

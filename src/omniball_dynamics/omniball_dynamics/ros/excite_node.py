@@ -3,8 +3,11 @@
 It drives through ``cmd_vel`` and records into a rosbag2 (``identify excite``; DESIGN §3a).
 
 Waits until ``joint_states`` carries both rollers (both drives are up), then publishes Twist on
-``cmd_vel`` at :data:`COMMAND_RATE` along :class:`~omniball_dynamics.identification.
-excitation.Excitation`, scaled to the limits this node is given (the suite's parameter
+``cmd_vel`` on each ``joint_states`` message along :class:`~omniball_dynamics.identification.
+excitation.Excitation`: joint_states come at the drives' SYNC, so each SYNC period gets one
+new target, and drives that interpolate from one target to the next (cyclic synchronous
+velocity) follow the excitation as a line, not a staircase of commands whose phase drifts
+against the SYNC. The excitation is scaled to the limits this node is given (the suite's parameter
 file: speed, acceleration, roller speed, traction), stops, and closes the bag. Every message
 of the recorded topics is written as it arrives, still serialised (``raw=True``), stamped
 with its receive time as ``ros2 bag record`` does; a topic nobody publishes (``imu`` on a
@@ -32,7 +35,8 @@ from omniball_dynamics.ros.bag_recording import SUITE_TOPICS, record_topics
 from omniball_kinematics.command_limiter import MAX_LINEAR_ACCEL, MAX_LINEAR_SPEED
 from omniball_kinematics.roller_kinematics import RollerKinematics
 
-COMMAND_RATE = 50.0
+#: [Hz] of the timer that starts, times out and ends the run (commands follow joint_states).
+SUPERVISION_RATE = 10.0
 
 EXCITE_PARAMETERS: tuple[ParameterSpec, ...] = (
     MAX_LINEAR_SPEED, MAX_LINEAR_ACCEL, MAX_ROLLER_SPEED, *GEOMETRY_PARAMETERS,
@@ -72,7 +76,7 @@ class ExciteNode(Node):
         record_topics(self, self.recorder, SUITE_TOPICS, self._on_recorded)
         self._created = time.monotonic()
         self._start: float | None = None
-        self.create_timer(1.0 / COMMAND_RATE, self._on_tick)
+        self.create_timer(1.0 / SUPERVISION_RATE, self._supervise)
         e = self.excitation
         self.get_logger().info(
             f'excitation: {e.duration:.0f} s + {e.stop:.0f} s stop, peak {e.peak_speed:.2f} '
@@ -80,11 +84,16 @@ class ExciteNode(Node):
             f'recording to {output}; waiting for joint_states')
 
     def _on_recorded(self, topic: str, raw: bytes) -> None:
-        if not self._both_rollers and topic.endswith('/joint_states'):
+        if not topic.endswith('/joint_states'):
+            return
+        if not self._both_rollers:
             names = deserialize_message(raw, JointState).name
             self._both_rollers = all(joint in names for joint in JOINT_NAMES)
+        if self._start is not None and not self.finished.done():
+            self._command(time.monotonic() - self._start)
 
-    def _on_tick(self) -> None:
+    def _supervise(self) -> None:
+        """Start once both rollers report, give up without them, end after the excitation."""
         if self.finished.done():
             return
         now = time.monotonic()
@@ -98,9 +107,11 @@ class ExciteNode(Node):
                                         f'are both drives up?')
                 self._finish(False)
             return
-        t = now - self._start
-        if t >= self.excitation.total:
+        if now - self._start >= self.excitation.total:
             self._finish(True)
+
+    def _command(self, t: float) -> None:
+        if t >= self.excitation.total:
             return
         vx, vy = self.excitation.velocity(t)
         self._send(float(vx), float(vy))
