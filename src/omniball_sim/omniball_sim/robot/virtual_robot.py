@@ -51,6 +51,8 @@ logger = logging.getLogger(__name__)
 #: Longest stretch of physics one advance integrates [s]; a longer stall (a debugger, a
 #: suspended process) is skipped rather than replayed in one burst.
 MAX_CATCH_UP = 0.5
+#: [s] a SYNC closer than this to the step grid is met on the grid (no step of nothing).
+SHORTEST_STEP = 1e-6
 #: A frame read this long after it was sent means the reader is behind the bus [s].
 RECEIVE_LAG_TOLERANCE = 0.02
 #: Pause after a receive error before reading again [s].
@@ -291,10 +293,14 @@ class VirtualRobot:
             raise ValueError(f'no drive with node id {node_id}; have {self.node_ids}') from None
 
     # -- time -----------------------------------------------------------------------------
-    def _advance(self, now: float, check_deadlines: bool = False) -> None:
+    def _advance(self, now: float, check_deadlines: bool = False, exact: bool = False) -> None:
         """Integrate the physics up to ``now`` in fixed steps.
 
-        Then, if asked, the drives' deadlines and event timers (only the reading thread asks,
+        ``exact``: and a last, shorter step to ``now`` itself, for a SYNC. The drives sample
+        their feedback and start each period's line to the target at the SYNC, and their
+        periods are measured from it: on the step grid, a SYNC 9.9 ms after the last would
+        meet the drives 9 steps on, the line cut a tenth short of its target, an error of
+        ẇ × 1 ms at that sample that no model can take away. Then, if asked, the drives' deadlines and event timers (only the reading thread asks,
         having read the bus).
 
         When the drives have not run for a while (their process stalled: a long garbage
@@ -314,20 +320,24 @@ class VirtualRobot:
             logger.warning('simulation fell %.3f s behind; skipping ahead',
                            now - self._physics_time)
             self._physics_time = now - MAX_CATCH_UP
-        simulator = self.simulator
         while self._physics_time + dt <= now:
-            for axis, drive in enumerate(drives):
-                simulator.set_drive_command(axis, *drive.power_stage(dt))
-            simulator.step(dt)
-            self._floor.after_step(simulator)
-            for axis, drive in enumerate(drives):
-                state = simulator.motor_state(axis)
-                drive.set_feedback(state.angle, state.velocity, state.torque,
-                                   state.current_limited)
-            self._physics_time += dt
+            self._step(drives, dt)
+        if exact and now - self._physics_time > SHORTEST_STEP:
+            self._step(drives, now - self._physics_time)
         if check_deadlines:
             for drive in drives:
                 drive.service(now)
+
+    def _step(self, drives: list[EmulatedDrive], dt: float) -> None:
+        simulator = self.simulator
+        for axis, drive in enumerate(drives):
+            simulator.set_drive_command(axis, *drive.power_stage(dt))
+        simulator.step(dt)
+        self._floor.after_step(simulator)
+        for axis, drive in enumerate(drives):
+            state = simulator.motor_state(axis)
+            drive.set_feedback(state.angle, state.velocity, state.torque, state.current_limited)
+        self._physics_time += dt
 
     def _run(self) -> None:
         next_tick = time.monotonic()
@@ -356,7 +366,8 @@ class VirtualRobot:
                 return
             try:
                 now = time.monotonic()
-                self._advance(now)
+                self._advance(now, exact=any(msg.arbitration_id == drive.sync_cob_id
+                                             for drive in self._drives.values()))
                 route_frame(msg, self._drives, self._rejected, now)
             except Exception:  # noqa: BLE001 - the emulated drives must never stop listening
                 logger.exception('frame 0x%03X %s broke the simulation', msg.arbitration_id,
