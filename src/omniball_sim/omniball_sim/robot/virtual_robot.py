@@ -300,8 +300,10 @@ class VirtualRobot:
         their feedback and start each period's line to the target at the SYNC, and their
         periods are measured from it: on the step grid, a SYNC 9.9 ms after the last would
         meet the drives 9 steps on, the line cut a tenth short of its target, an error of
-        ẇ × 1 ms at that sample that no model can take away. Then, if asked, the drives' deadlines and event timers (only the reading thread asks,
-        having read the bus).
+        ẇ × 1 ms at that sample that no model can take away.
+
+        Then, if asked, the drives' deadlines and event timers (only the reading thread
+        asks, having read the bus).
 
         When the drives have not run for a while (their process stalled: a long garbage
         collection, a loaded machine), they could not have heard the master meanwhile, and
