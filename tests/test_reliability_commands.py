@@ -265,8 +265,9 @@ def test_out_of_range_parameters_fail_refused_with_the_reason(ros):
             result = set_parameter_over_dds(node, node_name, name, value)
             assert not result.successful, (node_name, name)
             assert reason in result.reason, (node_name, name, result.reason)
+        # The shared file's values kept (publish_rate: a setpoint each 100 Hz SYNC period).
         assert parameter_values(node, '/cmd_vel_node', ['max_linear_accel', 'publish_rate']
-                                ) == [2.0, 50.0]
+                                ) == [2.0, 100.0]
         assert parameter_values(node, '/driver_node', ['max_roller_speed', 'can_channel']
                                 ) == [150.0, 'can0']
         assert parameter_values(node, '/dynamics_node', ['odom_rate', 'base_frame']

@@ -13,7 +13,7 @@
     max_linear_accel: 2.0
     max_roller_speed: 150.0
     cmd_vel_timeout: 0.5
-    publish_rate: 50.0
+    publish_rate: 100.0         # Hz: a setpoint each SYNC period (control_rate)
     cmd_vel_type: auto
     yaw_joint: ""
     max_yaw_rate: 1.0           # rad/s: the yaw axis's own limits, when yaw_joint is set

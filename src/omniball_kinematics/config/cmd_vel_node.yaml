@@ -12,7 +12,7 @@
     max_yaw_rate: 1.0           # rad/s, limit of the yaw axis (yaw_joint)
     max_yaw_accel: 2.0          # rad/s², also the deceleration of its stop
     cmd_vel_timeout: 0.5        # s, 0 disables the watchdog
-    publish_rate: 50.0          # Hz, at least 5 (the driver's setpoint_timeout)
+    publish_rate: 100.0         # Hz, at least 5; a setpoint each SYNC period (control_rate)
     cmd_vel_type: auto          # auto | twist | twist_stamped
     yaw_joint: ""               # empty: angular.z is reported and ignored; never a roller
     use_intra_process_comms: true  # hand messages to nodes of this process directly
