@@ -2,11 +2,11 @@
 
 Subscribes ``cmd_vel``; publishes ``roller_setpoints`` (sensor_msgs/JointState, velocity in
 rad/s at each roller) on every accepted command (at most one per
-:data:`SETPOINT_INHIBIT_TIME`), at ``publish_rate`` while no command came for a period of it,
-and /diagnostics once a second. A tick between commands would send the same speeds again
-at a moment of its own: the drives, which interpolate from one SYNC's target to the next,
-and the feedforward, which takes the acceleration from successive setpoints, would see a
-pause in a steady ramp.
+:data:`SETPOINT_INHIBIT_TIME`), at ``publish_rate`` while no command came for
+:data:`TICK_HOLD_OFF` periods of it, and /diagnostics once a second. A tick between
+commands would send the same speeds again at a moment of its own: the drives, which
+interpolate from one SYNC's target to the next, and the feedforward, which takes the
+acceleration from successive setpoints, would see a pause in a steady ramp.
 All names are relative, so ``__ns`` and remapping apply.
 
 The watchdog stops the rollers when no command arrives for ``cmd_vel_timeout``, and tells a
@@ -54,6 +54,10 @@ YAW_RATE_DEADBAND = 1e-6
 #: control loop. A tick in between does not count, so a planner's command (10-50 Hz) always
 #: goes out at once, whenever it arrives.
 SETPOINT_INHIBIT_TIME = 0.005
+#: A tick sends a setpoint only after this many of its periods without a command's: a
+#: stream at publish_rate, whose commands come a period apart give or take their jitter,
+#: gets none in between.
+TICK_HOLD_OFF = 1.5
 
 
 class CmdVelNode(Node):
@@ -280,7 +284,8 @@ class CmdVelNode(Node):
             if any(self._target):
                 self._target = (0.0, 0.0, 0.0)
                 self._report_silence(silent_for, timeout)
-        if time.monotonic() - self._last_command_step >= 1.0 / self._params['publish_rate']:
+        if time.monotonic() - self._last_command_step >= \
+                TICK_HOLD_OFF / self._params['publish_rate']:
             self._step()
 
     def _report_silence(self, silent_for: float, timeout: float) -> None:
