@@ -76,8 +76,18 @@ EXCITE_START_TIMEOUT = 120.0
 QUIET_WAIT = 300.0
 #: The embedded simulator's integration step [s] (VirtualRobot's physics_step).
 LOCKSTEP_STEP = 0.001
+#: Of max_linear_accel the excitation uses. At excite's default 0.6 the plant (15 kg, the
+#: rotor inertia geared up: H_ii 0.0235 kg·m²) needs up to 1.08 N·m at a roller, beyond
+#: the 0.96 N·m torque offset the driver sends at most (2× rated): the feedforward is
+#: clipped there and the velocity loop makes up the rest, whatever the model. At 0.4 the
+#: peak is 0.76 N·m (p99 0.63).
+EXCITE_ACCEL_SHARE = 0.4
 #: The traction margin ``identify excite`` keeps by default.
 EXCITE_MARGIN = defaults(EXCITE_PARAMETERS)['excite_traction_margin']
+#: [s] a SYNC period this far off the median was the scheduler's (see :func:`_disturbed`).
+SYNC_SLIP = 0.002
+#: SYNC periods after a broken one whose samples still show it: the velocity loop's ~12 ms.
+RECOVERY_PERIODS = 4
 #: [s] the feedforward filter a profile-velocity suite ran with (its steps need it).
 PROFILE_VELOCITY_FILTER = 0.02
 #: A run whose joint_states came at less than this share of control_rate was starved.
@@ -114,7 +124,8 @@ def excite_on_plant(bag: Path, duration: float, overrides: dict[str, object],
     try:
         result = subprocess.run(
             [str(VENV_BIN / 'identify'), 'excite', '--duration', str(duration), '--output',
-             str(bag), '--ros-args', '--params-file', str(shared_config_path()), '-p',
+             str(bag), '--accel-share', str(EXCITE_ACCEL_SHARE), '--ros-args', '--params-file',
+             str(shared_config_path()), '-p',
              f'excite_start_timeout:={yaml_float(EXCITE_START_TIMEOUT)}'],
             env=env, cwd=REPO, capture_output=True, text=True,
             timeout=EXCITE_START_TIMEOUT + duration + EXCITE_TIMEOUT_MARGIN)
@@ -177,15 +188,40 @@ def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointS
     speed_error = demand - joints.velocities
     loop_torque = joints.efforts - _held(t, feedforward.stamps_ns, feedforward.efforts)
     keep = np.all(np.isfinite(speed_error), axis=1) & np.all(np.isfinite(loop_torque), axis=1)
+    in_time = keep & ~_disturbed(t, setpoints.stamps_ns)
     regressor = Regressor(model.kinematics)
     _, rows, torques = stacked(regressor, prepare(joints, cutoff))
     prediction_error = torques - rows @ regressor.parameters_of(model)
     return {
         'velocity_rms': float(np.sqrt(np.mean(speed_error[keep] ** 2))),
+        'velocity_rms_in_time': float(np.sqrt(np.mean(speed_error[in_time] ** 2))),
+        'disturbed': int(np.count_nonzero(keep & ~in_time)),
         'torque_rms': float(np.sqrt(np.mean(prediction_error ** 2))),
         'feedforward_rms': float(np.sqrt(np.mean(loop_torque[keep] ** 2))),
         'samples': int(np.count_nonzero(keep)),
     }
+
+
+def _disturbed(stamps: np.ndarray, setpoint_stamps: np.ndarray) -> np.ndarray:
+    """Return which samples follow a SYNC period the scheduler broke.
+
+    A period is broken when it did not bring exactly one setpoint (one came late, into the
+    next, or a tick came beside the command) or lasted more than :data:`SYNC_SLIP` off its
+    median: the drives' line then was not the excitation's, whatever the model. The
+    samples of that period and of the :data:`RECOVERY_PERIODS` after it count as disturbed.
+    """
+    period = np.diff(stamps)
+    broken = np.zeros(len(stamps), dtype=bool)
+    broken[1:] = np.abs(period - np.median(period)) > SYNC_SLIP * 1e9
+    index = np.searchsorted(stamps, setpoint_stamps, side='right') - 1
+    counts = np.bincount(index[index >= 0], minlength=len(stamps))
+    driven = (np.arange(len(stamps)) >= index[index >= 0].min()) & \
+        (np.arange(len(stamps)) <= index.max())
+    broken |= driven & (counts != 1)
+    disturbed = broken.copy()
+    for shift in range(1, RECOVERY_PERIODS + 1):
+        disturbed[shift:] |= broken[:-shift]
+    return disturbed
 
 
 def demand_delay_of(values: dict[str, object]) -> float:
@@ -214,7 +250,8 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool
     excitation = Excitation(duration, Limits(values['max_linear_speed'],
                                              values['max_linear_accel'],
                                              values['max_roller_speed'], EXCITE_MARGIN),
-                            PlatformParameters.from_values(values), kinematics)
+                            PlatformParameters.from_values(values), kinematics,
+                            accel_share=EXCITE_ACCEL_SHARE)
     simulator = PlatformSimulator(simulator_config_from(values))
     period = 1.0 / values['control_rate']
     feedforward = SetpointFeedforward(model, 0.0, period) if interpolate else \
@@ -383,6 +420,12 @@ def print_figures(title: str, figures: dict[str, dict[str, float]]) -> None:
     if 'joint_rate' in c:
         print(f'{"joint_states rate [Hz]":<44}{c["joint_rate"]:>12.0f}'
               f'{i["joint_rate"]:>12.0f}')
+        label = 'velocity RMS, SYNC periods kept in time'
+        print(f'{label + " [rad/s]":<44}{c["velocity_rms_in_time"]:>12.4f}'
+              f'{i["velocity_rms_in_time"]:>12.4f}'
+              f'{i["velocity_rms_in_time"] / c["velocity_rms_in_time"]:>8.2f}')
+        print(f'{"samples after a broken SYNC period":<44}{c["disturbed"]:>12d}'
+              f'{i["disturbed"]:>12d}')
     print(flush=True)
 
 

@@ -8,15 +8,15 @@ What it must show, each against a figure derived apart from it:
 
 - drives in cyclic synchronous velocity follow a line to each target, and the feedforward
   is that line's torque: with the plant's own parameters the torque is predicted to the
-  fit's filter edges and finite differences (measured 0.008 N·m; bound 0.02 N·m), while
+  fit's filter edges and finite differences (measured 0.006 N·m; bound 0.02 N·m), while
   the configured model misses the plant's Coulomb friction alone by 0.04 N·m at every
   roller that turns (bound: over 0.03 N·m); and the velocity error, which the loop's PI
   leaves where the feedforward is wrong, is at most half the configured model's (the
-  criterion of `make identify`; measured 0.2×);
+  criterion of `make identify`; measured 0.02×);
 - drives in profile velocity take each target as a step (ẇ × 10 ms) that the velocity
   loop closes within its own ~12 ms, whatever feedforward comes with it: the plant's own
   parameters leave the velocity error within a fifth of the configured model's (measured
-  0.92×), far from halving it.
+  0.90×), far from halving it.
 """
 
 from __future__ import annotations
