@@ -15,7 +15,7 @@ them:
 - :mod:`~omniball_sim.firmware.nmt_services`: boot-up, heartbeat producer and consumers, node and
   life guarding;
 - :mod:`~omniball_sim.firmware.device_control`: the CiA 402 state machine
-  (:mod:`~omniball_sim.firmware.cia402_state_machine`) fed from 0x6040, 0x60FF, 0x6060;
+  (:mod:`~omniball_sim.firmware.cia402_state_machine`) fed from 0x6040, 0x60FF, 0x6060, 0x60C2;
 - :mod:`~omniball_sim.firmware.motor_coupling`: power stage, feedback, position counter
   (:mod:`~omniball_sim.firmware.position_counter`), torques per mille of 0x6076;
 - :mod:`~omniball_sim.firmware.error_handling`: 0x1001, 0x603F, EMCY, the reaction to a lost
