@@ -224,3 +224,15 @@ def test_cyclic_sync_velocity_succeeds_taking_the_target_at_once_without_a_perio
     device.target_velocity = 1000.0
     device.on_sync()
     assert device.update(DT, 0.0).velocity_demand == 1000.0
+
+
+def test_cyclic_sync_velocity_fails_to_take_a_target_written_while_disabled():
+    device = interpolating(0.01)
+    device.apply_controlword(0x07)          # disable operation: SWITCHED ON
+    device.target_velocity = 1000.0         # a stale target, and SYNCs while disabled
+    device.on_sync()
+    device.apply_controlword(0x0F)          # enabled again: nothing moves before a SYNC
+    assert [device.update(DT, 0.0).velocity_demand for _ in range(3)] == [0.0, 0.0, 0.0]
+    device.target_velocity = 0.0            # the master's zero, taken at the next SYNC
+    device.on_sync()
+    assert device.update(DT, 0.0).velocity_demand == 0.0

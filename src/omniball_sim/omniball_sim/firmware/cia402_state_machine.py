@@ -149,9 +149,14 @@ class DeviceStateMachine:
         self.mode_display = mode
 
     def on_sync(self) -> None:
-        """SYNC: in cyclic synchronous velocity the target of the coming period is taken."""
+        """SYNC: in cyclic synchronous velocity the target of the coming period is taken.
+
+        Only while enabled: a target written while disabled does not go live on enabling
+        (the demand starts at zero and waits for the next SYNC).
+        """
         if self.mode_display == CYCLIC_SYNC_VELOCITY_MODE:
-            self._cycle_target = self.target_velocity
+            self._cycle_target = self.target_velocity \
+                if self.state is State.OPERATION_ENABLED else 0.0
 
     def quick_stop(self) -> None:
         """Quick-stop the drive by itself (as if commanded), e.g. on losing its master."""
@@ -205,6 +210,7 @@ class DeviceStateMachine:
                 new_state = State.SWITCH_ON_DISABLED
         if new_state is State.OPERATION_ENABLED and self.state is not State.QUICK_STOP_ACTIVE:
             self._demand = 0.0
+            self._cycle_target = 0.0
         self.state = new_state
 
     # -- per physics step -----------------------------------------------------------------

@@ -21,6 +21,7 @@ import math
 from canopen import objectdictionary
 
 from omniball_common import cia402
+from omniball_common.cia402 import State
 from omniball_sim.firmware.cia402_state_machine import DeviceStateMachine
 from omniball_sim.firmware.object_dictionary import DriveObjects
 from omniball_sim.firmware.position_counter import PositionCounter
@@ -95,7 +96,9 @@ class MotorCoupling:
         period's feedforward is the torque of its line.
         """
         if device.mode_display == cia402.CYCLIC_SYNC_VELOCITY_MODE:
-            self._cycle_torque_offset = self._torque_offset
+            # Taken only while enabled: no torque of before goes live with an enable.
+            self._cycle_torque_offset = self._torque_offset \
+                if device.state is State.OPERATION_ENABLED else 0.0
 
     # -- physics step ---------------------------------------------------------------------
     def power_stage(self, device: DeviceStateMachine, dt: float) -> tuple[bool, float, float]:
