@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from omniball_common import cia402
 from omniball_common.parameter_spec import defaults
 from omniball_driver.drive.units import DEFAULT_TORQUE_OFFSET_LIMIT
 from omniball_driver.shared_config import shared_config_path
@@ -224,10 +225,14 @@ def _disturbed(stamps: np.ndarray, setpoint_stamps: np.ndarray) -> np.ndarray:
     return disturbed
 
 
+def interpolating(values: dict[str, object]) -> bool:
+    """Return whether the parameters have the drives interpolate (cyclic synchronous velocity)."""
+    return cia402.VELOCITY_MODES[values['velocity_mode']] == cia402.CYCLIC_SYNC_VELOCITY_MODE
+
+
 def demand_delay_of(values: dict[str, object]) -> float:
     """Return the delay [s] from a setpoint's SYNC to the drives' demand reaching it."""
-    return 1.0 / values['control_rate'] \
-        if values['velocity_mode'] == 'cyclic_sync_velocity' else 0.0
+    return 1.0 / values['control_rate'] if interpolating(values) else 0.0
 
 
 def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool
@@ -338,11 +343,11 @@ def plant_truth() -> dict[str, float]:
             'coulomb_friction': parameters.roller_coulomb_friction}
 
 
-def round_trip(duration: float, workdir: Path, with_steps: bool = False
+def round_trip(duration: float, workdir: Path, other_mode: bool = False
                ) -> dict[str, object]:
     """Run steps 1-5 of the module docstring; print as it goes, return the figures.
 
-    ``with_steps`` adds the lockstep run with the drives in the other velocity mode.
+    ``other_mode`` adds the lockstep run with the drives in the other velocity mode.
     """
     workdir.mkdir(parents=True, exist_ok=True)
     first, second = workdir / 'configured.bag', workdir / 'identified.bag'
@@ -385,7 +390,7 @@ def round_trip(duration: float, workdir: Path, with_steps: bool = False
                   'velocity figure measures the delays, not the model')
     print('[identify] the same excitation, plant, drive loops and feedforward in lockstep '
           '(no scheduler; a minute or two):', flush=True)
-    interpolate = plant_values['velocity_mode'] == 'cyclic_sync_velocity'
+    interpolate = interpolating(plant_values)
     lockstep = {name: lockstep_figures(model, duration, interpolate)
                 for name, model in {**models, 'plant': plant_model()}.items()}
     print_figures(f'lockstep, a setpoint each {rate:g} Hz SYNC, {plant_values["velocity_mode"]}',
@@ -393,7 +398,7 @@ def round_trip(duration: float, workdir: Path, with_steps: bool = False
     # The model the fit aims at: what no fit can better on this reference.
     print_figures('lockstep, the same, with the plant\'s own parameters as "identified"',
                   {'configured': lockstep['configured'], 'identified': lockstep['plant']})
-    if with_steps:
+    if other_mode:
         steps = {name: lockstep_figures(model, duration, not interpolate)
                  for name, model in {**models, 'plant': plant_model()}.items()}
         other = 'profile_velocity' if interpolate else 'cyclic_sync_velocity'

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 from omniball_common.cia402 import (CYCLIC_SYNC_VELOCITY_MODE, PROFILE_VELOCITY_MODE,
-                                    STATUSWORD_REMOTE,
+                                    STATUSWORD_REMOTE, VELOCITY_MODES,
                                     STATUSWORD_TARGET_REACHED, TRANSITIONS, Command, State,
                                     command_from_controlword, statusword_for)
 
@@ -59,8 +59,7 @@ POWERING_STATES = frozenset({State.READY_TO_SWITCH_ON, State.SWITCHED_ON,
                              State.OPERATION_ENABLED})
 
 NO_MODE = 0
-SUPPORTED_MODES = frozenset({NO_MODE, PROFILE_VELOCITY_MODE, CYCLIC_SYNC_VELOCITY_MODE})
-VELOCITY_MODES = frozenset({PROFILE_VELOCITY_MODE, CYCLIC_SYNC_VELOCITY_MODE})
+SUPPORTED_MODES = frozenset({NO_MODE, *VELOCITY_MODES.values()})
 
 
 class QuickStopOption(IntEnum):
@@ -271,7 +270,7 @@ class DeviceStateMachine:
             word |= STATUSWORD_SPEED_ZERO
         if self.state is State.OPERATION_ENABLED:
             halted = bool(self._controlword & CONTROLWORD_HALT)
-            target = 0.0 if halted or self.mode_display not in VELOCITY_MODES \
+            target = 0.0 if halted or self.mode_display not in VELOCITY_MODES.values() \
                 else self.target_velocity
             if abs(velocity_actual - target) <= VELOCITY_WINDOW:
                 word |= STATUSWORD_TARGET_REACHED
