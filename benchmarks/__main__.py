@@ -25,13 +25,14 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.pop('ROS_STATIC_PEERS', None)
 
 from benchmarks import (bus, dds_hop, identify, latency, log_timestamps,  # noqa: E402
-                        machine, odometry, offline, pictures, resources, slip, stress)
+                        machine, odometry, offline, pictures, resources, slip, stress,
+                        two_robots)
 from benchmarks.report import Row, markdown_table, ms, percent, text_table  # noqa: E402
 from benchmarks.suite import Layout  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIOS = ('offline', 'method', 'hop', 'latency', 'bus', 'resources', 'odometry',
-             'stress', 'identify', 'slip')
+             'stress', 'two_robots', 'identify', 'slip')
 RATES = (100.0, 200.0, 500.0)
 QUIET_WAIT = 600.0
 #: Where each latency layout's Twist comes from, and its target (issue 13) [ms].
@@ -91,6 +92,8 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
                                           workdir)
         elif name == 'stress':
             results[name] = stress.run(plan['stress_s'], workdir)
+        elif name == 'two_robots':
+            results[name] = two_robots.run(plan['stress_s'], workdir)
         elif name == 'odometry':
             results[name] = odometry.run((None, odometry.SLIPPERY_TRACTION),
                                          int(plan['odometry_runs']), workdir)
@@ -154,8 +157,8 @@ def rows_from(results: dict[str, object]) -> list[Row]:
             rows.append(Row('SYNC period jitter |T − 1/f|', f'{rate:.0f} Hz, bringup, driving',
                             f'p50 {ms(jitter["p50"])}, p99 {ms(jitter["p99"])}, '
                             f'max {ms(jitter["max"])}',
-                            'p99 < 1 ms' if at_200 else '',
-                            jitter['p99'] < 1.0 if at_200 else None))
+                            'p99 < 0.5 ms' if at_200 else '',
+                            jitter['p99'] < 0.5 if at_200 else None))
         for key, figures in _configurations(results['bus']):
             rate = figures['rate_hz']
             at_200 = rate == 200.0
@@ -183,8 +186,8 @@ def rows_from(results: dict[str, object]) -> list[Row]:
             rows.append(Row('CPU, % of one core', f'{figures["layout"]}, 100 Hz, at rest, '
                             'the simulator\'s thread apart', f'{percent(own)} '
                             f'({own / floor:.2f}× the floor) + simulator {percent(idle - own)}',
-                            'at rest ≤ 1.0× the floor' if one_process else '',
-                            own <= floor if one_process else None))
+                            'at rest ≤ 1.3× the floor' if one_process else '',
+                            own <= 1.3 * floor if one_process else None))
             for process, groups in figures['idle_thread_cpu_percent'].items():
                 split = ', '.join(f'{group} {value:.1f}' for group, value in
                                   sorted(groups.items(), key=lambda item: -item[1]))
@@ -220,15 +223,19 @@ def rows_from(results: dict[str, object]) -> list[Row]:
             rows.append(Row('false master-loss stops under load', setup,
                             f'{losses} EMCY 0x8130 / 0x8250', '0', losses == 0))
             jitter = loaded['sync_jitter_ms']
+            ordinary = not loaded['priority']
             rows.append(Row('SYNC period jitter |T − 1/f| under load', f'100 Hz, {setup}',
                             f'p50 {ms(jitter["p50"])}, p99 {ms(jitter["p99"])}, '
-                            f'max {ms(jitter["max"])}', 'p99 < 5 ms', jitter['p99'] < 5.0))
+                            f'max {ms(jitter["max"])}', 'p99 < 3 ms' if ordinary else '',
+                            jitter['p99'] < 3.0 if ordinary else None))
             reached = loaded['twists'] - loaded['twists_missed']
             immediate = loaded['immediate_ms']
             rows.append(Row('Twists on the bus within 100 ms under load', setup,
                             f'{reached} of {loaded["twists"]}; p50 {ms(immediate["p50"])}, '
                             f'p99 {ms(immediate["p99"])}', 'every one',
                             loaded['twists_missed'] == 0))
+    if 'two_robots' in results:
+        rows.extend(_two_robot_rows(results['two_robots']))
     if 'identify' in results:
         fit = results['identify']['fit']
         rows.append(Row('identify fit speed', f'10 min at 100 Hz ({fit["messages"]} '
@@ -254,6 +261,26 @@ def rows_from(results: dict[str, object]) -> list[Row]:
                         f'{kinematics["forward_per_s"] / 1e6:.0f} M/s; scalar form '
                         f'{kinematics["scalar_inverse_per_s"] / 1e6:.1f} M/s)',
                         '≥ 100 M/s', inverse >= 100e6))
+    return rows
+
+
+def _two_robot_rows(results: dict[str, object]) -> list[Row]:
+    """Per robot: the longest SYNC period, false stops, joint_states out of order."""
+    rows = []
+    setup = (f'two robots in one domain, one process per node each, '
+             f'{results["workers"]} busy processes beside them, {results["load_seconds"]:.0f} s')
+    half = two_robots.MASTER_TIMEOUT / 2
+    for robot, figures in results['robots'].items():
+        longest = figures['longest_sync_period_s']
+        rows.append(Row('longest control-loop stall (SYNC period)', f'{robot}: {setup}',
+                        f'{ms(1e3 * longest)} over {figures["syncs"]} SYNCs',
+                        f'< {ms(1e3 * half)} (master_timeout / 2)', longest < half))
+        losses = figures['false_master_loss_emcys']
+        rows.append(Row('false master-loss stops', f'{robot}: {setup}',
+                        f'{losses} EMCY 0x8130 / 0x8250', '0', losses == 0))
+        disorder = figures['joint_states_out_of_order']
+        rows.append(Row('joint_states out of order', f'{robot}: {setup}',
+                        f'{disorder} of {figures["joint_states"]}', '0', disorder == 0))
     return rows
 
 

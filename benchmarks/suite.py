@@ -73,6 +73,8 @@ DDS_THREADS = 'Fast DDS threads'
 #: Every other thread, and those that ended within the window (their time is only in the
 #: process's total): rclpy's, python-can's periodic sends, the emulated heartbeats.
 OTHER_THREADS = 'other'
+#: The driver's control process, all of its threads.
+CONTROL_PROCESS = 'control process (all its threads)'
 
 
 def thread_group(pid: int, tid: int) -> str:
@@ -107,20 +109,24 @@ class Suite:
     :param parameters: ``-p name:=value`` for every process (a node ignores the names it
         does not declare); ``can_interface`` is virtual always.
     :param workdir: where each process's output goes (``<executable>.out``).
+    :param namespace: the nodes' namespace ('' for none), as a launch file's gives it.
     """
 
     def __init__(self, layout: Layout, env: dict[str, str], parameters: dict[str, object],
-                 workdir: Path) -> None:
+                 workdir: Path, namespace: str = '') -> None:
         self.layout = layout
         self.workdir = workdir
         overrides = {'can_interface': 'virtual', **parameters}
         arguments = ['--ros-args', '--params-file', str(shared_config_path())]
         for name, value in overrides.items():
             arguments += ['-p', f'{name}:={value}']
+        if namespace:
+            arguments += ['-r', f'__ns:=/{namespace}']
+        self._prefix = f'{namespace}-' if namespace else ''
         self.processes: dict[str, subprocess.Popen] = {}
         self._outputs = {}
         for name, command in COMMANDS[layout].items():
-            output = open(workdir / f'{name}.out', 'w', encoding='utf-8')
+            output = open(workdir / f'{self._prefix}{name}.out', 'w', encoding='utf-8')
             self._outputs[name] = output
             self.processes[name] = subprocess.Popen(
                 [*command, *arguments], env=env, cwd=REPO, stdout=output,
@@ -132,14 +138,25 @@ class Suite:
         return all(process.poll() is None for process in self.processes.values())
 
     # -- resources ------------------------------------------------------------------------
-    def _cpu_seconds(self) -> dict[str, tuple[float, dict[int, float]]]:
-        """Per process: its CPU seconds, and each live thread's."""
+    def _cpu_seconds(self) -> dict[str, tuple[float, dict[int, float], float]]:
+        """Per process: its CPU seconds, each live thread's, and its control process's.
+
+        A control process (``control_process``) is a cost of its node: counted in it, as a
+        thread group of its own.
+        """
         seconds = {}
         for name, handle in self._handles.items():
             times = handle.cpu_times()
             threads = {thread.id: thread.user_time + thread.system_time
                        for thread in handle.threads()}
-            seconds[name] = (times.user + times.system, threads)
+            children = 0.0
+            for child in handle.children(recursive=True):
+                try:
+                    child_times = child.cpu_times()
+                except psutil.NoSuchProcess:
+                    continue
+                children += child_times.user + child_times.system
+            seconds[name] = (times.user + times.system + children, threads, children)
         return seconds
 
     def start_window(self) -> None:
@@ -160,6 +177,9 @@ class Suite:
                 if group != OTHER_THREADS:
                     spent = seconds - before[name][1].get(tid, 0.0)
                     groups[group] = groups.get(group, 0.0) + spent
+            control = after[name][2] - before[name][2]
+            if control > 0.0:
+                groups[CONTROL_PROCESS] = control
             # The process and its threads are read a moment apart: never below zero.
             groups[OTHER_THREADS] = max(0.0, total - sum(groups.values()))
             usage[name] = ProcessUsage(100.0 * total / elapsed, peak_rss_bytes(process.pid),
@@ -191,7 +211,7 @@ class Suite:
         """Return the last lines each process printed (for a failure report)."""
         text = []
         for name in self.processes:
-            path = self.workdir / f'{name}.out'
+            path = self.workdir / f'{self._prefix}{name}.out'
             content = path.read_text(encoding='utf-8', errors='replace').splitlines()
             text.append(f'--- {name}\n' + '\n'.join(content[-lines:]))
         return '\n'.join(text)

@@ -187,8 +187,8 @@ FOLDER_RANKS = {
     'omniball_dynamics': {'': 0, 'identification': 1, 'ros': 2},
     'omniball_sim': {'': 0, 'firmware': 1, 'physics': 1, 'robot': 2, 'validation': 3,
                      'ros': 4},
-    'omniball_driver': {'': 0, 'drive': 1, 'bus': 2, 'controller': 3, 'demo': 4, 'tools': 4,
-                        'ros': 5},
+    'omniball_driver': {'': 0, 'drive': 1, 'bus': 2, 'controller': 3, 'control_process': 4,
+                        'demo': 4, 'tools': 4, 'ros': 5},
 }
 
 

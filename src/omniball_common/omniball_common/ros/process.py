@@ -34,13 +34,8 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 
 from omniball_common.ros.executor import make_executor
+from omniball_common.thread_names import SWITCH_INTERVAL
 
-#: Python's thread switch interval in every omniball process [s] (CPython's default: 5 ms):
-#: the longest a thread that wants the GIL waits while another runs Python. The control
-#: thread wakes for each cycle and must take the GIL from the executor, the CAN receive
-#: thread or the emulated drives, so a shorter interval shortens its wait; below 0.5 ms
-#: nothing more is gained (doc/benchmarks.md has the SYNC period's tail for each value).
-SWITCH_INTERVAL = 0.0005
 #: How long a node's shutdown waits for its readers to acknowledge its final zero [s].
 SHUTDOWN_ACK_TIMEOUT = 0.5
 

@@ -50,13 +50,16 @@ class EmbeddedSimulator:
     :param node_ids: the drives' node ids, in joint order.
     :param config: drive train and physics of the simulator.
     :param drive_eds: the emulated drives' EDS files: one for all, or one per node id.
+    :param bus: the drives' bus, if not a virtual channel of this process's (the end of the
+        wire to a control process: :class:`~omniball_driver.bus.socket_pair_bus.
+        ReattachableSocketBus`).
     """
 
     def __init__(self, node_ids: Sequence[int], config: SimulatorConfig | None = None,
-                 drive_eds: Sequence[str] = ()) -> None:
+                 drive_eds: Sequence[str] = (), bus: can.BusABC | None = None) -> None:
         self.channel = f'omniball-sim-{os.getpid()}-{next(_instances)}'
-        self._bus = can.Bus(interface='virtual', channel=self.channel,
-                            receive_own_messages=False)
+        self._bus = bus or can.Bus(interface='virtual', channel=self.channel,
+                                   receive_own_messages=False)
         self.robot = VirtualRobot(self._bus, tuple(node_ids), config=config,
                                   drive_eds=tuple(drive_eds_file(e) for e in drive_eds))
         self._stopped = False

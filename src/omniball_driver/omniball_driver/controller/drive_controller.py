@@ -138,29 +138,33 @@ class DriveController:
                 return
 
     # -- commands (any thread; never waits for the bus) ------------------------------------
-    def set_velocity_setpoints(self, speeds: Sequence[float | None]) -> None:
+    def set_velocity_setpoints(self, speeds: Sequence[float | None],
+                               now: float | None = None) -> None:
         """Roller speeds [rad/s] in joint order (None: unchanged); sent at once.
 
         Speeds beyond a drive's INTEGER32 target velocity are scaled down together.
 
+        :param now: when the setpoint was given (``time.monotonic``; now if None): its age
+            counts from then.
         :raises ValueError: for a non-finite speed (nothing is changed then).
         """
-        self._loop.set_setpoints(speeds, torque=False)
+        self._loop.set_setpoints(speeds, torque=False, now=now)
 
-    def refuse_setpoints(self) -> None:
+    def refuse_setpoints(self, now: float | None = None) -> None:
         """Handle a refused velocity setpoint.
 
         Zero velocity and torque at once, and no torque offset goes out until a velocity
         setpoint is accepted again (the feedforward was computed for the refused motion).
         """
-        self._loop.refuse_setpoints()
+        self._loop.refuse_setpoints(now)
 
-    def set_torque_offsets(self, torques: Sequence[float | None]) -> None:
+    def set_torque_offsets(self, torques: Sequence[float | None],
+                           now: float | None = None) -> None:
         """Feedforward roller torques [N·m] in joint order (None: unchanged); sent at once.
 
         :raises ValueError: for a non-finite torque (nothing is changed then).
         """
-        self._loop.set_setpoints(torques, torque=True)
+        self._loop.set_setpoints(torques, torque=True, now=now)
 
     def request_enable(self, enable: bool) -> tuple[bool, str]:
         """Ask for OPERATION ENABLED (or to stop and disable); the steps follow cycle by cycle.

@@ -1,4 +1,4 @@
-"""driver_node's /diagnostics: one status per drive and one for the bus.
+"""driver_node's /diagnostics: one status per drive, one for the bus, one for its control process.
 
 Each is built from the controller's status.
 """
@@ -10,6 +10,7 @@ from enum import Enum
 from diagnostic_msgs.msg import DiagnosticStatus
 
 from omniball_common.ros import diagnostics
+from omniball_driver.control_process.proxy import ControlProcess
 from omniball_driver.controller.drive_controller import UNWATCHED
 from omniball_driver.controller.status import ControllerStatus, DriveStatus, LinkState
 
@@ -23,6 +24,21 @@ def marked(status: DiagnosticStatus, level: bytes, prefix: str) -> DiagnosticSta
     status.level = max(status.level, level)
     status.message = f'{prefix}; {status.message}'
     return status
+
+
+def control_process_status(prefix: str, controller: ControlProcess) -> DiagnosticStatus:
+    """Return the status of the control process: running, down (ERROR), restarted (WARN)."""
+    values = {'pid': controller.pid or 'none', 'restarts': controller.restarts,
+              'last end': controller.last_end or 'none'}
+    if controller.down_reason:
+        level, message = diagnostics.ERROR, controller.down_reason
+    elif controller.last_end:
+        level = diagnostics.WARN
+        message = (f'running again after {controller.restarts} unasked end(s), the last: '
+                   f'{controller.last_end}')
+    else:
+        level, message = diagnostics.OK, 'running'
+    return diagnostics.status(f'{prefix}: control process', level, message, values)
 
 
 def drive_status(prefix: str, joint: str, drive: DriveStatus, status: ControllerStatus,

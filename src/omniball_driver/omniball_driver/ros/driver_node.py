@@ -48,12 +48,15 @@ from omniball_common.ros.parameters import DeclaredParameters
 from omniball_common.ros.process import run_nodes
 from omniball_driver.bus.connection import BusSettings, open_bus
 from omniball_driver.bus.embedded_simulator import EmbeddedSimulator, master_dictionary_file
+from omniball_driver.bus.socket_pair_bus import ReattachableSocketBus
+from omniball_driver.control_process.proxy import ControlProcess
 from omniball_driver.controller.drive_controller import DriveController
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.controller.speed_limit import RollerSpeedLimit
 from omniball_driver.drive.units import DriveUnits
 from omniball_driver.errors import BusUnavailable, DriverError
-from omniball_driver.ros.driver_diagnostics import bus_status, drive_status, marked
+from omniball_driver.ros.driver_diagnostics import (bus_status, control_process_status,
+                                                    drive_status, marked)
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS, cross_check
 from omniball_driver.ros.joint_state_feedback import FeedbackPublishing
 from omniball_driver.ros.log_forwarding import ToNodeLogger
@@ -127,7 +130,9 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
         self._odometry_check: OdometryCheck | None = None
         #: The simulated robot's IMU (REP 145), while the embedded simulator runs.
         self._imu: ImuPublisher | None = None
-        self.controller: DriveController | None = None
+        self.controller: DriveController | ControlProcess | None = None
+        #: The emulated drives' wire to the control process (control_process, simulated).
+        self._wire: ReattachableSocketBus | None = None
         IntraProcessSubscription(self, JointState, 'roller_setpoints', self._on_setpoints,
                                  QoSProfile(depth=10), intra_process)
         IntraProcessSubscription(self, JointState, 'feedforward_torque', self._on_torques,
@@ -161,7 +166,7 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
         self.controller.start()
 
     # -- bus and controller ---------------------------------------------------------------
-    def _build_controller(self, overrides: dict[str, object]) -> DriveController:
+    def _build_controller(self, overrides: dict[str, object]) -> DriveController | ControlProcess:
         p = self._params
         requested = BusSettings(p['can_interface'], p['can_channel'], p['can_bitrate'])
         bus = None
@@ -188,13 +193,18 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
                         f' (virtual CAN channel {self.simulator.channel})'))
                     self._next_fallback_warning = time.monotonic() + SIMULATED_WARN_PERIOD
                     self.simulator.start()
+        settings = dataclasses.replace(self._controller_settings(description), **overrides)
+        if p['control_process']:
+            if bus is not None:
+                bus.shutdown()          # it opens: the control process opens its own
+            return ControlProcess(settings, None if self._wire else requested, self._wire,
+                                  self._on_feedback, self._publish_diagnostics)
         if self.simulator is not None:
             reopen = self.simulator.open_bus
             bus = reopen()
         else:
             def reopen():
                 return open_bus(requested)
-        settings = dataclasses.replace(self._controller_settings(description), **overrides)
         try:
             return DriveController(bus, reopen, settings, self._on_feedback)
         except DriverError as error:
@@ -211,8 +221,12 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
     def _make_simulator(self) -> str:
         """Make the embedded simulator, its drives not yet powered up (``simulator.start()``)."""
         p = self._params
+        if p['control_process']:
+            # The emulated drives stay here, where the simulator's topics and the tests
+            # reach them; the control process is plugged into the other end of this wire.
+            self._wire = ReattachableSocketBus('embedded simulator')
         self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config_from(p.values),
-                                           p['drive_eds'])
+                                           p['drive_eds'], self._wire)
         # Published with each joint_states set (no timer of its own: one executor task per
         # SYNC, and truth and measurement share their instants).
         if self._ground_truth is None:
@@ -310,6 +324,8 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
             statuses = [marked(drive, diagnostics.ERROR, no_bus) for drive in statuses]
         statuses.append(bus_status(prefix, status, self.simulator is not None,
                                    self._torque_clamped, self._rejected, self.unit_refusal))
+        if isinstance(self.controller, ControlProcess):
+            statuses.append(control_process_status(prefix, self.controller))
         if self._odometry_check is not None:
             statuses.append(self._odometry_check.status(f'{prefix}: simulator'))
         if self.fallback_reason:
@@ -335,6 +351,7 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
             self.simulator.stop()
             self.simulator = None
             self._odometry_check = None
+            self._wire = None           # closed with the simulator's bus
 
     def stop_safely(self) -> None:
         """Stop the drives safely: what the process does at its end (SIGINT, SIGTERM)."""

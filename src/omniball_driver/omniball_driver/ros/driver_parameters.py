@@ -30,10 +30,15 @@ from omniball_sim.robot.parameters import DRIVE_EDS_PARAMETER, SIMULATOR_ONLY_PA
 
 FALLBACK_TO_SIM = ParameterSpec('fallback_to_sim', True,
                                 'run the embedded simulator when the CAN bus cannot be opened')
+CONTROL_PROCESS = ParameterSpec('control_process', False,
+                                'run the bus, the control loop with its SYNC, the PDOs and the '
+                                'drive supervisor in a process of their own, where no callback '
+                                'of this process holds them up; false: threads of this process')
 
 DRIVER_PARAMETERS: tuple[ParameterSpec, ...] = (
     GEOMETRY_PARAMETERS + CAN_BUS_PARAMETERS + DRIVE_TRAIN_PARAMETERS + CONTROLLER_PARAMETERS +
-    (FALLBACK_TO_SIM, MAX_ROLLER_SPEED, DRIVE_EDS_PARAMETER, USE_INTRA_PROCESS_COMMS) +
+    (FALLBACK_TO_SIM, CONTROL_PROCESS, MAX_ROLLER_SPEED, DRIVE_EDS_PARAMETER,
+     USE_INTRA_PROCESS_COMMS) +
     FRAME_PARAMETERS +
     PLATFORM_PARAMETERS + SIMULATOR_ONLY_PARAMETERS + IMU_SENSOR_PARAMETERS +
     FLOOR_FEATURE_PARAMETERS)

@@ -1,0 +1,389 @@
+"""driver_node's side of the control process: the drive controller's interface, one process away.
+
+:class:`ControlProcess` is what driver_node holds in place of a
+:class:`~omniball_driver.controller.drive_controller.DriveController` when
+``control_process`` is true. The controller runs in a process of its own
+(:mod:`~omniball_driver.control_process.main`), so that no executor callback, garbage
+collection or second node of this process holds the interpreter lock its control thread
+waits for.
+
+Setpoints go into a shared ring and a byte down a pipe wakes the control process's intake;
+feedback sets come back through the other ring, a byte up the other pipe waking this side's
+feedback thread, which hands each set to ``on_feedback``. Status and the enable and fault
+reset commands are requests on a command connection, answered within
+:data:`ANSWER_TIMEOUT`. Nothing here waits on a lock the control process can hold.
+
+A control process that ends without being told to (a crash, a kill) is reported: every
+drive's status says why and is ERROR, and it is started again with the controller's
+back-off (``retry_delay`` doubling to ``max_retry_delay``). Its successor enables the drives
+only where ``auto_enable`` says a recovery may. Meanwhile setpoints are dropped: the
+successor starts from zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import logging
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from multiprocessing.connection import Connection
+from typing import Callable, Sequence
+
+from omniball_driver.bus.connection import Backoff, BusSettings
+from omniball_driver.bus.socket_pair_bus import ReattachableSocketBus, socket_pair
+from omniball_driver.bus.statistics import JitterSummary
+from omniball_driver.control_process.shared_rings import SetpointKind, SharedRings
+from omniball_driver.controller.settings import ControllerSettings
+from omniball_driver.controller.status import (BusStatus, ControllerStatus, DriveStatus,
+                                               Feedback, LinkState)
+
+logger = logging.getLogger(__name__)
+
+#: How long a command waits for the control process's answer [s].
+ANSWER_TIMEOUT = 1.0
+#: A control process that ran this long before it ended is restarted after the shortest
+#: back-off again.
+STEADY_RUN = 10.0
+
+
+class ControlChannel:
+    """One control process and this side's ends of its channels.
+
+    :param process: the control process.
+    :param commands: the command connection.
+    :param rings: this side's map of the shared rings.
+    :param wake_in: write end of the setpoint wake-up pipe.
+    :param wake_out: read end of the feedback wake-up pipe.
+    """
+
+    def __init__(self, process: subprocess.Popen, commands: Connection, rings: SharedRings,
+                 wake_in: int, wake_out: int,
+                 on_feedback: Callable[[Feedback], None] | None) -> None:
+        self.process = process
+        self.started = time.monotonic()
+        self._commands = commands
+        self._rings = rings
+        self._wake_in = wake_in
+        self._wake_out = wake_out
+        self._on_feedback = on_feedback
+        self._requests = itertools.count()
+        self._reader = threading.Thread(target=self._read_feedback,
+                                        name='control-process-feedback', daemon=True)
+        self._reader.start()
+
+    @classmethod
+    def spawn(cls, settings: ControllerSettings, bus: BusSettings | None,
+              wire: socket.socket | None,
+              on_feedback: Callable[[Feedback], None] | None = None) -> ControlChannel:
+        """Start a control process on ``bus``, or on ``wire`` to the emulated drives.
+
+        ``wire`` is the control process's end of a :func:`socket_pair`, closed here once
+        handed over.
+        """
+        joints = len(settings.node_ids)
+        rings = SharedRings.create(joints)
+        ours, theirs = socket.socketpair()
+        wake_in_read, wake_in_write = os.pipe()
+        wake_out_read, wake_out_write = os.pipe()
+        passed = [theirs.fileno(), rings.fd, wake_in_read, wake_out_write]
+        arguments = [sys.executable, '-m', 'omniball_driver.control_process.main',
+                     '--commands', str(theirs.fileno()), '--rings', str(rings.fd),
+                     '--joints', str(joints), '--wake-in', str(wake_in_read),
+                     '--wake-out', str(wake_out_write)]
+        if wire is not None:
+            passed.append(wire.fileno())
+            arguments += ['--simulated-bus', str(wire.fileno())]
+        try:
+            process = subprocess.Popen(arguments, pass_fds=passed, close_fds=True)
+        finally:
+            # The control process holds its ends now: a side that ends is seen by the other.
+            theirs.close()
+            os.close(wake_in_read)
+            os.close(wake_out_write)
+            if wire is not None:
+                wire.close()
+        os.set_blocking(wake_in_write, False)
+        commands = Connection(ours.detach())
+        commands.send((settings, bus))
+        logger.info('control process %d started', process.pid)
+        return cls(process, commands, rings, wake_in_write, wake_out_read, on_feedback)
+
+    def put(self, kind: SetpointKind, values: Sequence[float | None]) -> None:
+        """Write a setpoint record and wake the intake (one writer at a time)."""
+        self._rings.put_setpoints(kind, values, time.monotonic())
+        try:
+            os.write(self._wake_in, b'\0')
+        except (BlockingIOError, OSError):
+            pass                        # wake-ups pending (it reads the whole ring), or ended
+
+    def ask(self, *command: object) -> object:
+        """Return the answer to ``command`` (one caller at a time).
+
+        :raises RuntimeError: why there is none (unreachable, or no answer in time).
+        """
+        request = next(self._requests)
+        try:
+            self._commands.send((request, *command))
+            deadline = time.monotonic() + ANSWER_TIMEOUT
+            while self._commands.poll(max(0.0, deadline - time.monotonic())):
+                answered, answer = self._commands.recv()
+                if answered == request:
+                    return answer
+        except (OSError, EOFError) as error:
+            raise RuntimeError(f'control process unreachable: {error}') from error
+        raise RuntimeError(f'control process {self.process.pid} did not answer in '
+                           f'{ANSWER_TIMEOUT:.1f} s')
+
+    def stop(self, timeout: float) -> None:
+        """Have the control process stop the drives and end (killed after ``timeout``)."""
+        try:
+            self._commands.send((next(self._requests), 'stop'))
+            self._commands.poll(timeout)
+        except OSError:
+            pass
+        self.close(timeout)
+
+    def close(self, timeout: float) -> None:
+        """Wait for the process (killed after ``timeout``), then close this side's ends."""
+        try:
+            self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            logger.error('control process %d did not end in %.1f s: killed',
+                         self.process.pid, timeout)
+            self.process.kill()
+            self.process.wait()
+        self._commands.close()
+        os.close(self._wake_in)
+        self._reader.join()             # ends at the end of file of the ended process's pipe
+        os.close(self._wake_out)
+        self._rings.close()
+
+    def _read_feedback(self) -> None:
+        while True:
+            try:
+                woken = os.read(self._wake_out, 4096)
+            except OSError:
+                return
+            if not woken:
+                return
+            for record in self._rings.feedback.take():
+                if self._on_feedback is not None:
+                    self._on_feedback(SharedRings.feedback_of(record))
+
+
+def ended_why(returncode: int) -> str:
+    """Return how a process ended, as diagnostics say it."""
+    if returncode < 0:
+        try:
+            return f'killed by {signal.Signals(-returncode).name}'
+        except ValueError:
+            return f'killed by signal {-returncode}'
+    return f'exited with code {returncode}'
+
+
+class ControlProcess:
+    """The drive controller in a process of its own, restarted when it ends unasked.
+
+    :param settings: what the controller is told.
+    :param bus: the bus the control process opens, or None on the embedded simulator.
+    :param simulator_bus: the emulated drives' end of the wire (embedded simulator), or None.
+    :param on_feedback: called with each TPDO set, on this side's feedback thread. Their
+        SYNC numbers go on across restarts (each control process counts from 0).
+    :param on_change: called when a control process ends unasked and when the next one
+        starts (from the watch thread), so that diagnostics can say so at once.
+    """
+
+    def __init__(self, settings: ControllerSettings, bus: BusSettings | None,
+                 simulator_bus: ReattachableSocketBus | None,
+                 on_feedback: Callable[[Feedback], None] | None = None,
+                 on_change: Callable[[], None] | None = None) -> None:
+        if (bus is None) == (simulator_bus is None):
+            raise ValueError('give either the bus or the simulator\'s end of the wire')
+        self.settings = settings
+        self._bus = bus
+        self._simulator_bus = simulator_bus
+        self._on_feedback = on_feedback
+        self._on_change = on_change
+        #: Added to the SYNC numbers of the running control process's feedback.
+        self._sync_base = 0
+        self._last_sync = -1
+        self._joints = len(settings.node_ids)
+        #: One command at a time on the connection; the child pointer changes under it too.
+        self._command_lock = threading.Lock()
+        #: One writer of the setpoint ring at a time (executor threads).
+        self._setpoint_lock = threading.Lock()
+        self._child: ControlChannel | None = None
+        self._backoff = Backoff(settings.retry_delay, settings.max_retry_delay)
+        self._stopping = threading.Event()
+        self._watch = threading.Thread(target=self._supervise, name='control-process-watch',
+                                       daemon=True)
+        #: Why no control process runs now (None while one does).
+        self.down_reason: str | None = 'not started'
+        #: Control processes that ended unasked, and how the last one did.
+        self.restarts = 0
+        self.last_end: str | None = None
+        self._last_status: ControllerStatus | None = None
+        self._stopped = False
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the control process and the watch that restarts it; returns at once."""
+        with self._command_lock:
+            self._child = self._spawn(self.settings)
+            self.down_reason = None
+        self._watch.start()
+
+    def stop(self) -> None:
+        """Have the control process stop the drives and end; then free everything. Idempotent."""
+        if self._stopped:
+            return
+        self._stopped = True
+        self._stopping.set()
+        with self._command_lock:
+            with self._setpoint_lock:
+                child, self._child = self._child, None
+            self.down_reason = 'stopped'
+        if child is not None:
+            child.stop(self.settings.shutdown_timeout + ANSWER_TIMEOUT)
+        if self._watch.is_alive():
+            self._watch.join()
+        logger.info('control process stopped')
+
+    def _spawn(self, settings: ControllerSettings) -> ControlChannel:
+        wire = None
+        if self._simulator_bus is not None:
+            plant_end, wire = socket_pair()
+            self._simulator_bus.attach(plant_end)
+        return ControlChannel.spawn(settings, self._bus, wire, self._deliver)
+
+    def _deliver(self, feedback: Feedback) -> None:
+        feedback = dataclasses.replace(feedback, sync=feedback.sync + self._sync_base)
+        self._last_sync = feedback.sync
+        if self._on_feedback is not None:
+            self._on_feedback(feedback)
+
+    @property
+    def pid(self) -> int | None:
+        """The running control process's pid, or None."""
+        child = self._child
+        return None if child is None else child.process.pid
+
+    def _changed(self) -> None:
+        if self._on_change is not None:
+            self._on_change()
+
+    def _supervise(self) -> None:
+        """Wait for the control process to end; unasked, report it and start another."""
+        while not self._stopping.is_set():
+            child = self._child
+            if child is None:
+                return
+            returncode = child.process.wait()
+            with self._command_lock:
+                if self._stopping.is_set():
+                    return
+                with self._setpoint_lock:
+                    self._child = None
+                self.restarts += 1
+                if time.monotonic() - child.started >= STEADY_RUN:
+                    self._backoff.reset()
+                delay = self._backoff.next_delay()
+                self.last_end = f'control process {ended_why(returncode)}'
+                self.down_reason = f'{self.last_end}; restarting in {delay:.1f} s'
+            logger.error('%s (the drives stop: they no longer hear the master)',
+                         self.down_reason)
+            child.close(0.0)
+            # The reader has ended: the next process's SYNCs count on from the last one.
+            self._sync_base = self._last_sync + 1
+            self._changed()
+            if self._stopping.wait(delay):
+                return
+            with self._command_lock:
+                if self._stopping.is_set():
+                    return
+                # Enabled again only where a recovery may be (auto_enable).
+                self._child = self._spawn(dataclasses.replace(
+                    self.settings, enable_on_start=self.settings.auto_enable))
+                self.down_reason = None
+            self._changed()
+
+    # -- setpoints (any thread; never waits for the control process) ----------------------
+    def set_velocity_setpoints(self, speeds: Sequence[float | None]) -> None:
+        """Roller speeds [rad/s] in joint order (None: unchanged); see DriveController's."""
+        self._put(SetpointKind.VELOCITY, speeds)
+
+    def set_torque_offsets(self, torques: Sequence[float | None]) -> None:
+        """Feedforward roller torques [N·m] in joint order (None: unchanged)."""
+        self._put(SetpointKind.TORQUE, torques)
+
+    def refuse_setpoints(self) -> None:
+        """Zero velocity and torque, and no torque offset until a velocity setpoint comes."""
+        self._put(SetpointKind.REFUSED, [None] * self._joints)
+
+    def _put(self, kind: SetpointKind, values: Sequence[float | None]) -> None:
+        if len(values) != self._joints:
+            raise ValueError(f'expected {self._joints} values, got {len(values)}')
+        if any(value is not None and not math.isfinite(value) for value in values):
+            raise ValueError(f'non-finite setpoint in {list(values)}')
+        with self._setpoint_lock:
+            if self._child is not None:     # else none runs: its successor starts from zero
+                self._child.put(kind, values)
+
+    # -- commands -----------------------------------------------------------------------
+    def _ask(self, *command: object) -> object:
+        """Return the control process's answer, or raise RuntimeError with why there is none."""
+        with self._command_lock:
+            if self._child is None:
+                raise RuntimeError(self.down_reason or 'no control process')
+            return self._child.ask(*command)
+
+    def request_enable(self, enable: bool) -> tuple[bool, str]:
+        """Ask for OPERATION ENABLED (or to stop and disable); see DriveController's."""
+        try:
+            return self._ask('enable', enable)
+        except RuntimeError as error:
+            return False, str(error)
+
+    def reset_faults(self) -> tuple[bool, str]:
+        """Fault reset of every drive in FAULT and acknowledgement of every EMCY."""
+        try:
+            return self._ask('reset_faults')
+        except RuntimeError as error:
+            return False, str(error)
+
+    def status(self) -> ControllerStatus:
+        """Return the control process's status, or, while none answers, why."""
+        try:
+            status = self._ask('status')
+        except RuntimeError as error:
+            return self._down_status(str(error))
+        self._last_status = status
+        return status
+
+    def _down_status(self, reason: str) -> ControllerStatus:
+        """Every drive LOST and the bus not connected, ``reason`` the error."""
+        last = self._last_status
+        if last is None:
+            drives = tuple(_unknown_drive(node_id, reason) for node_id in self.settings.node_ids)
+            nothing = JitterSummary(0, math.nan, math.nan, math.nan)
+            bus = BusStatus(self.settings.bus_description, False, 0.0, nothing, {}, None, 0, 0,
+                            reason, None, None)
+            return ControllerStatus(drives, bus, False, False, reason, 0)
+        drives = tuple(dataclasses.replace(drive, link=LinkState.LOST, problem=reason,
+                                           velocity_actual=None, velocity_error=None)
+                       for drive in last.drives)
+        return dataclasses.replace(last, drives=drives, enabled=False, stop_reason=reason,
+                                   bus=dataclasses.replace(last.bus, connected=False,
+                                                           last_error=reason))
+
+
+def _unknown_drive(node_id: int, reason: str) -> DriveStatus:
+    return DriveStatus(node_id, LinkState.LOST, 'unknown', 'unknown', 'none', False, reason,
+                       None, (), 0.0, None, None, 0.0, 0, (), (), False)

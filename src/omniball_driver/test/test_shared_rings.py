@@ -1,0 +1,128 @@
+"""The control process's shared rings and its socket-pair bus, without a second process."""
+
+from __future__ import annotations
+
+import math
+import os
+import struct
+
+import can
+import pytest
+
+from omniball_driver.bus.socket_pair_bus import (ReattachableSocketBus, SocketPairBus, decode,
+                                                 encode, socket_pair)
+from omniball_driver.control_process.shared_rings import (SLOTS, SetpointKind, SharedRing,
+                                                          SharedRings)
+from omniball_driver.controller.status import Feedback, JointFeedback
+
+
+@pytest.fixture
+def rings():
+    """Yield a writer's and a reader's view of one memfd, as the two processes have them."""
+    writer = SharedRings.create(2)
+    reader = SharedRings.attach(os.dup(writer.fd), 2)
+    yield writer, reader
+    reader.close()
+    writer.close()
+
+
+def test_records_arrive_once_each_in_the_order_written(rings):
+    writer, reader = rings
+    assert reader.setpoints.take() == []
+    writer.put_setpoints(SetpointKind.VELOCITY, [1.5, -2.0], 10.0)
+    writer.put_setpoints(SetpointKind.TORQUE, [None, 0.25], 10.5)
+    taken = [SharedRings.setpoint_values(r) for r in reader.setpoints.take()]
+    assert taken == [(SetpointKind.VELOCITY, [1.5, -2.0], 10.0),
+                     (SetpointKind.TORQUE, [None, 0.25], 10.5)]
+    assert reader.setpoints.take() == []
+
+
+def test_a_reader_a_ring_behind_keeps_the_newest_and_counts_the_rest(rings):
+    writer, reader = rings
+    written = SLOTS + 10
+    for index in range(written):
+        writer.put_setpoints(SetpointKind.VELOCITY, [float(index), 0.0], float(index))
+    taken = [SharedRings.setpoint_values(r)[2] for r in reader.setpoints.take()]
+    # The ring holds the last SLOTS records; the 10 before them were overwritten.
+    assert taken == [float(index) for index in range(10, written)]
+    assert reader.setpoints.lost == 10
+    writer.put_setpoints(SetpointKind.VELOCITY, [0.0, 0.0], 99.0)
+    assert [SharedRings.setpoint_values(r)[2] for r in reader.setpoints.take()] == [99.0]
+
+
+def test_a_slot_being_written_is_not_taken():
+    record = struct.Struct('<d')
+    memory = bytearray(SharedRing.size(record))
+    writer, reader = SharedRing(memory, 0, record), SharedRing(memory, 0, record)
+    writer.put(1.0)
+    # The writer stopped half-way through record 1: its sequence number is odd.
+    struct.pack_into('<Q', memory, 1 * (8 + record.size), 2 * 1 + 1)
+    assert reader.take() == [(1.0,)]
+    assert reader.take() == []
+
+
+def test_feedback_keeps_each_joint_and_a_missing_one(rings):
+    writer, reader = rings
+    sent = Feedback(41, (JointFeedback(1, 0.5, -3.25, math.nan), None), 123.456)
+    writer.put_feedback(sent)
+    (record,) = reader.feedback.take()
+    got = SharedRings.feedback_of(record)
+    assert (got.sync, got.sync_time, got.joints[1]) == (41, 123.456, None)
+    joint = got.joints[0]
+    assert (joint.node_id, joint.position, joint.velocity) == (1, 0.5, -3.25)
+    assert math.isnan(joint.effort)
+
+
+def test_the_memory_has_no_name_to_leave_behind():
+    before = set(os.listdir('/dev/shm'))
+    memory = SharedRings.create(2)
+    assert os.readlink(f'/proc/self/fd/{memory.fd}').startswith('/memfd:')
+    memory.close()
+    assert set(os.listdir('/dev/shm')) == before
+
+
+@pytest.mark.parametrize('msg', [
+    can.Message(arbitration_id=0x181, data=bytes([1, 2, 3]), is_extended_id=False),
+    can.Message(arbitration_id=0x1ABCDE, data=bytes(range(8)), is_extended_id=True),
+    can.Message(arbitration_id=0x701, is_remote_frame=True, dlc=1, is_extended_id=False),
+    can.Message(arbitration_id=0x080, data=b'', is_extended_id=False),
+])
+def test_a_frame_crosses_the_wire_unchanged(msg):
+    msg.timestamp = 1700000000.25
+    got = decode(encode(msg), 'x')
+    assert got.equals(msg, timestamp_delta=0.0, check_channel=False)
+    assert got.channel == 'x'
+
+
+def test_a_datagram_of_another_size_is_an_error():
+    with pytest.raises(can.CanOperationError, match='5 bytes'):
+        decode(b'12345', 'x')
+
+
+def test_the_end_of_the_other_process_is_a_bus_gone_down():
+    ours, theirs = socket_pair()
+    bus = SocketPairBus(ours)
+    peer = SocketPairBus(theirs)
+    peer.send(can.Message(arbitration_id=0x80, data=b'', is_extended_id=False))
+    assert bus.recv(1.0).arbitration_id == 0x80
+    peer.shutdown()
+    with pytest.raises(can.CanOperationError, match='closed'):
+        bus.recv(1.0)
+    bus.shutdown()
+
+
+def test_the_drives_end_drops_frames_while_no_control_process_is_plugged_in():
+    drives = ReattachableSocketBus()
+    drives.send(can.Message(arbitration_id=0x701, data=b'\x7f', is_extended_id=False))
+    assert drives.dropped == 1
+    assert drives.recv(0.01) is None
+    plant_end, control_end = socket_pair()
+    drives.attach(plant_end)
+    control = SocketPairBus(control_end)
+    control.send(can.Message(arbitration_id=0x80, data=b'', is_extended_id=False))
+    assert drives.recv(1.0).arbitration_id == 0x80
+    control.shutdown()
+    assert drives.recv(1.0) is None         # the end of file: let go, waiting for the next
+    drives.send(can.Message(arbitration_id=0x701, data=b'\x05', is_extended_id=False))
+    assert drives.dropped == 2
+    drives.shutdown()
