@@ -28,6 +28,7 @@ from benchmarks import (bus, dds_hop, identify, latency, log_timestamps,  # noqa
                         machine, odometry, offline, pictures, resources, slip, stress,
                         two_robots)
 from benchmarks.report import Row, markdown_table, ms, percent, text_table  # noqa: E402
+from benchmarks import suite  # noqa: E402
 from benchmarks.suite import Layout  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -65,6 +66,38 @@ def wait_for_quiet(load: float, timeout: float) -> None:
         time.sleep(15.0)
 
 
+def _run_scenario(name: str, plan: dict[str, float], workdir: Path) -> dict[str, object]:
+    if name == 'offline':
+        return {
+            'simulator': offline.simulator_rtf(int(plan['offline_runs']), plan['rtf_s']),
+            'kinematics': offline.kinematics_throughput(int(plan['offline_runs']))}
+    elif name == 'method':
+        return log_timestamps.run(plan['method_s'], workdir)
+    elif name == 'hop':
+        return dds_hop.run(int(plan['hop_messages']))
+    elif name == 'latency':
+        return latency.run((Layout.ONE_PROCESS_TELEOP, Layout.ONE_PROCESS, Layout.PER_NODE),
+                           int(plan['runs']), plan['latency_s'], workdir)
+    elif name == 'bus':
+        return bus.run(RATES, int(plan['bus_runs']), plan['bus_s'], workdir)
+    elif name == 'resources':
+        return resources.run((Layout.ONE_PROCESS, Layout.PER_NODE),
+                             int(plan['resource_runs']), plan['driving_s'], workdir)
+    elif name == 'stress':
+        return stress.run(plan['stress_s'], workdir)
+    elif name == 'two_robots':
+        return two_robots.run(plan['stress_s'], workdir)
+    elif name == 'odometry':
+        return odometry.run((None, odometry.SLIPPERY_TRACTION), int(plan['odometry_runs']),
+                            workdir)
+    elif name == 'identify':
+        return {'fit': identify.fit_speed(workdir),
+                'round_trip': identify.round_trip(plan['identify_s'], workdir / 'identify')}
+    elif name == 'slip':
+        return slip.run(plan['false_slip_s'], workdir)
+    raise ValueError(name)
+
+
 def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
                   workdir: Path) -> dict[str, object]:
     results: dict[str, object] = {}
@@ -72,37 +105,11 @@ def run_scenarios(names: tuple[str, ...], plan: dict[str, float],
         started = time.monotonic()
         load = os.getloadavg()
         print(f'[bench] {name} (load average {load[0]:.2f})', flush=True)
-        if name == 'offline':
-            results[name] = {
-                'simulator': offline.simulator_rtf(int(plan['offline_runs']), plan['rtf_s']),
-                'kinematics': offline.kinematics_throughput(int(plan['offline_runs']))}
-        elif name == 'method':
-            results[name] = log_timestamps.run(plan['method_s'], workdir)
-        elif name == 'hop':
-            results[name] = dds_hop.run(int(plan['hop_messages']))
-        elif name == 'latency':
-            results[name] = latency.run((Layout.ONE_PROCESS_TELEOP, Layout.ONE_PROCESS,
-                                         Layout.PER_NODE),
-                                        int(plan['runs']), plan['latency_s'], workdir)
-        elif name == 'bus':
-            results[name] = bus.run(RATES, int(plan['bus_runs']), plan['bus_s'], workdir)
-        elif name == 'resources':
-            results[name] = resources.run((Layout.ONE_PROCESS, Layout.PER_NODE),
-                                          int(plan['resource_runs']), plan['driving_s'],
-                                          workdir)
-        elif name == 'stress':
-            results[name] = stress.run(plan['stress_s'], workdir)
-        elif name == 'two_robots':
-            results[name] = two_robots.run(plan['stress_s'], workdir)
-        elif name == 'odometry':
-            results[name] = odometry.run((None, odometry.SLIPPERY_TRACTION),
-                                         int(plan['odometry_runs']), workdir)
-        elif name == 'identify':
-            results[name] = {'fit': identify.fit_speed(workdir),
-                             'round_trip': identify.round_trip(plan['identify_s'],
-                                                               workdir / 'identify')}
-        elif name == 'slip':
-            results[name] = slip.run(plan['false_slip_s'], workdir)
+        try:
+            results[name] = _run_scenario(name, plan, workdir)
+        except Exception as error:  # noqa: BLE001 - one scenario's failure keeps the others'
+            print(f'[bench] {name} failed: {error!r}', flush=True)
+            results[name] = {'error': repr(error)}
         results[name]['load_average_start'] = load
         results[name]['seconds'] = time.monotonic() - started
     return results
@@ -116,13 +123,20 @@ def _configurations(scenario: dict[str, object]) -> list[tuple[str, dict]]:
     return [(key, figures) for key, figures in scenario.items() if isinstance(figures, dict)]
 
 
+def completed(results: dict[str, object]) -> dict[str, object]:
+    """Return the scenarios that ran to their end."""
+    return {name: figures for name, figures in results.items() if 'error' not in figures}
+
+
 def rows_from(results: dict[str, object]) -> list[Row]:
     """Return the table.
 
     Targets are issue 7's, three of them raised because they were met by far (simulator 20× →
     30×, odometry 0.5 % → 0.01 %, kinematics 5 → 100 M twists/s).
     """
-    rows: list[Row] = []
+    rows: list[Row] = [Row(f'scenario {name}', 'failed: no figures', figures['error'])
+                       for name, figures in results.items() if 'error' in figures]
+    results = completed(results)
     if 'hop' in results:
         hop = results['hop']['hop_ms']
         rows.append(Row('one DDS hop, publish → callback', 'Twist, one process, 200 Hz (the '
@@ -275,9 +289,10 @@ def _two_robot_rows(results: dict[str, object]) -> list[Row]:
         rows.append(Row('longest control-loop stall (SYNC period)', f'{robot}: {setup}',
                         f'{ms(1e3 * longest)} over {figures["syncs"]} SYNCs',
                         f'< {ms(1e3 * half)} (master_timeout / 2)', longest < half))
-        losses = figures['false_master_loss_emcys']
-        rows.append(Row('false master-loss stops', f'{robot}: {setup}',
-                        f'{losses} EMCY 0x8130 / 0x8250', '0', losses == 0))
+        losses, stops = figures['false_master_loss_emcys'], figures['master_stops']
+        rows.append(Row('false stops', f'{robot}: {setup}',
+                        f'{losses} EMCY 0x8130 / 0x8250 (drives), {stops} by the master', '0',
+                        losses == 0 and stops == 0))
         disorder = figures['joint_states_out_of_order']
         rows.append(Row('joint_states out of order', f'{robot}: {setup}',
                         f'{disorder} of {figures["joint_states"]}', '0', disorder == 0))
@@ -327,7 +342,15 @@ def main(argv: list[str] | None = None) -> int:
                         help='first wait (up to 10 min) for the 1-minute load average to '
                         'fall below LOAD, so that other work on the machine does not '
                         'show in the figures')
+    parser.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
+                        help='a parameter for every node of every suite this run starts (as '
+                        '-p does), e.g. control_process:=false; repeatable')
     args = parser.parse_args(argv)
+    for assignment in args.set:
+        name, separator, value = assignment.partition(':=')
+        if not separator or not name:
+            parser.error(f'--set {assignment!r}: expected NAME:=VALUE')
+        suite.RUN_PARAMETERS[name] = value
     names = tuple(name.strip() for name in args.only.split(',') if name.strip())
     unknown = set(names) - set(SCENARIOS)
     if unknown:
@@ -335,7 +358,8 @@ def main(argv: list[str] | None = None) -> int:
 
     if args.quiet_load is not None:
         wait_for_quiet(args.quiet_load, QUIET_WAIT)
-    record: dict[str, object] = {'machine': machine.describe(), 'quick': args.quick}
+    record: dict[str, object] = {'machine': machine.describe(), 'quick': args.quick,
+                                 'parameters': dict(suite.RUN_PARAMETERS)}
     load = record['machine']['load_average_start'][0]
     print(f'[bench] {record["machine"]["cpu_model"]}, {record["machine"]["cores"]} cores, '
           f'load average {load:.2f}', flush=True)
@@ -353,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     text = json.dumps(record, indent=1, default=float)
     output.write_text(text, encoding='utf-8')
     (args.output_dir / 'latest.json').write_text(text, encoding='utf-8')
-    drawn = pictures.draw(record['results'], args.output_dir)
+    drawn = pictures.draw(completed(record['results']), args.output_dir)
 
     start_load, end_load = (record['machine'][k] for k in ('load_average_start',
                                                            'load_average_end'))

@@ -27,7 +27,7 @@ RATE = 200.0
 def run(messages: int) -> dict[str, object]:
     lease = DomainLease()
     context = Context()
-    rclpy.init(context=context, domain_id=lease.domain_id)
+    rclpy.init(args=[], context=context, domain_id=lease.domain_id)
     node = Node('omniball_dds_hop', context=context)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(node)

@@ -69,7 +69,7 @@ class Probe:
     def __init__(self, domain_id: int) -> None:
         self.domain_id = domain_id
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
+        rclpy.init(args=[], context=self.context, domain_id=domain_id)
         self.node = Node('omniball_benchmark', context=self.context)
         self._executor = SingleThreadedExecutor(context=self.context)
         self._executor.add_node(self.node)

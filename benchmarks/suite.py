@@ -27,6 +27,9 @@ from omniball_driver.shared_config import shared_config_path
 from benchmarks.ros_probe import REPO, DomainLease, Probe
 
 VENV_BIN = Path(sys.executable).parent
+#: Parameters every suite of this run gets (``python -m benchmarks --set name:=value``),
+#: under those a scenario sets itself.
+RUN_PARAMETERS: dict[str, str] = {}
 STOP_TIMEOUT = 15.0
 
 
@@ -116,7 +119,7 @@ class Suite:
                  workdir: Path, namespace: str = '') -> None:
         self.layout = layout
         self.workdir = workdir
-        overrides = {'can_interface': 'virtual', **parameters}
+        overrides = {'can_interface': 'virtual', **RUN_PARAMETERS, **parameters}
         arguments = ['--ros-args', '--params-file', str(shared_config_path())]
         for name, value in overrides.items():
             arguments += ['-p', f'{name}:={value}']

@@ -82,17 +82,18 @@ def run(seconds: float, workdir: Path, parameters: dict[str, object] | None = No
     logs = {robot: workdir / f'two-robots-{robot}.log' for robot in ROBOTS}
     try:
         robots = _Robots(probe)
-        with cpu_load.BusyLoad(seconds=seconds + LOAD_MARGIN) as load:
-            for robot in ROBOTS:
-                suites.append(Suite(Layout.PER_NODE, probe.env(),
-                                    {**(parameters or {}), 'can_log_file': str(logs[robot])},
-                                    workdir, namespace=robot))
+        for robot in ROBOTS:
+            suites.append(Suite(Layout.PER_NODE, probe.env(),
+                                {**(parameters or {}), 'can_log_file': str(logs[robot])},
+                                workdir, namespace=robot))
 
-            def ready() -> bool:
-                if not all(suite.alive() for suite in suites):
-                    raise RuntimeError('a suite process ended while starting')
-                return robots.ready()
-            wait_until(ready, 90.0, 'both robots to be enabled', robots.changed)
+        def ready() -> bool:
+            if not all(suite.alive() for suite in suites):
+                raise RuntimeError('a suite process ended while starting')
+            return robots.ready()
+        # Started on a quiet machine, as a robot is before it drives; loaded from then on.
+        wait_until(ready, 90.0, 'both robots to be enabled', robots.changed)
+        with cpu_load.BusyLoad(seconds=seconds + LOAD_MARGIN) as load:
             start = time.time()
             step = 0
             while time.time() - start < seconds:
@@ -122,7 +123,10 @@ def run(seconds: float, workdir: Path, parameters: dict[str, object] | None = No
                   {cia301.EMCY_BASE + n for n in NODE_IDS} and len(f.data) == 8 and
                   struct.unpack_from('<H', f.data)[0] in MASTER_LOSS]
         stamps = robots.stamps[robot]
+        output = (workdir / f'{robot}-driver_node.out').read_text(errors='replace')
         results['robots'][robot] = {
+            # The master's stops too: a drive it declared lost, a bus it took for failed.
+            'master_stops': output.count('stopping the drives'),
             'longest_sync_period_s': max(periods, default=float('nan')),
             'syncs': len(syncs),
             'false_master_loss_emcys': len(losses),

@@ -584,6 +584,48 @@ CASES: tuple[Case, ...] = (
           'process',
           'test_reliability_stall.py::test_bringup_succeeds_riding_through_its_process_being_'
           'stopped')),
+    Case('ros_side_dies', None,
+         'the ROS side of driver_node dies (killed) while its control process runs on '
+         '(`control_process: true`)',
+         'the control process stops the drives as at a shutdown (quick stop, disabled, NMT '
+         'pre-operational) and ends',
+         '`master_timeout` to both drives out of OPERATION ENABLED: the control process '
+         'reads the end of its command connection at once and quick-stops on its next cycle, '
+         'before the drives would have stopped by themselves for a silent master',
+         0.3, 'drives out of OPERATION ENABLED 0.007 s after the kill (their TPDO1)',
+         'the control process logs WARN `the ROS side of driver_node ended: stopping the '
+         'drives`, then `stopped: node 0x01 SWITCH ON DISABLED, …`',
+         'a restarted driver_node starts a new control process, which resets the drives\' '
+         'communication, configures and enables them',
+         ('test_control_process.py::'
+          'test_the_ros_side_killed_the_control_process_stops_the_drives_and_ends',)),
+    Case('control_process_dies', None,
+         'the control process dies (killed, crashed) under a running driver_node',
+         'on a bus, each drive quick-stops by itself, its master silent (as for a killed '
+         'driver, above); the embedded simulator ends with the control process; driver_node '
+         'starts a new one (a new simulator in it) after `retry_delay`, doubling to '
+         '`max_retry_delay`',
+         'on a bus `master_timeout`, as for a killed driver; n/a on the embedded simulator',
+         None, 'the new control process 0.2 s after the kill',
+         'ERROR `control process killed by SIGKILL; restarting in 0.2 s (the drives stop: they '
+         'no longer hear the master)`; meanwhile every drive status ERROR with that reason and '
+         'the `control process` status ERROR, then WARN `running again after 1 unasked '
+         'end(s), …` with `restarts` counted',
+         'the new control process configures the drives; they are enabled again as '
+         '`auto_enable` says (else `~/enable`)',
+         ('test_control_process.py::'
+          'test_driver_node_reports_a_killed_control_process_and_starts_another',)),
+    Case('stale_shared_setpoint', None,
+         'a setpoint in shared memory goes stale: the ROS side is alive but writes no more',
+         'the control process commands zero, as for any setpoint stream that stopped; drives '
+         'stay enabled',
+         f'`setpoint_timeout` + {M} from when the ROS side wrote it (each setpoint carries '
+         'that time) to zero in 0x60FF', round(0.5 + SCHEDULING_MARGIN, 3),
+         'zero 0.507 s after the write (its RPDO1)',
+         'the control process logs WARN `node 0x01: no setpoint for 0.50 s: commanding zero`',
+         'the next setpoint is followed at once',
+         ('test_control_process.py::'
+          'test_a_setpoint_the_ros_side_stops_renewing_is_replaced_by_zero',)),
 )
 
 

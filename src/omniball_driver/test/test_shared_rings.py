@@ -1,4 +1,4 @@
-"""The control process's shared rings and its socket-pair bus, without a second process."""
+"""The control process's shared rings, without a second process."""
 
 from __future__ import annotations
 
@@ -6,11 +6,8 @@ import math
 import os
 import struct
 
-import can
 import pytest
 
-from omniball_driver.bus.socket_pair_bus import (ReattachableSocketBus, SocketPairBus, decode,
-                                                 encode, socket_pair)
 from omniball_driver.control_process.shared_rings import (SLOTS, SetpointKind, SharedRing,
                                                           SharedRings)
 from omniball_driver.controller.status import Feedback, JointFeedback
@@ -79,50 +76,3 @@ def test_the_memory_has_no_name_to_leave_behind():
     assert os.readlink(f'/proc/self/fd/{memory.fd}').startswith('/memfd:')
     memory.close()
     assert set(os.listdir('/dev/shm')) == before
-
-
-@pytest.mark.parametrize('msg', [
-    can.Message(arbitration_id=0x181, data=bytes([1, 2, 3]), is_extended_id=False),
-    can.Message(arbitration_id=0x1ABCDE, data=bytes(range(8)), is_extended_id=True),
-    can.Message(arbitration_id=0x701, is_remote_frame=True, dlc=1, is_extended_id=False),
-    can.Message(arbitration_id=0x080, data=b'', is_extended_id=False),
-])
-def test_a_frame_crosses_the_wire_unchanged(msg):
-    msg.timestamp = 1700000000.25
-    got = decode(encode(msg), 'x')
-    assert got.equals(msg, timestamp_delta=0.0, check_channel=False)
-    assert got.channel == 'x'
-
-
-def test_a_datagram_of_another_size_is_an_error():
-    with pytest.raises(can.CanOperationError, match='5 bytes'):
-        decode(b'12345', 'x')
-
-
-def test_the_end_of_the_other_process_is_a_bus_gone_down():
-    ours, theirs = socket_pair()
-    bus = SocketPairBus(ours)
-    peer = SocketPairBus(theirs)
-    peer.send(can.Message(arbitration_id=0x80, data=b'', is_extended_id=False))
-    assert bus.recv(1.0).arbitration_id == 0x80
-    peer.shutdown()
-    with pytest.raises(can.CanOperationError, match='closed'):
-        bus.recv(1.0)
-    bus.shutdown()
-
-
-def test_the_drives_end_drops_frames_while_no_control_process_is_plugged_in():
-    drives = ReattachableSocketBus()
-    drives.send(can.Message(arbitration_id=0x701, data=b'\x7f', is_extended_id=False))
-    assert drives.dropped == 1
-    assert drives.recv(0.01) is None
-    plant_end, control_end = socket_pair()
-    drives.attach(plant_end)
-    control = SocketPairBus(control_end)
-    control.send(can.Message(arbitration_id=0x80, data=b'', is_extended_id=False))
-    assert drives.recv(1.0).arbitration_id == 0x80
-    control.shutdown()
-    assert drives.recv(1.0) is None         # the end of file: let go, waiting for the next
-    drives.send(can.Message(arbitration_id=0x701, data=b'\x05', is_extended_id=False))
-    assert drives.dropped == 2
-    drives.shutdown()

@@ -14,11 +14,13 @@ from __future__ import annotations
 
 import itertools
 import os
+from dataclasses import dataclass
 from typing import Sequence
 
 import can
 
 from omniball_sim.firmware.eds_files import GENERIC, resolve_drive_eds
+from omniball_sim.physics.floor_features import FloorLayout
 from omniball_sim.physics.simulator_records import SimulatorConfig
 from omniball_sim.robot.virtual_robot import VirtualRobot
 
@@ -50,16 +52,13 @@ class EmbeddedSimulator:
     :param node_ids: the drives' node ids, in joint order.
     :param config: drive train and physics of the simulator.
     :param drive_eds: the emulated drives' EDS files: one for all, or one per node id.
-    :param bus: the drives' bus, if not a virtual channel of this process's (the end of the
-        wire to a control process: :class:`~omniball_driver.bus.socket_pair_bus.
-        ReattachableSocketBus`).
     """
 
     def __init__(self, node_ids: Sequence[int], config: SimulatorConfig | None = None,
-                 drive_eds: Sequence[str] = (), bus: can.BusABC | None = None) -> None:
+                 drive_eds: Sequence[str] = ()) -> None:
         self.channel = f'omniball-sim-{os.getpid()}-{next(_instances)}'
-        self._bus = bus or can.Bus(interface='virtual', channel=self.channel,
-                                   receive_own_messages=False)
+        self._bus = can.Bus(interface='virtual', channel=self.channel,
+                            receive_own_messages=False)
         self.robot = VirtualRobot(self._bus, tuple(node_ids), config=config,
                                   drive_eds=tuple(drive_eds_file(e) for e in drive_eds))
         self._stopped = False
@@ -79,3 +78,25 @@ class EmbeddedSimulator:
         self._stopped = True
         self.robot.stop()
         self._bus.shutdown()
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """An embedded simulator to make elsewhere: in the control process (``control_process``).
+
+    :param node_ids: the drives' node ids, in joint order.
+    :param config: drive train and physics.
+    :param drive_eds: the emulated drives' EDS entries.
+    :param floor: the obstacle and the low-friction patch.
+    """
+
+    node_ids: tuple[int, ...]
+    config: SimulatorConfig
+    drive_eds: tuple[str, ...]
+    floor: FloorLayout
+
+    def make(self) -> EmbeddedSimulator:
+        """Return the simulator, its floor laid, its drives not yet powered up."""
+        simulator = EmbeddedSimulator(self.node_ids, self.config, self.drive_eds)
+        simulator.robot.set_floor(self.floor)
+        return simulator

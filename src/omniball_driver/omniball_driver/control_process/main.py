@@ -2,10 +2,14 @@
 
 Started by :class:`~omniball_driver.control_process.proxy.ControlProcess` (driver_node's
 side) as ``python -m omniball_driver.control_process.main``, with descriptors: the
-command connection, the shared rings, a wake-up pipe each way and, on the embedded
-simulator, this process's end of the socket pair to the emulated drives. It owns the bus,
-the control loop with its SYNC, the PDOs, the drive supervisor and the watchdogs, exactly as
-the controller runs inside driver_node when ``control_process`` is false.
+command connection, the shared rings, a wake-up pipe each way and a socket for its log
+records. It owns the bus, the control loop with its SYNC, the PDOs, the drive supervisor and
+the watchdogs, exactly as the controller runs inside driver_node when ``control_process`` is
+false. On the embedded simulator the emulated robot runs here too, on this process's
+virtual channel as it would in driver_node's: a stall of this process then stops the
+drives' clock with the master's, and is excused as one, where in two processes scheduled
+apart the master would take a simulator that fell behind for drives gone silent.
+driver_node asks for its ground truth and sets its floor over the command connection.
 
 Threads here: the controller's own (control loop, supervisor, the bus notifier, which also
 writes each feedback set into its ring and wakes the ROS side), the setpoint intake (woken
@@ -23,6 +27,7 @@ import argparse
 import dataclasses
 import logging
 import os
+import pickle
 import signal
 import socket
 import sys
@@ -31,37 +36,66 @@ from multiprocessing.connection import Connection
 
 from omniball_common.thread_names import SWITCH_INTERVAL, show_to_os
 from omniball_driver.bus.connection import BusSettings, open_bus
-from omniball_driver.bus.socket_pair_bus import SocketPairBus
+from omniball_driver.bus.embedded_simulator import EmbeddedSimulator
 from omniball_driver.control_process.shared_rings import SetpointKind, SharedRings
 from omniball_driver.controller.drive_controller import DriveController
-from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.errors import BusUnavailable, DriverError
 
 logger = logging.getLogger('omniball_driver.control_process')
 
-#: What the process writes to stderr (the driver's console or launch log).
+#: What driver_node may ask of the emulated robot here (VirtualRobot's methods).
+SIMULATOR_COMMANDS = frozenset({'ground_truth', 'imu_truth', 'set_floor', 'set_platform'})
+#: What the process writes to stderr where the ROS side cannot take it.
 LOG_FORMAT = '[%(levelname)s] [%(created).9f] [control process %(process)d]: %(message)s'
 
 
-class ControlSide:
-    """The controller and the two channels that feed it.
+class ToRosSide(logging.Handler):
+    """Hands each log record to driver_node, which logs it as its own (to /rosout too).
 
-    :param commands: the command connection to the ROS side.
+    A record that cannot go (the ROS side ended, or is not reading) is written to stderr.
+    """
+
+    def __init__(self, sock: socket.socket) -> None:
+        super().__init__(logging.INFO)
+        self._socket = sock
+        self._socket.setblocking(False)
+        self._stderr = logging.StreamHandler(sys.stderr)
+        self._stderr.setFormatter(logging.Formatter(LOG_FORMAT))
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            self._socket.send(pickle.dumps((record.levelno, record.name, record.getMessage())))
+        except OSError:
+            self._stderr.emit(record)
+
+
+class ControlSide:
+    """The controller and the channels that feed it.
+
+    :param commands: the command connection to the ROS side; its first message is the
+        controller's settings, the bus (None on the embedded simulator) and the
+        :class:`~omniball_driver.bus.embedded_simulator.Simulation` (None on a bus).
     :param rings: the shared memory.
     :param wake_in: read end of the pipe the ROS side writes a byte to after a setpoint.
     :param wake_out: write end of the pipe this side writes a byte to after a feedback set.
     """
 
-    def __init__(self, commands: Connection, rings: SharedRings, wake_in: int, wake_out: int,
-                 simulated_bus: socket.socket | None) -> None:
+    def __init__(self, commands: Connection, rings: SharedRings, wake_in: int,
+                 wake_out: int) -> None:
         self._commands = commands
         self._rings = rings
         self._wake_in = wake_in
         self._wake_out = wake_out
         os.set_blocking(wake_out, False)
-        settings, bus_settings = commands.recv()
-        self._settings: ControllerSettings = settings
-        bus, reopen = self._bus(bus_settings, simulated_bus)
+        settings, bus_settings, simulation = commands.recv()
+        self.simulator: EmbeddedSimulator | None = None
+        if simulation is not None:
+            self.simulator = simulation.make()
+            self.simulator.start()
+            settings = dataclasses.replace(settings, can_channel=self.simulator.channel)
+            bus, reopen = self.simulator.open_bus(), self.simulator.open_bus
+        else:
+            bus, reopen = self._bus(bus_settings)
         try:
             self.controller = DriveController(bus, reopen, settings, self._on_feedback)
         except DriverError as error:
@@ -73,21 +107,14 @@ class ControlSide:
                                         daemon=True)
 
     @staticmethod
-    def _bus(bus_settings: BusSettings | None, simulated_bus: socket.socket | None):
-        if simulated_bus is not None:
-            # One wire to the emulated drives: reopening after a failure means this one
-            # again (its end is kept: the bus closes its own duplicate).
-            def reopen():
-                return SocketPairBus(simulated_bus.dup(), 'embedded simulator')
-            return reopen(), reopen
-
-        def reopen_real():
+    def _bus(bus_settings: BusSettings):
+        def reopen():
             return open_bus(bus_settings)
         try:
-            return open_bus(bus_settings), reopen_real
+            return open_bus(bus_settings), reopen
         except BusUnavailable as error:
             logger.error('%s; retrying with back-off', error)
-            return None, reopen_real
+            return None, reopen
 
     def run(self) -> None:
         """Run until the ROS side says stop or ends; the drives are stopped either way."""
@@ -98,6 +125,8 @@ class ControlSide:
             self._answer_commands()
         finally:
             self.controller.stop()
+            if self.simulator is not None:
+                self.simulator.stop()
 
     def _answer_commands(self) -> None:
         while True:
@@ -116,6 +145,8 @@ class ControlSide:
                 answer = self.controller.request_enable(*arguments)
             elif command == 'reset_faults':
                 answer = self.controller.reset_faults()
+            elif self.simulator is not None and command in SIMULATOR_COMMANDS:
+                answer = getattr(self.simulator.robot, command)(*arguments)
             else:
                 answer = ValueError(f'unknown command {command!r}')
             try:
@@ -164,18 +195,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--joints', type=int, required=True)
     parser.add_argument('--wake-in', type=int, required=True)
     parser.add_argument('--wake-out', type=int, required=True)
-    parser.add_argument('--simulated-bus', type=int)
+    parser.add_argument('--log', type=int, required=True)
     args = parser.parse_args(argv)
     # The driver's own messages, as driver_node logs them; canopen's only from WARN up.
-    logging.basicConfig(level=logging.WARNING, format=LOG_FORMAT, stream=sys.stderr)
+    logging.basicConfig(level=logging.WARNING,
+                        handlers=[ToRosSide(socket.socket(fileno=args.log))])
     logging.getLogger('omniball_driver').setLevel(logging.INFO)
+    logging.getLogger('omniball_sim').setLevel(logging.INFO)
     sys.setswitchinterval(SWITCH_INTERVAL)
     # Ctrl-C reaches the whole process group: the ROS side decides when this side stops.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    simulated = (socket.socket(fileno=args.simulated_bus)
-                 if args.simulated_bus is not None else None)
     side = ControlSide(Connection(args.commands), SharedRings.attach(args.rings, args.joints),
-                       args.wake_in, args.wake_out, simulated)
+                       args.wake_in, args.wake_out)
     signal.signal(signal.SIGTERM, _end)
     side.run()
     return 0

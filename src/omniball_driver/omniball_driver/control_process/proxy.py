@@ -23,159 +23,27 @@ successor starts from zero.
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import logging
 import math
-import os
 import signal
-import socket
-import subprocess
-import sys
 import threading
 import time
-from multiprocessing.connection import Connection
 from typing import Callable, Sequence
 
 from omniball_driver.bus.connection import Backoff, BusSettings
-from omniball_driver.bus.socket_pair_bus import ReattachableSocketBus, socket_pair
+from omniball_driver.bus.embedded_simulator import Simulation
 from omniball_driver.bus.statistics import JitterSummary
-from omniball_driver.control_process.shared_rings import SetpointKind, SharedRings
+from omniball_driver.control_process.channel import ANSWER_TIMEOUT, ControlChannel
+from omniball_driver.control_process.shared_rings import SetpointKind
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.controller.status import (BusStatus, ControllerStatus, DriveStatus,
                                                Feedback, LinkState)
 
 logger = logging.getLogger(__name__)
 
-#: How long a command waits for the control process's answer [s].
-ANSWER_TIMEOUT = 1.0
 #: A control process that ran this long before it ended is restarted after the shortest
 #: back-off again.
 STEADY_RUN = 10.0
-
-
-class ControlChannel:
-    """One control process and this side's ends of its channels.
-
-    :param process: the control process.
-    :param commands: the command connection.
-    :param rings: this side's map of the shared rings.
-    :param wake_in: write end of the setpoint wake-up pipe.
-    :param wake_out: read end of the feedback wake-up pipe.
-    """
-
-    def __init__(self, process: subprocess.Popen, commands: Connection, rings: SharedRings,
-                 wake_in: int, wake_out: int,
-                 on_feedback: Callable[[Feedback], None] | None) -> None:
-        self.process = process
-        self.started = time.monotonic()
-        self._commands = commands
-        self._rings = rings
-        self._wake_in = wake_in
-        self._wake_out = wake_out
-        self._on_feedback = on_feedback
-        self._requests = itertools.count()
-        self._reader = threading.Thread(target=self._read_feedback,
-                                        name='control-process-feedback', daemon=True)
-        self._reader.start()
-
-    @classmethod
-    def spawn(cls, settings: ControllerSettings, bus: BusSettings | None,
-              wire: socket.socket | None,
-              on_feedback: Callable[[Feedback], None] | None = None) -> ControlChannel:
-        """Start a control process on ``bus``, or on ``wire`` to the emulated drives.
-
-        ``wire`` is the control process's end of a :func:`socket_pair`, closed here once
-        handed over.
-        """
-        joints = len(settings.node_ids)
-        rings = SharedRings.create(joints)
-        ours, theirs = socket.socketpair()
-        wake_in_read, wake_in_write = os.pipe()
-        wake_out_read, wake_out_write = os.pipe()
-        passed = [theirs.fileno(), rings.fd, wake_in_read, wake_out_write]
-        arguments = [sys.executable, '-m', 'omniball_driver.control_process.main',
-                     '--commands', str(theirs.fileno()), '--rings', str(rings.fd),
-                     '--joints', str(joints), '--wake-in', str(wake_in_read),
-                     '--wake-out', str(wake_out_write)]
-        if wire is not None:
-            passed.append(wire.fileno())
-            arguments += ['--simulated-bus', str(wire.fileno())]
-        try:
-            process = subprocess.Popen(arguments, pass_fds=passed, close_fds=True)
-        finally:
-            # The control process holds its ends now: a side that ends is seen by the other.
-            theirs.close()
-            os.close(wake_in_read)
-            os.close(wake_out_write)
-            if wire is not None:
-                wire.close()
-        os.set_blocking(wake_in_write, False)
-        commands = Connection(ours.detach())
-        commands.send((settings, bus))
-        logger.info('control process %d started', process.pid)
-        return cls(process, commands, rings, wake_in_write, wake_out_read, on_feedback)
-
-    def put(self, kind: SetpointKind, values: Sequence[float | None]) -> None:
-        """Write a setpoint record and wake the intake (one writer at a time)."""
-        self._rings.put_setpoints(kind, values, time.monotonic())
-        try:
-            os.write(self._wake_in, b'\0')
-        except (BlockingIOError, OSError):
-            pass                        # wake-ups pending (it reads the whole ring), or ended
-
-    def ask(self, *command: object) -> object:
-        """Return the answer to ``command`` (one caller at a time).
-
-        :raises RuntimeError: why there is none (unreachable, or no answer in time).
-        """
-        request = next(self._requests)
-        try:
-            self._commands.send((request, *command))
-            deadline = time.monotonic() + ANSWER_TIMEOUT
-            while self._commands.poll(max(0.0, deadline - time.monotonic())):
-                answered, answer = self._commands.recv()
-                if answered == request:
-                    return answer
-        except (OSError, EOFError) as error:
-            raise RuntimeError(f'control process unreachable: {error}') from error
-        raise RuntimeError(f'control process {self.process.pid} did not answer in '
-                           f'{ANSWER_TIMEOUT:.1f} s')
-
-    def stop(self, timeout: float) -> None:
-        """Have the control process stop the drives and end (killed after ``timeout``)."""
-        try:
-            self._commands.send((next(self._requests), 'stop'))
-            self._commands.poll(timeout)
-        except OSError:
-            pass
-        self.close(timeout)
-
-    def close(self, timeout: float) -> None:
-        """Wait for the process (killed after ``timeout``), then close this side's ends."""
-        try:
-            self.process.wait(timeout)
-        except subprocess.TimeoutExpired:
-            logger.error('control process %d did not end in %.1f s: killed',
-                         self.process.pid, timeout)
-            self.process.kill()
-            self.process.wait()
-        self._commands.close()
-        os.close(self._wake_in)
-        self._reader.join()             # ends at the end of file of the ended process's pipe
-        os.close(self._wake_out)
-        self._rings.close()
-
-    def _read_feedback(self) -> None:
-        while True:
-            try:
-                woken = os.read(self._wake_out, 4096)
-            except OSError:
-                return
-            if not woken:
-                return
-            for record in self._rings.feedback.take():
-                if self._on_feedback is not None:
-                    self._on_feedback(SharedRings.feedback_of(record))
 
 
 def ended_why(returncode: int) -> str:
@@ -193,7 +61,8 @@ class ControlProcess:
 
     :param settings: what the controller is told.
     :param bus: the bus the control process opens, or None on the embedded simulator.
-    :param simulator_bus: the emulated drives' end of the wire (embedded simulator), or None.
+    :param simulation: the embedded simulator the control process runs, or None on a bus.
+        It lives and ends with each control process: the next one starts a new one.
     :param on_feedback: called with each TPDO set, on this side's feedback thread. Their
         SYNC numbers go on across restarts (each control process counts from 0).
     :param on_change: called when a control process ends unasked and when the next one
@@ -201,14 +70,14 @@ class ControlProcess:
     """
 
     def __init__(self, settings: ControllerSettings, bus: BusSettings | None,
-                 simulator_bus: ReattachableSocketBus | None,
+                 simulation: Simulation | None,
                  on_feedback: Callable[[Feedback], None] | None = None,
                  on_change: Callable[[], None] | None = None) -> None:
-        if (bus is None) == (simulator_bus is None):
-            raise ValueError('give either the bus or the simulator\'s end of the wire')
+        if (bus is None) == (simulation is None):
+            raise ValueError('give either the bus or the simulation')
         self.settings = settings
         self._bus = bus
-        self._simulator_bus = simulator_bus
+        self._simulation = simulation
         self._on_feedback = on_feedback
         self._on_change = on_change
         #: Added to the SYNC numbers of the running control process's feedback.
@@ -257,11 +126,7 @@ class ControlProcess:
         logger.info('control process stopped')
 
     def _spawn(self, settings: ControllerSettings) -> ControlChannel:
-        wire = None
-        if self._simulator_bus is not None:
-            plant_end, wire = socket_pair()
-            self._simulator_bus.attach(plant_end)
-        return ControlChannel.spawn(settings, self._bus, wire, self._deliver)
+        return ControlChannel.spawn(settings, self._bus, self._simulation, self._deliver)
 
     def _deliver(self, feedback: Feedback) -> None:
         feedback = dataclasses.replace(feedback, sync=feedback.sync + self._sync_base)
@@ -343,6 +208,24 @@ class ControlProcess:
             if self._child is None:
                 raise RuntimeError(self.down_reason or 'no control process')
             return self._child.ask(*command)
+
+    def keep_for_the_next(self, floor: object | None = None,
+                          platform: object | None = None) -> None:
+        """Have the next control process's simulator start with this floor or platform."""
+        if floor is not None:
+            self._simulation = dataclasses.replace(self._simulation, floor=floor)
+        if platform is not None:
+            self._simulation = dataclasses.replace(self._simulation, config=dataclasses.replace(
+                self._simulation.config, platform=platform))
+
+    def ask_simulator(self, command: str, *arguments: object) -> object:
+        """Return what the emulated robot in the control process answers to ``command``.
+
+        One of ``ground_truth``, ``imu_truth``, ``set_floor``, ``set_platform``.
+
+        :raises RuntimeError: why there is no answer.
+        """
+        return self._ask(command, *arguments)
 
     def request_enable(self, enable: bool) -> tuple[bool, str]:
         """Ask for OPERATION ENABLED (or to stop and disable); see DriveController's."""

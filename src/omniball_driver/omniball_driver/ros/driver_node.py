@@ -47,9 +47,10 @@ from omniball_common.ros.intra_process import IntraProcessPublisher, IntraProces
 from omniball_common.ros.parameters import DeclaredParameters
 from omniball_common.ros.process import run_nodes
 from omniball_driver.bus.connection import BusSettings, open_bus
-from omniball_driver.bus.embedded_simulator import EmbeddedSimulator, master_dictionary_file
-from omniball_driver.bus.socket_pair_bus import ReattachableSocketBus
+from omniball_driver.bus.embedded_simulator import (EmbeddedSimulator, Simulation,
+                                                    master_dictionary_file)
 from omniball_driver.control_process.proxy import ControlProcess
+from omniball_driver.control_process.remote_simulator import RemoteSimulator
 from omniball_driver.controller.drive_controller import DriveController
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.controller.speed_limit import RollerSpeedLimit
@@ -126,13 +127,12 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
         self._ground_truth: Publisher | None = None
         self._ground_truth_msg = Odometry()
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
-        self.simulator: EmbeddedSimulator | None = None
+        #: The embedded simulator: here, or in the control process (control_process).
+        self.simulator: EmbeddedSimulator | RemoteSimulator | None = None
         self._odometry_check: OdometryCheck | None = None
         #: The simulated robot's IMU (REP 145), while the embedded simulator runs.
         self._imu: ImuPublisher | None = None
         self.controller: DriveController | ControlProcess | None = None
-        #: The emulated drives' wire to the control process (control_process, simulated).
-        self._wire: ReattachableSocketBus | None = None
         IntraProcessSubscription(self, JointState, 'roller_setpoints', self._on_setpoints,
                                  QoSProfile(depth=10), intra_process)
         IntraProcessSubscription(self, JointState, 'feedforward_torque', self._on_torques,
@@ -170,13 +170,12 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
         p = self._params
         requested = BusSettings(p['can_interface'], p['can_channel'], p['can_bitrate'])
         bus = None
+        simulate = False
         self.fallback_reason = self._open_error = None
         if requested.interface == VIRTUAL_INTERFACE:
             self.get_logger().info('can_interface is virtual: running the embedded simulator')
-            description = self._make_simulator()
-            self.simulator.start()
+            simulate = True
         else:
-            description = str(requested)
             try:
                 bus = open_bus(requested)
             except BusUnavailable as error:
@@ -187,24 +186,24 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
                         'the drives are configured once it opens (fallback_to_sim is false)')
                 else:
                     self.fallback_reason = f'SIMULATED: no bus on {requested.channel} ({error})'
-                    description = self._make_simulator()
-                    # Said before the emulated drives boot and log it: why comes first.
-                    self.get_logger().warn(self._fallback_warning(
-                        f' (virtual CAN channel {self.simulator.channel})'))
-                    self._next_fallback_warning = time.monotonic() + SIMULATED_WARN_PERIOD
-                    self.simulator.start()
-        settings = dataclasses.replace(self._controller_settings(description), **overrides)
+                    simulate = True
         if p['control_process']:
             if bus is not None:
                 bus.shutdown()          # it opens: the control process opens its own
-            return ControlProcess(settings, None if self._wire else requested, self._wire,
-                                  self._on_feedback, self._publish_diagnostics)
-        if self.simulator is not None:
+            return self._control_process(requested, simulate, overrides)
+        description = str(requested)
+        if simulate:
+            self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config_from(p.values),
+                                               p['drive_eds'])
+            self.simulator.robot.set_floor(FloorLayout.from_values(p.values))
+            description = self._simulator_topics()
+            self.simulator.start()
             reopen = self.simulator.open_bus
             bus = reopen()
         else:
             def reopen():
                 return open_bus(requested)
+        settings = dataclasses.replace(self._controller_settings(description), **overrides)
         try:
             return DriveController(bus, reopen, settings, self._on_feedback)
         except DriverError as error:
@@ -213,20 +212,35 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
             return DriveController(bus, reopen, dataclasses.replace(settings, can_log_file=''),
                                    self._on_feedback)
 
+    def _control_process(self, requested: BusSettings, simulate: bool,
+                         overrides: dict[str, object]) -> ControlProcess:
+        """Return the controller in a process of its own, with the simulator if ``simulate``."""
+        p = self._params
+        simulation = None
+        description = str(requested)
+        if simulate:
+            simulation = Simulation(tuple(p['node_ids']), simulator_config_from(p.values),
+                                    tuple(p['drive_eds']), FloorLayout.from_values(p.values))
+            description = 'embedded simulator (in the control process)'
+        settings = dataclasses.replace(self._controller_settings(description), **overrides)
+        controller = ControlProcess(settings, None if simulate else requested, simulation,
+                                    self._on_feedback, self._publish_diagnostics)
+        if simulate:
+            self.simulator = RemoteSimulator(controller)
+            self._simulator_topics()
+        return controller
+
     def _fallback_warning(self, where: str = '') -> str:
         return (f'{self.fallback_reason}: the embedded simulator runs in place of the robot'
                 f'{where}; launch with sim:=false to wait for the bus, sim:=true to simulate '
                 'on purpose')
 
-    def _make_simulator(self) -> str:
-        """Make the embedded simulator, its drives not yet powered up (``simulator.start()``)."""
+    def _simulator_topics(self) -> str:
+        """Publish the simulator's truth and IMU, and say why it runs; return its description.
+
+        Before its drives are powered up: why the simulator runs is said first.
+        """
         p = self._params
-        if p['control_process']:
-            # The emulated drives stay here, where the simulator's topics and the tests
-            # reach them; the control process is plugged into the other end of this wire.
-            self._wire = ReattachableSocketBus('embedded simulator')
-        self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config_from(p.values),
-                                           p['drive_eds'], self._wire)
         # Published with each joint_states set (no timer of its own: one executor task per
         # SYNC, and truth and measurement share their instants).
         if self._ground_truth is None:
@@ -236,11 +250,14 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
         self._ground_truth_msg.child_frame_id = p['base_frame']
         self._odometry_check = OdometryCheck(self, self.simulator.robot.ground_truth,
                                              p['use_intra_process_comms'])
-        self.simulator.robot.set_floor(FloorLayout.from_values(p.values))
         # On a thread of its own, off the executor that takes the setpoints (up to 1 kHz):
         # a 200 Hz timer there delays them.
         self._imu = ImuPublisher(self, self.simulator.robot.imu_truth, p.values,
                                  on_thread=True)
+        if self.fallback_reason:
+            self.get_logger().warn(self._fallback_warning(
+                f' (virtual CAN channel {self.simulator.channel})'))
+            self._next_fallback_warning = time.monotonic() + SIMULATED_WARN_PERIOD
         return f'embedded simulator (virtual channel {self.simulator.channel})'
 
     def _controller_settings(self, description: str) -> ControllerSettings:
@@ -348,10 +365,10 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
             self._imu.destroy()
             self._imu = None
         if self.simulator is not None:
-            self.simulator.stop()
+            if isinstance(self.simulator, EmbeddedSimulator):
+                self.simulator.stop()   # the control process stopped its own
             self.simulator = None
             self._odometry_check = None
-            self._wire = None           # closed with the simulator's bus
 
     def stop_safely(self) -> None:
         """Stop the drives safely: what the process does at its end (SIGINT, SIGTERM)."""

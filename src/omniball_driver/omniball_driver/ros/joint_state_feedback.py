@@ -56,7 +56,10 @@ class FeedbackPublishing:
                 self._joint_states.publish(msg)
         # Built only for a listener: the truth is a test and demo aid, not for the robot.
         if self._ground_truth is not None and self._ground_truth.get_subscription_count():
+            now = self.simulator.robot.ground_truth() if self.simulator is not None else None
+            if now is None:
+                return                  # the simulator is gone, or has not started
             truth = self._ground_truth_msg
-            fill_odometry(truth, self.simulator.robot.ground_truth())
+            fill_odometry(truth, now)
             truth.header.stamp = self.get_clock().now().to_msg()
             self._ground_truth.publish(truth)
