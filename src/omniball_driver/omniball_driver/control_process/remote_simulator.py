@@ -61,7 +61,7 @@ class RemoteSimulator:
     It starts and stops with each control process.
     """
 
-    channel = 'the control process\'s own'
+    channel = 'in the control process'
 
     def __init__(self, controller: ControlProcess) -> None:
         self.robot = RemoteRobot(controller)
