@@ -342,15 +342,9 @@ def main(argv: list[str] | None = None) -> int:
                         help='first wait (up to 10 min) for the 1-minute load average to '
                         'fall below LOAD, so that other work on the machine does not '
                         'show in the figures')
-    parser.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
-                        help='a parameter for every node of every suite this run starts (as '
-                        '-p does), e.g. control_process:=false; repeatable')
+    suite.add_run_parameter_option(parser)
     args = parser.parse_args(argv)
-    for assignment in args.set:
-        name, separator, value = assignment.partition(':=')
-        if not separator or not name:
-            parser.error(f'--set {assignment!r}: expected NAME:=VALUE')
-        suite.RUN_PARAMETERS[name] = value
+    suite.take_run_parameters(parser, args.set)
     names = tuple(name.strip() for name in args.only.split(',') if name.strip())
     unknown = set(names) - set(SCENARIOS)
     if unknown:

@@ -62,7 +62,7 @@ from omniball_sim.physics.platform_simulator import PlatformSimulator
 from omniball_sim.robot.parameters import simulator_config_from
 
 from benchmarks.ros_probe import REPO, DomainLease
-from benchmarks.suite import Layout, Suite
+from benchmarks.suite import Layout, Suite, add_run_parameter_option, take_run_parameters
 
 VENV_BIN = Path(sys.executable).parent
 PLANT_FILE = REPO / 'src/omniball_sim/config/plant_table1_friction.yaml'
@@ -494,7 +494,9 @@ def main() -> int:
                         help='also the lockstep run with the drives in the other velocity mode')
     parser.add_argument('--fit-speed', action='store_true',
                         help='only time the fit of a 10-minute 100 Hz bag')
+    add_run_parameter_option(parser)
     options = parser.parse_args()
+    take_run_parameters(parser, options.set)
     if options.fit_speed:
         options.workdir.mkdir(parents=True, exist_ok=True)
         speed = fit_speed(options.workdir)

@@ -10,6 +10,7 @@ bus is in-process, so the emulated drives always live in the driver's process.
 
 from __future__ import annotations
 
+import argparse
 import signal
 import subprocess
 import sys
@@ -27,9 +28,27 @@ from omniball_driver.shared_config import shared_config_path
 from benchmarks.ros_probe import REPO, DomainLease, Probe
 
 VENV_BIN = Path(sys.executable).parent
-#: Parameters every suite of this run gets (``python -m benchmarks --set name:=value``),
-#: under those a scenario sets itself.
+#: Parameters every suite of this run gets (``--set name:=value``), under those a scenario
+#: sets itself.
 RUN_PARAMETERS: dict[str, str] = {}
+
+
+def add_run_parameter_option(parser: argparse.ArgumentParser) -> None:
+    """Give a benchmark's command line ``--set NAME:=VALUE`` (repeatable)."""
+    parser.add_argument('--set', action='append', default=[], metavar='NAME:=VALUE',
+                        help='a parameter for every node of every suite this run starts (as '
+                        '-p does), e.g. control_process:=true; repeatable')
+
+
+def take_run_parameters(parser: argparse.ArgumentParser, assignments: list[str]) -> None:
+    """Put each ``NAME:=VALUE`` into :data:`RUN_PARAMETERS`."""
+    for assignment in assignments:
+        name, separator, value = assignment.partition(':=')
+        if not separator or not name:
+            parser.error(f'--set {assignment!r}: expected NAME:=VALUE')
+        RUN_PARAMETERS[name] = value
+
+
 STOP_TIMEOUT = 15.0
 
 

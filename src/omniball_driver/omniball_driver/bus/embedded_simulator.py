@@ -21,12 +21,14 @@ import can
 
 from omniball_sim.firmware.eds_files import GENERIC, resolve_drive_eds
 from omniball_sim.physics.floor_features import FloorLayout
-from omniball_sim.physics.simulator_records import SimulatorConfig
+from omniball_sim.physics.simulator_records import GroundTruth, SimulatorConfig
 from omniball_sim.robot.virtual_robot import VirtualRobot
 
 _instances = itertools.count(1)
 #: The ``drive_eds`` entry of the generic dictionary.
 GENERIC_DICTIONARY = GENERIC
+__all__ = ['GENERIC_DICTIONARY', 'EmbeddedSimulator', 'GroundTruth', 'Simulation',
+           'drive_eds_file', 'master_dictionary_file']
 
 
 def drive_eds_file(entry: str) -> str:

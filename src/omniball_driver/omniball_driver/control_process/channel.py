@@ -23,8 +23,9 @@ import time
 from multiprocessing.connection import Connection
 from typing import Callable, Sequence
 
+from omniball_common.thread_names import show_to_os
 from omniball_driver.bus.connection import BusSettings
-from omniball_driver.bus.embedded_simulator import Simulation
+from omniball_driver.bus.embedded_simulator import GroundTruth, Simulation
 from omniball_driver.control_process.shared_rings import SetpointKind, SharedRings
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.controller.status import Feedback
@@ -44,11 +45,15 @@ class ControlChannel:
     :param wake_in: write end of the setpoint wake-up pipe.
     :param wake_out: read end of the feedback wake-up pipe.
     :param log: this side's end of the socket the control process sends its log records on.
+    :param on_feedback: called with each feedback set, on the relay thread.
+    :param on_truth: called with each ground truth of the embedded simulator in it, before
+        the feedback set of the same SYNC.
     """
 
     def __init__(self, process: subprocess.Popen, commands: Connection, rings: SharedRings,
                  wake_in: int, wake_out: int, log: socket.socket,
-                 on_feedback: Callable[[Feedback], None] | None) -> None:
+                 on_feedback: Callable[[Feedback], None] | None,
+                 on_truth: Callable[[GroundTruth], None] | None = None) -> None:
         self.process = process
         self.started = time.monotonic()
         self._commands = commands
@@ -57,15 +62,18 @@ class ControlChannel:
         self._wake_out = wake_out
         self._log = log
         self._on_feedback = on_feedback
+        self._on_truth = on_truth
         self._requests = itertools.count()
         self._reader = threading.Thread(target=self._relay, name='control-process-relay',
                                         daemon=True)
         self._reader.start()
+        show_to_os(self._reader)
 
     @classmethod
     def spawn(cls, settings: ControllerSettings, bus: BusSettings | None,
               simulation: Simulation | None,
-              on_feedback: Callable[[Feedback], None] | None = None) -> ControlChannel:
+              on_feedback: Callable[[Feedback], None] | None = None,
+              on_truth: Callable[[GroundTruth], None] | None = None) -> ControlChannel:
         """Start a control process on ``bus``, or on the embedded ``simulation`` it runs."""
         joints = len(settings.node_ids)
         rings = SharedRings.create(joints)
@@ -91,7 +99,7 @@ class ControlChannel:
         commands.send((settings, bus, simulation))
         logger.info('control process %d started', process.pid)
         return cls(process, commands, rings, wake_in_write, wake_out_read, log_ours,
-                   on_feedback)
+                   on_feedback, on_truth)
 
     def put(self, kind: SetpointKind, values: Sequence[float | None]) -> None:
         """Write a setpoint record and wake the intake (one writer at a time)."""
@@ -154,6 +162,9 @@ class ControlChannel:
             if self._wake_out in ready:
                 if not os.read(self._wake_out, 4096):
                     sources.remove(self._wake_out)
+                truths = self._rings.truth.take()
+                if truths and self._on_truth is not None:
+                    self._on_truth(SharedRings.truth_of(truths[-1]))
                 for record in self._rings.feedback.take():
                     if self._on_feedback is not None:
                         self._on_feedback(SharedRings.feedback_of(record))

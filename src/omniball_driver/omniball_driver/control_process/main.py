@@ -44,7 +44,7 @@ from omniball_driver.errors import BusUnavailable, DriverError
 logger = logging.getLogger('omniball_driver.control_process')
 
 #: What driver_node may ask of the emulated robot here (VirtualRobot's methods).
-SIMULATOR_COMMANDS = frozenset({'ground_truth', 'imu_truth', 'set_floor', 'set_platform'})
+SIMULATOR_COMMANDS = frozenset({'imu_truth', 'set_floor', 'set_platform'})
 #: What the process writes to stderr where the ROS side cannot take it.
 LOG_FORMAT = '[%(levelname)s] [%(created).9f] [control process %(process)d]: %(message)s'
 
@@ -177,6 +177,10 @@ class ControlSide:
 
     def _on_feedback(self, feedback) -> None:
         self._rings.put_feedback(feedback)
+        if self.simulator is not None:
+            # The truth of the same instant rides along: driver_node publishes it with the
+            # set and compares odometry with it, without asking for it.
+            self._rings.put_truth(self.simulator.robot.ground_truth())
         try:
             os.write(self._wake_out, b'\0')
         except BlockingIOError:

@@ -31,7 +31,7 @@ import time
 from typing import Callable, Sequence
 
 from omniball_driver.bus.connection import Backoff, BusSettings
-from omniball_driver.bus.embedded_simulator import Simulation
+from omniball_driver.bus.embedded_simulator import GroundTruth, Simulation
 from omniball_driver.bus.statistics import JitterSummary
 from omniball_driver.control_process.channel import ANSWER_TIMEOUT, ControlChannel
 from omniball_driver.control_process.shared_rings import SetpointKind
@@ -99,6 +99,8 @@ class ControlProcess:
         self.restarts = 0
         self.last_end: str | None = None
         self._last_status: ControllerStatus | None = None
+        #: The embedded simulator's ground truth at the last SYNC (None before the first).
+        self.ground_truth: GroundTruth | None = None
         self._stopped = False
 
     # -- lifecycle -------------------------------------------------------------------------
@@ -126,7 +128,11 @@ class ControlProcess:
         logger.info('control process stopped')
 
     def _spawn(self, settings: ControllerSettings) -> ControlChannel:
-        return ControlChannel.spawn(settings, self._bus, self._simulation, self._deliver)
+        return ControlChannel.spawn(settings, self._bus, self._simulation, self._deliver,
+                                    self._keep_truth)
+
+    def _keep_truth(self, truth: GroundTruth) -> None:
+        self.ground_truth = truth
 
     def _deliver(self, feedback: Feedback) -> None:
         feedback = dataclasses.replace(feedback, sync=feedback.sync + self._sync_base)
@@ -221,7 +227,7 @@ class ControlProcess:
     def ask_simulator(self, command: str, *arguments: object) -> object:
         """Return what the emulated robot in the control process answers to ``command``.
 
-        One of ``ground_truth``, ``imu_truth``, ``set_floor``, ``set_platform``.
+        One of ``imu_truth``, ``set_floor``, ``set_platform``.
 
         :raises RuntimeError: why there is no answer.
         """

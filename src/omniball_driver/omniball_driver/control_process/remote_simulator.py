@@ -1,9 +1,11 @@
 """The embedded simulator in the control process, as driver_node sees it from its own.
 
 driver_node publishes the simulator's ground truth and IMU and compares odometry with the
-truth; with ``control_process`` true the emulated robot runs in the control process, and
-this asks it over the command connection. While no control process answers (between one
-ending and the next starting) there is no truth: None, as from a robot powered down.
+truth; with ``control_process`` true the emulated robot runs in the control process. Its
+ground truth comes with each feedback set; the IMU's truth, wanted only while /imu has a
+reader, and changes of the floor go over the command connection. While no control process
+answers (between one ending and the next starting) there is no IMU truth: None, as from a
+robot powered down.
 """
 
 from __future__ import annotations
@@ -31,8 +33,8 @@ class RemoteRobot:
             return None
 
     def ground_truth(self):
-        """Return the ground truth brought up to now, or None without a control process."""
-        return self._ask('ground_truth')
+        """Return the ground truth at the last SYNC (it comes with each feedback set)."""
+        return self._controller.ground_truth
 
     def imu_truth(self):
         """Return what the IMU measures from, or None without a control process."""

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Sequence
 
+from omniball_driver.bus.embedded_simulator import GroundTruth
 from omniball_driver.controller.status import Feedback, JointFeedback
 
 _SEQUENCE = struct.Struct('<Q')
@@ -103,6 +104,11 @@ def _setpoint_record(joints: int) -> struct.Struct:
     return struct.Struct('<BBd' + 'd' * joints)
 
 
+#: The embedded simulator's ground truth at a SYNC: time, pose, twist, roller speeds,
+#: slipping, ball stuck, traction margin (GroundTruth's fields in order).
+_TRUTH_RECORD = struct.Struct('<7d2d??d')
+
+
 def _feedback_record(joints: int) -> struct.Struct:
     # SYNC count, SYNC time, then per joint: present, node id, position, velocity, effort.
     return struct.Struct('<Qd' + 'BBddd' * joints)
@@ -110,7 +116,7 @@ def _feedback_record(joints: int) -> struct.Struct:
 
 @dataclass
 class SharedRings:
-    """The two rings of one control process, over one memfd.
+    """The rings of one control process, over one memfd: setpoints, feedback, ground truth.
 
     :param fd: the memfd (the control process is handed it; close both sides to free it).
     """
@@ -119,6 +125,7 @@ class SharedRings:
     joints: int
     setpoints: SharedRing
     feedback: SharedRing
+    truth: SharedRing
     _memory: mmap.mmap
 
     @classmethod
@@ -132,15 +139,16 @@ class SharedRings:
     def attach(cls, fd: int, joints: int) -> SharedRings:
         """Map a memfd made by :meth:`create` (the control process)."""
         memory = mmap.mmap(fd, cls._size(joints))
-        setpoint = _setpoint_record(joints)
+        setpoint, feedback = _setpoint_record(joints), _feedback_record(joints)
+        truth_at = SharedRing.size(setpoint) + SharedRing.size(feedback)
         return cls(fd, joints, SharedRing(memory, 0, setpoint),
-                   SharedRing(memory, SharedRing.size(setpoint), _feedback_record(joints)),
-                   memory)
+                   SharedRing(memory, SharedRing.size(setpoint), feedback),
+                   SharedRing(memory, truth_at, _TRUTH_RECORD), memory)
 
     @staticmethod
     def _size(joints: int) -> int:
         return (SharedRing.size(_setpoint_record(joints))
-                + SharedRing.size(_feedback_record(joints)))
+                + SharedRing.size(_feedback_record(joints)) + SharedRing.size(_TRUTH_RECORD))
 
     def close(self) -> None:
         """Unmap and close this side's descriptor."""
@@ -179,3 +187,15 @@ class SharedRings:
             joints.append(JointFeedback(node_id, position, velocity, effort) if present
                           else None)
         return Feedback(sync, tuple(joints), sync_time)
+
+    # -- ground truth ---------------------------------------------------------------------
+    def put_truth(self, truth: GroundTruth) -> None:
+        self.truth.put(truth.time, truth.x, truth.y, truth.yaw, truth.vx, truth.vy,
+                       truth.yaw_rate, *truth.roller_speeds, truth.slipping, truth.ball_stuck,
+                       truth.traction_margin)
+
+    @staticmethod
+    def truth_of(record: tuple) -> GroundTruth:
+        time, x, y, yaw, vx, vy, yaw_rate, roller_1, roller_2, slipping, stuck, margin = record
+        return GroundTruth(time, x, y, yaw, vx, vy, yaw_rate, (roller_1, roller_2), slipping,
+                           stuck, margin)
