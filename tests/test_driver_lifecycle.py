@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import uuid
 
+import psutil
+
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 from rcl_interfaces.msg import Log
@@ -140,5 +142,36 @@ def test_enable_fails_naming_the_next_transition_from_each_state(ros):
         assert not response.success and response.message == (
             'inactive (lifecycle): activate the node next (`ros2 lifecycle set /driver_node '
             'activate`)')
+    finally:
+        node.stop_safely()
+
+
+def test_transitions_succeed_with_the_controller_in_a_process_of_its_own(ros):
+    node = managed_driver(ros, Parameter('can_interface', value='virtual'),
+                          Parameter('control_process', value=True))
+    probe = Probe(ros)
+    log = Inbox(probe.node, Log, '/rosout', ROSOUT_QOS)
+    lifecycle = Lifecycle(probe)
+    try:
+        assert lifecycle.change(Transition.TRANSITION_CONFIGURE)
+        pid = node.controller.pid
+        with Stream(lambda: probe.setpoint(SPEED, SPEED)):
+            probe.joint_states.wait_for(lambda m: len(m) > 20, TIMEOUT, 'joint_states')
+            assert at_rest(probe.speeds())                   # configured, not enabled
+            assert lifecycle.change(Transition.TRANSITION_ACTIVATE)
+            probe.joint_states.wait_for(lambda m: bool(m) and near([SPEED] * 2, 0.1)(
+                list(m[-1].velocity)), TIMEOUT, 'rollers at the setpoint')
+            assert lifecycle.change(Transition.TRANSITION_DEACTIVATE)
+            count = len(probe.joint_states)
+            probe.joint_states.wait_for(lambda m: len(m) > count + 20 and at_rest(
+                list(m[-1].velocity)), TIMEOUT, 'joint_states at rest, still coming')
+        # cleanup ends the control process, its simulator with it; the control process's
+        # log reached /rosout under the node's name.
+        assert lifecycle.change(Transition.TRANSITION_CLEANUP)
+        assert not [p for p in psutil.Process().children(recursive=True) if p.pid == pid]
+        log.wait_for(lambda m: any(entry.name == 'driver_node' and 'stopped: node 0x01 SWITCH '
+                                   'ON DISABLED, node 0x02 SWITCH ON DISABLED; bus closed'
+                                   in entry.msg for entry in m),
+                     TIMEOUT, 'the control process\'s shutdown in /rosout')
     finally:
         node.stop_safely()

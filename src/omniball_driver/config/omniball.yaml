@@ -30,6 +30,7 @@
     rated_torque: 0.12          # N·m at the motor shaft (0x6076)
     can_log_file: ""            # .log .asc .blf .csv; empty: off
     fallback_to_sim: true       # no bus → embedded simulator, loudly (sim:=auto; false: wait for it)
+    control_process: false      # true: bus, control loop and simulator in a process of their own
     setpoint_timeout: 0.5       # s
     enable_on_start: true       # enable once both drives are up after start-up
     auto_enable: false          # after a fault or lost drive: wait for ~/enable

@@ -43,18 +43,18 @@ class RemoteRobot:
     def set_floor(self, layout) -> None:
         """Lay the obstacle and the patch, here and for each later control process."""
         self._controller.keep_for_the_next(floor=layout)
-        try:
-            self._controller.ask_simulator('set_floor', layout)
-        except RuntimeError as error:
-            logger.warning('floor not changed: %s', error)
+        self._change('set_floor', layout, 'floor')
 
     def set_platform(self, platform) -> None:
         """Change the platform parameters (slope, masses), for each later one too."""
         self._controller.keep_for_the_next(platform=platform)
+        self._change('set_platform', platform, 'platform')
+
+    def _change(self, command: str, value: object, what: str) -> None:
         try:
-            self._controller.ask_simulator('set_platform', platform)
+            self._controller.ask_simulator(command, value)
         except RuntimeError as error:
-            logger.warning('platform not changed: %s', error)
+            logger.warning('%s not changed in the running simulator: %s', what, error)
 
 
 class RemoteSimulator:
