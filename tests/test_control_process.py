@@ -19,6 +19,7 @@ from pathlib import Path
 
 import can
 import psutil
+import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 from reliability_cases import bound
@@ -200,3 +201,20 @@ def test_driver_node_reports_a_killed_control_process_and_starts_another(ros):
     node.stop_safely()
     assert control_processes() == []
     assert shared_memory() == before
+
+
+def test_a_request_the_simulator_cannot_take_is_refused_with_its_reason():
+    controller = ControlProcess(ControllerSettings(DriveUnits(), node_ids=(1, 2)), None,
+                                SIMULATION)
+    controller.start()
+    try:
+        wait_for(lambda: controller.status().drives[0].link.value == 'operational', TIMEOUT,
+                 'drive 1 configured')
+        pid = controller.pid
+        with pytest.raises(RuntimeError, match='refused set_floor'):
+            controller.ask_simulator('set_floor', 'no floor layout')
+        # The control process goes on: the same one answers.
+        assert controller.status().drives[0].link.value == 'operational'
+        assert controller.pid == pid and controller.restarts == 0
+    finally:
+        controller.stop()

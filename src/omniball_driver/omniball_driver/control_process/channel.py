@@ -120,6 +120,8 @@ class ControlChannel:
             deadline = time.monotonic() + ANSWER_TIMEOUT
             while self._commands.poll(max(0.0, deadline - time.monotonic())):
                 answered, answer = self._commands.recv()
+                if answered == request and isinstance(answer, Exception):
+                    raise RuntimeError(f'control process refused {command[0]}: {answer}')
                 if answered == request:
                     return answer
         except (OSError, EOFError) as error:

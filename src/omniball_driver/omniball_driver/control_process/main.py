@@ -146,7 +146,10 @@ class ControlSide:
             elif command == 'reset_faults':
                 answer = self.controller.reset_faults()
             elif self.simulator is not None and command in SIMULATOR_COMMANDS:
-                answer = getattr(self.simulator.robot, command)(*arguments)
+                try:
+                    answer = getattr(self.simulator.robot, command)(*arguments)
+                except Exception as error:  # noqa: BLE001 - a bad request must not end it
+                    answer = error
             else:
                 answer = ValueError(f'unknown command {command!r}')
             try:

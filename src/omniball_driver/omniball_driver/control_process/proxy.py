@@ -9,7 +9,8 @@ waits for.
 
 Setpoints go into a shared ring and a byte down a pipe wakes the control process's intake;
 feedback sets come back through the other ring, a byte up the other pipe waking this side's
-feedback thread, which hands each set to ``on_feedback``. Status and the enable and fault
+relay thread (:class:`~omniball_driver.control_process.channel.ControlChannel`), which
+hands each set to ``on_feedback``. Status and the enable and fault
 reset commands are requests on a command connection, answered within
 :data:`ANSWER_TIMEOUT`. Nothing here waits on a lock the control process can hold.
 
@@ -63,7 +64,7 @@ class ControlProcess:
     :param bus: the bus the control process opens, or None on the embedded simulator.
     :param simulation: the embedded simulator the control process runs, or None on a bus.
         It lives and ends with each control process: the next one starts a new one.
-    :param on_feedback: called with each TPDO set, on this side's feedback thread. Their
+    :param on_feedback: called with each TPDO set, on this side's relay thread. Their
         SYNC numbers go on across restarts (each control process counts from 0).
     :param on_change: called when a control process ends unasked and when the next one
         starts (from the watch thread), so that diagnostics can say so at once.

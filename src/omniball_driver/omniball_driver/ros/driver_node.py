@@ -21,7 +21,8 @@ at the roller) and /diagnostics once a second, and on the embedded simulator onl
 ``sim/ground_truth`` and the simulated IMU on ``imu`` at ``imu_rate``; services
 ``~/enable`` (std_srvs/SetBool) and ``~/reset_faults`` (std_srvs/Trigger). Names are
 relative, so namespaces and remapping apply. CAN work runs on the controller's threads:
-no callback here waits for the bus.
+no callback here waits for the bus. With ``control_process`` true those threads, and the
+embedded simulator, run in a process of their own (``omniball_driver.control_process``).
 
 ``max_roller_speed``, the frames and the embedded simulator's floor may change at run time;
 the bus and drive configuration is read once at start, and a change is refused.
@@ -169,8 +170,7 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
     def _build_controller(self, overrides: dict[str, object]) -> DriveController | ControlProcess:
         p = self._params
         requested = BusSettings(p['can_interface'], p['can_channel'], p['can_bitrate'])
-        bus = None
-        simulate = False
+        bus, simulate = None, False
         self.fallback_reason = self._open_error = None
         if requested.interface == VIRTUAL_INTERFACE:
             self.get_logger().info('can_interface is virtual: running the embedded simulator')
@@ -216,8 +216,7 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
                          overrides: dict[str, object]) -> ControlProcess:
         """Return the controller in a process of its own, with the simulator if ``simulate``."""
         p = self._params
-        simulation = None
-        description = str(requested)
+        simulation, description = None, str(requested)
         if simulate:
             simulation = Simulation(tuple(p['node_ids']), simulator_config_from(p.values),
                                     tuple(p['drive_eds']), FloorLayout.from_values(p.values))
