@@ -15,7 +15,7 @@ import struct
 from pathlib import Path
 
 from benchmarks import stats
-from benchmarks.can_log import read_frames, sync_times
+from benchmarks.can_log import Frame, read_frames, sync_times
 from benchmarks.latency import analyse, step_twists
 from benchmarks.ros_probe import load_tests_module
 from benchmarks.suite import Layout, suite_on_own_domain
@@ -30,6 +30,13 @@ LOAD_MARGIN = 120.0
 
 #: control_thread_priority of each run: an ordinary thread, then SCHED_FIFO 50.
 PRIORITIES = (0, 50)
+
+
+def master_loss_emcys(frames: list[Frame]) -> list[Frame]:
+    """Return the EMCYs of a lost master (0x8130, 0x8250) the drives sent."""
+    return [f for f in frames if not f.transmitted and f.can_id in
+            {cia301.EMCY_BASE + n for n in NODE_IDS} and len(f.data) == 8 and
+            struct.unpack_from('<H', f.data)[0] in MASTER_LOSS]
 
 
 def run(seconds: float, workdir: Path) -> dict[str, object]:
@@ -51,9 +58,7 @@ def run_once(seconds: float, priority: int, workdir: Path) -> dict[str, object]:
     start, end = twists[0].time, twists[-1].time
     syncs = [t for t in sync_times(frames) if start <= t <= end]
     deviations = [1e3 * abs(b - a - 1.0 / CONTROL_RATE) for a, b in zip(syncs, syncs[1:])]
-    losses = [f for f in frames if not f.transmitted and f.can_id in
-              {cia301.EMCY_BASE + n for n in NODE_IDS} and len(f.data) == 8 and
-              struct.unpack_from('<H', f.data)[0] in MASTER_LOSS]
+    losses = master_loss_emcys(frames)
     return {'workers': workers, 'load_seconds': seconds, 'priority': priority,
             'false_master_loss_emcys': len(losses),
             'sync_jitter_ms': stats.summary(deviations), 'samples_ms': deviations,

@@ -13,7 +13,6 @@ false stop; the joint_states samples stamped at or before the sample before them
 
 from __future__ import annotations
 
-import struct
 import threading
 import time
 from pathlib import Path
@@ -25,9 +24,8 @@ from sensor_msgs.msg import JointState
 
 from benchmarks.can_log import read_frames, sync_times
 from benchmarks.ros_probe import DomainLease, Probe, load_tests_module, publish_twist, wait_until
-from benchmarks.stress import LOAD_MARGIN, MASTER_LOSS, NODE_IDS
+from benchmarks.stress import LOAD_MARGIN, master_loss_emcys
 from benchmarks.suite import Layout, Suite
-from omniball_common import cia301
 
 ROBOTS = ('robot1', 'robot2')
 SPEEDS = (0.10, 0.12)
@@ -119,9 +117,7 @@ def run(seconds: float, workdir: Path, parameters: dict[str, object] | None = No
         frames = read_frames(logs[robot])
         syncs = [t for t in sync_times(frames) if start <= t <= end]
         periods = [b - a for a, b in zip(syncs, syncs[1:])]
-        losses = [f for f in frames if not f.transmitted and f.can_id in
-                  {cia301.EMCY_BASE + n for n in NODE_IDS} and len(f.data) == 8 and
-                  struct.unpack_from('<H', f.data)[0] in MASTER_LOSS]
+        losses = master_loss_emcys(frames)
         stamps = robots.stamps[robot]
         output = (workdir / f'{robot}-driver_node.out').read_text(errors='replace')
         results['robots'][robot] = {

@@ -120,10 +120,11 @@ class ControlChannel:
             deadline = time.monotonic() + ANSWER_TIMEOUT
             while self._commands.poll(max(0.0, deadline - time.monotonic())):
                 answered, answer = self._commands.recv()
-                if answered == request and isinstance(answer, Exception):
+                if answered != request:
+                    continue            # the late answer to a request that timed out
+                if isinstance(answer, Exception):
                     raise RuntimeError(f'control process refused {command[0]}: {answer}')
-                if answered == request:
-                    return answer
+                return answer
         except (OSError, EOFError) as error:
             raise RuntimeError(f'control process unreachable: {error}') from error
         raise RuntimeError(f'control process {self.process.pid} did not answer in '

@@ -38,8 +38,8 @@ from omniball_common.thread_names import SWITCH_INTERVAL, show_to_os
 from omniball_driver.bus.connection import BusSettings, open_bus
 from omniball_driver.bus.embedded_simulator import EmbeddedSimulator
 from omniball_driver.control_process.shared_rings import SetpointKind, SharedRings
-from omniball_driver.controller.drive_controller import DriveController
-from omniball_driver.errors import BusUnavailable, DriverError
+from omniball_driver.controller.drive_controller import drive_controller
+from omniball_driver.errors import BusUnavailable
 
 logger = logging.getLogger('omniball_driver.control_process')
 
@@ -96,13 +96,7 @@ class ControlSide:
             bus, reopen = self.simulator.open_bus(), self.simulator.open_bus
         else:
             bus, reopen = self._bus(bus_settings)
-        try:
-            self.controller = DriveController(bus, reopen, settings, self._on_feedback)
-        except DriverError as error:
-            # Only the CAN log can fail here: drive without it rather than not at all.
-            logger.error('%s; running without a CAN log', error)
-            self.controller = DriveController(
-                bus, reopen, dataclasses.replace(settings, can_log_file=''), self._on_feedback)
+        self.controller = drive_controller(bus, reopen, settings, self._on_feedback)
         self._intake = threading.Thread(target=self._take_setpoints, name='setpoint-intake',
                                         daemon=True)
 

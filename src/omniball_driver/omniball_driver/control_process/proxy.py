@@ -36,6 +36,7 @@ from omniball_driver.bus.embedded_simulator import GroundTruth, Simulation
 from omniball_driver.bus.statistics import JitterSummary
 from omniball_driver.control_process.channel import ANSWER_TIMEOUT, ControlChannel
 from omniball_driver.control_process.shared_rings import SetpointKind
+from omniball_driver.controller.control_loop import check_setpoints
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.controller.status import (BusStatus, ControllerStatus, DriveStatus,
                                                Feedback, LinkState)
@@ -200,10 +201,7 @@ class ControlProcess:
         self._put(SetpointKind.REFUSED, [None] * self._joints)
 
     def _put(self, kind: SetpointKind, values: Sequence[float | None]) -> None:
-        if len(values) != self._joints:
-            raise ValueError(f'expected {self._joints} values, got {len(values)}')
-        if any(value is not None and not math.isfinite(value) for value in values):
-            raise ValueError(f'non-finite setpoint in {list(values)}')
+        check_setpoints(values, self._joints)
         with self._setpoint_lock:
             if self._child is not None:     # else none runs: its successor starts from zero
                 self._child.put(kind, values)

@@ -62,6 +62,17 @@ STALL_TOLERANCE = 0.05
 Frames = tuple[Link, tuple[int, int] | None, int | None]
 
 
+def check_setpoints(values: Sequence[float | None], count: int) -> None:
+    """Refuse setpoints of another count than the drives', or one not finite.
+
+    :raises ValueError: naming what is wrong.
+    """
+    if len(values) != count:
+        raise ValueError(f'expected {count} values, got {len(values)}')
+    if any(value is not None and not math.isfinite(value) for value in values):
+        raise ValueError(f'non-finite setpoint in {list(values)}')
+
+
 class ControlLoop:
     """The control thread.
 
@@ -119,10 +130,7 @@ class ControlLoop:
         :param now: the monotonic time of the call (now if None).
         :raises ValueError: for a wrong count or a non-finite value (nothing is changed).
         """
-        if len(values) != len(self._table.drives):
-            raise ValueError(f'expected {len(self._table.drives)} values, got {len(values)}')
-        if any(value is not None and not math.isfinite(value) for value in values):
-            raise ValueError(f'non-finite setpoint in {list(values)}')
+        check_setpoints(values, len(self._table.drives))
         if now is None:
             now = time.monotonic()
         with self._table.lock:

@@ -21,6 +21,7 @@ never waiting for the bus; ``start`` and ``stop`` run on the caller's thread.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from typing import Callable, Sequence
@@ -34,6 +35,7 @@ from omniball_driver.controller.status import ControllerStatus, Feedback
 from omniball_driver.controller.supervisor import DriveSupervisor
 from omniball_driver.drive.dictionary import drive_dictionary
 from omniball_driver.drive.link import DriveLink
+from omniball_driver.errors import DriverError
 # UNWATCHED is what driver_node's diagnostics say of a drive that cannot watch the master.
 from omniball_driver.bus.observed_network import ObservedNetwork
 from omniball_driver.controller.drive_table import UNWATCHED, DriveRecord, DriveTable
@@ -41,7 +43,7 @@ from omniball_driver.controller.feedback_assembly import FeedbackAssembly
 from omniball_driver.controller.stop_policy import StopPolicy
 from omniball_driver.controller.watchdogs import Watchdogs
 
-__all__ = ['UNWATCHED', 'DriveController']
+__all__ = ['UNWATCHED', 'DriveController', 'drive_controller']
 
 logger = logging.getLogger(__name__)
 
@@ -192,3 +194,16 @@ class DriveController:
                 self._health.status(now), self._policy.enable_wanted,
                 self._table.all_enabled(), self._policy.stop_reason,
                 self._watchdogs.setpoint_timeouts, self._loop.priority)
+
+
+def drive_controller(bus: can.BusABC | None, reopen: Callable[[], can.BusABC],
+                     settings: ControllerSettings,
+                     on_feedback: Callable[[Feedback], None] | None = None) -> DriveController:
+    """Return a DriveController, without its CAN log if that cannot be opened (said why)."""
+    try:
+        return DriveController(bus, reopen, settings, on_feedback)
+    except DriverError as error:
+        # Only the CAN log can fail here: drive without it rather than not at all.
+        logger.error('%s; running without a CAN log', error)
+        return DriveController(bus, reopen, dataclasses.replace(settings, can_log_file=''),
+                               on_feedback)

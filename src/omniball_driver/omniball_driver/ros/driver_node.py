@@ -52,11 +52,11 @@ from omniball_driver.bus.embedded_simulator import (EmbeddedSimulator, Simulatio
                                                     master_dictionary_file)
 from omniball_driver.control_process.proxy import ControlProcess
 from omniball_driver.control_process.remote_simulator import RemoteSimulator
-from omniball_driver.controller.drive_controller import DriveController
+from omniball_driver.controller.drive_controller import DriveController, drive_controller
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.controller.speed_limit import RollerSpeedLimit
 from omniball_driver.drive.units import DriveUnits
-from omniball_driver.errors import BusUnavailable, DriverError
+from omniball_driver.errors import BusUnavailable
 from omniball_driver.ros.driver_diagnostics import (bus_status, control_process_status,
                                                     drive_status, marked)
 from omniball_driver.ros.driver_parameters import DRIVER_PARAMETERS, cross_check
@@ -196,7 +196,8 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
             self.simulator = EmbeddedSimulator(p['node_ids'], simulator_config_from(p.values),
                                                p['drive_eds'])
             self.simulator.robot.set_floor(FloorLayout.from_values(p.values))
-            description = self._simulator_topics()
+            self._simulator_topics()
+            description = f'embedded simulator (virtual channel {self.simulator.channel})'
             self.simulator.start()
             reopen = self.simulator.open_bus
             bus = reopen()
@@ -204,13 +205,7 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
             def reopen():
                 return open_bus(requested)
         settings = dataclasses.replace(self._controller_settings(description), **overrides)
-        try:
-            return DriveController(bus, reopen, settings, self._on_feedback)
-        except DriverError as error:
-            # Only the CAN log can fail here: drive without it rather than not at all.
-            self.get_logger().error(f'{error}; running without a CAN log')
-            return DriveController(bus, reopen, dataclasses.replace(settings, can_log_file=''),
-                                   self._on_feedback)
+        return drive_controller(bus, reopen, settings, self._on_feedback)
 
     def _control_process(self, requested: BusSettings, simulate: bool,
                          overrides: dict[str, object]) -> ControlProcess:
@@ -234,8 +229,8 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
                 f'{where}; launch with sim:=false to wait for the bus, sim:=true to simulate '
                 'on purpose')
 
-    def _simulator_topics(self) -> str:
-        """Publish the simulator's truth and IMU, and say why it runs; return its description.
+    def _simulator_topics(self) -> None:
+        """Publish the simulator's truth and IMU, and say why it runs.
 
         Before its drives are powered up: why the simulator runs is said first.
         """
@@ -257,7 +252,6 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
             self.get_logger().warn(self._fallback_warning(
                 f' (virtual CAN channel {self.simulator.channel})'))
             self._next_fallback_warning = time.monotonic() + SIMULATED_WARN_PERIOD
-        return f'embedded simulator (virtual channel {self.simulator.channel})'
 
     def _controller_settings(self, description: str) -> ControllerSettings:
         p = self._params
