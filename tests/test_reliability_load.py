@@ -157,12 +157,17 @@ def rollers_at_rest_after(watch: Watch, switched: float, timeout: float = 5.0) -
     By the stamp of the joint_states that first said so (its arrival can lag: reliable
     repairs).
     """
+    seen: list = []
+
     def rest() -> bool:
         last = watch.joint_states.last()
-        return (last is not None and published_at(last) > switched
-                and list(last.name) == JOINTS and at_rest(list(last.velocity)))
+        if (last is not None and published_at(last) > switched
+                and list(last.name) == JOINTS and at_rest(list(last.velocity))):
+            seen.append(last)
+        return bool(seen)
     wait_for(rest, timeout, 'rollers at rest', watch.joint_states.arrived)
-    return published_at(watch.joint_states.last()) - switched
+    # The set that said so, not whatever came after it.
+    return published_at(seen[0]) - switched
 
 
 def check_service(watch: Watch, start: float, end: float, record_property) -> None:
@@ -244,7 +249,11 @@ def test_setpoints_at_1khz_succeed_for_half_a_minute_without_backlog(ros, record
             # RPDO1 115 bits each and RPDO2 75), 200/s more RPDO1s add 4.6 %; one RPDO1 per
             # setpoint (1 kHz × 2 × 115 bits) would add 23 %.
             assert float(bus['bus load [%]']) < 20.0, bus
-            speeds = watch.joint_states.last().velocity
+            # A set a late TPDO left incomplete goes out without that joint (by design):
+            # the speeds are those of the last set with both.
+            complete = [m for m in watch.joint_states.since(end - 1.0) if list(m.name) == JOINTS]
+            assert complete, 'no joint_states with both joints in the last second'
+            speeds = complete[-1].velocity
             assert abs(speeds[0] - 5.0) < 0.2 and abs(speeds[1] + 5.0) < 0.2, speeds
             switched = flood.switch(lambda: JointState(name=JOINTS, velocity=[0.0, 0.0]))
             rest = rollers_at_rest_after(watch, switched)
