@@ -9,15 +9,16 @@ import math
 import struct
 import time
 
+import can
 import pytest
 
-from omniball_common.cia402 import State
+from omniball_common.cia402 import State, state_from_statusword
 from omniball_driver.ros.driver_node import DriverNode
 from omniball_driver.shared_config import shared_config_path
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
 from omniball_sim.firmware.position_counter import wrap_int32
 from omniball_sim.robot.malformed_frames import frames_towards_drives
-from sim_support import TIMEOUT, enable, make_rig, send_rpdo1, tpdo1
+from sim_support import ENABLE_SEQUENCE, TIMEOUT, enable, make_rig, send_rpdo1, tpdo1
 from support import REPO, FrameRecorder, wait_for
 
 #: 1 rad/s at the roller in increments/s at the motor: 4 × 4096 / 2π.
@@ -78,6 +79,56 @@ def test_position_succeeds_wrapping_at_int32_like_a_real_counter(rig):
     position = struct.unpack('<ih', bytes(msg.data))[0]
     assert -2 ** 31 <= position < -2 ** 31 + 200000
     assert wrap_int32(2 ** 31) == -2 ** 31 and wrap_int32(-2 ** 31 - 1) == 2 ** 31 - 1
+
+
+def _sync(rig, hold: float = 0.0) -> tuple[float, can.Message, can.Message]:
+    """Send one SYNC; return its send time (wall clock) and drive 1's TPDO1 and TPDO2 for it.
+
+    ``hold`` [s]: the drives' thread is kept from reading the SYNC this long after it went
+    out (the delay being modelled: a reader descheduled or waiting for the GIL).
+    """
+    with rig.robot.locked():
+        start = time.monotonic()
+        before = time.time()
+        rig.master_bus().send(can.Message(arbitration_id=0x80, data=b'', is_extended_id=False))
+        sent = (before + time.time()) / 2
+        time.sleep(hold)
+    # No SYNC producer runs, so the first TPDOs from here on answer this SYNC.
+    return (sent, rig.frames.wait_for(0x181, since=start, what='TPDO1 of the SYNC'),
+            rig.frames.wait_for(0x281, since=start, what='TPDO2 of the SYNC'))
+
+
+def test_a_sync_read_late_succeeds_sampling_the_roller_when_it_was_on_the_bus():
+    # A drive latches its feedback as the SYNC crosses the wire, whatever its firmware is
+    # busy with; the emulated drives, read late by their thread, integrate the physics to
+    # the frame's stamp first. The roller turns at 100000 increments/s: a sample 40 ms late
+    # would put 4000 increments more between two SYNCs than their send times say.
+    rig = make_rig('late-sync')
+    try:
+        node = rig.nodes[1]
+        node.sdo[0x6060].raw = 3
+        node.rpdo.read()
+        node.tpdo.read()
+        node.nmt.state = 'OPERATIONAL'
+        rig.frames.wait_for(0x701, lambda m: m.data[0] == 0x05, what='OPERATIONAL')
+        for controlword in ENABLE_SEQUENCE:
+            send_rpdo1(node, controlword, 100000)
+            _sync(rig)
+        deadline = time.monotonic() + TIMEOUT
+        while True:
+            _, status, _ = _sync(rig)
+            if abs(tpdo1(status)[1] - 100000) <= 1:
+                break
+            assert time.monotonic() < deadline, 'roller never settled at 100000 increments/s'
+        assert state_from_statusword(tpdo1(status)[0]) is State.OPERATION_ENABLED
+        first, _, sample = _sync(rig)
+        second, _, late_sample = _sync(rig, hold=0.04)
+        turned = struct.unpack('<ih', bytes(late_sample.data))[0] - \
+            struct.unpack('<ih', bytes(sample.data))[0]
+        # The PI holds the speed within 1 increment/s; the send times are known to a few µs.
+        assert turned == pytest.approx(100000 * (second - first), abs=20)
+    finally:
+        rig.close()
 
 
 def test_power_loss_succeeds_with_the_motor_coasting_and_the_other_drive_running(rig):

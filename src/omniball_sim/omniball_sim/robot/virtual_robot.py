@@ -8,8 +8,11 @@
 
 Thread: one reads the bus and, every ``service_period``, lets time pass for the drives
 (ramps, master-loss deadlines, event timers) when nothing is left to read. Each frame and
-each tick advance the physics to the present in fixed ``physics_step`` steps under one lock,
-so a frame meets the drives in the state of its arrival time. Frames come first, as a
+each tick advance the physics in fixed ``physics_step`` steps under one lock: a tick to the
+present, a frame to the time it was on the bus (its timestamp), so that it meets the drives
+in the state of that instant however late this thread reads it, as a drive's receive
+hardware latches it on the wire (a SYNC read 2 ms late would otherwise sample the feedback
+and start the period's line 2 ms late). Frames come first, as a
 drive's receive interrupt does: while the frames being read are older than
 ``RECEIVE_LAG_TOLERANCE`` (this process fell behind the bus), no deadline is judged, since
 the master's frames of that time are still in the queue.
@@ -293,10 +296,14 @@ class VirtualRobot:
             raise ValueError(f'no drive with node id {node_id}; have {self.node_ids}') from None
 
     # -- time -----------------------------------------------------------------------------
-    def _advance(self, now: float, check_deadlines: bool = False, exact: bool = False) -> None:
-        """Integrate the physics up to ``now`` in fixed steps.
+    def _advance(self, now: float, check_deadlines: bool = False, exact: bool = False,
+                 until: float | None = None) -> None:
+        """Integrate the physics up to ``until`` (default ``now``) in fixed steps.
 
-        ``exact``: and a last, shorter step to ``now`` itself, for a SYNC. The drives sample
+        Physics already past ``until`` (a tick ran while the frame waited to be read) stays
+        where it is: time never runs back.
+
+        ``exact``: and a last, shorter step to ``until`` itself, for a SYNC. The drives sample
         their feedback and start each period's line to the target at the SYNC, and their
         periods are measured from it: on the step grid, a SYNC 9.9 ms after the last would
         meet the drives 9 steps on, the line cut a tenth short of its target, an error of
@@ -318,14 +325,15 @@ class VirtualRobot:
             for drive in drives:
                 drive.skip_unobserved(unobserved, now)
         dt = self._physics_step
-        if now - self._physics_time > MAX_CATCH_UP:
+        until = now if until is None else until
+        if until - self._physics_time > MAX_CATCH_UP:
             logger.warning('simulation fell %.3f s behind; skipping ahead',
-                           now - self._physics_time)
-            self._physics_time = now - MAX_CATCH_UP
-        while self._physics_time + dt <= now:
+                           until - self._physics_time)
+            self._physics_time = until - MAX_CATCH_UP
+        while self._physics_time + dt <= until:
             self._step(drives, dt)
-        if exact and now - self._physics_time > SHORTEST_STEP:
-            self._step(drives, now - self._physics_time)
+        if exact and until - self._physics_time > SHORTEST_STEP:
+            self._step(drives, until - self._physics_time)
         if check_deadlines:
             for drive in drives:
                 drive.service(now)
@@ -369,9 +377,22 @@ class VirtualRobot:
             try:
                 now = time.monotonic()
                 self._advance(now, exact=any(msg.arbitration_id == drive.sync_cob_id
-                                             for drive in self._drives.values()))
+                                             for drive in self._drives.values()),
+                              until=_on_the_wire(msg, now))
                 route_frame(msg, self._drives, self._rejected, now)
             except Exception:  # noqa: BLE001 - the emulated drives must never stop listening
                 logger.exception('frame 0x%03X %s broke the simulation', msg.arbitration_id,
                                  bytes(msg.data).hex())
                 self._rejected[FrameFault.INVALID_CONTENT.value] += 1
+
+
+def _on_the_wire(msg: can.Message, now: float) -> float:
+    """Return when ``msg`` was on the bus, on the monotonic clock of ``now``.
+
+    python-can stamps frames with the wall clock (a virtual bus at its send, SocketCAN in
+    the kernel); one without a stamp, or stamped after ``now`` (the wall clock stepped),
+    counts as on the wire now.
+    """
+    if not msg.timestamp:
+        return now
+    return min(now, msg.timestamp - (time.time() - time.monotonic()))
