@@ -5,12 +5,17 @@ dynamics_node on one executor in one process) and one process per node (``cmd_ve
 ``driver_node``, ``dynamics_node``, as ``omniball.launch.py`` starts them); and for the
 latency, bringup with a Twist publisher in its process (``benchmarks.bringup_with_teleop``).
 The driver runs its embedded simulator (``can_interface:=virtual``): python-can's virtual
-bus is in-process, so the emulated drives always live in the driver's process.
+bus is in-process, so the emulated drives live in the driver's process. With ``--set
+can_interface:=omniball_local`` they run in a process of their own instead (``sim_node``,
+on a channel of that suite's own), as drives on a real bus do: the suite's figures then
+count no emulated drive.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import os
 import signal
 import subprocess
 import sys
@@ -28,6 +33,9 @@ from omniball_driver.shared_config import shared_config_path
 from benchmarks.ros_probe import REPO, DomainLease, Probe
 
 VENV_BIN = Path(sys.executable).parent
+#: The CAN interface between processes (omniball_driver.bus.unix_socket_bus).
+LOCAL_BUS = 'omniball_local'
+_channels = itertools.count()
 #: Parameters every suite of this run gets (``--set name:=value``), under those a scenario
 #: sets itself.
 RUN_PARAMETERS: dict[str, str] = {}
@@ -147,17 +155,28 @@ class Suite:
         self._prefix = f'{namespace}-' if namespace else ''
         self.processes: dict[str, subprocess.Popen] = {}
         self._outputs = {}
+        #: The emulated drives' process, when they are not the driver's (not counted).
+        self.drives: subprocess.Popen | None = None
+        if overrides['can_interface'] == LOCAL_BUS:
+            if 'can_channel' not in overrides:
+                arguments += ['-p', f'can_channel:=bench-{next(_channels)}-{os.getpid()}']
+            self.drives = self._start('sim_node', [str(VENV_BIN / 'sim_node'), *arguments], env)
         for name, command in COMMANDS[layout].items():
-            output = open(workdir / f'{self._prefix}{name}.out', 'w', encoding='utf-8')
-            self._outputs[name] = output
-            self.processes[name] = subprocess.Popen(
-                [*command, *arguments], env=env, cwd=REPO, stdout=output,
-                stderr=subprocess.STDOUT)
+            self.processes[name] = self._start(name, [*command, *arguments], env)
         self._handles = {name: psutil.Process(p.pid) for name, p in self.processes.items()}
         self._window_start: tuple[float, dict[str, float]] | None = None
 
+    def _start(self, name: str, command: list[str], env: dict[str, str]) -> subprocess.Popen:
+        output = open(self.workdir / f'{self._prefix}{name}.out', 'w', encoding='utf-8')
+        self._outputs[name] = output
+        return subprocess.Popen(command, env=env, cwd=REPO, stdout=output,
+                                stderr=subprocess.STDOUT)
+
+    def _everything(self) -> dict[str, subprocess.Popen]:
+        return {**self.processes, **({'sim_node': self.drives} if self.drives else {})}
+
     def alive(self) -> bool:
-        return all(process.poll() is None for process in self.processes.values())
+        return all(process.poll() is None for process in self._everything().values())
 
     # -- resources ------------------------------------------------------------------------
     def _cpu_seconds(self) -> dict[str, tuple[float, dict[int, float], float]]:
@@ -215,11 +234,14 @@ class Suite:
 
         Kill a process that hangs. Returns the exit codes.
         """
+        # The drives last, as a real bus's stay powered when the suite stops.
         for process in self.processes.values():
             if process.poll() is None:
                 process.send_signal(signal.SIGINT)
         codes = {}
-        for name, process in self.processes.items():
+        for name, process in self._everything().items():
+            if process is self.drives and process.poll() is None:
+                process.send_signal(signal.SIGINT)
             try:
                 codes[name] = process.wait(timeout=STOP_TIMEOUT)
             except subprocess.TimeoutExpired:
@@ -232,7 +254,7 @@ class Suite:
     def output_tail(self, lines: int = 20) -> str:
         """Return the last lines each process printed (for a failure report)."""
         text = []
-        for name in self.processes:
+        for name in self._everything():
             path = self.workdir / f'{self._prefix}{name}.out'
             content = path.read_text(encoding='utf-8', errors='replace').splitlines()
             text.append(f'--- {name}\n' + '\n'.join(content[-lines:]))

@@ -34,5 +34,9 @@ setup(
             'check_drives = omniball_driver.tools.check_drives:main',
             'robot_description = omniball_driver.tools.robot_description:main',
         ],
+        # can.Bus(interface='omniball_local'): a CAN bus between processes, without vcan.
+        'can.interface': [
+            'omniball_local = omniball_driver.bus.unix_socket_bus:UnixSocketBus',
+        ],
     },
 )
