@@ -359,11 +359,13 @@ def test_launch_sim_succeeds_choosing_bus_simulator_or_fallback(monkeypatch):
     assert declared['sim']['default_value'] == 'auto'
     assert declared['sim']['choices'] == ['auto', 'true', 'false']
     # auto: the bus, falling back loudly; true: the simulator's interface; false: the bus
-    # only. The channel is the launch's in each.
-    assert driver_overrides() == {'can_channel': 'can0', 'fallback_to_sim': True}
+    # only. The channel is the launch's in each; on a bus the controller is a process of
+    # its own, its control thread SCHED_FIFO 50 where allowed.
+    on_a_bus = {'control_process': True, 'control_thread_priority': 50}
+    assert driver_overrides() == {'can_channel': 'can0', 'fallback_to_sim': True, **on_a_bus}
     assert driver_overrides(sim='true') == {'can_channel': 'can0', 'can_interface': 'virtual'}
-    assert driver_overrides(sim='false', can_channel='can1') == {'can_channel': 'can1',
-                                                                 'fallback_to_sim': False}
+    assert driver_overrides(sim='false', can_channel='can1') == {
+        'can_channel': 'can1', 'fallback_to_sim': False, **on_a_bus}
 
 
 def test_multi_launch_succeeds_with_three_simulated_robots_and_no_channel(monkeypatch):

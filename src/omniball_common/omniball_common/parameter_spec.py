@@ -155,7 +155,9 @@ def frame_refusals(values: dict[str, Value]) -> list[Refusal]:
 #: The CAN bus of the two drives, as the driver opens it and the emulated drives sit on it.
 CAN_INTERFACE = ParameterSpec('can_interface', 'socketcan',
                               'python-can interface; virtual: an in-process channel (the '
-                              'driver runs its embedded simulator on one)')
+                              'driver runs its embedded simulator on one); omniball_local: '
+                              'a channel between processes of this machine, no vcan needed '
+                              '(driver_node and sim_node apart)')
 CAN_CHANNEL = ParameterSpec('can_channel', 'can0',
                             'python-can channel (a SocketCAN interface name: can0, vcan0)')
 CAN_BITRATE = ParameterSpec('can_bitrate', 1000000,

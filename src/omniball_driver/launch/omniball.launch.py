@@ -10,7 +10,9 @@
 ``sim`` says what the driver runs on: ``false`` the CAN bus only (no bus: ERROR, retried
 until it opens), ``true`` the embedded simulator on purpose, ``auto`` (the default) the bus,
 or the simulator when the bus does not open, loudly (a WARN every 10 s, every driver status
-WARN "SIMULATED: no bus on can0 (reason)"). Where robot_state_publisher is installed it
+WARN "SIMULATED: no bus on can0 (reason)"). On the bus (``auto``, ``false``) the driver's
+controller runs in a process of its own (``control_process``), its control thread at
+SCHED_FIFO 50 where allowed (``control_thread_priority``). Where robot_state_publisher is installed it
 runs too, with the robot description made from the same parameter file (roller and ball
 sizes, roller angle).
 
@@ -32,11 +34,17 @@ from omniball_driver.demo.slip_scenarios import SLIP_SCENARIOS
 from omniball_driver.tools.robot_description import Dimensions, robot_description
 
 #: The driver's parameters for each ``sim`` choice: ``true`` selects the simulator's
-#: interface; ``auto`` and ``false`` keep the bus, with or without the fallback.
+#: interface; ``auto`` and ``false`` keep the bus, with or without the fallback. On a bus
+#: the controller runs in a process of its own with its control thread at SCHED_FIFO 50
+#: where the system allows it (a WARN where not), as ros2_control's controller manager
+#: asks for its loop: measured with the drives apart from the driver, a stall of the
+#: node's process (0.33 s at start, twice in one bench) stopped them with the controller
+#: in it, and never with it apart (doc/benchmarks.md).
+ON_A_BUS = {'control_process': True, 'control_thread_priority': 50}
 SIM_OVERRIDES = {
-    'auto': {'fallback_to_sim': True},
+    'auto': {'fallback_to_sim': True, **ON_A_BUS},
     'true': {'can_interface': 'virtual'},
-    'false': {'fallback_to_sim': False},
+    'false': {'fallback_to_sim': False, **ON_A_BUS},
 }
 #: The driver as a managed node (``managed:=true``): brought up by lifecycle transitions.
 MANAGED_DRIVER = 'driver_lifecycle_node'
