@@ -12,9 +12,9 @@ until it opens), ``true`` the embedded simulator on purpose, ``auto`` (the defau
 or the simulator when the bus does not open, loudly (a WARN every 10 s, every driver status
 WARN "SIMULATED: no bus on can0 (reason)"). On the bus (``auto``, ``false``) the driver's
 controller runs in a process of its own (``control_process``), its control thread at
-SCHED_FIFO 50 where allowed (``control_thread_priority``). Where robot_state_publisher is installed it
-runs too, with the robot description made from the same parameter file (roller and ball
-sizes, roller angle).
+SCHED_FIFO 50 where allowed (``control_thread_priority``). Where robot_state_publisher is
+installed it runs too, with the robot description made from the same parameter file
+(roller and ball sizes, roller angle).
 
 ``slip`` (``none``, ``obstacle``, ``patch``) puts a wall or a low-friction patch on the
 simulator's floor, on the demo path's first leg, and turns on ``use_imu`` so that
