@@ -37,9 +37,10 @@ from omniball_driver.tools.robot_description import Dimensions, robot_descriptio
 #: interface; ``auto`` and ``false`` keep the bus, with or without the fallback. On a bus
 #: the controller runs in a process of its own with its control thread at SCHED_FIFO 50
 #: where the system allows it (a WARN where not), as ros2_control's controller manager
-#: asks for its loop: measured with the drives apart from the driver, a stall of the
-#: node's process (0.33 s at start, twice in one bench) stopped them with the controller
-#: in it, and never with it apart (doc/benchmarks.md).
+#: asks for its loop: measured with the drives apart from the driver, SYNC p99 0.14-0.22
+#: ms at 200 Hz, idle or loaded; with the priority but the controller in the node's
+#: process, the process stalled 0.33 s at start, twice in one bench, and the drives
+#: stopped (doc/benchmarks.md).
 ON_A_BUS = {'control_process': True, 'control_thread_priority': 50}
 SIM_OVERRIDES = {
     'auto': {'fallback_to_sim': True, **ON_A_BUS},
