@@ -39,7 +39,7 @@ from omniball_driver.tools.robot_description import Dimensions, robot_descriptio
 #: where the system allows it (a WARN where not), as ros2_control's controller manager
 #: asks for its loop: measured with the drives apart from the driver, SYNC p99 0.14-0.22
 #: ms at 200 Hz, idle or loaded; with the priority but the controller in the node's
-#: process, the process stalled 0.33 s at start, twice in one bench, and the drives
+#: process, the process stalled 0.33 s at start, twice in one bench of two, and the drives
 #: stopped (doc/benchmarks.md).
 ON_A_BUS = {'control_process': True, 'control_thread_priority': 50}
 SIM_OVERRIDES = {
