@@ -13,8 +13,13 @@ frame sent goes to every other socket there. Nothing leaves the machine.
 As on a CAN bus, the sender never waits for a receiver: a receiver that does not keep up
 loses the frames its socket has no room for (counted in :attr:`UnixSocketBus.dropped`),
 and a socket whose process died is removed by the first sender that finds nobody reading
-it. Each frame carries its send time on the wall clock, as SocketCAN's kernel stamp does,
-so a receiver's ``Message.timestamp`` says when the frame was on the bus, however late its
+it. The room is the kernel's: ``net.unix.max_dgram_qlen`` datagrams per socket (10 on a
+stock Linux, so a reader more than about ten frames behind loses the next ones, where a
+SocketCAN socket buffers hundreds); ``sysctl net.unix.max_dgram_qlen=512`` as root gives
+sockets created after it more.
+
+Each frame carries its send time on the wall clock, as SocketCAN's kernel stamp does, so a
+receiver's ``Message.timestamp`` says when the frame was on the bus, however late its
 reader got to it. Classic CAN frames only (no CAN FD).
 
 The interface is registered with python-can (entry point ``can.interface``) by this
@@ -25,6 +30,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import secrets
 import select
 import socket
 import struct
@@ -65,7 +71,9 @@ class UnixSocketBus(can.BusABC):
                 f'{INTERFACE} channel {name!r}: use letters, digits, -, _ and . only')
         self._folder = channel_folder(name)
         #: This bus's socket, one file of the channel's folder.
-        self.socket_path = self._folder / f'{os.getpid()}-{next(_numbers)}.sock'
+        # The random part: a process id of a dead process may come back, its file still there.
+        self.socket_path = (self._folder /
+                            f'{os.getpid()}-{next(_numbers)}-{secrets.token_hex(4)}.sock')
         try:
             self._folder.parent.mkdir(mode=0o700, exist_ok=True)
             self._folder.mkdir(mode=0o700, exist_ok=True)
