@@ -99,15 +99,19 @@ def tpdo1(msg: can.Message) -> tuple[int, int]:
     return struct.unpack('<Hi', bytes(msg.data))
 
 
-def operational(rig: Rig, node_id: int = 1) -> canopen.RemoteNode:
-    """Profile velocity mode, PDO configuration read back, NMT OPERATIONAL, SYNC running."""
+def operational(rig: Rig, node_id: int = 1, sync: bool = True) -> canopen.RemoteNode:
+    """Profile velocity mode, PDO configuration read back, NMT OPERATIONAL, SYNC running.
+
+    ``sync`` false: no SYNC producer is started (the test sends its own).
+    """
     node = rig.nodes[node_id]
     node.sdo[0x6060].raw = 3
     node.rpdo.read()
     node.tpdo.read()
     node.nmt.state = 'OPERATIONAL'
     rig.frames.wait_for(0x700 + node_id, lambda m: m.data[0] == 0x05, what='OPERATIONAL')
-    rig.start_sync()
+    if sync:
+        rig.start_sync()
     return node
 
 

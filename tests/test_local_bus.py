@@ -58,10 +58,15 @@ def test_driver_and_sim_node_succeed_driving_the_platform_across_processes(ros):
                     and abs(turned.velocity[1] + 5.0) < 0.03)
         wait_for(sideways, TIMEOUT, f'vy = {SIDEWAYS:.5f} m/s in sim_node\'s ground truth and '
                  'the rollers at ±5 rad/s in joint_states', truth.arrived)
-    finally:
         output = stop_process(driver)
-    assert driver.returncode == 0, output
-    # The drives outlive their master, as on a real bus; sim_node ends on its own SIGINT.
-    assert drives.poll() is None
-    output = stop_process(drives)
-    assert drives.returncode == 0, output
+        assert driver.returncode == 0, output
+        # The drives outlive their master, as on a real bus; sim_node ends on its own SIGINT.
+        assert drives.poll() is None
+        output = stop_process(drives)
+        assert drives.returncode == 0, output
+    finally:
+        # Whatever failed above, neither process is left running.
+        for process in (driver, drives):
+            if process.poll() is None:
+                process.kill()
+                process.wait()

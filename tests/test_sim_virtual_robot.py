@@ -18,7 +18,8 @@ from omniball_driver.shared_config import shared_config_path
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
 from omniball_sim.firmware.position_counter import wrap_int32
 from omniball_sim.robot.malformed_frames import frames_towards_drives
-from sim_support import ENABLE_SEQUENCE, TIMEOUT, enable, make_rig, send_rpdo1, tpdo1
+from sim_support import (ENABLE_SEQUENCE, TIMEOUT, enable, make_rig, operational, send_rpdo1,
+                         tpdo1)
 from support import REPO, FrameRecorder, wait_for
 
 #: 1 rad/s at the roller in increments/s at the motor: 4 × 4096 / 2π.
@@ -105,12 +106,7 @@ def test_a_sync_read_late_succeeds_sampling_the_roller_when_it_was_on_the_bus():
     # would put 4000 increments more between two SYNCs than their send times say.
     rig = make_rig('late-sync')
     try:
-        node = rig.nodes[1]
-        node.sdo[0x6060].raw = 3
-        node.rpdo.read()
-        node.tpdo.read()
-        node.nmt.state = 'OPERATIONAL'
-        rig.frames.wait_for(0x701, lambda m: m.data[0] == 0x05, what='OPERATIONAL')
+        node = operational(rig, 1, sync=False)
         for controlword in ENABLE_SEQUENCE:
             send_rpdo1(node, controlword, 100000)
             _sync(rig)
