@@ -260,3 +260,67 @@ def test_cycle_succeeds_handing_over_an_incomplete_set_before_the_next_sync(rig)
     rig.loop.cycle(1.01)
     sent = rig.sent()
     assert ('set', 1) in sent and sent.index(('set', 1)) < sent.index(('SYNC',))
+
+
+def feedforward(loop: ControlLoop, stamp: int, speed: float, line: float, hold: float,
+                now: float) -> None:
+    """Give both drives a setpoint of ``stamp``, then its hold and line torques.
+
+    In that order, as dynamics_node publishes them.
+    """
+    loop.set_setpoints([speed, speed], torque=False, now=now, stamp=stamp)
+    loop.set_hold_torques([hold, hold], stamp, now=now)
+    loop.set_setpoints([line, line], torque=True, now=now, stamp=stamp)
+
+
+def offset_at_sync(sent: list[tuple]) -> int:
+    """Return node 1's torque offset [‰] in force when the SYNC went out: the one it takes."""
+    offset = None
+    for frame in sent:
+        if frame == ('SYNC',):
+            return offset
+        if frame[:2] == ('RPDO', 1) and frame[3] is not None:
+            offset = frame[3]
+    raise AssertionError(f'no SYNC in {sent}')
+
+
+@pytest.mark.parametrize('interpolating', [True, False], ids=['cyclic_sync', 'profile'])
+def test_cycle_succeeds_sending_the_torque_of_the_line_the_sync_really_takes(interpolating):
+    rig = Rig()
+    for drive in rig.table.drives:
+        make_operational(drive, 1.0, State.OPERATION_ENABLED,
+                         drive_setup(interpolating=interpolating))
+    rig.policy.enable_wanted = True
+    rig.loop.cycle(1.0)                               # enabled from here on
+    rig.sent()
+    feedforward(rig.loop, 1_000, 1.0, line=0.10, hold=0.02, now=1.001)
+    rig.loop.cycle(1.01)                              # takes setpoint 1
+    # Its line torque as it came: 0.10 / 0.48 N·m = 208.3 → 208 ‰.
+    assert offset_at_sync(rig.sent()) == 208
+    # No setpoint before the next SYNC: the drive holds 1 rad/s. Interpolating, it gets the
+    # hold torque, 0.02 / 0.48 → 42 ‰; stepping, the line torque stays.
+    rig.loop.cycle(1.02)
+    assert offset_at_sync(rig.sent()) == (42 if interpolating else 208)
+    # Two setpoints before the next SYNC: the line runs from 1 to 3, 0.04 + (0.12 − 0.03) +
+    # (0.14 − 0.04) = 0.23 N·m → 479 ‰ (stepping: the newest, 0.14 → 292 ‰).
+    feedforward(rig.loop, 2_000, 1.2, line=0.12, hold=0.03, now=1.022)
+    feedforward(rig.loop, 3_000, 1.4, line=0.14, hold=0.04, now=1.028)
+    rig.loop.cycle(1.03)
+    assert offset_at_sync(rig.sent()) == (479 if interpolating else 292)
+    # One setpoint: its line torque as it came, 0.06 → 125 ‰.
+    feedforward(rig.loop, 4_000, 1.5, line=0.06, hold=0.05, now=1.032)
+    rig.loop.cycle(1.04)
+    assert offset_at_sync(rig.sent()) == 125
+
+
+def test_cycle_succeeds_sending_the_newest_line_torque_without_hold_torques(rig):
+    for drive in rig.table.drives:
+        make_operational(drive, 1.0, State.OPERATION_ENABLED, drive_setup(interpolating=True))
+    rig.policy.enable_wanted = True
+    rig.loop.cycle(1.0)
+    rig.loop.set_setpoints([1.0, 1.0], torque=False, now=1.001, stamp=1_000)
+    rig.loop.set_setpoints([0.10, 0.10], torque=True, now=1.001, stamp=1_000)
+    rig.loop.cycle(1.01)
+    rig.sent()
+    rig.loop.cycle(1.02)                              # held, but no hold torque known
+    assert offset_at_sync(rig.sent()) == 208

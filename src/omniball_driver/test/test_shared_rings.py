@@ -26,11 +26,11 @@ def rings():
 def test_records_arrive_once_each_in_the_order_written(rings):
     writer, reader = rings
     assert reader.setpoints.take() == []
-    writer.put_setpoints(SetpointKind.VELOCITY, [1.5, -2.0], 10.0)
+    writer.put_setpoints(SetpointKind.VELOCITY, [1.5, -2.0], 10.0, 1_700_000_000_123_456_789)
     writer.put_setpoints(SetpointKind.TORQUE, [None, 0.25], 10.5)
     taken = [SharedRings.setpoint_values(r) for r in reader.setpoints.take()]
-    assert taken == [(SetpointKind.VELOCITY, [1.5, -2.0], 10.0),
-                     (SetpointKind.TORQUE, [None, 0.25], 10.5)]
+    assert taken == [(SetpointKind.VELOCITY, [1.5, -2.0], 10.0, 1_700_000_000_123_456_789),
+                     (SetpointKind.TORQUE, [None, 0.25], 10.5, None)]
     assert reader.setpoints.take() == []
 
 

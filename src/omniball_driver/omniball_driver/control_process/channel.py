@@ -101,9 +101,10 @@ class ControlChannel:
         return cls(process, commands, rings, wake_in_write, wake_out_read, log_ours,
                    on_feedback, on_truth)
 
-    def put(self, kind: SetpointKind, values: Sequence[float | None]) -> None:
+    def put(self, kind: SetpointKind, values: Sequence[float | None],
+            stamp: int | None = None) -> None:
         """Write a setpoint record and wake the intake (one writer at a time)."""
-        self._rings.put_setpoints(kind, values, time.monotonic())
+        self._rings.put_setpoints(kind, values, time.monotonic(), stamp)
         try:
             os.write(self._wake_in, b'\0')
         except (BlockingIOError, OSError):

@@ -161,14 +161,17 @@ class ControlSide:
             if not woken:
                 return                  # the ROS side ended: the main thread stops the drives
             for record in self._rings.setpoints.take():
-                kind, values, written = SharedRings.setpoint_values(record)
+                kind, values, written, stamp = SharedRings.setpoint_values(record)
                 try:
                     if kind is SetpointKind.REFUSED:
                         self.controller.refuse_setpoints(now=written)
                     elif kind is SetpointKind.TORQUE:
-                        self.controller.set_torque_offsets(values, now=written)
+                        self.controller.set_torque_offsets(values, now=written, stamp=stamp)
+                    elif kind is SetpointKind.HOLD_TORQUE:
+                        self.controller.set_hold_torques(values, stamp, now=written)
                     else:
-                        self.controller.set_velocity_setpoints(values, now=written)
+                        self.controller.set_velocity_setpoints(values, now=written,
+                                                               stamp=stamp)
                 except ValueError as error:   # the ROS side checks them first: say so
                     logger.error('setpoint from shared memory refused: %s', error)
 

@@ -188,23 +188,30 @@ class ControlProcess:
             self._changed()
 
     # -- setpoints (any thread; never waits for the control process) ----------------------
-    def set_velocity_setpoints(self, speeds: Sequence[float | None]) -> None:
+    def set_velocity_setpoints(self, speeds: Sequence[float | None],
+                               stamp: int | None = None) -> None:
         """Roller speeds [rad/s] in joint order (None: unchanged); see DriveController's."""
-        self._put(SetpointKind.VELOCITY, speeds)
+        self._put(SetpointKind.VELOCITY, speeds, stamp)
 
-    def set_torque_offsets(self, torques: Sequence[float | None]) -> None:
+    def set_torque_offsets(self, torques: Sequence[float | None],
+                           stamp: int | None = None) -> None:
         """Feedforward roller torques [N·m] in joint order (None: unchanged)."""
-        self._put(SetpointKind.TORQUE, torques)
+        self._put(SetpointKind.TORQUE, torques, stamp)
+
+    def set_hold_torques(self, torques: Sequence[float | None], stamp: int | None) -> None:
+        """Torques [N·m] that hold the setpoint of ``stamp``; see DriveController's."""
+        self._put(SetpointKind.HOLD_TORQUE, torques, stamp)
 
     def refuse_setpoints(self) -> None:
         """Zero velocity and torque, and no torque offset until a velocity setpoint comes."""
         self._put(SetpointKind.REFUSED, [None] * self._joints)
 
-    def _put(self, kind: SetpointKind, values: Sequence[float | None]) -> None:
+    def _put(self, kind: SetpointKind, values: Sequence[float | None],
+             stamp: int | None = None) -> None:
         check_setpoints(values, self._joints)
         with self._setpoint_lock:
             if self._child is not None:     # else none runs: its successor starts from zero
-                self._child.put(kind, values)
+                self._child.put(kind, values, stamp)
 
     # -- commands -----------------------------------------------------------------------
     def _ask(self, *command: object) -> object:

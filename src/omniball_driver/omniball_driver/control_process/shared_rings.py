@@ -92,16 +92,18 @@ class SharedRing:
 
 
 class SetpointKind(IntEnum):
-    """What one setpoint record says: velocities, torques, or that a setpoint was refused."""
+    """What one setpoint record says: velocities, (line or hold) torques, or a refusal."""
 
     VELOCITY = 0
     TORQUE = 1
     REFUSED = 2
+    HOLD_TORQUE = 3
 
 
 def _setpoint_record(joints: int) -> struct.Struct:
-    # kind, mask of the joints given, the ROS side's monotonic time, one value per joint.
-    return struct.Struct('<BBd' + 'd' * joints)
+    # kind, mask of the joints given, the ROS side's monotonic time, the setpoint's stamp
+    # (0: none), one value per joint.
+    return struct.Struct('<BBdq' + 'd' * joints)
 
 
 #: The embedded simulator's ground truth at a SYNC: time, pose, twist, roller speeds,
@@ -156,17 +158,19 @@ class SharedRings:
         os.close(self.fd)
 
     # -- setpoints ------------------------------------------------------------------------
-    def put_setpoints(self, kind: int, values: Sequence[float | None], now: float) -> None:
+    def put_setpoints(self, kind: int, values: Sequence[float | None], now: float,
+                      stamp: int | None = None) -> None:
         mask = sum(1 << joint for joint, value in enumerate(values) if value is not None)
-        self.setpoints.put(kind, mask, now,
+        self.setpoints.put(kind, mask, now, stamp or 0,
                            *(0.0 if value is None else value for value in values))
 
     @staticmethod
-    def setpoint_values(record: tuple) -> tuple[SetpointKind, list[float | None], float]:
-        """Return (kind, values with None where not given, time) of a setpoint record."""
-        kind, mask, now, *values = record
+    def setpoint_values(record: tuple
+                        ) -> tuple[SetpointKind, list[float | None], float, int | None]:
+        """Return (kind, values with None where not given, time, stamp) of a record."""
+        kind, mask, now, stamp, *values = record
         given = [value if mask & (1 << joint) else None for joint, value in enumerate(values)]
-        return SetpointKind(kind), given, now
+        return SetpointKind(kind), given, now, stamp or None
 
     # -- feedback -------------------------------------------------------------------------
     def put_feedback(self, feedback: Feedback) -> None:

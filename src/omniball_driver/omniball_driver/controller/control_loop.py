@@ -10,7 +10,9 @@ thread's wake-up and its wait for the GIL while the caller (driver_node's execut
 with the callbacks that follow (doc/benchmarks.md has the Twist → RPDO1 latency both ways). The
 caller never waits for the bus: python-can's ``send`` without a timeout does not wait
 (SocketCAN fails at once when the interface's queue is full), and a failed send marks the
-bus failed as the cycle's does.
+bus failed as the cycle's does. The torque offset that goes with a target is the torque of
+the line the drive draws to it from the target it took at the last SYNC
+(:mod:`~omniball_driver.controller.line_torques`).
 
 A cycle later than its period by more than :data:`STALL_TOLERANCE` means this process
 stalled (a long garbage collection, a loaded machine), or only its control thread did: the
@@ -121,13 +123,15 @@ class ControlLoop:
 
     # -- setpoints (any thread; never waits for the bus) ----------------------------------
     def set_setpoints(self, values: Sequence[float | None], torque: bool,
-                      now: float | None = None) -> None:
-        """Set roller speeds [rad/s] or torques [N·m] in joint order (None: unchanged).
+                      now: float | None = None, stamp: int | None = None) -> None:
+        """Set roller speeds [rad/s] or line torques [N·m] in joint order (None: unchanged).
 
         They are sent at once where they change what a drive holds and the RPDO inhibit time
         allows (else the next cycle carries them).
 
         :param now: the monotonic time of the call (now if None).
+        :param stamp: the velocity setpoint's stamp [ns], or that of the setpoint a torque
+            is for; None if it had none (:mod:`~omniball_driver.controller.line_torques`).
         :raises ValueError: for a wrong count or a non-finite value (nothing is changed).
         """
         check_setpoints(values, len(self._table.drives))
@@ -142,13 +146,34 @@ class ControlLoop:
                 if torque:
                     drive.torque_setpoint, drive.torque_time = value, now
                     drive.torque_pending = True
+                    drive.lines.torque(stamp, line=value)
                 else:
                     drive.velocity_setpoint, drive.velocity_time = value, now
+                    drive.velocity_stamp = stamp
+                    drive.lines.setpoint(stamp)
                     drive.velocity_pending = True
                     drive.setpoint_since_stop = True
                     if drive.velocity_refused:
                         drive.velocity_refused = False
                         drive.torque_fresh_from = now
+        self._send_now(now)
+
+    def set_hold_torques(self, values: Sequence[float | None], stamp: int | None,
+                         now: float | None = None) -> None:
+        """Set the torques [N·m] that hold the speeds of the setpoint of ``stamp``.
+
+        They change what goes out only through the lines they complete.
+
+        :raises ValueError: for a wrong count or a non-finite value (nothing is changed).
+        """
+        check_setpoints(values, len(self._table.drives))
+        if now is None:
+            now = time.monotonic()
+        with self._table.lock:
+            for drive, value in zip(self._table.drives, values):
+                if value is not None:
+                    drive.lines.torque(stamp, hold=value)
+                    drive.torque_pending = True
         self._send_now(now)
 
     def refuse_setpoints(self, now: float | None = None) -> None:
@@ -163,6 +188,8 @@ class ControlLoop:
             for drive in self._table.drives:
                 drive.velocity_setpoint = drive.torque_setpoint = 0.0
                 drive.velocity_time = drive.torque_time = now
+                drive.velocity_stamp = None
+                drive.lines.clear()
                 drive.velocity_pending = drive.torque_pending = True
                 drive.velocity_refused = True
         self._send_now(now)
@@ -230,6 +257,7 @@ class ControlLoop:
                 for link, velocity, torque_offset in frames:
                     drive = self._table.by_id(link.node_id)
                     drive.sent_rpdo1, drive.sent_rpdo2 = velocity, torque_offset
+                    drive.taken_stamp = drive.commanded_stamp
                 self._policy.note_cycle()
                 partial = self._feedback.next_sync(now)
                 heartbeat_due = now >= self._next_master_heartbeat
@@ -238,11 +266,11 @@ class ControlLoop:
             # The set the last SYNC left incomplete goes out before the next SYNC does: once
             # that is sent, the set it completes on the bus thread could overtake this one.
             self._feedback.deliver(partial)
-            transmitted = self._transmit(frames, lost)
+            # The SYNC goes out under the send lock too: a setpoint sent between this
+            # cycle's RPDOs and its SYNC would be the target taken, not the one recorded.
+            transmitted = self._transmit(frames, lost) and self._transmit_sync()
         if transmitted:
             try:
-                self._network.sync.transmit()
-                self._health.sync_jitter.record(time.monotonic())
                 if heartbeat_due:
                     # The master is heard the same way by every drive: its heartbeat, and
                     # a guard request for each life-guarded one (guard time = this period).
@@ -252,6 +280,16 @@ class ControlLoop:
                         drive.link.send_guard_request()
             except (can.CanError, OSError, RuntimeError) as error:
                 self._health.failed(f'send failed: {error}')
+
+    def _transmit_sync(self) -> bool:
+        """Send SYNC and record its period; return False if the bus refused it."""
+        try:
+            self._network.sync.transmit()
+        except (can.CanError, OSError, RuntimeError) as error:
+            self._health.failed(f'send failed: {error}')
+            return False
+        self._health.sync_jitter.record(time.monotonic())
+        return True
 
     def _excuse_stall(self, now: float) -> None:
         """Measure the time since the last cycle (lock held).

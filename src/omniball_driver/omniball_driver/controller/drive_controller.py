@@ -141,16 +141,18 @@ class DriveController:
 
     # -- commands (any thread; never waits for the bus) ------------------------------------
     def set_velocity_setpoints(self, speeds: Sequence[float | None],
-                               now: float | None = None) -> None:
+                               now: float | None = None, stamp: int | None = None) -> None:
         """Roller speeds [rad/s] in joint order (None: unchanged); sent at once.
 
         Speeds beyond a drive's INTEGER32 target velocity are scaled down together.
 
         :param now: when the setpoint was given (``time.monotonic``; now if None): its age
             counts from then.
+        :param stamp: the setpoint's stamp [ns] (None: it had none), by which its
+            feedforward torques name it.
         :raises ValueError: for a non-finite speed (nothing is changed then).
         """
-        self._loop.set_setpoints(speeds, torque=False, now=now)
+        self._loop.set_setpoints(speeds, torque=False, now=now, stamp=stamp)
 
     def refuse_setpoints(self, now: float | None = None) -> None:
         """Handle a refused velocity setpoint.
@@ -161,12 +163,26 @@ class DriveController:
         self._loop.refuse_setpoints(now)
 
     def set_torque_offsets(self, torques: Sequence[float | None],
-                           now: float | None = None) -> None:
+                           now: float | None = None, stamp: int | None = None) -> None:
         """Feedforward roller torques [N·m] in joint order (None: unchanged); sent at once.
+
+        Each is the torque of the line to the setpoint of ``stamp`` from the one before it
+        (None: a torque of no setpoint, such as a zero).
 
         :raises ValueError: for a non-finite torque (nothing is changed then).
         """
-        self._loop.set_setpoints(torques, torque=True, now=now)
+        self._loop.set_setpoints(torques, torque=True, now=now, stamp=stamp)
+
+    def set_hold_torques(self, torques: Sequence[float | None], stamp: int | None,
+                         now: float | None = None) -> None:
+        """Roller torques [N·m] that hold the speeds of the setpoint of ``stamp``.
+
+        With them the torque offset of a SYNC whose line is not the setpoint's own (a late
+        setpoint) is composed (:mod:`~omniball_driver.controller.line_torques`).
+
+        :raises ValueError: for a non-finite torque (nothing is changed then).
+        """
+        self._loop.set_hold_torques(torques, stamp, now=now)
 
     def request_enable(self, enable: bool) -> tuple[bool, str]:
         """Ask for OPERATION ENABLED (or to stop and disable); the steps follow cycle by cycle.

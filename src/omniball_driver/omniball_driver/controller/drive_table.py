@@ -22,6 +22,7 @@ from typing import Protocol
 
 from omniball_common.cia402 import State, state_from_statusword
 from omniball_driver.bus.connection import Backoff
+from omniball_driver.controller.line_torques import LineTorques
 from omniball_driver.controller.settings import ControllerSettings
 from omniball_driver.controller.status import DriveStatus, LinkState
 from omniball_driver.drive.capabilities import MasterWatch
@@ -119,6 +120,13 @@ class DriveRecord:
         self.torque_time = 0.0
         self.velocity_command = 0.0
         self.torque_command = 0.0
+        #: The stamp [ns] of the velocity setpoint (None: it had none); of the one commanded
+        #: now (None: zero commanded); of the one the drive took at the last SYNC.
+        self.velocity_stamp: int | None = None
+        self.commanded_stamp: int | None = None
+        self.taken_stamp: int | None = None
+        #: Each recent setpoint's feedforward, of which the torque of a SYNC's line is made.
+        self.lines = LineTorques()
         self.velocity_sent = -math.inf
         self.torque_sent = -math.inf
         self.velocity_pending = False
@@ -154,6 +162,19 @@ class DriveRecord:
         """Configured without any way to notice a dead master."""
         return self.setup is not None and self.setup.master_watch is MasterWatch.NONE
 
+    def line_torque(self) -> float:
+        """Return the torque offset [N·m] for the target commanded now (lock held).
+
+        An interpolating drive's is that of the line from the target it took at the last
+        SYNC (:mod:`~omniball_driver.controller.line_torques`); otherwise, or where a part
+        of that is unknown, the newest torque setpoint.
+        """
+        if self.setup is not None and self.setup.interpolating:
+            composed = self.lines.offset(self.taken_stamp, self.commanded_stamp)
+            if composed is not None:
+                return composed
+        return self.torque_setpoint
+
     def heard(self, now: float) -> None:
         """Record that the drive was heard from at ``now``.
 
@@ -174,6 +195,7 @@ class DriveRecord:
         self.unwrapper.rebase()
         self.velocity_command = self.torque_command = 0.0
         self.sent_rpdo1 = self.sent_rpdo2 = None
+        self.taken_stamp = None
 
     # -- the link-state machine: every change of ``state`` goes through these (lock held).
     # UNCONFIGURED / LOST --start_configuring--> CONFIGURING --take_setup--> OPERATIONAL;

@@ -90,18 +90,23 @@ class StopPolicy:
         """Return the (velocity [rad/s], torque [N·m]) a drive is commanded this moment.
 
         Lock held. ``target`` is this moment's :meth:`target`, whose turn to OPERATION
-        ENABLED at ``now`` is noted here.
+        ENABLED at ``now`` is noted here; so is the stamp of the setpoint commanded, in
+        ``drive.commanded_stamp``.
         """
         if target is Target.OPERATION_ENABLED and self._last_target is not target:
             self.enabled_at = now
         self._last_target = target
+        drive.commanded_stamp = None
         if target is not Target.OPERATION_ENABLED or not self._table.all_enabled():
             return 0.0, 0.0
-        velocity = drive.velocity_setpoint if drive.velocity_time >= self.enabled_at else 0.0
+        current = drive.velocity_time >= self.enabled_at
+        if current:
+            drive.commanded_stamp = drive.velocity_stamp
+        velocity = drive.velocity_setpoint if current else 0.0
         fresh_torque = drive.torque_time >= max(self.enabled_at, drive.torque_fresh_from)
-        torque = (drive.torque_setpoint if fresh_torque and not drive.velocity_refused
-                  else 0.0)
-        return velocity, torque
+        if not fresh_torque or drive.velocity_refused:
+            return velocity, 0.0
+        return velocity, drive.line_torque()
 
     def note_cycle(self) -> None:
         """Once every drive runs as wanted again, the stop reason is history.

@@ -79,6 +79,8 @@ class DriveSetup:
     :param features: feature → how it works on this drive (diagnostics).
     :param warnings: one line per degradation, logged once at configuration.
     :param degraded: the features that work otherwise than DESIGN §4 has them.
+    :param interpolating: it runs cyclic synchronous velocity: it goes to each target in a
+        line over the SYNC period (profile velocity: each target a step).
     """
 
     rpdo1: PdoLayout
@@ -92,6 +94,7 @@ class DriveSetup:
     features: dict[str, str]
     warnings: tuple[str, ...]
     degraded: tuple[str, ...]
+    interpolating: bool = False
 
     def carries(self, index: int) -> bool:
         """Return whether the object comes in a TPDO."""
@@ -151,7 +154,8 @@ class DriveConfiguration:
             logger.warning('%s', warning)
         return DriveSetup(capabilities.rpdo1, capabilities.tpdo1, rpdo2, tpdo2, rated, watch,
                           guard_time, heartbeat, dict(self._features), tuple(self._warnings),
-                          tuple(self._degraded))
+                          tuple(self._degraded),
+                          interpolating=mode == cia402.CYCLIC_SYNC_VELOCITY_MODE)
 
     # -- SDO --------------------------------------------------------------------------------
     def _entry(self, index: int, subindex: int):

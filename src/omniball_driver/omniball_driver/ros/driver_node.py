@@ -15,9 +15,10 @@ virtual CAN channel; the driver code is the same either way. When the bus cannot
   (reason)``, the bus is retried with back-off, and the drives are configured and enabled
   once it opens.
 
-Subscribes ``roller_setpoints`` (velocity) and ``feedforward_torque`` (effort), JointState
-matched by joint name; publishes ``joint_states`` once per SYNC (position, velocity, effort
-at the roller) and /diagnostics once a second, and on the embedded simulator only also
+Subscribes ``roller_setpoints`` (velocity), ``feedforward_torque`` and
+``feedforward_hold_torque`` (effort), JointState matched by joint name; publishes
+``joint_states`` once per SYNC (position, velocity, effort at the roller) and /diagnostics
+once a second, and on the embedded simulator only also
 ``sim/ground_truth`` and the simulated IMU on ``imu`` at ``imu_rate``; services
 ``~/enable`` (std_srvs/SetBool) and ``~/reset_faults`` (std_srvs/Trigger). Names are
 relative, so namespaces and remapping apply. CAN work runs on the controller's threads:
@@ -100,7 +101,7 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
         p = self._params
         self._units = DriveUnits(p['encoder_increments_per_rev'], p['gear_ratio'],
                                  p['rated_torque'])
-        self._rejected = {(topic, reason): 0 for topic in ('setpoints', 'torques')
+        self._rejected = {(topic, reason): 0 for topic in ('setpoints', 'torques', 'hold torques')
                           for reason in Rejected}
         #: When each (topic, reason) was last logged (monotonic): throttled apart, so that
         #: one kind of refusal cannot hide another in the log.
@@ -138,6 +139,8 @@ class DriverEndpoints(SetpointIntake, FeedbackPublishing):
                                  QoSProfile(depth=10), intra_process)
         IntraProcessSubscription(self, JointState, 'feedforward_torque', self._on_torques,
                                  QoSProfile(depth=10), intra_process)
+        IntraProcessSubscription(self, JointState, 'feedforward_hold_torque',
+                                 self._on_hold_torques, QoSProfile(depth=10), intra_process)
         self.create_service(SetBool, '~/enable', self._on_enable)
         self.create_service(Trigger, '~/reset_faults', self._on_reset_faults)
         self.create_timer(1.0, self._publish_diagnostics)

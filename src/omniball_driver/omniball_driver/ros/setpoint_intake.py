@@ -1,4 +1,11 @@
-"""driver_node's intake of roller_setpoints and feedforward_torque: checked, then commanded.
+"""driver_node's intake of roller_setpoints and the feedforward: checked, then commanded.
+
+The feedforward is two topics of dynamics_node's, both stamped with their setpoint's stamp:
+``feedforward_torque`` (the torque of the line to that setpoint) and
+``feedforward_hold_torque`` (the torque that holds its speed), of which the controller makes
+the torque of the line each SYNC really takes
+(:mod:`~omniball_driver.controller.line_torques`). Without the second, the newest line
+torque goes out, as it did before.
 
 Each JointState message is taken by the one rule of every node
 (:func:`~omniball_common.joint_message.joint_values`); what it refuses, and a speed no node
@@ -25,9 +32,10 @@ class Rejected(Enum):
     """Why a setpoint or torque message is refused (each counted in /diagnostics).
 
     A refused setpoint zeroes the velocity and torque commands, and no torque offset goes
-    out until a setpoint is accepted again; a refused torque zeroes the torque offsets only
-    (a bad feedforward need not stop the robot). MALFORMED is any shape that
-    :func:`~omniball_common.joint_message.joint_values` refuses (the log line names it).
+    out until a setpoint is accepted again; a refused (line or hold) torque zeroes the
+    torque offsets only (a bad feedforward need not stop the robot). MALFORMED is any shape
+    that :func:`~omniball_common.joint_message.joint_values` refuses (the log line names
+    it).
     """
 
     NON_FINITE = 'non-finite'
@@ -87,7 +95,8 @@ class SetpointIntake:
             return
         if limited.announce:
             self.get_logger().warn(limited.message(speeds, limit))
-        self.controller.set_velocity_setpoints(list(limited.speeds))
+        self.controller.set_velocity_setpoints(list(limited.speeds),
+                                               stamp=stamp_of(msg))
 
     def _on_torques(self, msg: JointState) -> None:
         if not self.taking_setpoints or self._closed:
@@ -106,4 +115,17 @@ class SetpointIntake:
                     f'feedforward torque {quote(list(torques))} N·m beyond the drives\' '
                     f'peak {limit:.3g} N·m: clamped (a model or parameter error; said once, '
                     'each one counted in /diagnostics as torques clamped)')
-        self.controller.set_torque_offsets(list(torques))
+        self.controller.set_torque_offsets(list(torques), stamp=stamp_of(msg))
+
+    def _on_hold_torques(self, msg: JointState) -> None:
+        if not self.taking_setpoints or self._closed:
+            return
+        torques = self._take('hold torques', msg, msg.effort)
+        if torques is not None:
+            self.controller.set_hold_torques(list(torques), stamp_of(msg))
+
+
+def stamp_of(msg: JointState) -> int | None:
+    """Return the message's stamp [ns], the name of its setpoint; None if it has none."""
+    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+    return stamp if stamp > 0 else None

@@ -1,0 +1,93 @@
+"""The torque offset of the line a drive really draws between two SYNCs.
+
+In cyclic synchronous velocity a drive takes, at each SYNC, the newest target it has and
+goes to it in a straight line over the SYNC period; the torque offset it takes at the same
+SYNC should be that line's. dynamics_node computes, for each setpoint, the torque of the
+line from the setpoint before it (``feedforward_torque``) and the torque that holds the
+setpoint's speed (``feedforward_hold_torque``), both stamped with the setpoint's stamp.
+Which line a SYNC starts is known only here: a setpoint later than its period leaves that
+period holding the old target, and the next period then runs through two setpoints. A line
+torque is the hold torque plus H Δw / T, linear in the speed step, so the torque of the
+line from the target taken at the last SYNC to the one taken now is the new target's hold
+torque plus, for each setpoint the line runs through, its line torque less its hold torque.
+For a held target that is its hold torque; for one setpoint, its line torque as given.
+Where a part is missing (no hold torques published, a feedforward not yet arrived, stamps
+out of order) the caller falls back to the newest line torque, as before this rule
+(doc/identify.md measured what the fallback costs when a setpoint is late).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+#: Setpoints remembered per drive: a line runs through a few at most (a late command
+#: makes two); the rest only bounds the memory.
+HISTORY = 8
+
+
+@dataclass
+class _Setpoint:
+    stamp: int
+    line: float | None = None
+    hold: float | None = None
+
+
+class LineTorques:
+    """One drive's recent setpoints (by stamp [ns]) and the feedforward of each."""
+
+    def __init__(self) -> None:
+        self._setpoints: deque[_Setpoint] = deque(maxlen=HISTORY)
+
+    def clear(self) -> None:
+        """Forget every setpoint: no line can be composed until new ones come."""
+        self._setpoints.clear()
+
+    def setpoint(self, stamp: int | None) -> None:
+        """Note a velocity setpoint taken in, by its stamp (None: it had none).
+
+        A setpoint without a stamp, or not after the last one, cannot be told apart from
+        the ones before: the history restarts (with it, where it has a stamp).
+        """
+        if stamp is None or (self._setpoints and stamp <= self._setpoints[-1].stamp):
+            self.clear()
+        if stamp is not None:
+            self._setpoints.append(_Setpoint(stamp))
+
+    def torque(self, stamp: int | None, line: float | None = None,
+               hold: float | None = None) -> None:
+        """Note the line or hold torque [N·m] of the setpoint of ``stamp``.
+
+        A torque without a stamp belongs to no setpoint (a zero after a refusal): nothing
+        can be composed until new setpoints come. One for a setpoint not remembered is
+        ignored.
+        """
+        if stamp is None:
+            self.clear()
+            return
+        for setpoint in self._setpoints:
+            if setpoint.stamp == stamp:
+                if line is not None:
+                    setpoint.line = line
+                if hold is not None:
+                    setpoint.hold = hold
+                return
+
+    def offset(self, start: int | None, end: int | None) -> float | None:
+        """Return the torque [N·m] of the line from setpoint ``start`` to setpoint ``end``.
+
+        ``start`` is the target taken at the last SYNC, ``end`` the one the next SYNC takes;
+        None where a part is unknown.
+        """
+        if start is None or end is None or start > end:
+            return None
+        stamps = [setpoint.stamp for setpoint in self._setpoints]
+        if start not in stamps or end not in stamps:
+            return None
+        target = self._setpoints[stamps.index(end)]
+        if target.hold is None:
+            return None
+        passed = [setpoint for setpoint in self._setpoints if start < setpoint.stamp <= end]
+        if any(setpoint.line is None or setpoint.hold is None for setpoint in passed):
+            return None
+        return target.hold + sum(setpoint.line - setpoint.hold for setpoint in passed)

@@ -1,0 +1,79 @@
+"""The torque of the line a SYNC takes, composed from each setpoint's feedforward.
+
+Values are hand-picked so that each sum can be checked by eye: a line torque is a hold
+torque plus the part that accelerates, and a line through two setpoints has both parts.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from omniball_driver.controller.line_torques import HISTORY, LineTorques
+
+S1, S2, S3, S4 = 1_000, 2_000, 3_000, 4_000      # stamps [ns]
+
+
+def lines_of(*setpoints: tuple[int, float | None, float | None]) -> LineTorques:
+    """Return the history of setpoints (stamp, line torque, hold torque), in that order."""
+    lines = LineTorques()
+    for stamp, line, hold in setpoints:
+        lines.setpoint(stamp)
+        lines.torque(stamp, hold=hold)
+        lines.torque(stamp, line=line)
+    return lines
+
+
+def test_offset_succeeds_giving_one_setpoints_line_torque_as_it_came():
+    lines = lines_of((S1, 0.10, 0.02), (S2, 0.12, 0.03))
+    assert lines.offset(S1, S2) == pytest.approx(0.12)
+
+
+def test_offset_succeeds_giving_a_held_target_its_hold_torque():
+    # A late setpoint: the SYNC keeps S2 as its target, and the drive holds its speed.
+    lines = lines_of((S1, 0.10, 0.02), (S2, 0.12, 0.03))
+    assert lines.offset(S2, S2) == pytest.approx(0.03)
+
+
+def test_offset_succeeds_adding_the_accelerating_parts_of_a_line_through_two_setpoints():
+    # From S1 to S3 in one period: hold at S3, 0.04, plus (0.12 − 0.03) for S2 and
+    # (0.14 − 0.04) for S3: 0.04 + 0.09 + 0.10 = 0.23 N·m.
+    lines = lines_of((S1, 0.10, 0.02), (S2, 0.12, 0.03), (S3, 0.14, 0.04))
+    assert lines.offset(S1, S3) == pytest.approx(0.23)
+
+
+def test_offset_fails_without_every_part_of_the_line():
+    # No hold torques at all (a feedforward source that publishes line torques only).
+    assert lines_of((S1, 0.10, None), (S2, 0.12, None)).offset(S1, S2) is None
+    # The line torque of S3 has not come yet.
+    lines = lines_of((S1, 0.10, 0.02), (S2, 0.12, 0.03), (S3, None, 0.04))
+    assert lines.offset(S1, S3) is None
+    assert lines.offset(S1, S2) == pytest.approx(0.12)
+    # A start or end it never heard of, or none.
+    assert lines.offset(500, S2) is None and lines.offset(S1, S4) is None
+    assert lines.offset(None, S2) is None and lines.offset(S1, None) is None
+    assert lines.offset(S2, S1) is None
+
+
+def test_history_fails_to_compose_across_stamps_out_of_order_or_missing():
+    lines = lines_of((S1, 0.10, 0.02), (S3, 0.14, 0.04))
+    lines.setpoint(S2)                                 # behind S3: the history restarts
+    assert lines.offset(S1, S3) is None and lines.offset(S2, S2) is None
+    lines.torque(S2, hold=0.03)
+    assert lines.offset(S2, S2) == pytest.approx(0.03)
+    lines.setpoint(None)                               # an unstamped setpoint
+    assert lines.offset(S2, S2) is None
+    lines = lines_of((S1, 0.10, 0.02), (S2, 0.12, 0.03))
+    lines.torque(None, line=0.0)                       # a zero of no setpoint (a refusal)
+    assert lines.offset(S1, S2) is None
+
+
+def test_history_succeeds_ignoring_a_torque_for_a_setpoint_it_never_had():
+    lines = lines_of((S1, 0.10, 0.02), (S2, 0.12, 0.03))
+    lines.torque(S4, line=9.0, hold=9.0)
+    assert lines.offset(S1, S2) == pytest.approx(0.12)
+
+
+def test_history_succeeds_forgetting_the_oldest_beyond_its_length():
+    lines = lines_of(*((1_000 * (i + 1), 0.1, 0.02) for i in range(HISTORY + 1)))
+    assert lines.offset(1_000, 2_000) is None          # S1 fell out
+    assert lines.offset(2_000, 3_000) == pytest.approx(0.1)
