@@ -261,11 +261,13 @@ class RosHarness:
     (``node()``) live in a second context, a separate DDS participant as a separate
     process would be. That matters: one participant cannot hold one topic name with two
     message types, which a Twist-vs-TwistStamped test needs.
+
+    :param executor_class: what spins the nodes under test; the probe's is rclpy's own.
     """
 
-    def __init__(self, domain_id: int) -> None:
+    def __init__(self, domain_id: int, executor_class: type = SingleThreadedExecutor) -> None:
         self.domain_id = domain_id
-        self._system = SpunContext(domain_id, 'test-system-executor')
+        self._system = SpunContext(domain_id, 'test-system-executor', executor_class)
         self._probe = SpunContext(domain_id, 'test-probe-executor')
         self.context = self._system.context
 

@@ -83,10 +83,10 @@ def test_readme_succeeds_listing_every_parameter():
     declared = {spec.name for table in (*TABLES.values(),) for spec in table}
     assert declared - listed == set(), 'parameters missing from the README table'
     assert listed - declared - {spec.name for spec in DEMO_PARAMETERS} <= {
-        'cmd_vel', 'roller_setpoints', 'joint_states', 'feedforward_torque', 'odom',
-        'traction_margin', 'sim', 'imu', 'cmd_vel_node', 'driver_node', 'bringup', 'demo',
-        'dynamics_node', 'sim_node', 'validate', 'check_drives', 'robot_description',
-        'driver_lifecycle_node'}
+        'cmd_vel', 'roller_setpoints', 'joint_states', 'feedforward_torque',
+        'feedforward_hold_torque', 'odom', 'traction_margin', 'sim', 'imu', 'cmd_vel_node',
+        'driver_node', 'bringup', 'demo', 'dynamics_node', 'sim_node', 'validate',
+        'check_drives', 'robot_description', 'driver_lifecycle_node'}
     # The parameter table's "set at run time" column is the specs' runtime rule.
     table = readme[readme.index(PARAMETER_TABLE_HEADER):].split('\n\n')[0].splitlines()[2:]
     cells = [[cell.strip() for cell in re.split(r'(?<!\\)\|', row)[1:-1]] for row in table]

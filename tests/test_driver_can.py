@@ -223,6 +223,38 @@ def test_torque_offset_succeeds_in_per_mille_of_rated_torque(rig):
     assert joints[0].effort == pytest.approx(4 * motor_torque, abs=0.005)
 
 
+
+def test_torque_offset_succeeds_holding_the_speed_through_a_sync_without_a_new_setpoint(rig):
+    """A setpoint later than its SYNC period: the drive holds its target, with its hold torque.
+
+    The emulated drives run cyclic synchronous velocity, so the SYNC that takes no new target
+    draws no line: the torque offset in force then is the setpoint's hold torque, not the
+    line torque that accelerated to it.
+    """
+    r = rig(setpoint_timeout=10.0, tap=True)
+    r.enable()
+    r.run((2.0, 2.0))
+    stamp = time.time_ns()
+    start = time.monotonic()
+    r.controller.set_velocity_setpoints([2.0, 2.0], stamp=stamp)
+    r.controller.set_hold_torques([0.048, 0.048], stamp)
+    r.controller.set_torque_offsets([0.12, 0.12], stamp=stamp)
+    # No setpoint after it: 1000 × 0.048 / 0.48 N·m = 100 ‰ once a SYNC holds it.
+    r.wait(lambda: r.drive_value(1, 0x60B2) == 100, 'the hold torque at the drive')
+    offsets, in_force = [], None
+    for seen, msg in list(r.tapped):
+        if seen < start:
+            continue
+        if msg.arbitration_id == 0x301:               # RPDO2 of node 1: 0x60B2, INTEGER16
+            in_force = struct.unpack_from('<h', msg.data)[0]
+        elif msg.arbitration_id == 0x080 and in_force is not None:
+            offsets.append(in_force)                  # what that SYNC took
+    # The first SYNC after it took the setpoint as a new target (its line from a target of
+    # no known stamp: the line torque, 0.12 → 250 ‰); every SYNC after it holds (100 ‰).
+    first_hold = offsets.index(100)
+    assert set(offsets[:first_hold]) <= {250} and set(offsets[first_hold:]) == {100}
+
+
 def test_position_succeeds_continuous_across_the_int32_wrap(rig):
     r = rig()
     r.enable()

@@ -18,14 +18,18 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseWithCovarianceStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import ParameterType, ParameterValue
+from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile
 from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
-from support import (REPO, Inbox, set_parameter_over_dds, start_executable, status_values,
-                     stop_process, wait_for)
+from support import (REPO, Inbox, RosHarness, set_parameter_over_dds, start_executable,
+                     status_values, stop_process, wait_for)
 
+from omniball_common.ros.cached_wait_set_executor import CachedWaitSetExecutor
+from omniball_common.ros.intra_process import IntraProcessSubscription
 from omniball_dynamics.ros.dynamics_node import DynamicsNode
 
 K = math.sqrt(2.0) / 2.0 * 0.025
@@ -79,11 +83,12 @@ class Rig:
                                            f'{prefix}dynamics_node/set_pose', 10)
         self.odom = Inbox(p, Odometry, f'{prefix}odom')
         self.torque = Inbox(p, JointState, f'{prefix}feedforward_torque')
+        self.hold = Inbox(p, JointState, f'{prefix}feedforward_hold_torque')
         self.margin = Inbox(p, Float64, f'{prefix}traction_margin')
         self.diagnostics = Inbox(p, DiagnosticArray, '/diagnostics')
         for publisher in (self.joints, self.setpoints, self.set_pose):
             ros.wait_for_subscribers(publisher)
-        for inbox in (self.odom, self.torque, self.margin):
+        for inbox in (self.odom, self.torque, self.hold, self.margin):
             ros.wait_for_delivery(inbox.subscription.topic_name)
 
     def anchor(self, ns: int, positions) -> None:
@@ -212,6 +217,70 @@ def test_feedforward_succeeds_holding_on_a_slope_and_flagging_slip(ros):
                       for a in m for s in a.status),
         10.0, 'a WARN about slipping')
     assert all(math.isfinite(e) for m in rig.torque.messages for e in m.effort)
+
+
+def test_feedforward_succeeds_giving_each_setpoint_its_hold_torque(ros):
+    # Only viscous friction b = 0.01 N·m·s/rad besides the inertia (C_rr = 0, c = 0, flat):
+    # the hold torque is b w, at the setpoint's own speed. (0, 0), then (0.5, −0.25) with
+    # the drives' 10 ms line: ẇ = (50, −25) rad/s² (|J ẇ| = 1.40 m/s², within grip), and
+    # the line torque is H ẇ + b · mid = 0.0207639 · (50, −25) + 0.01 · (0.25, −0.125)
+    # = (1.038194 + 0.0025, −0.519097 − 0.00125) = (1.040694, −0.520347) N·m, its hold
+    # b · (0.5, −0.25) = (0.005, −0.0025) N·m.
+    node = start_node(ros, feedforward_accel_time_constant=0.0, feedforward_ramp_period=0.01,
+                      rolling_resistance=0.0, roller_viscous_friction=0.01)
+    rig = Rig(ros)
+    rig.setpoints.publish(setpoint(T0, 0.0, 0.0))
+    rig.setpoints.publish(setpoint(T0 + 10 * MS, 0.5, -0.25))
+    rig.hold.wait_for(lambda m: len(m) >= 2, 10.0, 'hold torques of both setpoints')
+    rig.torque.wait_for(lambda m: len(m) >= 2, 10.0, 'line torques of both setpoints')
+    stamps = [T0, T0 + 10 * MS]
+    assert [Time.from_msg(m.header.stamp).nanoseconds for m in rig.hold.messages] == stamps
+    assert [Time.from_msg(m.header.stamp).nanoseconds for m in rig.torque.messages] == stamps
+    assert all(list(m.name) == JOINTS for m in rig.hold.messages)
+    # At rest nothing is to hold: σ is not in play (c = 0) and b · 0 = 0.
+    assert list(rig.hold.messages[0].effort) == pytest.approx([0.0, 0.0], abs=1e-15)
+    assert list(rig.hold.messages[1].effort) == pytest.approx([0.005, -0.0025], abs=1e-12)
+    assert list(rig.torque.messages[1].effort) == pytest.approx([1.040694, -0.520347],
+                                                                abs=1e-6)
+    # The last word on shutdown is zero on both, with one stamp.
+    node.stop_safely()
+    for inbox in (rig.hold, rig.torque):
+        inbox.wait_for(lambda m: len(m) >= 3, 5.0, 'zero feedforward at shutdown')
+        assert list(inbox.messages[2].effort) == [0.0, 0.0]
+    assert rig.hold.messages[2].header.stamp == rig.torque.messages[2].header.stamp
+
+
+def test_feedforward_succeeds_handing_the_hold_torque_over_before_the_line_torque(domain_id):
+    # A reader in the node's process, on the executor omniball's processes spin, is handed
+    # each message inside publish(): what it hears is the order of publishing (across two
+    # topics DDS keeps none). One that composes on each line torque, as the driver does,
+    # must by then have the hold of the same stamp.
+    ros = RosHarness(domain_id, CachedWaitSetExecutor)
+    try:
+        start_node(ros, feedforward_accel_time_constant=0.0, feedforward_ramp_period=0.01)
+        composer = ros.add(Node('composer', context=ros.context))
+        holds: set[int] = set()
+        composed: list[tuple[int, bool]] = []
+        arrived = threading.Event()
+
+        def on_line(msg: JointState) -> None:
+            ns = Time.from_msg(msg.header.stamp).nanoseconds
+            composed.append((ns, ns in holds))
+            arrived.set()
+        IntraProcessSubscription(
+            composer, JointState, 'feedforward_hold_torque',
+            lambda msg: holds.add(Time.from_msg(msg.header.stamp).nanoseconds),
+            QoSProfile(depth=10))
+        IntraProcessSubscription(composer, JointState, 'feedforward_torque', on_line,
+                                 QoSProfile(depth=10))
+        setpoints = ros.node('probe').create_publisher(JointState, 'roller_setpoints', 10)
+        ros.wait_for_subscribers(setpoints)
+        for i in range(3):
+            setpoints.publish(setpoint(T0 + i * 10 * MS, 0.5 * i, 0.5 * i))
+            wait_for(lambda: len(composed) > i, 10.0, f'line torque of setpoint {i}', arrived)
+        assert composed == [(T0 + i * 10 * MS, True) for i in range(3)]
+    finally:
+        ros.close()
 
 
 def test_imu_heading_succeeds_rotating_the_path(ros):

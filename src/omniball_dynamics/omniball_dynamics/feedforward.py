@@ -22,6 +22,12 @@ then
   floor. The traction margin is computed from the unclamped demand, so such a step is
   reported as slipping rather than hidden.
 
+Each setpoint also gives its hold torque h(w): τ at its own speed with ẇ = 0 (rolling
+resistance, drive-train friction, slope), whatever the ramp. From the hold and line torques
+of the setpoints a SYNC period passes, the driver composes the torque of the line that
+period really takes, also when a late setpoint left the drive holding its target
+(doc/identify.md).
+
 Setpoints whose stamp is not after the last one, or ahead of the reader's clock, are
 refused with a reason, and a stream refused for its stamps for long is taken again, as in
 odometry (:class:`~omniball_dynamics.sample_checks.StampGate`).
@@ -45,6 +51,8 @@ class Feedforward:
     :ivar roller_speeds: w [rad/s] of the setpoint.
     :ivar roller_accelerations: ẇ [rad/s²] used for the torque (filtered, clamped).
     :ivar torque: τ at each roller [N·m].
+    :ivar hold_torque: τ that holds the setpoint's speeds, ẇ = 0 [N·m]: at w itself, not at
+        the line's middle, since a drive that keeps a target holds that speed.
     :ivar traction: floor force and margin of the unclamped demand.
     :ivar clamped: whether the acceleration was clamped to the grip limit.
     """
@@ -52,6 +60,7 @@ class Feedforward:
     roller_speeds: np.ndarray
     roller_accelerations: np.ndarray
     torque: np.ndarray
+    hold_torque: np.ndarray
     traction: TractionState
     clamped: bool
 
@@ -121,8 +130,9 @@ class SetpointFeedforward:
         demanded = self._acceleration
         used, clamped = self._clamp(demanded)
         torque = self.model.inverse_dynamics(speed_of_torque, used, heading)
+        hold = self.model.inverse_dynamics(speeds, np.zeros(2), heading)
         traction = self.model.traction(speeds, demanded, heading)
-        return Feedforward(speeds, used, torque, traction, clamped)
+        return Feedforward(speeds, used, torque, hold, traction, clamped)
 
     def _clamp(self, accelerations: np.ndarray) -> tuple[np.ndarray, bool]:
         """Scale ẇ (keeping its direction) so |J ẇ| ≤ μ_T λ g cos β."""

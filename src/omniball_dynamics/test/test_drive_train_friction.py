@@ -122,6 +122,43 @@ def test_feedforward_succeeds_carrying_the_friction_torque():
     assert steady.traction.floor_force == pytest.approx([0.0, 0.0], abs=1e-12)
 
 
+def test_feedforward_succeeds_splitting_off_the_hold_torque_of_the_setpoint():
+    # h(w) = τ at ẇ = 0 = Jᵀ F_res + b w + c σ(w). Straight ahead (w1 = w2 = w > 0) on the
+    # flat, |v| = √2 R w is above the 1 mm/s where the rolling direction fades, so
+    # F_res = C_rr M g x̂ and Jᵀ F_res = R cos α · 2.157463 = 0.0381389 N·m per roller
+    # (test_dynamics_model.py), whatever w:
+    #   h(0.25) = 0.0381389 + 0.0005 + 0.05 tanh(0.5) = 0.0381389 + 0.0005 + 0.0231059
+    #           = 0.0617448 N·m,
+    #   h(0.5)  = 0.0381389 + 0.001 + 0.05 tanh(1) = 0.0381389 + 0.001 + 0.0380797
+    #           = 0.0772186 N·m,
+    #   h(0.75) = 0.0381389 + 0.0015 + 0.05 tanh(1.5) = 0.0381389 + 0.0015 + 0.0452574
+    #           = 0.0848963 N·m.
+    def hold(w: float) -> float:
+        return 0.0381389 + B * w + C * sigma(w)
+
+    ff = SetpointFeedforward(model(), time_constant=0.0, ramp_period=0.01)
+    # The first setpoint has no line before it: its torque is its hold.
+    first = ff.update(0, (0.25, 0.25), 0.0)
+    assert first.hold_torque == pytest.approx([hold(0.25)] * 2, abs=1e-7)
+    assert first.hold_torque == pytest.approx([0.0617448, 0.0617448], abs=1e-7)
+    assert first.torque == pytest.approx(first.hold_torque, abs=1e-12)
+    # 0.25 → 0.75 rad/s, stamped 13 ms later: the line over T = 10 ms is ẇ = 50 rad/s²,
+    # τ = H ẇ + h(0.5) = 0.0207639 · 50 + 0.0772186 = 1.038194 + 0.0772186 = 1.115413 N·m,
+    # while the hold is at the setpoint's own speed, h(0.75) = 0.0848963 N·m, so
+    # τ − h(w_k) = H Δw / T + h(mid) − h(w_k) = 1.038194 + 0.0772186 − 0.0848963 = 1.030517.
+    second = ff.update(13_000_000, (0.75, 0.75), 0.0)
+    assert second.hold_torque == pytest.approx([hold(0.75)] * 2, abs=1e-7)
+    assert second.hold_torque == pytest.approx([0.0848963, 0.0848963], abs=1e-7)
+    assert second.torque == pytest.approx([1.115413, 1.115413], abs=1e-6)
+    assert second.torque - second.hold_torque == pytest.approx(
+        [1.030517, 1.030517], abs=1e-6)
+    # At rest on the flat nothing is to hold: b · 0 = 0, σ(0) = 0 and, v = 0, no rolling
+    # resistance; the line down to it still needs torque.
+    rest = ff.update(23_000_000, (0.0, 0.0), 0.0)
+    assert list(rest.hold_torque) == [0.0, 0.0]
+    assert np.all(rest.torque < 0.0)
+
+
 def test_forward_after_inverse_dynamics_succeeds_as_identity_with_friction():
     rng = np.random.default_rng(21)
     for alpha in (0.4, math.pi / 4, 1.1):

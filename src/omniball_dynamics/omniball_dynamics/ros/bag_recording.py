@@ -25,6 +25,7 @@ SUITE_TOPICS: tuple[RecordedTopic, ...] = (
     ('joint_states', JointState, 'sensor_msgs/msg/JointState', False),
     ('roller_setpoints', JointState, 'sensor_msgs/msg/JointState', False),
     ('feedforward_torque', JointState, 'sensor_msgs/msg/JointState', False),
+    ('feedforward_hold_torque', JointState, 'sensor_msgs/msg/JointState', False),
     ('cmd_vel', Twist, 'geometry_msgs/msg/Twist', False),
     ('odom', Odometry, 'nav_msgs/msg/Odometry', False),
     ('imu', Imu, 'sensor_msgs/msg/Imu', True),

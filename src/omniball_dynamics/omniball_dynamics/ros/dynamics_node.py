@@ -5,10 +5,12 @@ name), ``roller_setpoints`` (desired roller speeds) and, with ``use_imu``, ``imu
 yaw steers the heading, and its accelerations, fused with the rollers' velocity, measure
 slip (:mod:`omniball_dynamics.slip_detector`). While the ball slips the odometry integrates
 the fused velocity instead of the rollers', and the traction status says so (WARN).
-Publishes ``odom`` (nav_msgs/Odometry, ``odom_frame`` → ``base_frame``) at ``odom_rate``,
-``feedforward_torque`` (sensor_msgs/JointState effort [N·m]) and ``traction_margin``
-(std_msgs/Float64) on every setpoint, the odom → base_link transform on /tf when tf2_ros
-is importable and ``publish_tf`` is set, and /diagnostics once a second. Service
+Publishes ``odom`` (nav_msgs/Odometry, ``odom_frame`` → ``base_frame``) at ``odom_rate``;
+on every setpoint ``feedforward_hold_torque`` (sensor_msgs/JointState effort [N·m]: the
+torque that holds the setpoint's speed), then ``feedforward_torque`` (likewise: the torque
+of the drives' line to it), both with the setpoint's stamp, and ``traction_margin``
+(std_msgs/Float64); the odom → base_link transform on /tf when tf2_ros is importable and
+``publish_tf`` is set, and /diagnostics once a second. Service
 ``~/reset_odometry`` (std_srvs/Trigger) and topic ``~/set_pose``
 (geometry_msgs/PoseWithCovarianceStamped) move the odometry. Names are relative, so
 ``__ns`` and remapping apply.
@@ -27,6 +29,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
@@ -96,6 +99,9 @@ class DynamicsNode(Node):
                                                      QoSProfile(depth=10), intra_process)
         self._torque_publisher = IntraProcessPublisher(self, JointState, 'feedforward_torque',
                                                        QoSProfile(depth=10), intra_process)
+        self._hold_publisher = IntraProcessPublisher(self, JointState,
+                                                     'feedforward_hold_torque',
+                                                     QoSProfile(depth=10), intra_process)
         self._margin_publisher = self.create_publisher(Float64, 'traction_margin',
                                                        QoSProfile(depth=10))
         self._diagnostics = diagnostics.DiagnosticsPublisher(self)
@@ -118,7 +124,8 @@ class DynamicsNode(Node):
             f'odometry {self._params["odom_frame"]} → {self._params["base_frame"]} on '
             f'{self.resolve_topic_name("odom")} at {self._params["odom_rate"]} Hz; heading '
             f'{"from " + self.resolve_topic_name("imu") if self._params["use_imu"] else "held"}'
-            f'; feedforward on {self.resolve_topic_name("feedforward_torque")}')
+            f'; feedforward on {self.resolve_topic_name("feedforward_torque")} and '
+            f'{self.resolve_topic_name("feedforward_hold_torque")}')
 
     # -- configuration -------------------------------------------------------------------
     def _build(self) -> tuple[RollerKinematics, PlatformModel, OdometryNoise]:
@@ -298,23 +305,36 @@ class DynamicsNode(Node):
         self._margin = result.traction.margin
         self._window['setpoints'] += 1
         self._window['min_margin'] = min(self._window['min_margin'], self._margin)
-        self._publish_torque(Time(nanoseconds=stamp_ns).to_msg(), self._torque)
+        self._publish_feedforward(Time(nanoseconds=stamp_ns).to_msg(), result.hold_torque,
+                                  self._torque)
         self._margin_publisher.publish(Float64(data=self._margin))
 
-    def _publish_torque(self, stamp: TimeMsg, torque: tuple[float, float]) -> None:
-        msg = JointState(name=list(JOINT_NAMES))
-        msg.header.stamp = stamp
-        msg.effort = list(torque)
-        self._torque_publisher.publish(msg)
+    def _publish_feedforward(self, stamp: TimeMsg, hold: Sequence[float],
+                             torque: Sequence[float]) -> None:
+        """Publish one setpoint's hold torque, then its line torque, with the same stamp.
+
+        The hold first: a reader that composes its offset when the line torque arrives then
+        already has the hold of the same setpoint.
+        """
+        for publisher, effort in ((self._hold_publisher, hold),
+                                  (self._torque_publisher, torque)):
+            msg = JointState(name=list(JOINT_NAMES))
+            msg.header.stamp = stamp
+            msg.effort = [float(e) for e in effort]
+            publisher.publish(msg)
 
     def stop_safely(self) -> None:
         """Last word on shutdown: zero feedforward, so no drive keeps a stale torque offset.
 
-        Waits (bounded) until the readers have it: the process ends right after, and a
+        Waits (bounded) until the readers have both: the process ends right after, and a
         sample not yet delivered then is lost with the publisher.
         """
-        self._publish_torque(self.get_clock().now().to_msg(), (0.0, 0.0))
-        self._torque_publisher.wait_for_all_acked(Duration(seconds=SHUTDOWN_ACK_TIMEOUT))
+        self._publish_feedforward(self.get_clock().now().to_msg(), (0.0, 0.0), (0.0, 0.0))
+        # One budget for both, so the shutdown is bounded as with a single topic.
+        deadline = time.monotonic() + SHUTDOWN_ACK_TIMEOUT
+        for publisher in (self._hold_publisher, self._torque_publisher):
+            remaining = max(deadline - time.monotonic(), 0.0)
+            publisher.wait_for_all_acked(Duration(seconds=remaining))
 
     # -- diagnostics ---------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
