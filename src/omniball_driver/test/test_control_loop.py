@@ -311,6 +311,11 @@ def test_cycle_succeeds_sending_the_torque_of_the_line_the_sync_really_takes(int
     feedforward(rig.loop, 4_000, 1.5, line=0.06, hold=0.05, now=1.032)
     rig.loop.cycle(1.04)
     assert offset_at_sync(rig.sent()) == 125
+    rig.loop.cycle(1.05)
+    assert offset_at_sync(rig.sent()) == (104 if interpolating else 125)   # 0.05 → 104 ‰
+    # The stream ends: 0.5 s after the last setpoint the watchdog zeroes it, hold included.
+    rig.loop.cycle(1.5325)
+    assert offset_at_sync(rig.sent()) == 0 and rig.first.velocity_command == 0.0
 
 
 def test_cycle_succeeds_sending_the_newest_line_torque_without_hold_torques(rig):

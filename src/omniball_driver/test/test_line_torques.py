@@ -67,10 +67,12 @@ def test_history_fails_to_compose_across_stamps_out_of_order_or_missing():
     assert lines.offset(S1, S2) is None
 
 
-def test_history_succeeds_ignoring_a_torque_for_a_setpoint_it_never_had():
+def test_history_succeeds_restarting_on_a_torque_for_a_setpoint_it_never_had():
+    # dynamics_node's last word, a zero stamped at its shutdown: nothing composed goes out
+    # over it.
     lines = lines_of((S1, 0.10, 0.02), (S2, 0.12, 0.03))
-    lines.torque(S4, line=9.0, hold=9.0)
-    assert lines.offset(S1, S2) == pytest.approx(0.12)
+    lines.torque(S4, line=0.0)
+    assert lines.offset(S1, S2) is None and lines.offset(S2, S2) is None
 
 
 def test_history_succeeds_forgetting_the_oldest_beyond_its_length():

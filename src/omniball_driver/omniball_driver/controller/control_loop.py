@@ -188,8 +188,7 @@ class ControlLoop:
             for drive in self._table.drives:
                 drive.velocity_setpoint = drive.torque_setpoint = 0.0
                 drive.velocity_time = drive.torque_time = now
-                drive.velocity_stamp = None
-                drive.lines.clear()
+                drive.forget_lines()
                 drive.velocity_pending = drive.torque_pending = True
                 drive.velocity_refused = True
         self._send_now(now)

@@ -175,6 +175,15 @@ class DriveRecord:
                 return composed
         return self.torque_setpoint
 
+    def forget_lines(self) -> None:
+        """Compose no line until new setpoints come (lock held).
+
+        Called where a setpoint is replaced by zero: the zero is no setpoint's, and a hold
+        torque of the one it replaced must not go out with it.
+        """
+        self.velocity_stamp = None
+        self.lines.clear()
+
     def heard(self, now: float) -> None:
         """Record that the drive was heard from at ``now``.
 

@@ -58,20 +58,18 @@ class LineTorques:
                hold: float | None = None) -> None:
         """Note the line or hold torque [N·m] of the setpoint of ``stamp``.
 
-        A torque without a stamp belongs to no setpoint (a zero after a refusal): nothing
-        can be composed until new setpoints come. One for a setpoint not remembered is
-        ignored.
+        A torque of no setpoint remembered (none, or a stamp it never had: the zero of a
+        refusal or of dynamics_node's shutdown) is the newest word on the torque: the
+        history restarts, so that the torque goes out as it came.
         """
-        if stamp is None:
-            self.clear()
-            return
         for setpoint in self._setpoints:
-            if setpoint.stamp == stamp:
+            if stamp is not None and setpoint.stamp == stamp:
                 if line is not None:
                     setpoint.line = line
                 if hold is not None:
                     setpoint.hold = hold
                 return
+        self.clear()
 
     def offset(self, start: int | None, end: int | None) -> float | None:
         """Return the torque [N·m] of the line from setpoint ``start`` to setpoint ``end``.

@@ -136,6 +136,7 @@ class StopPolicy:
         self.enable_wanted = False
         for drive in self._table.drives:
             drive.velocity_setpoint = drive.torque_setpoint = 0.0
+            drive.forget_lines()
 
     def state_reported(self, drive: DriveRecord, previous: State | None) -> None:
         """Handle an operational drive's new statusword (lock held), after ``previous``.

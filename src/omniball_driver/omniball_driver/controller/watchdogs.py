@@ -78,11 +78,15 @@ class Watchdogs:
         timeout = self._settings.setpoint_timeout
         for drive in self._table.drives:
             lost = False
-            if drive.velocity_setpoint != 0.0 and now - drive.velocity_time > timeout:
+            velocity_old = drive.velocity_setpoint != 0.0 and now - drive.velocity_time > timeout
+            torque_old = drive.torque_setpoint != 0.0 and now - drive.torque_time > timeout
+            if velocity_old or torque_old:
+                drive.forget_lines()
+            if velocity_old:
                 drive.velocity_setpoint = 0.0
                 self._zeroed_velocity[drive.node_id] = drive.velocity_time
                 lost = True
-            if drive.torque_setpoint != 0.0 and now - drive.torque_time > timeout:
+            if torque_old:
                 torque, drive.torque_setpoint = drive.torque_setpoint, 0.0
                 # At a stop: the last velocity received was zero (not one zeroed here).
                 stopped = (drive.velocity_setpoint == 0.0 and
