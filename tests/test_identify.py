@@ -260,6 +260,6 @@ def test_excite_succeeds_recording_the_running_suite(ros, tmp_path):
     assert info['storage_identifier'] == 'sqlite3'
     counts = {entry['topic_metadata']['name']: entry['message_count']
               for entry in info['topics_with_message_count']}
-    for topic in ('/joint_states', '/roller_setpoints', '/feedforward_torque',
-                  '/feedforward_hold_torque', '/cmd_vel', '/odom'):
+    for topic in ('/joint_states', '/roller_setpoints', '/feedforward_torque', '/cmd_vel',
+                  '/odom'):
         assert counts.get(topic, 0) > 50, (topic, counts)

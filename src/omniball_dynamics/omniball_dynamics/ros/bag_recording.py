@@ -21,11 +21,12 @@ from omniball_dynamics.identification.bag_io import BagRecorder
 #: Relative names, so a bag follows the node's namespace.
 RecordedTopic = tuple[str, type, str, bool]
 #: The suite's own topics: what identification needs, and what a run of it is.
+#: feedforward_hold_torque is left out: the fit does not need it, and recording it as well
+#: made identify excite's commands late on a 2-core machine (doc/identify.md).
 SUITE_TOPICS: tuple[RecordedTopic, ...] = (
     ('joint_states', JointState, 'sensor_msgs/msg/JointState', False),
     ('roller_setpoints', JointState, 'sensor_msgs/msg/JointState', False),
     ('feedforward_torque', JointState, 'sensor_msgs/msg/JointState', False),
-    ('feedforward_hold_torque', JointState, 'sensor_msgs/msg/JointState', False),
     ('cmd_vel', Twist, 'geometry_msgs/msg/Twist', False),
     ('odom', Odometry, 'nav_msgs/msg/Odometry', False),
     ('imu', Imu, 'sensor_msgs/msg/Imu', True),
