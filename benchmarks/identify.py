@@ -44,6 +44,7 @@ import yaml
 
 from omniball_common import cia402
 from omniball_common.parameter_spec import defaults
+from omniball_driver.controller.line_torques import LineTorques
 from omniball_driver.drive.units import DEFAULT_TORQUE_OFFSET_LIMIT
 from omniball_driver.shared_config import shared_config_path
 from omniball_dynamics.feedforward import SetpointFeedforward
@@ -235,8 +236,8 @@ def demand_delay_of(values: dict[str, object]) -> float:
     return 1.0 / values['control_rate'] if interpolating(values) else 0.0
 
 
-def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool
-                     ) -> dict[str, float]:
+def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
+                     late_every: int = 0, compose: bool = True) -> dict[str, float]:
     """Return the errors of the run of :func:`excite_on_plant` without its scheduler.
 
     The same excitation, plant and drive velocity loops (1 ms steps, as the embedded
@@ -249,6 +250,13 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool
     cyclic synchronous velocity, a line to each target over the SYNC period (the emulated
     firmware's :class:`TargetRamp`), with the feedforward of that line; else profile
     velocity, each target a step, with the feedforward of the shared file's filter.
+
+    ``late_every``: one setpoint in so many comes a period late, just before the next one
+    (a command the scheduler delayed): the SYNC between holds its target, and the next runs
+    through both. The torque offset each SYNC takes is then, with ``compose``, the one the
+    driver composes for the line the drives really draw
+    (:class:`~omniball_driver.controller.line_torques.LineTorques`); without, the newest
+    line torque, as the driver sent before it had hold torques.
     """
     values = _plant_values()
     kinematics = RollerKinematics(values['roller_radius'], values['roller_angle'])
@@ -272,13 +280,32 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool
     taken_speeds, taken_torque = np.zeros(2), np.zeros(2)
     demand = np.zeros(2)
     setpoints, torques, samples = [], [], []
+    lines = (LineTorques(), LineTorques())
+    newest_stamp = taken_stamp = late = None
+
+    def deliver(stamp: int, setpoint: np.ndarray) -> None:
+        nonlocal speeds, torque, newest_stamp
+        result = feedforward.update(stamp, tuple(setpoint), 0.0)
+        speeds, newest_stamp = setpoint, stamp
+        torque = np.clip(result.torque, -peak, peak)
+        for axis, axis_lines in enumerate(lines):
+            axis_lines.setpoint(stamp)
+            axis_lines.torque(stamp, line=float(torque[axis]),
+                              hold=float(np.clip(result.hold_torque[axis], -peak, peak)))
+        setpoints.append((stamp, setpoint))
+        torques.append((stamp, torque))
+
     for k in range(steps):
         stamp = k * round(LOCKSTEP_STEP * 1e9)
         if k % sync == setpoint_phase:
-            speeds = kinematics.roller_speeds(excitation.velocity(k * LOCKSTEP_STEP))
-            torque = np.clip(feedforward.update(stamp, tuple(speeds), 0.0).torque, -peak, peak)
-            setpoints.append((stamp, speeds))
-            torques.append((stamp, torque))
+            setpoint = kinematics.roller_speeds(excitation.velocity(k * LOCKSTEP_STEP))
+            if late_every and (k // sync) % late_every == late_every - 1:
+                late = setpoint
+            else:
+                if late is not None:                  # the late one, a step before this one
+                    deliver(stamp - round(LOCKSTEP_STEP * 1e9), late)
+                    late = None
+                deliver(stamp, setpoint)
         if k % sync == 0:
             # SYNC: the drives sample their feedback, then take the RPDOs received since.
             gear = values['gear_ratio']
@@ -286,7 +313,11 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool
                             simulator.roller_speeds.copy(),
                             np.array([simulator.motor_state(a).torque * gear
                                       for a in range(2)])))
+            composed = [axis_lines.offset(taken_stamp, newest_stamp) for axis_lines in lines]
             taken_speeds, taken_torque = speeds, torque
+            if compose and interpolate and None not in composed:
+                taken_torque = np.clip(composed, -peak, peak)
+            taken_stamp = newest_stamp
         if interpolate:
             demand = np.array([ramp.demand(d, w, period, LOCKSTEP_STEP)
                                for ramp, d, w in zip(ramps, demand, taken_speeds)])

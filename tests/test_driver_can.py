@@ -223,7 +223,6 @@ def test_torque_offset_succeeds_in_per_mille_of_rated_torque(rig):
     assert joints[0].effort == pytest.approx(4 * motor_torque, abs=0.005)
 
 
-
 def test_torque_offset_succeeds_holding_the_speed_through_a_sync_without_a_new_setpoint(rig):
     """A setpoint later than its SYNC period: the drive holds its target, with its hold torque.
 

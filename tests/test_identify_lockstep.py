@@ -16,7 +16,13 @@ What it must show, each against a figure derived apart from it:
 - drives in profile velocity take each target as a step (ẇ × 10 ms) that the velocity
   loop closes within its own ~12 ms, whatever feedforward comes with it: the plant's own
   parameters leave the velocity error within a fifth of the configured model's (measured
-  0.90×), far from halving it.
+  0.90×), far from halving it;
+- one setpoint in twenty a period late (a command the scheduler delayed) leaves a SYNC
+  period holding its target and runs the next through two setpoints: the torque of the
+  line the drives really draw, which the driver composes from each setpoint's hold and
+  line torques, keeps the velocity error within half of what the newest line torque leaves
+  (measured 0.21×). That torque, sent alone, accelerates a roller whose target holds, by
+  H Δw / T for a whole period, and then gives a two-line period one line's torque.
 """
 
 from __future__ import annotations
@@ -41,3 +47,11 @@ def test_target_steps_set_the_velocity_error() -> None:
     configured = lockstep_figures(model_from(shared_config_path()), DURATION,
                                   interpolate=False)
     assert plant['velocity_rms'] > 0.8 * configured['velocity_rms'], (plant, configured)
+
+
+def test_late_setpoints_cost_less_with_the_torque_of_the_line_really_drawn() -> None:
+    plant = plant_model()
+    composed = lockstep_figures(plant, DURATION, interpolate=True, late_every=20)
+    newest = lockstep_figures(plant, DURATION, interpolate=True, late_every=20,
+                              compose=False)
+    assert composed['velocity_rms'] <= 0.5 * newest['velocity_rms'], (composed, newest)
