@@ -22,6 +22,7 @@ from sensor_msgs.msg import JointState
 
 from omniball_common.joint_message import JOINT_NAMES, JointMessageFault, joint_values, quote
 from omniball_driver.controller.speed_limit import REFUSED_ABOVE
+from omniball_dynamics.ros.dynamics_messages import stamp_nanoseconds
 
 #: A refused setpoint or torque is logged at most once in this long per topic and reason
 #: (each one is counted in /diagnostics) [s].
@@ -126,6 +127,9 @@ class SetpointIntake:
 
 
 def stamp_of(msg: JointState) -> int | None:
-    """Return the message's stamp [ns], the name of its setpoint; None if it has none."""
-    stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-    return stamp if stamp > 0 else None
+    """Return the message's stamp [ns], the name of its setpoint.
+
+    None if it has none (zero), or one no clock gives: dynamics_node refuses that setpoint,
+    so no feedforward comes for it.
+    """
+    return stamp_nanoseconds(msg.header.stamp) or None
