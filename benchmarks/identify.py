@@ -313,10 +313,12 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
                             simulator.roller_speeds.copy(),
                             np.array([simulator.motor_state(a).torque * gear
                                       for a in range(2)])))
-            composed = [axis_lines.offset(taken_stamp, newest_stamp) for axis_lines in lines]
             taken_speeds, taken_torque = speeds, torque
-            if compose and interpolate and None not in composed:
-                taken_torque = np.clip(composed, -peak, peak)
+            if compose and interpolate:
+                composed = [axis_lines.offset(taken_stamp, newest_stamp)
+                            for axis_lines in lines]
+                if None not in composed:
+                    taken_torque = np.clip(composed, -peak, peak)
             taken_stamp = newest_stamp
         if interpolate:
             demand = np.array([ramp.demand(d, w, period, LOCKSTEP_STEP)

@@ -267,7 +267,7 @@ class ControlLoop:
             self._feedback.deliver(partial)
             # The SYNC goes out under the send lock too: a setpoint sent between this
             # cycle's RPDOs and its SYNC would be the target taken, not the one recorded.
-            transmitted = self._transmit(frames, lost) and self._transmit_sync()
+            transmitted = self._transmit(frames, lost, sync=True)
         if transmitted:
             try:
                 if heartbeat_due:
@@ -279,16 +279,6 @@ class ControlLoop:
                         drive.link.send_guard_request()
             except (can.CanError, OSError, RuntimeError) as error:
                 self._health.failed(f'send failed: {error}')
-
-    def _transmit_sync(self) -> bool:
-        """Send SYNC and record its period; return False if the bus refused it."""
-        try:
-            self._network.sync.transmit()
-        except (can.CanError, OSError, RuntimeError) as error:
-            self._health.failed(f'send failed: {error}')
-            return False
-        self._health.sync_jitter.record(time.monotonic())
-        return True
 
     def _excuse_stall(self, now: float) -> None:
         """Measure the time since the last cycle (lock held).
@@ -372,16 +362,21 @@ class ControlLoop:
                            else None))
         return frames
 
-    def _transmit(self, frames: list[Frames], stopping: Sequence[Link] = ()) -> bool:
-        """Send the frames, then the stop frames of each ``stopping`` (lost) drive.
+    def _transmit(self, frames: list[Frames], stopping: Sequence[Link] = (),
+                  sync: bool = False) -> bool:
+        """Send the frames, the stop frames of each ``stopping`` (lost) drive, then SYNC.
 
-        Lock not held. Return False if the bus refused one (it failed).
+        SYNC only with ``sync``; its period is recorded. Lock not held. Return False if the
+        bus refused one (it failed); nothing after that frame goes out.
         """
         try:
             for link, velocity, torque in frames:
                 link.transmit(velocity, torque)
             for link in stopping:
                 link.transmit_stop()
+            if sync:
+                self._network.sync.transmit()
+                self._health.sync_jitter.record(time.monotonic())
         except (can.CanError, OSError, RuntimeError) as error:
             self._health.failed(f'send failed: {error}')
             return False
