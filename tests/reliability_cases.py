@@ -90,7 +90,8 @@ CASES: tuple[Case, ...] = (
           'test_non_finite_and_absurd_inputs_fail_to_reach_can_or_odom',)),
     Case('cmd_vel_node_dies', 'cmd_vel node dies (setpoints stop)',
          'cmd_vel node dies (killed: setpoints stop)',
-         'the driver commands zero; drives stay enabled',
+         'the driver commands zero velocity and a zero torque offset (the hold torque of the '
+         'lost stream\'s last setpoint goes with it); drives stay enabled',
          f'`setpoint_timeout` + {M} to a zero command (its RPDO1 sent): 0.5 s; the rollers '
          'at rest (joint_states stamps) within the bound + 0.3 s: the velocity loops brake '
          '14 rad/s in 0.17 s', round(0.5 + SCHEDULING_MARGIN, 3),

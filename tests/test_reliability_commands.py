@@ -161,7 +161,9 @@ def test_non_finite_and_absurd_inputs_fail_to_reach_can_or_odom(ros, capfd):
 
 # -- cmd_vel_node dies ----------------------------------------------------------------------------
 def test_cmd_vel_node_dying_fails_to_leave_the_rollers_turning(ros, capfd, record_property):
-    suite = Suite(ros, driver=LENIENT_WATCH, truth=False)
+    # dynamics_node too: the driver then holds the cruise with its hold torque (0.038 N·m
+    # at 14.14 rad/s with the shared model: rolling resistance), which the zero replaces.
+    suite = Suite(ros, driver=LENIENT_WATCH, dynamics={}, truth=False)
     probe = suite.wait_ready()
     wire = FrameRecorder(suite.driver.simulator.channel)
     args = ['--ros-args', '--params-file', str(SHARED_CONFIG)]
@@ -185,6 +187,8 @@ def test_cmd_vel_node_dying_fails_to_leave_the_rollers_turning(ros, capfd, recor
             process.communicate(timeout=10.0)
             assert zero <= bound('cmd_vel_node_dies'), zero
             assert rest <= bound('cmd_vel_node_dies') + VELOCITY_LOOP_BRAKING, rest
+            # At rest with a zero torque offset too: no hold torque of the lost stream.
+            assert [torque_offsets(wire, n, killed)[-1] for n in (1, 2)] == [0, 0]
             record_property('cmd_vel_node killed: driver commands zero [s]', round(zero, 3))
             record_property('cmd_vel_node killed: rollers at rest [s]', round(rest, 3))
             status = probe.wait_status('CAN bus', lambda v: v.get('setpoint timeouts')

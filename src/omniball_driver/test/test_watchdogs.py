@@ -62,7 +62,17 @@ def test_setpoint_watch_succeeds_zeroing_a_setpoint_after_the_timeout_not_before
     assert rig.first.velocity_setpoint == 0.0 and rig.first.torque_setpoint == 0.1
     assert rig.watchdogs.setpoint_timeouts == 1
     rig.watchdogs.watch_setpoints(1.76)               # the torque 0.51 s old
-    assert rig.first.torque_setpoint == 0.0 and rig.watchdogs.setpoint_timeouts == 2
+    assert rig.first.torque_setpoint == 0.0
+    assert rig.watchdogs.setpoint_timeouts == 1       # the same lost stream
+
+
+def test_setpoint_watch_succeeds_counting_a_torque_stream_lost_on_its_own(rig):
+    # dynamics_node gone, the setpoints going on: that stream is lost, while moving.
+    rig.first.velocity_setpoint, rig.first.velocity_time = 3.0, 1.4
+    rig.first.torque_setpoint, rig.first.torque_time = 0.1, 1.0
+    rig.watchdogs.watch_setpoints(1.51)
+    assert rig.first.velocity_setpoint == 3.0 and rig.first.torque_setpoint == 0.0
+    assert rig.watchdogs.setpoint_timeouts == 1
 
 
 def test_setpoint_watch_succeeds_counting_a_drive_once_per_cycle(rig):
@@ -88,13 +98,19 @@ def test_setpoint_watch_succeeds_taking_a_stream_ended_at_zero_for_a_stop(rig, c
                  'zeroed after 0.50 s (a stop, not a lost stream)')]
 
 
-def test_setpoint_watch_fails_a_stream_lost_while_moving_with_a_warn(rig, caplog):
+def test_setpoint_watch_fails_a_stream_lost_while_moving_with_one_warn(rig, caplog):
     rig.first.velocity_setpoint, rig.first.velocity_time = 2.0, 1.0
     rig.first.torque_setpoint, rig.first.torque_time = 0.05, 1.2
     with caplog.at_level('INFO', logger='omniball_driver.controller.watchdogs'):
         rig.watchdogs.watch_setpoints(1.51)           # the velocity 0.51 s old
         rig.watchdogs.watch_setpoints(1.71)           # the torque 0.51 s old, behind it
-    # Both the lost velocity and the torque left behind it are the lost stream: WARN.
+    # The torque left behind the lost velocity is the same lost stream: one WARN, one count.
     assert [(r.levelname, r.getMessage()) for r in caplog.records] == [
-        ('WARNING', 'node 0x01: no setpoint for 0.50 s: commanding zero')] * 2
+        ('WARNING', 'node 0x01: no setpoint for 0.50 s: commanding zero'),
+        ('INFO', 'node 0x01: torque offset 0.05 N·m of the lost setpoint stream zeroed')]
+    assert rig.watchdogs.setpoint_timeouts == 1
+    # A new stream that is lost again is counted again.
+    rig.first.velocity_setpoint, rig.first.velocity_time = 2.0, 2.0
+    rig.first.torque_setpoint, rig.first.torque_time = 0.05, 2.0
+    rig.watchdogs.watch_setpoints(2.51)
     assert rig.watchdogs.setpoint_timeouts == 2

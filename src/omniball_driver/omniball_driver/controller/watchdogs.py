@@ -71,9 +71,11 @@ class Watchdogs:
         The drives stay enabled, holding the rollers at rest.
 
         A velocity stream lost while non-zero is a fault the user must see: a WARN, counted
-        in ``setpoint_timeouts``. A stream whose last velocity was zero ended at a stop (the
-        commander stopped the robot, then went quiet): only the torque offset computed for
-        that stop is left, and it is zeroed with an INFO, not counted.
+        in ``setpoint_timeouts`` once per drive, also when its torque offset (which comes
+        after it) goes stale a cycle later. A stream whose last velocity was zero ended at a
+        stop (the commander stopped the robot, then went quiet): only the torque offset
+        computed for that stop is left, and it is zeroed with an INFO, not counted. A torque
+        offset gone stale while the velocity setpoints go on is a lost stream of its own.
         """
         timeout = self._settings.setpoint_timeout
         for drive in self._table.drives:
@@ -88,15 +90,17 @@ class Watchdogs:
                 lost = True
             if torque_old:
                 torque, drive.torque_setpoint = drive.torque_setpoint, 0.0
-                # At a stop: the last velocity received was zero (not one zeroed here).
-                stopped = (drive.velocity_setpoint == 0.0 and
-                           self._zeroed_velocity.get(drive.node_id) != drive.velocity_time)
-                if stopped and not lost:
+                if drive.velocity_setpoint != 0.0:
+                    lost = True                    # the torques stopped, the setpoints not
+                elif lost:
+                    pass                           # the velocity's loss, counted once
+                elif self._zeroed_velocity.get(drive.node_id) == drive.velocity_time:
+                    logger.info('node 0x%02X: torque offset %.3g N·m of the lost setpoint '
+                                'stream zeroed', drive.node_id, torque)
+                else:
                     logger.info('node 0x%02X: setpoints ended at zero velocity: torque offset '
                                 '%.3g N·m zeroed after %.2f s (a stop, not a lost stream)',
                                 drive.node_id, torque, timeout)
-                else:
-                    lost = True
             if lost:
                 self.setpoint_timeouts += 1
                 logger.warning('node 0x%02X: no setpoint for %.2f s: commanding zero',
