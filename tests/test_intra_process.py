@@ -11,6 +11,7 @@ import threading
 
 import pytest
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sensor_msgs.msg import JointState
@@ -137,6 +138,42 @@ def test_intra_process_succeeds_delivering_on_the_executor_from_another_thread(p
     assert not worker.is_alive()
     threading.Event().wait(3 * PUBLISHER_CHECK_PERIOD)   # a DDS copy would have come by now
     assert [id(m) for m in received.messages] == [id(m) for m in sent]
+    assert received.threads == {SPIN_THREAD}
+
+
+def test_intra_process_succeeds_delivering_from_another_thread_when_rmw_loses_the_trigger(
+        processes):
+    # rmw_fastrtps (Jazzy) can reset a guard condition's trigger in a wait that returns for
+    # something else without reporting it (rmw_wait reads it untriggered, then clears it), when
+    # the trigger lands in between. The same state, made at will: the executor busy in a
+    # callback, a message handed over from this thread, then its guard condition's trigger
+    # taken by a wait set of the test's own, so that no wait of the executor reports it.
+    suite = processes()
+    talker, listener = node(suite, 'talker'), node(suite, 'listener')
+    publisher = IntraProcessPublisher(talker, JointState, 'rollers', QOS)
+    received = Received()
+    IntraProcessSubscription(listener, JointState, 'rollers', received, QOS)
+    [guard] = listener.guards
+    busy, release = threading.Event(), threading.Event()
+
+    def hold_the_executor() -> None:
+        if not busy.is_set():
+            busy.set()
+            release.wait(10.0)
+    talker.create_timer(0.01, hold_the_executor)
+    try:
+        assert busy.wait(10.0), 'the executor never ran the holding callback'
+        msg = stamped(1)
+        publisher.publish(msg)
+        with guard.handle, suite.context.handle:
+            wait_set = _rclpy.WaitSet(0, 1, 0, 0, 0, 0, suite.context.handle)
+            wait_set.add_guard_condition(guard.handle)
+            wait_set.wait(0)
+            assert guard.handle.pointer in wait_set.get_ready_entities('guard_condition')
+    finally:
+        release.set()
+    received.wait_for_count(1, 'the message whose trigger was lost')
+    assert len(received.messages) == 1 and received.messages[0] is msg
     assert received.threads == {SPIN_THREAD}
 
 

@@ -307,6 +307,8 @@ class CachedWaitSetExecutor(SingleThreadedExecutor):
                         subscription.callback_group.can_execute(subscription):
                     yield (self._make_handler(subscription, node, self._take_subscription),
                            subscription, node)
+        # By the mark, not by this wait's ready list (as rclpy does): intra_process marks a
+        # guard condition it triggers from another thread, whose trigger rmw can lose.
         for guard in node.guards:
             if guard._executor_triggered and guard.callback_group.can_execute(guard):
                 yield self._make_handler(guard, node, self._take_guard_condition), guard, node

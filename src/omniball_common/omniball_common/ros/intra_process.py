@@ -18,7 +18,8 @@ namespaces and remapping decide as they do in DDS) and type in its context:
 - from any other thread (the driver publishes joint_states from its CAN receive thread),
   through a guard condition in the subscription's callback group, so the callback still
   runs on its executor; at most ``depth`` messages wait, the oldest dropped first, as the
-  DDS reader's KEEP_LAST history would.
+  DDS reader's KEEP_LAST history would. The guard condition is marked triggered for the
+  executor too, as rmw can lose its trigger (:meth:`IntraProcessSubscription.hand_over`).
 
 No message is taken twice. While every publisher of the topic is an intra-process one of
 the same context, an executor that can
@@ -231,6 +232,12 @@ class IntraProcessSubscription(Generic[Message]):
             self._deliver(msg)
         else:
             self._waiting.append(msg)
+            # Marked as an executor marks a guard condition its wait found triggered, before
+            # the trigger: rmw_fastrtps (Jazzy) loses a trigger that lands while a wait returns
+            # (rmw_wait reads the guard condition untriggered, then clears it), and no next
+            # message may come to trigger it again. Both executors run a marked guard
+            # condition's callback after every wait, and trigger it again before the next.
+            self._guard._executor_triggered = True
             try:
                 self._guard.trigger()
             except InvalidHandle:
