@@ -32,13 +32,13 @@ def test_quick_benchmark_succeeds_writing_the_table_and_json(tmp_path):
     # Every figure that has a target says whether it met it; the table is on stdout.
     assert all(row['met'] in (True, False) for row in record['table'] if row['target'])
     assert 'simulator real-time factor' in printed
-    # The method check found the driver's logged frames on the bus. Not every one: when two
-    # sending threads (at start-up the supervisor's SDOs beside the control loop) log a pair
-    # in the other order than the bus carried it, the in-order match leaves frames out. On
-    # 2 cores at load average 9-12 none were left out in seven runs: the 10 % is margin.
+    # The method check found every frame the driver logged on the bus. Each is paired with
+    # the last identical frame the bus carried by its logged time, so a frame logged out of
+    # bus order (two sending threads) leaves none out; only a frame the bus never carried
+    # or identical bytes from two threads at once would (log_timestamps.log_offsets).
     method = record['results']['method']
     assert method['frames_logged'] > 0
-    assert method['frames_matched'] >= 0.9 * method['frames_logged'], method
+    assert method['frames_matched'] == method['frames_logged'], method
 
 
 def test_quick_latency_benchmark_succeeds_for_every_place_the_twist_comes_from(tmp_path):
