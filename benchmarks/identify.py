@@ -94,6 +94,16 @@ RECOVERY_PERIODS = 4
 PROFILE_VELOCITY_FILTER = 0.02
 #: A run whose joint_states came at less than this share of control_rate was starved.
 STARVED_SHARE = 0.9
+#: [s] a SYNC period this far off the median leaves the drives' line early or late by it: an
+#: error of ẇ × that at the sample, whatever the model (doc/identify.md).
+JITTER_LIMIT = 0.001
+#: A run with more than this share of its SYNC periods off by :data:`JITTER_LIMIT`, or of
+#: its samples after a broken period (:func:`_disturbed`), measured what else ran on the
+#: machine (its scheduler), not the model: it is run again, :data:`RUN_ATTEMPTS` times in
+#: all, and the least disturbed attempt counts. On a quiet 2-core VM a run has 0.1-0.4 %,
+#: beside a test suite 3-17 %.
+UNDISTURBED_SHARE = 0.01
+RUN_ATTEMPTS = 3
 
 
 def wait_for_quiet() -> None:
@@ -151,11 +161,13 @@ def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> 
 
 def tracking_figures(bag: Path, model: PlatformModel, demand_delay: float,
                      cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
-    """Return a run's errors (:func:`errors_of`) and ``joint_rate`` [Hz].
+    """Return a run's errors (:func:`errors_of`), ``joint_rate`` [Hz] and ``jittered_share``.
 
     The errors are of both rollers, from the run's first setpoint on; ``joint_rate`` is the
     rate at which /joint_states came, which shows whether the suite kept up with its
-    control_rate on this machine. ``demand_delay``: see :func:`errors_of`.
+    control_rate on this machine, and ``jittered_share`` the share of its SYNC periods (the
+    joint_states stamps) more than :data:`JITTER_LIMIT` off their median.
+    ``demand_delay``: see :func:`errors_of`.
     """
     joints = read_joint_states(bag).samples
     setpoints = read_joint_states(bag, '/roller_setpoints', require_effort=False).samples
@@ -168,7 +180,9 @@ def tracking_figures(bag: Path, model: PlatformModel, demand_delay: float,
     figures = errors_of(JointSamples(joints.stamps_ns[moving], joints.positions[moving],
                                      joints.velocities[moving], joints.efforts[moving]),
                         setpoints, feedforward, model, min(cutoff, rate / 4.0), demand_delay)
-    return {**figures, 'joint_rate': float(rate)}
+    periods = np.diff(joints.stamps_ns[moving])
+    jittered = np.abs(periods - np.median(periods)) > JITTER_LIMIT * 1e9
+    return {**figures, 'joint_rate': float(rate), 'jittered_share': float(np.mean(jittered))}
 
 
 def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointSamples,
@@ -376,6 +390,41 @@ def plant_truth() -> dict[str, float]:
             'coulomb_friction': parameters.roller_coulomb_friction}
 
 
+def disturbance(figures: dict[str, float]) -> float:
+    """Return how much of a run the machine disturbed (see :data:`UNDISTURBED_SHARE`)."""
+    return max(figures['jittered_share'], figures['disturbed'] / figures['samples'])
+
+
+def measured_run(name: str, bag: Path, duration: float, overrides: dict[str, object],
+                 workdir: Path, model: PlatformModel, demand_delay: float
+                 ) -> dict[str, object]:
+    """Return the figures of one run on the plant (:func:`tracking_figures`), and its bag.
+
+    A run the machine disturbed (:func:`disturbance` over :data:`UNDISTURBED_SHARE`) is run
+    again, up to :data:`RUN_ATTEMPTS` in all, each attempt said; the least disturbed one
+    counts, and ``attempts`` lists every attempt's disturbance.
+    """
+    attempts = []
+    for attempt in range(1, RUN_ATTEMPTS + 1):
+        path = bag if attempt == 1 else bag.with_name(f'{bag.stem}-{attempt}{bag.suffix}')
+        if path.exists():
+            subprocess.run(['rm', '-r', str(path)], check=True)
+        excite_on_plant(path, duration, overrides, workdir / f'{name}-{attempt}')
+        figures = {**tracking_figures(path, model, demand_delay), 'bag': str(path)}
+        attempts.append(figures)
+        if disturbance(figures) <= UNDISTURBED_SHARE:
+            break
+        print(f'[identify] the {name} run was disturbed: '
+              f'{100 * figures["jittered_share"]:.1f} % of its SYNC periods more than '
+              f'{JITTER_LIMIT * 1e3:g} ms off, '
+              f'{100 * figures["disturbed"] / figures["samples"]:.1f} % of its samples after '
+              f'a broken period (limit {100 * UNDISTURBED_SHARE:g} %): what else ran on this '
+              'machine, not the model' +
+              ('; running it again' if attempt < RUN_ATTEMPTS else ''), flush=True)
+    chosen = min(attempts, key=disturbance)
+    return {**chosen, 'attempts': [round(disturbance(a), 4) for a in attempts]}
+
+
 def round_trip(duration: float, workdir: Path, other_mode: bool = False
                ) -> dict[str, object]:
     """Run steps 1-5 of the module docstring; print as it goes, return the figures.
@@ -383,18 +432,17 @@ def round_trip(duration: float, workdir: Path, other_mode: bool = False
     ``other_mode`` adds the lockstep run with the drives in the other velocity mode.
     """
     workdir.mkdir(parents=True, exist_ok=True)
-    first, second = workdir / 'configured.bag', workdir / 'identified.bag'
     identified = workdir / 'identified.yaml'
-    for path in (first, second):
-        if path.exists():
-            subprocess.run(['rm', '-r', str(path)], check=True)
+    shared = shared_config_path()
+    plant_values = _plant_values()
+    delay = demand_delay_of(plant_values)
     print(f'[identify] run 1: configured model on the plant {PLANT_FILE.name}, '
           f'{duration:.0f} s excitation', flush=True)
-    excite_on_plant(first, duration, {}, workdir / 'run1')
-    fit = subprocess.run([str(VENV_BIN / 'identify'), 'fit', str(first), '--mass',
+    configured = measured_run('configured', workdir / 'configured.bag', duration, {},
+                              workdir, model_from(shared), delay)
+    fit = subprocess.run([str(VENV_BIN / 'identify'), 'fit', configured['bag'], '--mass',
                           str(PLANT_MASS), '--output', str(identified), '--report',
-                          str(workdir / 'report'), '--params-file',
-                          str(shared_config_path())],
+                          str(workdir / 'report'), '--params-file', str(shared)],
                          capture_output=True, text=True, cwd=REPO)
     print(fit.stdout + fit.stderr, flush=True)
     if fit.returncode != 0:
@@ -407,13 +455,10 @@ def round_trip(duration: float, workdir: Path, other_mode: bool = False
     # As `-p name:=value`, which ROS 2 reads as YAML: a float keeps its point.
     overrides = {name: yaml_float(value) if isinstance(value, float) else value
                  for name, value in values.items()}
-    excite_on_plant(second, duration, overrides, workdir / 'run2')
-    shared = shared_config_path()
     models = {'configured': model_from(shared), 'identified': model_from(shared, values)}
-    plant_values = _plant_values()
-    delay = demand_delay_of(plant_values)
-    figures = {'configured': tracking_figures(first, models['configured'], delay),
-               'identified': tracking_figures(second, models['identified'], delay)}
+    figures = {'configured': configured,
+               'identified': measured_run('identified', workdir / 'identified.bag', duration,
+                                          overrides, workdir, models['identified'], delay)}
     print_figures('the suite on the simulator (bringup, DDS, CAN), as recorded', figures)
     rate = plant_values['control_rate']
     for name, run in figures.items():
@@ -464,6 +509,12 @@ def print_figures(title: str, figures: dict[str, dict[str, float]]) -> None:
               f'{i["velocity_rms_in_time"] / c["velocity_rms_in_time"]:>8.2f}')
         print(f'{"samples after a broken SYNC period":<44}{c["disturbed"]:>12d}'
               f'{i["disturbed"]:>12d}')
+        label = f'SYNC periods over {JITTER_LIMIT * 1e3:g} ms off [%]'
+        print(f'{label:<44}{100 * c["jittered_share"]:>12.1f}'
+              f'{100 * i["jittered_share"]:>12.1f}')
+        print(f'{"attempts (disturbance of each)":<44}'
+              f'{" ".join(f"{a:.3f}" for a in c["attempts"]):>12}'
+              f'{" ".join(f"{a:.3f}" for a in i["attempts"]):>12}')
     print(flush=True)
 
 
