@@ -86,7 +86,7 @@ LOCKSTEP_STEP = 0.001
 EXCITE_ACCEL_SHARE = 0.4
 #: The traction margin ``identify excite`` keeps by default.
 EXCITE_MARGIN = defaults(EXCITE_PARAMETERS)['excite_traction_margin']
-#: [s] a SYNC period this far off the median was the scheduler's (see :func:`_disturbed`).
+#: [s] a SYNC period this far off the median was the scheduler's (see :func:`disturbed_samples`).
 SYNC_SLIP = 0.002
 #: SYNC periods after a broken one whose samples still show it: the velocity loop's ~12 ms.
 RECOVERY_PERIODS = 4
@@ -98,7 +98,7 @@ STARVED_SHARE = 0.9
 #: error of ẇ × that at the sample, whatever the model (doc/identify.md).
 JITTER_LIMIT = 0.001
 #: A run with more than this share of its SYNC periods off by :data:`JITTER_LIMIT`, or of
-#: its samples after a broken period (:func:`_disturbed`), measured what else ran on the
+#: its samples after a broken period (:func:`disturbed_samples`), measured what else ran on the
 #: machine (its scheduler), not the model: it is run again, :data:`RUN_ATTEMPTS` times in
 #: all, and the least disturbed attempt counts. On a quiet 2-core VM a run has 0.1-0.4 %,
 #: beside a test suite 3-17 %.
@@ -180,9 +180,17 @@ def tracking_figures(bag: Path, model: PlatformModel, demand_delay: float,
     figures = errors_of(JointSamples(joints.stamps_ns[moving], joints.positions[moving],
                                      joints.velocities[moving], joints.efforts[moving]),
                         setpoints, feedforward, model, min(cutoff, rate / 4.0), demand_delay)
-    periods = np.diff(joints.stamps_ns[moving])
-    jittered = np.abs(periods - np.median(periods)) > JITTER_LIMIT * 1e9
-    return {**figures, 'joint_rate': float(rate), 'jittered_share': float(np.mean(jittered))}
+    return {**figures, 'joint_rate': float(rate),
+            'jittered_share': jittered_share(joints.stamps_ns[moving])}
+
+
+def jittered_share(stamps: np.ndarray) -> float:
+    """Return the share of the SYNC periods between ``stamps`` [ns] off their median.
+
+    Off by more than :data:`JITTER_LIMIT`.
+    """
+    periods = np.diff(stamps)
+    return float(np.mean(np.abs(periods - np.median(periods)) > JITTER_LIMIT * 1e9))
 
 
 def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointSamples,
@@ -204,7 +212,7 @@ def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointS
     speed_error = demand - joints.velocities
     loop_torque = joints.efforts - _held(t, feedforward.stamps_ns, feedforward.efforts)
     keep = np.all(np.isfinite(speed_error), axis=1) & np.all(np.isfinite(loop_torque), axis=1)
-    in_time = keep & ~_disturbed(t, setpoints.stamps_ns)
+    in_time = keep & ~disturbed_samples(t, setpoints.stamps_ns)
     regressor = Regressor(model.kinematics)
     _, rows, torques = stacked(regressor, prepare(joints, cutoff))
     prediction_error = torques - rows @ regressor.parameters_of(model)
@@ -218,7 +226,7 @@ def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointS
     }
 
 
-def _disturbed(stamps: np.ndarray, setpoint_stamps: np.ndarray) -> np.ndarray:
+def disturbed_samples(stamps: np.ndarray, setpoint_stamps: np.ndarray) -> np.ndarray:
     """Return which samples follow a SYNC period the scheduler broke.
 
     A period is broken when it did not bring exactly one setpoint (one came late, into the
