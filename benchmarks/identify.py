@@ -10,6 +10,8 @@ for ``make bench``.
    its values are printed beside the plant's true ones.
 3. The suite runs again on the same plant with the identified parameter file, and the same
    excitation is recorded again.
+   A run that something else on the machine disturbed (:func:`disturbance`) is said and
+   run again (:func:`measured_run`).
 4. For both runs (:func:`tracking_figures`): the RMS of the velocity tracking error, of
    the torque prediction error of the run's model, and of the torque the velocity loops
    add to the feedforward, and the rate at which joint_states came: a suite that did not
@@ -100,7 +102,7 @@ JITTER_LIMIT = 0.001
 #: A run with more than this share of its SYNC periods off by :data:`JITTER_LIMIT`, or of
 #: its samples after a broken period (:func:`disturbed_samples`), measured what else ran on the
 #: machine (its scheduler), not the model: it is run again, :data:`RUN_ATTEMPTS` times in
-#: all, and the least disturbed attempt counts. On a quiet 2-core VM a run has 0.1-0.4 %,
+#: all, and the least disturbed attempt counts. On a quiet 2-core VM a run has 0.1-0.7 %,
 #: beside a test suite 3-17 %.
 UNDISTURBED_SHARE = 0.01
 RUN_ATTEMPTS = 3
