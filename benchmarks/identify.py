@@ -100,11 +100,16 @@ STARVED_SHARE = 0.9
 #: error of ẇ × that at the sample, whatever the model (doc/identify.md).
 JITTER_LIMIT = 0.001
 #: A run with more than this share of its SYNC periods off by :data:`JITTER_LIMIT`, or of
-#: its samples after a broken period (:func:`disturbed_samples`), measured what else ran on the
-#: machine (its scheduler), not the model: it is run again, :data:`RUN_ATTEMPTS` times in
-#: all, and the least disturbed attempt counts. On a quiet 2-core VM a run has 0.1-0.7 %,
-#: beside a test suite 3-17 %.
+#: its samples after a broken period (:func:`disturbed_samples`), or with a SYNC period
+#: :data:`STALL_PERIODS` long, measured what else ran on the machine (its scheduler), not the
+#: model: it is run again, :data:`RUN_ATTEMPTS` times in all, and the least disturbed
+#: attempt counts. On a quiet 2-core VM a run has 0.1-0.7 %, beside a test suite 3-17 %.
 UNDISTURBED_SHARE = 0.01
+#: A SYNC period this many median periods long: the drives went a period without SYNC,
+#: holding their target while the line's torque offset accelerated the rollers on. One
+#: such stall of 34 ms (a fresh clone's run, 2026-12-24) cost more velocity error than the
+#: model's (0.45 rad/s at its peak); the quiet runs' longest periods were 10.4-14.6 ms.
+STALL_PERIODS = 2.0
 RUN_ATTEMPTS = 3
 
 
@@ -163,12 +168,13 @@ def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> 
 
 def tracking_figures(bag: Path, model: PlatformModel, demand_delay: float,
                      cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
-    """Return a run's errors (:func:`errors_of`), ``joint_rate`` [Hz] and ``jittered_share``.
+    """Return a run's errors (:func:`errors_of`), its rate and its SYNC periods' regularity.
 
     The errors are of both rollers, from the run's first setpoint on; ``joint_rate`` is the
     rate at which /joint_states came, which shows whether the suite kept up with its
-    control_rate on this machine, and ``jittered_share`` the share of its SYNC periods (the
-    joint_states stamps) more than :data:`JITTER_LIMIT` off their median.
+    control_rate on this machine; of its SYNC periods (the joint_states stamps),
+    ``jittered_share`` is the share more than :data:`JITTER_LIMIT` off their median, and
+    ``longest_period`` and ``median_period`` [s] are what they say.
     ``demand_delay``: see :func:`errors_of`.
     """
     joints = read_joint_states(bag).samples
@@ -182,8 +188,10 @@ def tracking_figures(bag: Path, model: PlatformModel, demand_delay: float,
     figures = errors_of(JointSamples(joints.stamps_ns[moving], joints.positions[moving],
                                      joints.velocities[moving], joints.efforts[moving]),
                         setpoints, feedforward, model, min(cutoff, rate / 4.0), demand_delay)
-    return {**figures, 'joint_rate': float(rate),
-            'jittered_share': jittered_share(joints.stamps_ns[moving])}
+    stamps = joints.stamps_ns[moving]
+    periods = np.diff(stamps) * 1e-9
+    return {**figures, 'joint_rate': float(rate), 'jittered_share': jittered_share(stamps),
+            'longest_period': float(periods.max()), 'median_period': float(np.median(periods))}
 
 
 def jittered_share(stamps: np.ndarray) -> float:
@@ -401,8 +409,23 @@ def plant_truth() -> dict[str, float]:
 
 
 def disturbance(figures: dict[str, float]) -> float:
-    """Return how much of a run the machine disturbed (see :data:`UNDISTURBED_SHARE`)."""
-    return max(figures['jittered_share'], figures['disturbed'] / figures['samples'])
+    """Return how far the machine disturbed a run: at most 1 where it was left to the suite.
+
+    The largest of its share of SYNC periods off by :data:`JITTER_LIMIT` and of samples
+    after a broken period, each over :data:`UNDISTURBED_SHARE`, and of its longest SYNC
+    period in median periods over :data:`STALL_PERIODS`.
+    """
+    return max(figures['jittered_share'] / UNDISTURBED_SHARE,
+               figures['disturbed'] / figures['samples'] / UNDISTURBED_SHARE,
+               figures['longest_period'] / figures['median_period'] / STALL_PERIODS)
+
+
+def regularity(figures: dict[str, float]) -> str:
+    """Return a run's SYNC regularity as :func:`disturbance` judges it, in words."""
+    return (f'{100 * figures["jittered_share"]:.1f} % of its SYNC periods more than '
+            f'{JITTER_LIMIT * 1e3:g} ms off, '
+            f'{100 * figures["disturbed"] / figures["samples"]:.1f} % of its samples after a '
+            f'broken period, its longest period {figures["longest_period"] * 1e3:.1f} ms')
 
 
 def measured_run(name: str, bag: Path, duration: float, overrides: dict[str, object],
@@ -410,9 +433,9 @@ def measured_run(name: str, bag: Path, duration: float, overrides: dict[str, obj
                  ) -> dict[str, object]:
     """Return the figures of one run on the plant (:func:`tracking_figures`), and its bag.
 
-    A run the machine disturbed (:func:`disturbance` over :data:`UNDISTURBED_SHARE`) is run
-    again, up to :data:`RUN_ATTEMPTS` in all, each attempt said; the least disturbed one
-    counts, and ``attempts`` lists every attempt's disturbance.
+    A run the machine disturbed (:func:`disturbance` over 1) is run again, up to
+    :data:`RUN_ATTEMPTS` in all, each attempt said; the least disturbed one counts, and
+    ``attempts`` lists every attempt's disturbance.
     """
     attempts = []
     for attempt in range(1, RUN_ATTEMPTS + 1):
@@ -422,17 +445,14 @@ def measured_run(name: str, bag: Path, duration: float, overrides: dict[str, obj
         excite_on_plant(path, duration, overrides, workdir / f'{name}-{attempt}')
         figures = {**tracking_figures(path, model, demand_delay), 'bag': str(path)}
         attempts.append(figures)
-        if disturbance(figures) <= UNDISTURBED_SHARE:
+        if disturbance(figures) <= 1.0:
             break
-        print(f'[identify] the {name} run was disturbed: '
-              f'{100 * figures["jittered_share"]:.1f} % of its SYNC periods more than '
-              f'{JITTER_LIMIT * 1e3:g} ms off, '
-              f'{100 * figures["disturbed"] / figures["samples"]:.1f} % of its samples after '
-              f'a broken period (limit {100 * UNDISTURBED_SHARE:g} %): what else ran on this '
-              'machine, not the model' +
+        print(f'[identify] the {name} run was disturbed: {regularity(figures)} (limits '
+              f'{100 * UNDISTURBED_SHARE:g} %, {STALL_PERIODS:g} periods): what else ran on '
+              'this machine, not the model' +
               ('; running it again' if attempt < RUN_ATTEMPTS else ''), flush=True)
     chosen = min(attempts, key=disturbance)
-    return {**chosen, 'attempts': [round(disturbance(a), 4) for a in attempts]}
+    return {**chosen, 'attempts': [round(disturbance(a), 2) for a in attempts]}
 
 
 def round_trip(duration: float, workdir: Path, other_mode: bool = False
@@ -522,9 +542,11 @@ def print_figures(title: str, figures: dict[str, dict[str, float]]) -> None:
         label = f'SYNC periods over {JITTER_LIMIT * 1e3:g} ms off [%]'
         print(f'{label:<44}{100 * c["jittered_share"]:>12.1f}'
               f'{100 * i["jittered_share"]:>12.1f}')
-        print(f'{"attempts (disturbance of each)":<44}'
-              f'{" ".join(f"{a:.3f}" for a in c["attempts"]):>12}'
-              f'{" ".join(f"{a:.3f}" for a in i["attempts"]):>12}')
+        print(f'{"longest SYNC period [ms]":<44}{1e3 * c["longest_period"]:>12.1f}'
+              f'{1e3 * i["longest_period"]:>12.1f}')
+        print(f'{"disturbance of each attempt (limit 1)":<44}'
+              f'{" ".join(f"{a:.2f}" for a in c["attempts"]):>12}'
+              f'{" ".join(f"{a:.2f}" for a in i["attempts"]):>12}')
     print(flush=True)
 
 

@@ -7,9 +7,9 @@ were made.
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from benchmarks.identify import (RECOVERY_PERIODS, UNDISTURBED_SHARE, disturbance,
-                                 disturbed_samples, jittered_share)
+from benchmarks.identify import RECOVERY_PERIODS, disturbance, disturbed_samples, jittered_share
 
 PERIOD = 10_000_000                       # [ns] the shared file's 100 Hz SYNC
 
@@ -39,8 +39,13 @@ def test_disturbed_samples_succeed_marking_a_period_with_no_setpoint_and_those_a
     assert not disturbed_samples(stamps, setpoints).any()
 
 
-def test_disturbance_succeeds_judging_by_the_larger_share():
-    quiet = {'jittered_share': 0.004, 'disturbed': 12, 'samples': 9000}
-    busy = {'jittered_share': 0.004, 'disturbed': 300, 'samples': 9000}
-    assert disturbance(quiet) == 0.004 <= UNDISTURBED_SHARE
-    assert disturbance(busy) == 300 / 9000 > UNDISTURBED_SHARE
+def test_disturbance_succeeds_judging_by_the_worst_of_shares_and_stall():
+    # Limits: 1 % of periods jittered, 1 % of samples after a broken period, a period of
+    # two median periods.
+    quiet = {'jittered_share': 0.004, 'disturbed': 12, 'samples': 9000,
+             'longest_period': 0.0146, 'median_period': 0.010}
+    assert disturbance(quiet) == pytest.approx(0.73)        # 14.6 ms / 2 periods of 10 ms
+    busy = {**quiet, 'disturbed': 300}
+    assert disturbance(busy) == pytest.approx(300 / 9000 / 0.01)   # 3.3
+    stalled = {**quiet, 'longest_period': 0.0342}           # one SYNC 24 ms late
+    assert disturbance(stalled) == pytest.approx(0.0342 / 0.020)   # 1.71
