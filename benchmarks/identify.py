@@ -517,6 +517,12 @@ def round_trip(duration: float, workdir: Path, other_mode: bool = False
     halved = i['velocity_rms'] <= 0.5 * c['velocity_rms'] and \
         i['torque_rms'] <= 0.5 * c['torque_rms']
     print(f'[identify] both halved on the suite: {"yes" if halved else "NO"}')
+    for name, run in figures.items():
+        if disturbance(run) > 1.0:
+            print(f'[identify] every {name} attempt was disturbed (the least '
+                  f'{disturbance(run):.2f}): this machine left the suite no quiet run, and '
+                  'its velocity figure measures the machine; run it again when the machine '
+                  'is quieter')
     return {'truth': truth, 'figures': figures, 'lockstep': lockstep,
             'halved': halved, 'fit_output': fit.stdout}
 
@@ -544,9 +550,10 @@ def print_figures(title: str, figures: dict[str, dict[str, float]]) -> None:
               f'{100 * i["jittered_share"]:>12.1f}')
         print(f'{"longest SYNC period [ms]":<44}{1e3 * c["longest_period"]:>12.1f}'
               f'{1e3 * i["longest_period"]:>12.1f}')
-        print(f'{"disturbance of each attempt (limit 1)":<44}'
-              f'{" ".join(f"{a:.2f}" for a in c["attempts"]):>12}'
-              f'{" ".join(f"{a:.2f}" for a in i["attempts"]):>12}')
+        # Each column at least 12 wide, a space apart even when three attempts overflow it.
+        print(f'{"disturbance of each attempt (limit 1)":<43}'
+              f' {" ".join(f"{a:.2f}" for a in c["attempts"]):>11}'
+              f' {" ".join(f"{a:.2f}" for a in i["attempts"]):>11}')
     print(flush=True)
 
 
