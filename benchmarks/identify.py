@@ -194,13 +194,18 @@ def tracking_figures(bag: Path, model: PlatformModel, demand_delay: float,
             'longest_period': float(periods.max()), 'median_period': float(np.median(periods))}
 
 
+def periods_off(stamps: np.ndarray, limit: float) -> np.ndarray:
+    """Return which SYNC periods between ``stamps`` [ns] were over ``limit`` [s] off median."""
+    periods = np.diff(stamps)
+    return np.abs(periods - np.median(periods)) > limit * 1e9
+
+
 def jittered_share(stamps: np.ndarray) -> float:
     """Return the share of the SYNC periods between ``stamps`` [ns] off their median.
 
     Off by more than :data:`JITTER_LIMIT`.
     """
-    periods = np.diff(stamps)
-    return float(np.mean(np.abs(periods - np.median(periods)) > JITTER_LIMIT * 1e9))
+    return float(np.mean(periods_off(stamps, JITTER_LIMIT)))
 
 
 def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointSamples,
@@ -244,9 +249,8 @@ def disturbed_samples(stamps: np.ndarray, setpoint_stamps: np.ndarray) -> np.nda
     median: the drives' line then was not the excitation's, whatever the model. The
     samples of that period and of the :data:`RECOVERY_PERIODS` after it count as disturbed.
     """
-    period = np.diff(stamps)
     broken = np.zeros(len(stamps), dtype=bool)
-    broken[1:] = np.abs(period - np.median(period)) > SYNC_SLIP * 1e9
+    broken[1:] = periods_off(stamps, SYNC_SLIP)
     index = np.searchsorted(stamps, setpoint_stamps, side='right') - 1
     counts = np.bincount(index[index >= 0], minlength=len(stamps))
     driven = (np.arange(len(stamps)) >= index[index >= 0].min()) & \
