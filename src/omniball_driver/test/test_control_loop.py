@@ -329,3 +329,74 @@ def test_cycle_succeeds_sending_the_newest_line_torque_without_hold_torques(rig)
     rig.sent()
     rig.loop.cycle(1.02)                              # held, but no hold torque known
     assert offset_at_sync(rig.sent()) == 208
+
+
+def rpdo1_at_sync(sent: list[tuple]) -> int:
+    """Return node 1's target velocity [increments/s] in force when the SYNC went out."""
+    target = None
+    for frame in sent:
+        if frame == ('SYNC',):
+            return target
+        if frame[:2] == ('RPDO', 1) and frame[2] is not None:
+            target = frame[2][1]
+    raise AssertionError(f'no SYNC in {sent}')
+
+
+def test_cycle_succeeds_holding_a_target_back_until_the_torque_of_its_line_comes():
+    rig = Rig()
+    for drive in rig.table.drives:
+        make_operational(drive, 1.0, State.OPERATION_ENABLED, drive_setup(interpolating=True))
+    rig.policy.enable_wanted = True
+    rig.loop.cycle(1.0)
+    feedforward(rig.loop, 1_000, 1.0, line=0.10, hold=0.02, now=1.001)
+    rig.loop.cycle(1.01)                              # takes setpoint 1 with its torque
+    increments = rig.first.units.target_velocity(1.0)
+    rig.sent()
+    # Setpoint 2 comes, its feedforward not yet: nothing changes on the bus, and the SYNC
+    # keeps 1 rad/s with its hold torque, 0.02 / 0.48 N·m → 42 ‰.
+    rig.loop.set_setpoints([1.2, 1.2], torque=False, now=1.015, stamp=2_000)
+    assert rig.sent() == []
+    rig.loop.cycle(1.02)
+    sent = rig.sent()
+    assert rpdo1_at_sync(sent) == increments and offset_at_sync(sent) == 42
+    # Its torques come: target and line torque go out together, at once.
+    rig.loop.set_hold_torques([0.03, 0.03], 2_000, now=1.023)
+    rig.loop.set_setpoints([0.12, 0.12], torque=True, now=1.023, stamp=2_000)
+    sent = rig.sent()
+    assert [frame[:2] for frame in sent] == [('RPDO', 1), ('RPDO', 2)]
+    assert sent[0][2][1] == rig.first.units.target_velocity(1.2) and sent[0][3] == 250
+    rig.loop.cycle(1.03)                              # 0.12 / 0.48 → 250 ‰ with it
+    sent = rig.sent()
+    assert rpdo1_at_sync(sent) == rig.first.units.target_velocity(1.2)
+    assert offset_at_sync(sent) == 250
+
+
+def test_cycle_succeeds_holding_a_target_back_for_one_sync_at_most(rig):
+    for drive in rig.table.drives:
+        make_operational(drive, 1.0, State.OPERATION_ENABLED, drive_setup(interpolating=True))
+    rig.policy.enable_wanted = True
+    rig.loop.cycle(1.0)
+    feedforward(rig.loop, 1_000, 1.0, line=0.10, hold=0.02, now=1.001)
+    rig.loop.cycle(1.01)
+    rig.loop.set_setpoints([1.2, 1.2], torque=False, now=1.015, stamp=2_000)
+    rig.loop.cycle(1.02)                              # held back, for its feedforward
+    rig.sent()
+    # None came: the next SYNC takes it anyway, with the newest line torque (0.10 → 208 ‰).
+    rig.loop.cycle(1.03)
+    sent = rig.sent()
+    assert rpdo1_at_sync(sent) == rig.first.units.target_velocity(1.2)
+    assert offset_at_sync(sent) == 208
+
+
+def test_cycle_fails_to_hold_a_target_back_without_hold_torques(rig):
+    for drive in rig.table.drives:
+        make_operational(drive, 1.0, State.OPERATION_ENABLED, drive_setup(interpolating=True))
+    rig.policy.enable_wanted = True
+    rig.loop.cycle(1.0)
+    rig.loop.set_setpoints([1.0, 1.0], torque=False, now=1.001, stamp=1_000)
+    rig.loop.set_setpoints([0.10, 0.10], torque=True, now=1.001, stamp=1_000)
+    rig.loop.cycle(1.01)
+    rig.sent()
+    # A feedforward source without hold torques: a new target goes out as it comes.
+    rig.loop.set_setpoints([1.2, 1.2], torque=False, now=1.015, stamp=2_000)
+    assert rig.sent()[0][2][1] == rig.first.units.target_velocity(1.2)

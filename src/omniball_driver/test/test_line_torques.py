@@ -79,3 +79,33 @@ def test_history_succeeds_forgetting_the_oldest_beyond_its_length():
     lines = lines_of(*((1_000 * (i + 1), 0.1, 0.02) for i in range(HISTORY + 1)))
     assert lines.offset(1_000, 2_000) is None          # S1 fell out
     assert lines.offset(2_000, 3_000) == pytest.approx(0.1)
+
+
+def test_held_back_succeeds_naming_the_newest_setpoint_whose_line_is_known():
+    lines = LineTorques()
+    for stamp, speed, line, hold in ((S1, 1.0, 0.10, 0.02), (S2, 1.2, 0.12, 0.03)):
+        lines.setpoint(stamp, speed)
+        lines.torque(stamp, hold=hold)
+        lines.torque(stamp, line=line)
+    lines.setpoint(S3, 1.4)                            # its feedforward is on its way
+    # From S1, the line to S2 is known: S2 (1.2 rad/s) goes out instead of S3.
+    assert lines.held_back(S1, S3) == (S2, 1.2)
+    # From S2 only S2 itself: the drive holds its target, with its hold torque.
+    assert lines.held_back(S2, S3) == (S2, 1.2)
+    lines.torque(S3, hold=0.04)
+    assert lines.held_back(S2, S3) == (S2, 1.2)        # the line torque still missing
+    lines.torque(S3, line=0.14)
+    assert lines.held_back(S1, S3) is None and lines.held_back(S2, S3) is None
+
+
+def test_held_back_fails_to_wait_where_no_feedforward_comes():
+    # Line torques without hold torques: the held target's own torque is unknown.
+    lines = LineTorques()
+    for stamp, speed in ((S1, 1.0), (S2, 1.2)):
+        lines.setpoint(stamp, speed)
+        lines.torque(stamp, line=0.1)
+    lines.setpoint(S3, 1.4)
+    assert lines.held_back(S2, S3) is None
+    # Nothing taken yet, or a start or end it never had.
+    assert lines.held_back(None, S3) is None and lines.held_back(S2, None) is None
+    assert lines.held_back(S2, S4) is None

@@ -145,12 +145,13 @@ class ControlLoop:
                     continue
                 if torque:
                     drive.torque_setpoint, drive.torque_time = value, now
-                    drive.torque_pending = True
+                    # A line torque can release a target held back for it.
+                    drive.torque_pending = drive.velocity_pending = True
                     drive.lines.torque(stamp, line=value)
                 else:
                     drive.velocity_setpoint, drive.velocity_time = value, now
                     drive.velocity_stamp = stamp
-                    drive.lines.setpoint(stamp)
+                    drive.lines.setpoint(stamp, value)
                     drive.velocity_pending = True
                     drive.setpoint_since_stop = True
                     if drive.velocity_refused:
@@ -173,7 +174,7 @@ class ControlLoop:
             for drive, value in zip(self._table.drives, values):
                 if value is not None:
                     drive.lines.torque(stamp, hold=value)
-                    drive.torque_pending = True
+                    drive.torque_pending = drive.velocity_pending = True
         self._send_now(now)
 
     def refuse_setpoints(self, now: float | None = None) -> None:
@@ -256,6 +257,7 @@ class ControlLoop:
                 for link, velocity, torque_offset in frames:
                     drive = self._table.by_id(link.node_id)
                     drive.sent_rpdo1, drive.sent_rpdo2 = velocity, torque_offset
+                    drive.held_back = drive.commanded_stamp not in (None, drive.velocity_stamp)
                     drive.taken_stamp = drive.commanded_stamp
                 self._policy.note_cycle()
                 partial = self._feedback.next_sync(now)
@@ -330,6 +332,11 @@ class ControlLoop:
                     send_velocity = (drive.velocity_pending
                                      and now - drive.velocity_sent >= inhibit)
                     send_torque = drive.torque_pending and now - drive.torque_sent >= inhibit
+                    if drive.velocity_pending and drive.torque_pending \
+                            and not (send_velocity and send_torque):
+                        # A target and the torque of its line go out together (or with the
+                        # cycle): a SYNC between the two would take one without the other.
+                        send_velocity = send_torque = False
                     if send_velocity:
                         drive.velocity_pending, drive.velocity_sent = False, now
                         drive.sent_rpdo1 = velocity
@@ -354,7 +361,7 @@ class ControlLoop:
             else:
                 controlword = drive.stepper.controlword
             drive.velocity_command, drive.torque_command = self._policy.commands(
-                drive, target, now)
+                drive, target, now, at_sync=step)
             feedforward = drive.setup is not None and drive.setup.rpdo2 is not None
             frames.append((drive.link,
                            (controlword, drive.units.target_velocity(drive.velocity_command)),

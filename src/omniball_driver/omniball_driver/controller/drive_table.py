@@ -127,6 +127,9 @@ class DriveRecord:
         self.taken_stamp: int | None = None
         #: Each recent setpoint's feedforward, of which the torque of a SYNC's line is made.
         self.lines = LineTorques()
+        #: The last SYNC took an earlier target while a setpoint's feedforward was on its
+        #: way (:meth:`commanded_setpoint`): the next one waits no more.
+        self.held_back = False
         self.velocity_sent = -math.inf
         self.torque_sent = -math.inf
         self.velocity_pending = False
@@ -161,6 +164,22 @@ class DriveRecord:
     def unwatched(self) -> bool:
         """Configured without any way to notice a dead master."""
         return self.setup is not None and self.setup.master_watch is MasterWatch.NONE
+
+    def commanded_setpoint(self, at_sync: bool) -> tuple[float, int | None]:
+        """Return the velocity setpoint [rad/s] to command now, and its stamp (lock held).
+
+        The newest; but an interpolating drive takes no target before the torque of its
+        line (:meth:`LineTorques.held_back`), for one SYNC at most (``at_sync``: for the
+        SYNC about to go out): a feedforward that does not come by then costs a period,
+        not the stream. Between SYNCs it is waited for, as the next SYNC decides anyway.
+        """
+        if self.setup is not None and self.setup.interpolating and \
+                not (at_sync and self.held_back):
+            earlier = self.lines.held_back(self.taken_stamp, self.velocity_stamp)
+            if earlier is not None:
+                stamp, speed = earlier
+                return speed, stamp
+        return self.velocity_setpoint, self.velocity_stamp
 
     def line_torque(self) -> float:
         """Return the torque offset [N·m] for the target commanded now (lock held).

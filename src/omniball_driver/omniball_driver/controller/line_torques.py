@@ -14,6 +14,14 @@ For a held target that is its hold torque; for one setpoint, its line torque as 
 Where a part is missing (no hold torques published, a feedforward not yet arrived, stamps
 out of order) the caller falls back to the newest line torque, as before this rule
 (doc/identify.md measured what the fallback costs when a setpoint is late).
+
+A setpoint reaches the driver a little before its feedforward (dynamics_node answers it).
+A SYNC between the two would take the new target with the last line's torque: up to a
+third of a newton-metre off on the simulator's plant, in 3-7 % of the SYNCs of a loaded
+machine (doc/identify.md). So while the feedforward comes (the target held has its hold
+torque), :meth:`LineTorques.held_back` names the setpoint to command instead, the newest
+whose line is known: the drive then holds, or goes part of the way, with the right torque,
+and the next SYNC runs the line on through the new setpoint.
 """
 
 from __future__ import annotations
@@ -29,6 +37,7 @@ HISTORY = 8
 @dataclass
 class _Setpoint:
     stamp: int
+    speed: float | None = None
     line: float | None = None
     hold: float | None = None
 
@@ -43,8 +52,8 @@ class LineTorques:
         """Forget every setpoint: no line can be composed until new ones come."""
         self._setpoints.clear()
 
-    def setpoint(self, stamp: int | None) -> None:
-        """Note a velocity setpoint taken in, by its stamp (None: it had none).
+    def setpoint(self, stamp: int | None, speed: float | None = None) -> None:
+        """Note a velocity setpoint [rad/s] taken in, by its stamp (None: it had none).
 
         A setpoint without a stamp, or not after the last one, cannot be told apart from
         the ones before: the history restarts (with it, where it has a stamp).
@@ -52,7 +61,7 @@ class LineTorques:
         if stamp is None or (self._setpoints and stamp <= self._setpoints[-1].stamp):
             self.clear()
         if stamp is not None:
-            self._setpoints.append(_Setpoint(stamp))
+            self._setpoints.append(_Setpoint(stamp, speed))
 
     def torque(self, stamp: int | None, line: float | None = None,
                hold: float | None = None) -> None:
@@ -89,3 +98,22 @@ class LineTorques:
         if any(setpoint.line is None or setpoint.hold is None for setpoint in passed):
             return None
         return target.hold + sum(setpoint.line - setpoint.hold for setpoint in passed)
+
+    def held_back(self, start: int | None, end: int | None) -> tuple[int, float] | None:
+        """Return (stamp, speed) of the setpoint to command instead of ``end`` for now.
+
+        None: command ``end``, as the torque of its line from ``start`` is known, or no
+        feedforward comes for the target ``start`` (its hold torque is unknown) and none
+        is waited for. Otherwise the newest setpoint from ``start`` on, and before ``end``,
+        whose line from ``start`` is known (at least ``start`` itself, which holds).
+        """
+        if self.offset(start, end) is not None or self.offset(start, start) is None:
+            return None
+        stamps = [setpoint.stamp for setpoint in self._setpoints]
+        if end not in stamps:
+            return None
+        for setpoint in reversed(self._setpoints):
+            if start <= setpoint.stamp < end and setpoint.speed is not None \
+                    and self.offset(start, setpoint.stamp) is not None:
+                return setpoint.stamp, setpoint.speed
+        return None

@@ -86,12 +86,14 @@ class StopPolicy:
             return Target.SWITCH_ON_DISABLED
         return Target.OPERATION_ENABLED
 
-    def commands(self, drive: DriveRecord, target: Target, now: float) -> tuple[float, float]:
+    def commands(self, drive: DriveRecord, target: Target, now: float,
+                 at_sync: bool = False) -> tuple[float, float]:
         """Return the (velocity [rad/s], torque [N·m]) a drive is commanded this moment.
 
         Lock held. ``target`` is this moment's :meth:`target`, whose turn to OPERATION
         ENABLED at ``now`` is noted here; so is the stamp of the setpoint commanded, in
-        ``drive.commanded_stamp``.
+        ``drive.commanded_stamp``. ``at_sync``: for the cycle's RPDOs, which the SYNC
+        after them takes (:meth:`DriveRecord.commanded_setpoint`).
         """
         if target is Target.OPERATION_ENABLED and self._last_target is not target:
             self.enabled_at = now
@@ -99,10 +101,9 @@ class StopPolicy:
         drive.commanded_stamp = None
         if target is not Target.OPERATION_ENABLED or not self._table.all_enabled():
             return 0.0, 0.0
-        current = drive.velocity_time >= self.enabled_at
-        if current:
-            drive.commanded_stamp = drive.velocity_stamp
-        velocity = drive.velocity_setpoint if current else 0.0
+        velocity = 0.0
+        if drive.velocity_time >= self.enabled_at:
+            velocity, drive.commanded_stamp = drive.commanded_setpoint(at_sync)
         fresh_torque = drive.torque_time >= max(self.enabled_at, drive.torque_fresh_from)
         if not fresh_torque or drive.velocity_refused:
             return velocity, 0.0
