@@ -37,9 +37,10 @@ def test_boot_succeeds_with_design_configuration_read_back_from_the_drives(rig):
         # RPDO1: 0x6040 (16 bit) + 0x60FF (32 bit), asynchronous (255), COB-ID 0x200 + id.
         assert [value(0x1600, s) for s in range(3)] == [2, 0x60400010, 0x60FF0020]
         assert value(0x1400, 1) == 0x200 + node_id and value(0x1400, 2) == 255
-        # RPDO2: 0x60B2 (16 bit), asynchronous, 0x300 + id.
+        # RPDO2: 0x60B2 (16 bit), synchronous (1): taken at the SYNC that starts its line,
+        # 0x300 + id.
         assert [value(0x1601, s) for s in range(2)] == [1, 0x60B20010]
-        assert value(0x1401, 1) == 0x300 + node_id and value(0x1401, 2) == 255
+        assert value(0x1401, 1) == 0x300 + node_id and value(0x1401, 2) == 1
         # TPDO1: 0x6041 + 0x606C on every SYNC (type 1), 0x180 + id.
         assert [value(0x1A00, s) for s in range(3)] == [2, 0x60410010, 0x606C0020]
         assert value(0x1800, 1) == 0x180 + node_id and value(0x1800, 2) == 1

@@ -169,7 +169,7 @@ def test_generic_drive_succeeds_with_every_feature(rig):
     # 10 rad/s → 26076 increments/s in RPDO1 (controlword 0x000F, int32).
     assert struct.pack('<Hi', 0x0F, 26076) in r.sent(0x201)
     features = r.features(0)
-    assert features['feedforward'] == 'torque offset 0x60B2 in RPDO2 (16 bits)'
+    assert features['feedforward'] == 'torque offset 0x60B2 in RPDO2 (16 bits, at the next SYNC)'
     assert features['position'] == 'position actual 0x6064 in TPDO2'
     assert features['effort'] == 'torque actual 0x6077 in TPDO2'
     assert features['master watch'] == ('heartbeat consumer 0x1016: master 0x7F, 300 ms')
@@ -217,7 +217,8 @@ def test_vendor_drive_succeeds_with_its_32_bit_torque_offset_and_rated_torque(ri
     r.enable()
     r.run((5.0, 5.0))
     features = r.features(0)
-    assert features['feedforward'] == 'torque offset 0x60B2 in RPDO2 (32 bits)'
+    # In profile velocity each target is a step taken at once: so is its torque.
+    assert features['feedforward'] == 'torque offset 0x60B2 in RPDO2 (32 bits, on reception)'
     assert features['torque unit'].startswith("150 mN·m, the drive's read-only 0x6076")
     # 0.12 N·m at the roller = 0.03 N·m at the motor = 200 ‰ of the drive's 0.150 N·m
     # (it would be 250 ‰ of the parameter's 0.12): int32 in RPDO2.
@@ -230,6 +231,28 @@ def test_vendor_drive_succeeds_with_its_32_bit_torque_offset_and_rated_torque(ri
 
 
 # -- the master given the wrong dictionary ------------------------------------------------
+def test_drive_refusing_a_synchronous_rpdo2_succeeds_taking_it_on_reception(rig, tmp_path):
+    # A drive whose RPDO2 transmission type 0x1401:02 takes 254-255 only (its EDS says so,
+    # as it enforces): the feedforward goes on, asynchronous, and the driver says what that
+    # costs.
+    text = Path(eds_path('generic')).read_text()
+    section = re.search(r'\[1401sub2\][^\[]*', text).group(0)
+    eds = tmp_path / 'asynchronous_rpdo2.eds'
+    eds.write_text(text.replace(section, section.rstrip() + '\nLowLimit=254\n\n'))
+    r = rig(str(eds), (str(eds),))
+    r.enable()
+    r.run((5.0, 5.0))
+    features = r.features(0)
+    assert features['feedforward'] == 'torque offset 0x60B2 in RPDO2 (16 bits, on reception)'
+    assert any('synchronous RPDO2 refused' in warning and '0x06090032' in warning
+               for warning in r.drive(0).warnings), r.drive(0).warnings
+    assert 'feedforward' in r.drive(0).degraded
+    with r.robot.locked():
+        assert r.robot.drive(1).value(0x1401, 2) == 255
+    r.controller.set_torque_offsets([0.12, 0.12])      # 0.12 / 0.48 N·m → 250 ‰ (int16)
+    r.wait(lambda: struct.pack('<h', 250) in r.sent(0x301), 'RPDO2 with 250 ‰')
+
+
 def test_generic_dictionary_fails_to_map_the_vendor_32_bit_object_and_still_drives(rig):
     r = rig('vendor', ())
     r.enable()
@@ -366,13 +389,13 @@ def check_drives(*args: str) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize('name, expected', [
-    ('generic', ['feedforward: torque offset 0x60B2 in RPDO2 (16 bits)',
+    ('generic', ['feedforward: torque offset 0x60B2 in RPDO2 (16 bits, at the next SYNC)',
                  'master watch: heartbeat consumer 0x1016: master 0x7F, 300 ms']),
     ('minimal', ['feedforward: unavailable (torque offset 0x60B2: no 0x60B2 in the dictionary)',
                  'master watch: life guarding 0x100C/0x100D: guard time 100 ms × life time '
                  'factor 3',
                  '0x6077 torque actual: not in the dictionary; drive: absent → effort is NaN']),
-    ('vendor', ['feedforward: torque offset 0x60B2 in RPDO2 (32 bits)',
+    ('vendor', ['feedforward: torque offset 0x60B2 in RPDO2 (32 bits, on reception)',
                 "torque unit: 150 mN·m, the drive's read-only 0x6076"]),
 ])
 def test_check_drives_succeeds_on_each_shipped_drive(name, expected):

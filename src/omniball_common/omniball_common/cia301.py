@@ -36,6 +36,8 @@ MAX_MAPPED_OBJECTS = 8
 #: Transmission types: on every SYNC, and event-driven (asynchronous).
 TRANSMISSION_EVERY_SYNC = 1
 TRANSMISSION_ASYNCHRONOUS = 255
+#: Highest synchronous transmission type (an RPDO of 0-240 takes effect at the next SYNC).
+LAST_SYNCHRONOUS_TRANSMISSION = 240
 
 # Predefined connection set: function codes, plus the node id where the name says BASE.
 NMT_COB_ID = 0x000

@@ -142,7 +142,8 @@ class DriveConfiguration:
         for layout in (capabilities.rpdo1, capabilities.tpdo1):
             self._required(f'map {layout.name}', lambda layout=layout: self._pdos.map(layout))
         self._rpdo_deadline(capabilities.rpdo1)
-        rpdo2 = self._pdos.optional(capabilities.rpdo2, 'feedforward')
+        rpdo2 = self._pdos.feedforward(capabilities.rpdo2,
+                                       at_sync=mode == cia402.CYCLIC_SYNC_VELOCITY_MODE)
         tpdo2 = self._pdos.feedback(capabilities.tpdo2)
         for receive, number in capabilities.unused_pdos:
             self._pdos.switch_off(receive, number)
@@ -386,7 +387,10 @@ class DriveConfiguration:
     def _describe(self, rpdo2: PdoLayout | None, tpdo2: PdoLayout | None, rated: int) -> None:
         if rpdo2 is not None:
             bits = rpdo2.entries[0].bits
-            self._features['feedforward'] = f'torque offset 0x60B2 in RPDO2 ({bits} bits)'
+            timing = ('at the next SYNC' if rpdo2.transmission_type
+                      <= cia301.LAST_SYNCHRONOUS_TRANSMISSION else 'on reception')
+            self._features['feedforward'] = (f'torque offset 0x60B2 in RPDO2 ({bits} bits, '
+                                             f'{timing})')
         for index, feature, text in (
                 (cia402.POSITION_ACTUAL, 'position', 'position actual 0x6064 in TPDO2'),
                 (cia402.TORQUE_ACTUAL, 'effort', 'torque actual 0x6077 in TPDO2')):

@@ -9,6 +9,7 @@ that refuses an optional PDO, or one of its entries, costs the feature it carrie
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable
 
 from canopen.sdo import SdoClient
@@ -65,6 +66,35 @@ class PdoMapper:
             self.switch_off(layout.receive, layout.number)
             self._degrade(feature, f'unavailable ({error})')
             return None
+
+    def feedforward(self, layout: PdoLayout | None, at_sync: bool) -> PdoLayout | None:
+        """RPDO2 (0x60B2); with ``at_sync``, synchronous: it takes effect at the next SYNC.
+
+        An interpolating drive's torque offset belongs to the line the next SYNC starts. A
+        drive that applies 0x60B2 as it is written (asynchronous RPDO2) would put a torque
+        sent between SYNCs on the line it is still drawing, for the rest of that period;
+        some firmware latches it at SYNC in cyclic synchronous modes (the emulated drive
+        does), CiA 301 has every drive do so for a synchronous RPDO. A drive that refuses
+        a synchronous RPDO2 gets it asynchronous, and says so.
+        """
+        if layout is None or not at_sync:
+            return self.optional(layout, 'feedforward')
+        synchronous = dataclasses.replace(layout,
+                                          transmission_type=cia301.TRANSMISSION_EVERY_SYNC)
+        try:
+            self.map(synchronous)
+            return synchronous
+        except SdoAbort as error:
+            if (error.index, error.subindex) != (layout.communication, 2):
+                self.switch_off(layout.receive, layout.number)
+                self._degrade('feedforward', f'unavailable ({error})')
+                return None
+            mapped = self.optional(layout, 'feedforward')
+            if mapped is not None:
+                self._degrade('feedforward', f'each torque offset applies on reception, '
+                              f'within the line before its SYNC (synchronous RPDO2 refused: '
+                              f'{error})')
+            return mapped
 
     def feedback(self, layout: PdoLayout | None) -> PdoLayout | None:
         """TPDO2 with what of 0x6064 and 0x6077 the drive maps.

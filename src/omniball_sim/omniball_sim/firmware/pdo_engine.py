@@ -43,8 +43,6 @@ logger = logging.getLogger(__name__)
 
 #: A SYNC carries nothing or its 1-byte counter.
 SYNC_MAX_LENGTH = 1
-#: Highest synchronous transmission type; above it PDOs are event driven.
-LAST_SYNCHRONOUS_TYPE = 240
 #: Sub-index of a PDO communication record holding its event timer (RPDO: deadline) [ms].
 EVENT_TIMER_SUBINDEX = 5
 #: Objects whose write rebuilds the channels or changes the SYNC id.
@@ -72,7 +70,7 @@ class PdoChannel:
 
     @property
     def synchronous(self) -> bool:
-        return self.transmission_type <= LAST_SYNCHRONOUS_TYPE
+        return self.transmission_type <= cia301.LAST_SYNCHRONOUS_TRANSMISSION
 
 
 @dataclass
