@@ -273,15 +273,25 @@ def feedforward(loop: ControlLoop, stamp: int, speed: float, line: float, hold: 
     loop.set_setpoints([line, line], torque=True, now=now, stamp=stamp)
 
 
-def offset_at_sync(sent: list[tuple]) -> int:
-    """Return node 1's torque offset [‰] in force when the SYNC went out: the one it takes."""
-    offset = None
+def in_force_at_sync(sent: list[tuple], field: int):
+    """Return node 1's RPDO ``field`` (2: RPDO1, 3: torque offset) in force at the SYNC."""
+    value = None
     for frame in sent:
         if frame == ('SYNC',):
-            return offset
-        if frame[:2] == ('RPDO', 1) and frame[3] is not None:
-            offset = frame[3]
+            return value
+        if frame[:2] == ('RPDO', 1) and frame[field] is not None:
+            value = frame[field]
     raise AssertionError(f'no SYNC in {sent}')
+
+
+def offset_at_sync(sent: list[tuple]) -> int:
+    """Return node 1's torque offset [‰] in force when the SYNC went out: the one it takes."""
+    return in_force_at_sync(sent, 3)
+
+
+def rpdo1_at_sync(sent: list[tuple]) -> int:
+    """Return node 1's target velocity [increments/s] in force when the SYNC went out."""
+    return in_force_at_sync(sent, 2)[1]
 
 
 @pytest.mark.parametrize('interpolating', [True, False], ids=['cyclic_sync', 'profile'])
@@ -331,34 +341,36 @@ def test_cycle_succeeds_sending_the_newest_line_torque_without_hold_torques(rig)
     assert offset_at_sync(rig.sent()) == 208
 
 
-def rpdo1_at_sync(sent: list[tuple]) -> int:
-    """Return node 1's target velocity [increments/s] in force when the SYNC went out."""
-    target = None
-    for frame in sent:
-        if frame == ('SYNC',):
-            return target
-        if frame[:2] == ('RPDO', 1) and frame[2] is not None:
-            target = frame[2][1]
-    raise AssertionError(f'no SYNC in {sent}')
+def running_at_1_rad_s(hold_torques: bool = True) -> Rig:
+    """Return a rig of interpolating drives that took setpoint 1 (1 rad/s, stamp 1000) at 1.01.
 
-
-def test_cycle_succeeds_holding_a_target_back_until_the_torque_of_its_line_comes():
+    Its line torque 0.10 N·m came with it, and its hold torque 0.02 where ``hold_torques``.
+    """
     rig = Rig()
     for drive in rig.table.drives:
         make_operational(drive, 1.0, State.OPERATION_ENABLED, drive_setup(interpolating=True))
     rig.policy.enable_wanted = True
     rig.loop.cycle(1.0)
-    feedforward(rig.loop, 1_000, 1.0, line=0.10, hold=0.02, now=1.001)
-    rig.loop.cycle(1.01)                              # takes setpoint 1 with its torque
-    increments = rig.first.units.target_velocity(1.0)
+    if hold_torques:
+        feedforward(rig.loop, 1_000, 1.0, line=0.10, hold=0.02, now=1.001)
+    else:
+        rig.loop.set_setpoints([1.0, 1.0], torque=False, now=1.001, stamp=1_000)
+        rig.loop.set_setpoints([0.10, 0.10], torque=True, now=1.001, stamp=1_000)
+    rig.loop.cycle(1.01)
     rig.sent()
+    return rig
+
+
+def test_cycle_succeeds_holding_a_target_back_until_the_torque_of_its_line_comes():
+    rig = running_at_1_rad_s()
     # Setpoint 2 comes, its feedforward not yet: nothing changes on the bus, and the SYNC
     # keeps 1 rad/s with its hold torque, 0.02 / 0.48 N·m → 42 ‰.
     rig.loop.set_setpoints([1.2, 1.2], torque=False, now=1.015, stamp=2_000)
     assert rig.sent() == []
     rig.loop.cycle(1.02)
     sent = rig.sent()
-    assert rpdo1_at_sync(sent) == increments and offset_at_sync(sent) == 42
+    assert rpdo1_at_sync(sent) == rig.first.units.target_velocity(1.0)
+    assert offset_at_sync(sent) == 42
     # Its torques come: target and line torque go out together, at once.
     rig.loop.set_hold_torques([0.03, 0.03], 2_000, now=1.023)
     rig.loop.set_setpoints([0.12, 0.12], torque=True, now=1.023, stamp=2_000)
@@ -371,16 +383,11 @@ def test_cycle_succeeds_holding_a_target_back_until_the_torque_of_its_line_comes
     assert offset_at_sync(sent) == 250
 
 
-def test_cycle_succeeds_holding_a_target_back_for_one_sync_at_most(rig):
-    for drive in rig.table.drives:
-        make_operational(drive, 1.0, State.OPERATION_ENABLED, drive_setup(interpolating=True))
-    rig.policy.enable_wanted = True
-    rig.loop.cycle(1.0)
-    feedforward(rig.loop, 1_000, 1.0, line=0.10, hold=0.02, now=1.001)
-    rig.loop.cycle(1.01)
+def test_cycle_succeeds_holding_a_target_back_for_one_sync_at_most():
+    rig = running_at_1_rad_s()
     rig.loop.set_setpoints([1.2, 1.2], torque=False, now=1.015, stamp=2_000)
     rig.loop.cycle(1.02)                              # held back, for its feedforward
-    rig.sent()
+    assert rpdo1_at_sync(rig.sent()) == rig.first.units.target_velocity(1.0)
     # None came: the next SYNC takes it anyway, with the newest line torque (0.10 → 208 ‰).
     rig.loop.cycle(1.03)
     sent = rig.sent()
@@ -388,15 +395,8 @@ def test_cycle_succeeds_holding_a_target_back_for_one_sync_at_most(rig):
     assert offset_at_sync(sent) == 208
 
 
-def test_cycle_fails_to_hold_a_target_back_without_hold_torques(rig):
-    for drive in rig.table.drives:
-        make_operational(drive, 1.0, State.OPERATION_ENABLED, drive_setup(interpolating=True))
-    rig.policy.enable_wanted = True
-    rig.loop.cycle(1.0)
-    rig.loop.set_setpoints([1.0, 1.0], torque=False, now=1.001, stamp=1_000)
-    rig.loop.set_setpoints([0.10, 0.10], torque=True, now=1.001, stamp=1_000)
-    rig.loop.cycle(1.01)
-    rig.sent()
+def test_cycle_fails_to_hold_a_target_back_without_hold_torques():
+    rig = running_at_1_rad_s(hold_torques=False)
     # A feedforward source without hold torques: a new target goes out as it comes.
     rig.loop.set_setpoints([1.2, 1.2], torque=False, now=1.015, stamp=2_000)
     assert rig.sent()[0][2][1] == rig.first.units.target_velocity(1.2)
