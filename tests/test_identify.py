@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -263,3 +264,44 @@ def test_excite_succeeds_recording_the_running_suite(ros, tmp_path):
     for topic in ('/joint_states', '/roller_setpoints', '/feedforward_torque', '/cmd_vel',
                   '/odom'):
         assert counts.get(topic, 0) > 50, (topic, counts)
+
+
+def test_excite_succeeds_commanding_the_excitation_at_each_joint_states_stamp(ros, tmp_path):
+    # joint_states stamped every 10 ms (the SYNC period) but coming in pairs 20 ms apart, as
+    # a loaded machine delivers them: each command must be the excitation at its message's
+    # stamp, so the commands run exc(0), exc(0.01), exc(0.02), ... exactly; at the messages'
+    # arrival, the two of each pair would come out almost alike.
+    from geometry_msgs.msg import Twist
+
+    from omniball_dynamics.identification.bag_io import JOINT_NAMES
+    from omniball_dynamics.ros.excite_node import ExciteNode
+    excite = ros.add(ExciteNode(8.0, tmp_path / 'paired', context=ros.context))
+    probe = ros.node('joint_states_in_pairs')
+    commands = Inbox(probe, Twist, 'cmd_vel')
+    joint_states = probe.create_publisher(JointState, 'joint_states', 10)
+    ros.wait_for_subscribers(joint_states)
+    ros.wait_for_publishers(commands.subscription)
+    start_ns = 1_000_000_000_000
+    period_ns = 10_000_000
+
+    def pair(index: int) -> None:
+        for stamp in (start_ns + 2 * index * period_ns, start_ns + (2 * index + 1) * period_ns):
+            msg = JointState(name=list(JOINT_NAMES), position=[0.0, 0.0],
+                             velocity=[0.0, 0.0], effort=[0.0, 0.0])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+            joint_states.publish(msg)
+    try:
+        index = 0
+        while len(commands) < 60:                      # 0.6 s of the excitation's fade-in
+            pair(index)
+            index += 1
+            assert index < 500, 'excite never commanded'
+            time.sleep(0.02)                          # the pairs' pace, as a source sends them
+    finally:
+        excite.stop_safely()
+    received = [(msg.linear.x, msg.linear.y) for msg in commands.messages[:60]]
+    expected = [tuple(excite.excitation.velocity(k * period_ns * 1e-9)) for k in range(60)]
+    assert np.allclose(received, expected, rtol=0.0, atol=1e-12), (received[:4], expected[:4])
+    # The fade-in moves: consecutive commands differ (by far more than the tolerance).
+    assert all(abs(b[0] - a[0]) + abs(b[1] - a[1]) > 1e-9
+               for a, b in zip(expected[20:], expected[21:]))

@@ -7,11 +7,14 @@ Waits until ``joint_states`` carries both rollers (both drives are up), then pub
 excitation.Excitation`: joint_states come at the drives' SYNC, so each SYNC period gets one
 new target, and drives that interpolate from one target to the next (cyclic synchronous
 velocity) follow the excitation as a line, not a staircase of commands whose phase drifts
-against the SYNC. The excitation is scaled to the limits this node is given (the suite's parameter
-file: speed, acceleration, roller speed, traction), stops, and closes the bag. Every message
-of the recorded topics is written as it arrives, still serialised (``raw=True``), stamped
-with its receive time as ``ros2 bag record`` does; a topic nobody publishes (``imu`` on a
-robot without one) is simply absent from the bag. Ctrl-C stops the robot and keeps the bag.
+against the SYNC. Each command is the excitation at its joint_states' stamp (the SYNC's
+time), not at the moment the message came: so each step is the excitation's own over one
+SYNC period, however late the message, and so is its line torque. The excitation is scaled
+to the limits this node is given (the suite's parameter file: speed, acceleration, roller
+speed, traction), stops, and closes the bag. Every message of the recorded topics is written
+as it arrives, still serialised (``raw=True``), stamped with its receive time as ``ros2 bag
+record`` does; a topic nobody publishes (``imu`` on a robot without one) is simply absent
+from the bag. Ctrl-C stops the robot and keeps the bag.
 """
 
 from __future__ import annotations
@@ -76,6 +79,8 @@ class ExciteNode(Node):
         record_topics(self, self.recorder, SUITE_TOPICS, self._on_recorded)
         self._created = time.monotonic()
         self._start: float | None = None
+        #: [s] the stamp of the first joint_states after the start: the excitation's zero.
+        self._start_stamp: float | None = None
         self.create_timer(1.0 / SUPERVISION_RATE, self._supervise)
         e = self.excitation
         self.get_logger().info(
@@ -86,11 +91,14 @@ class ExciteNode(Node):
     def _on_recorded(self, topic: str, raw: bytes) -> None:
         if not topic.endswith('/joint_states'):
             return
+        message = deserialize_message(raw, JointState)
         if not self._both_rollers:
-            names = deserialize_message(raw, JointState).name
-            self._both_rollers = all(joint in names for joint in JOINT_NAMES)
+            self._both_rollers = all(joint in message.name for joint in JOINT_NAMES)
         if self._start is not None and not self.finished.done():
-            self._command(time.monotonic() - self._start)
+            stamp = message.header.stamp.sec + 1e-9 * message.header.stamp.nanosec
+            if self._start_stamp is None:
+                self._start_stamp = stamp
+            self._command(stamp - self._start_stamp)
 
     def _supervise(self) -> None:
         """Start once both rollers report, give up without them, end after the excitation."""
