@@ -12,10 +12,11 @@ for ``make bench``.
    excitation is recorded again.
    A run that something else on the machine disturbed (:func:`disturbance`) is said and
    run again (:func:`measured_run`).
-4. For both runs (:func:`tracking_figures`): the RMS of the velocity tracking error, of
-   the torque prediction error of the run's model, and of the torque the velocity loops
-   add to the feedforward, and the rate at which joint_states came: a suite that did not
-   keep up with its control_rate measures the scheduler's delays, not the model.
+4. For both runs (:func:`tracking_figures`): the RMS of the velocity tracking error (the
+   target each drive took, from the run's CAN log, minus the measured speed), of the
+   torque prediction error of the run's model, and of the torque the velocity loops add to
+   the feedforward, and the rate at which joint_states came: a suite that did not keep up
+   with its control_rate measures the scheduler's delays, not the model.
 5. The same figures from :func:`lockstep_figures`: the same excitation, plant, drive loops
    and feedforward, stepped together without a scheduler. ``identify excite`` commands on
    each joint_states, so each SYNC period brings one setpoint. In cyclic synchronous
@@ -47,7 +48,7 @@ import yaml
 from omniball_common import cia402
 from omniball_common.parameter_spec import defaults
 from omniball_driver.controller.line_torques import LineTorques
-from omniball_driver.drive.units import DEFAULT_TORQUE_OFFSET_LIMIT
+from omniball_driver.drive.units import DEFAULT_TORQUE_OFFSET_LIMIT, DriveUnits
 from omniball_driver.shared_config import shared_config_path
 from omniball_dynamics.feedforward import SetpointFeedforward
 from omniball_dynamics.identification import zero_phase
@@ -64,6 +65,7 @@ from omniball_sim.firmware.cia402_state_machine import TargetRamp
 from omniball_sim.physics.platform_simulator import PlatformSimulator
 from omniball_sim.robot.parameters import simulator_config_from
 
+from benchmarks.drive_lines import drive_lines
 from benchmarks.ros_probe import REPO, DomainLease
 from benchmarks.suite import Layout, Suite, add_run_parameter_option, take_run_parameters
 
@@ -88,8 +90,6 @@ LOCKSTEP_STEP = 0.001
 EXCITE_ACCEL_SHARE = 0.4
 #: The traction margin ``identify excite`` keeps by default.
 EXCITE_MARGIN = defaults(EXCITE_PARAMETERS)['excite_traction_margin']
-#: [s] a SYNC period this far off the median was the scheduler's (see :func:`disturbed_samples`).
-SYNC_SLIP = 0.002
 #: SYNC periods after a broken one whose samples still show it: the velocity loop's ~12 ms.
 RECOVERY_PERIODS = 4
 #: [s] the feedforward filter a profile-velocity suite ran with (its steps need it).
@@ -100,7 +100,7 @@ STARVED_SHARE = 0.9
 #: error of ẇ × that at the sample, whatever the model (doc/identify.md).
 JITTER_LIMIT = 0.001
 #: A run with more than this share of its SYNC periods off by :data:`JITTER_LIMIT`, or of
-#: its samples after a broken period (:func:`disturbed_samples`), or with a SYNC period
+#: its samples after a broken period (:func:`after_broken`), or with a SYNC period
 #: :data:`STALL_PERIODS` long, measured what else ran on the machine (its scheduler), not the
 #: model: it is run again, :data:`RUN_ATTEMPTS` times in all, and the least disturbed
 #: attempt counts. On a quiet 2-core VM a run has 0.1-0.7 %, beside a test suite 3-17 %.
@@ -166,31 +166,45 @@ def _held(stamps: np.ndarray, source_stamps: np.ndarray, values: np.ndarray) -> 
     return held
 
 
-def tracking_figures(bag: Path, model: PlatformModel, demand_delay: float,
+def drive_units() -> tuple[DriveUnits, tuple[int, ...]]:
+    """Return the drives' units and node ids, as the suite's shared file gives the driver."""
+    values = yaml.safe_load(shared_config_path().read_text())['/**']['ros__parameters']
+    units = DriveUnits(values['encoder_increments_per_rev'], values['gear_ratio'],
+                       values['rated_torque'])
+    return units, tuple(values['node_ids'])
+
+
+def tracking_figures(bag: Path, model: PlatformModel, can_log: Path,
                      cutoff: float = zero_phase.DEFAULT_CUTOFF) -> dict[str, float]:
     """Return a run's errors (:func:`errors_of`), its rate and its SYNC periods' regularity.
 
-    The errors are of both rollers, from the run's first setpoint on; ``joint_rate`` is the
-    rate at which /joint_states came, which shows whether the suite kept up with its
-    control_rate on this machine; of its SYNC periods (the joint_states stamps),
-    ``jittered_share`` is the share more than :data:`JITTER_LIMIT` off their median, and
-    ``longest_period`` and ``median_period`` [s] are what they say.
-    ``demand_delay``: see :func:`errors_of`.
+    The errors are of both rollers, from the run's first setpoint on, the velocity demand
+    the target each drive took at the SYNC before each sample, from the run's CAN log
+    (:mod:`benchmarks.drive_lines`): a command that came after its SYNC is not counted as
+    the model's tracking error; ``joint_rate`` is the rate at which /joint_states came,
+    which shows whether the suite kept up with its control_rate on this machine; of its SYNC
+    periods (the joint_states stamps), ``jittered_share`` is the share more than
+    :data:`JITTER_LIMIT` off their median, and ``longest_period`` and ``median_period`` [s]
+    are what they say.
     """
     joints = read_joint_states(bag).samples
     setpoints = read_joint_states(bag, '/roller_setpoints', require_effort=False).samples
     feedforward = read_joint_states(bag, '/feedforward_torque', require_effort=False).samples
     moving = joints.stamps_ns >= setpoints.stamps_ns[0]
-    span = (joints.stamps_ns[moving][-1] - joints.stamps_ns[moving][0]) * 1e-9
+    run = JointSamples(joints.stamps_ns[moving], joints.positions[moving],
+                       joints.velocities[moving], joints.efforts[moving])
+    span = (run.stamps_ns[-1] - run.stamps_ns[0]) * 1e-9
     # A starved run's bag can be too sparse for the fit's cut-off: half its Nyquist rate
     # then (the joint_states rate printed beside the figures shows such a run).
-    rate = np.count_nonzero(moving) / span
-    figures = errors_of(JointSamples(joints.stamps_ns[moving], joints.positions[moving],
-                                     joints.velocities[moving], joints.efforts[moving]),
-                        setpoints, feedforward, model, min(cutoff, rate / 4.0), demand_delay)
-    stamps = joints.stamps_ns[moving]
-    periods = np.diff(stamps) * 1e-9
-    return {**figures, 'joint_rate': float(rate), 'jittered_share': jittered_share(stamps),
+    rate = len(run.stamps_ns) / span
+    units, node_ids = drive_units()
+    lines = drive_lines(can_log, run, setpoints, units, node_ids, JITTER_LIMIT,
+                        interpolating(_plant_values()))
+    figures = errors_of(run, lines.demand, after_broken(lines.broken), feedforward, model,
+                        min(cutoff, rate / 4.0))
+    periods = np.diff(run.stamps_ns) * 1e-9
+    return {**figures, 'joint_rate': float(rate),
+            'jittered_share': jittered_share(run.stamps_ns),
             'longest_period': float(periods.max()), 'median_period': float(np.median(periods))}
 
 
@@ -208,14 +222,14 @@ def jittered_share(stamps: np.ndarray) -> float:
     return float(np.mean(periods_off(stamps, JITTER_LIMIT)))
 
 
-def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointSamples,
-              model: PlatformModel, cutoff: float, demand_delay: float) -> dict[str, float]:
+def errors_of(joints: JointSamples, demand: np.ndarray, disturbed: np.ndarray,
+              feedforward: JointSamples, model: PlatformModel, cutoff: float
+              ) -> dict[str, float]:
     """Return the RMS of three errors of a run.
 
-    - ``velocity_rms`` [rad/s]: the drives' velocity demand at each joint sample − measured.
-      The demand is the setpoint in force ``demand_delay`` [s] before the sample: a drive
-      in cyclic synchronous velocity reaches a target one SYNC period after the SYNC that
-      took it (delay: that period), one in profile velocity takes it as it is (delay 0);
+    - ``velocity_rms`` [rad/s]: the drives' velocity ``demand`` at each joint sample (one
+      column per roller; NaN: unknown) − measured; ``velocity_rms_in_time`` the same
+      without the samples ``disturbed`` marks, whose number is ``disturbed``;
     - ``torque_rms`` [N·m]: measured torque − what ``model`` (the one the run used)
       predicts from the measured motion, both filtered alike as the fit does;
     - ``feedforward_rms`` [N·m]: measured torque − the feedforward in force, raw: that is
@@ -223,11 +237,10 @@ def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointS
       and the feedforward's timing, whatever the model.
     """
     t = joints.stamps_ns
-    demand = _held(t - round(demand_delay * 1e9), setpoints.stamps_ns, setpoints.velocities)
     speed_error = demand - joints.velocities
     loop_torque = joints.efforts - _held(t, feedforward.stamps_ns, feedforward.efforts)
     keep = np.all(np.isfinite(speed_error), axis=1) & np.all(np.isfinite(loop_torque), axis=1)
-    in_time = keep & ~disturbed_samples(t, setpoints.stamps_ns)
+    in_time = keep & ~disturbed
     regressor = Regressor(model.kinematics)
     _, rows, torques = stacked(regressor, prepare(joints, cutoff))
     prediction_error = torques - rows @ regressor.parameters_of(model)
@@ -241,21 +254,12 @@ def errors_of(joints: JointSamples, setpoints: JointSamples, feedforward: JointS
     }
 
 
-def disturbed_samples(stamps: np.ndarray, setpoint_stamps: np.ndarray) -> np.ndarray:
-    """Return which samples follow a SYNC period the scheduler broke.
+def after_broken(broken: np.ndarray) -> np.ndarray:
+    """Return which samples end a broken SYNC period or one of the :data:`RECOVERY_PERIODS` after.
 
-    A period is broken when it did not bring exactly one setpoint (one came late, into the
-    next, or a tick came beside the command) or lasted more than :data:`SYNC_SLIP` off its
-    median: the drives' line then was not the excitation's, whatever the model. The
-    samples of that period and of the :data:`RECOVERY_PERIODS` after it count as disturbed.
+    The drives' line was then not the excitation's (:mod:`benchmarks.drive_lines`), and
+    their velocity loops still answer it for a few periods, whatever the model.
     """
-    broken = np.zeros(len(stamps), dtype=bool)
-    broken[1:] = periods_off(stamps, SYNC_SLIP)
-    index = np.searchsorted(stamps, setpoint_stamps, side='right') - 1
-    counts = np.bincount(index[index >= 0], minlength=len(stamps))
-    driven = (np.arange(len(stamps)) >= index[index >= 0].min()) & \
-        (np.arange(len(stamps)) <= index.max())
-    broken |= driven & (counts != 1)
     disturbed = broken.copy()
     for shift in range(1, RECOVERY_PERIODS + 1):
         disturbed[shift:] |= broken[:-shift]
@@ -265,11 +269,6 @@ def disturbed_samples(stamps: np.ndarray, setpoint_stamps: np.ndarray) -> np.nda
 def interpolating(values: dict[str, object]) -> bool:
     """Return whether the parameters have the drives interpolate (cyclic synchronous velocity)."""
     return cia402.VELOCITY_MODES[values['velocity_mode']] == cia402.CYCLIC_SYNC_VELOCITY_MODE
-
-
-def demand_delay_of(values: dict[str, object]) -> float:
-    """Return the delay [s] from a setpoint's SYNC to the drives' demand reaching it."""
-    return 1.0 / values['control_rate'] if interpolating(values) else 0.0
 
 
 def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
@@ -363,14 +362,16 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
             demand = taken_speeds
         simulator.set_roller_speed_targets(*demand, tuple(taken_torque))
         simulator.step(LOCKSTEP_STEP)
-    nothing = np.full((len(setpoints), 2), np.nan)
-    return errors_of(
-        JointSamples(*(np.array([s[i] for s in samples]) for i in range(4))),
-        JointSamples(np.array([s[0] for s in setpoints]), nothing,
-                     np.array([s[1] for s in setpoints]), nothing),
-        JointSamples(np.array([s[0] for s in torques]), nothing, nothing,
-                     np.array([s[1] for s in torques])),
-        model, zero_phase.DEFAULT_CUTOFF, period if interpolate else 0.0)
+    nothing = np.full((len(torques), 2), np.nan)
+    joints = JointSamples(*(np.array([s[i] for s in samples]) for i in range(4)))
+    # A target taken at SYNC n is reached at SYNC n + 1 when interpolated, at once stepped.
+    delay = round(period * 1e9) if interpolate else 0
+    demand = _held(joints.stamps_ns - delay, np.array([s[0] for s in setpoints]),
+                   np.array([s[1] for s in setpoints]))
+    return errors_of(joints, demand, np.zeros(len(joints.stamps_ns), dtype=bool),
+                     JointSamples(np.array([s[0] for s in torques]), nothing, nothing,
+                                  np.array([s[1] for s in torques])),
+                     model, zero_phase.DEFAULT_CUTOFF)
 
 
 def model_from(path: Path, overrides: dict[str, object] | None = None) -> PlatformModel:
@@ -433,8 +434,7 @@ def regularity(figures: dict[str, float]) -> str:
 
 
 def measured_run(name: str, bag: Path, duration: float, overrides: dict[str, object],
-                 workdir: Path, model: PlatformModel, demand_delay: float
-                 ) -> dict[str, object]:
+                 workdir: Path, model: PlatformModel) -> dict[str, object]:
     """Return the figures of one run on the plant (:func:`tracking_figures`), and its bag.
 
     A run the machine disturbed (:func:`disturbance` over 1) is run again, up to
@@ -446,8 +446,11 @@ def measured_run(name: str, bag: Path, duration: float, overrides: dict[str, obj
         path = bag if attempt == 1 else bag.with_name(f'{bag.stem}-{attempt}{bag.suffix}')
         if path.exists():
             subprocess.run(['rm', '-r', str(path)], check=True)
-        excite_on_plant(path, duration, overrides, workdir / f'{name}-{attempt}')
-        figures = {**tracking_figures(path, model, demand_delay), 'bag': str(path)}
+        attempt_dir = workdir / f'{name}-{attempt}'
+        can_log = attempt_dir / 'can.log'
+        excite_on_plant(path, duration, {**overrides, 'can_log_file': str(can_log)},
+                        attempt_dir)
+        figures = {**tracking_figures(path, model, can_log), 'bag': str(path)}
         attempts.append(figures)
         if disturbance(figures) <= 1.0:
             break
@@ -469,11 +472,10 @@ def round_trip(duration: float, workdir: Path, other_mode: bool = False
     identified = workdir / 'identified.yaml'
     shared = shared_config_path()
     plant_values = _plant_values()
-    delay = demand_delay_of(plant_values)
     print(f'[identify] run 1: configured model on the plant {PLANT_FILE.name}, '
           f'{duration:.0f} s excitation', flush=True)
     configured = measured_run('configured', workdir / 'configured.bag', duration, {},
-                              workdir, model_from(shared), delay)
+                              workdir, model_from(shared))
     fit = subprocess.run([str(VENV_BIN / 'identify'), 'fit', configured['bag'], '--mass',
                           str(PLANT_MASS), '--output', str(identified), '--report',
                           str(workdir / 'report'), '--params-file', str(shared)],
@@ -492,7 +494,7 @@ def round_trip(duration: float, workdir: Path, other_mode: bool = False
     models = {'configured': model_from(shared), 'identified': model_from(shared, values)}
     figures = {'configured': configured,
                'identified': measured_run('identified', workdir / 'identified.bag', duration,
-                                          overrides, workdir, models['identified'], delay)}
+                                          overrides, workdir, models['identified'])}
     print_figures('the suite on the simulator (bringup, DDS, CAN), as recorded', figures)
     rate = plant_values['control_rate']
     for name, run in figures.items():
