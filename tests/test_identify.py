@@ -266,42 +266,54 @@ def test_excite_succeeds_recording_the_running_suite(ros, tmp_path):
         assert counts.get(topic, 0) > 50, (topic, counts)
 
 
-def test_excite_succeeds_commanding_the_excitation_at_each_joint_states_stamp(ros, tmp_path):
-    # joint_states stamped every 10 ms (the SYNC period) but coming in pairs 20 ms apart, as
-    # a loaded machine delivers them: each command must be the excitation at its message's
-    # stamp, so the commands run exc(0), exc(0.01), exc(0.02), ... exactly; at the messages'
-    # arrival, the two of each pair would come out almost alike.
+def test_excite_succeeds_commanding_once_per_sync_on_the_grid_of_the_stamps(ros, tmp_path):
+    # joint_states stamped every 10 ms (the SYNC period) on the ROS clock. Excite commands
+    # once per SYNC, the excitation at that SYNC's time: each command is exc(m·T) for an
+    # integer m counted from the first SYNC after its start, which the command's value
+    # tells. It goes on through SYNCs whose joint_states are late or lost, and stops once
+    # they have been missing for STALE_PERIODS periods.
     from geometry_msgs.msg import Twist
 
     from omniball_dynamics.identification.bag_io import JOINT_NAMES
-    from omniball_dynamics.ros.excite_node import ExciteNode
-    excite = ros.add(ExciteNode(8.0, tmp_path / 'paired', context=ros.context))
-    probe = ros.node('joint_states_in_pairs')
+    from omniball_dynamics.ros.excite_node import STALE_PERIODS, ExciteNode
+    excite = ros.add(ExciteNode(8.0, tmp_path / 'grid', context=ros.context))
+    probe = ros.node('joint_states_on_a_grid')
     commands = Inbox(probe, Twist, 'cmd_vel')
     joint_states = probe.create_publisher(JointState, 'joint_states', 10)
     ros.wait_for_subscribers(joint_states)
     ros.wait_for_publishers(commands.subscription)
-    start_ns = 1_000_000_000_000
-    period_ns = 10_000_000
+    period = 10_000_000
+    origin = probe.get_clock().now().nanoseconds + 50_000_000
+    withheld = range(60, 65)                           # five SYNCs without joint_states
+    last = 90                                          # then none after SYNC 90
 
-    def pair(index: int) -> None:
-        for stamp in (start_ns + 2 * index * period_ns, start_ns + (2 * index + 1) * period_ns):
-            msg = JointState(name=list(JOINT_NAMES), position=[0.0, 0.0],
-                             velocity=[0.0, 0.0], effort=[0.0, 0.0])
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
-            joint_states.publish(msg)
+    def send(k: int) -> None:
+        stamp = origin + k * period
+        # Each 1 ms after its SYNC, as the driver sends them (the probe's own pace).
+        time.sleep(max(0.0, (stamp + 1_000_000 - probe.get_clock().now().nanoseconds) * 1e-9))
+        msg = JointState(name=list(JOINT_NAMES), position=[0.0, 0.0], velocity=[0.0, 0.0],
+                         effort=[0.0, 0.0])
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
+        joint_states.publish(msg)
     try:
-        index = 0
-        while len(commands) < 60:                      # 0.6 s of the excitation's fade-in
-            pair(index)
-            index += 1
-            assert index < 500, 'excite never commanded'
-            time.sleep(0.02)                          # the pairs' pace, as a source sends them
+        for k in range(last + 1):
+            if k not in withheld:
+                send(k)
+        # SYNC 90 + STALE_PERIODS is the last the stamps can still vouch for.
+        time.sleep((STALE_PERIODS + 10) * period * 1e-9)
     finally:
         excite.stop_safely()
-    received = [(msg.linear.x, msg.linear.y) for msg in commands.messages[:60]]
-    expected = [tuple(excite.excitation.velocity(k * period_ns * 1e-9)) for k in range(60)]
-    assert np.allclose(received, expected, rtol=0.0, atol=1e-12), (received[:4], expected[:4])
-    # The fade-in moves: consecutive commands differ (by far more than the tolerance).
-    assert all(abs(b[0] - a[0]) + abs(b[1] - a[1]) > 1e-9
-               for a, b in zip(expected[20:], expected[21:]))
+    velocities = [(msg.linear.x, msg.linear.y) for msg in commands.messages[:-1]]
+    # Which SYNC each command was for, by its value (exc(m·T) for m up to 3 s, none alike).
+    by_value = {tuple(excite.excitation.velocity(m * period * 1e-9)): m for m in range(300)}
+    assert len(by_value) == 300
+    start = (excite.started_at - origin) // period    # the SYNC the excitation began at
+    assert 0 <= start < withheld[0] and excite.started_at == origin + start * period
+    syncs = [start + by_value[velocity] for velocity in velocities]
+    assert syncs == sorted(set(syncs)) and syncs[0] == start, syncs   # each once, in order
+    # The withheld SYNCs were commanded (one may be skipped by a late wake-up of excite).
+    assert sum(1 for k in syncs if k in withheld) >= 4, syncs
+    # None beyond what the last stamps vouch for; most SYNCs in between commanded.
+    assert syncs[-1] <= last + STALE_PERIODS, syncs
+    assert len(syncs) >= 0.9 * (last - start), syncs
+    assert velocities and commands.messages[-1].linear.x == 0.0  # stop_safely's zero
