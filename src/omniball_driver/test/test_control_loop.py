@@ -269,7 +269,7 @@ def feedforward(loop: ControlLoop, stamp: int, speed: float, line: float, hold: 
     In that order, as dynamics_node publishes them.
     """
     loop.set_setpoints([speed, speed], torque=False, now=now, stamp=stamp)
-    loop.set_hold_torques([hold, hold], stamp, now=now)
+    loop.set_hold_torques([hold, hold], stamp)
     loop.set_setpoints([line, line], torque=True, now=now, stamp=stamp)
 
 
@@ -372,7 +372,7 @@ def test_cycle_succeeds_holding_a_target_back_until_the_torque_of_its_line_comes
     assert rpdo1_at_sync(sent) == rig.first.units.target_velocity(1.0)
     assert offset_at_sync(sent) == 42
     # Its torques come: target and line torque go out together, at once.
-    rig.loop.set_hold_torques([0.03, 0.03], 2_000, now=1.023)
+    rig.loop.set_hold_torques([0.03, 0.03], 2_000)
     rig.loop.set_setpoints([0.12, 0.12], torque=True, now=1.023, stamp=2_000)
     sent = rig.sent()
     assert [frame[:2] for frame in sent] == [('RPDO', 1), ('RPDO', 2)]
@@ -400,3 +400,15 @@ def test_cycle_fails_to_hold_a_target_back_without_hold_torques():
     # A feedforward source without hold torques: a new target goes out as it comes.
     rig.loop.set_setpoints([1.2, 1.2], torque=False, now=1.015, stamp=2_000)
     assert rig.sent()[0][2][1] == rig.first.units.target_velocity(1.2)
+
+
+def test_new_setpoint_succeeds_going_out_at_once_with_the_torque_of_its_line():
+    rig = running_at_1_rad_s()
+    # Setpoint 2 and its hold torque: nothing goes out (the drive still draws the line to
+    # setpoint 1, with its 208 ‰); then its line torque: both at once, together.
+    rig.loop.set_setpoints([1.2, 1.2], torque=False, now=1.012, stamp=2_000)
+    rig.loop.set_hold_torques([0.03, 0.03], 2_000)
+    assert rig.sent() == []
+    rig.loop.set_setpoints([0.12, 0.12], torque=True, now=1.0121, stamp=2_000)
+    target = rig.first.units.target_velocity(1.2)
+    assert rig.sent() == [('RPDO', 1, (0x0F, target), 250), ('RPDO', 2, (0x0F, target), 250)]

@@ -168,7 +168,7 @@ class ControlSide:
                     elif kind is SetpointKind.TORQUE:
                         self.controller.set_torque_offsets(values, now=written, stamp=stamp)
                     elif kind is SetpointKind.HOLD_TORQUE:
-                        self.controller.set_hold_torques(values, stamp, now=written)
+                        self.controller.set_hold_torques(values, stamp)
                     else:
                         self.controller.set_velocity_setpoints(values, now=written,
                                                                stamp=stamp)

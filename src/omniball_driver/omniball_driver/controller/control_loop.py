@@ -159,23 +159,22 @@ class ControlLoop:
                         drive.torque_fresh_from = now
         self._send_now(now)
 
-    def set_hold_torques(self, values: Sequence[float | None], stamp: int | None,
-                         now: float | None = None) -> None:
+    def set_hold_torques(self, values: Sequence[float | None], stamp: int | None) -> None:
         """Set the torques [N·m] that hold the speeds of the setpoint of ``stamp``.
 
-        They change what goes out only through the lines they complete.
+        They change what goes out only through the lines they complete, and are not sent
+        by themselves: the line torque that follows each (dynamics_node publishes both)
+        sends the target and its torque together, and a SYNC that keeps its target gets
+        its hold torque from the cycle. Sent at once, a hold torque would also use up the
+        inhibit time the line torque's send needs.
 
         :raises ValueError: for a wrong count or a non-finite value (nothing is changed).
         """
         check_setpoints(values, len(self._table.drives))
-        if now is None:
-            now = time.monotonic()
         with self._table.lock:
             for drive, value in zip(self._table.drives, values):
                 if value is not None:
                     drive.lines.torque(stamp, hold=value)
-                    drive.torque_pending = drive.velocity_pending = True
-        self._send_now(now)
 
     def refuse_setpoints(self, now: float | None = None) -> None:
         """Handle a refused velocity setpoint.

@@ -173,8 +173,7 @@ class DriveController:
         """
         self._loop.set_setpoints(torques, torque=True, now=now, stamp=stamp)
 
-    def set_hold_torques(self, torques: Sequence[float | None], stamp: int | None,
-                         now: float | None = None) -> None:
+    def set_hold_torques(self, torques: Sequence[float | None], stamp: int | None) -> None:
         """Roller torques [N·m] that hold the speeds of the setpoint of ``stamp``.
 
         With them the torque offset of a SYNC whose line is not the setpoint's own (a late
@@ -182,7 +181,7 @@ class DriveController:
 
         :raises ValueError: for a non-finite torque (nothing is changed then).
         """
-        self._loop.set_hold_torques(torques, stamp, now=now)
+        self._loop.set_hold_torques(torques, stamp)
 
     def request_enable(self, enable: bool) -> tuple[bool, str]:
         """Ask for OPERATION ENABLED (or to stop and disable); the steps follow cycle by cycle.
