@@ -3,9 +3,10 @@
 It also shows that the identified model serves it better (issue 21). Also the fit's speed
 for ``make bench``.
 
-1. The suite (bringup, embedded simulator) runs with the configured model (the paper's
-   11 kg, no friction) on a plant that differs: ``plant_table1_friction.yaml`` (Table 1's
-   15 kg and drive-train friction) as the simulator's ``plant_params_file``.
+1. The suite (bringup, the emulated drives in ``sim_node``, the control loop in a process
+   of its own: :data:`ROBOT_LAYOUT`) runs with the configured model (the paper's 11 kg, no
+   friction) on a plant that differs: ``plant_table1_friction.yaml`` (Table 1's 15 kg and
+   drive-train friction) as the simulator's ``plant_params_file``.
 2. ``identify excite`` drives and records it; ``identify fit --mass 15`` identifies it, and
    its values are printed beside the plant's true ones.
 3. The suite runs again on the same plant with the identified parameter file, and the same
@@ -67,7 +68,8 @@ from omniball_sim.robot.parameters import simulator_config_from
 
 from benchmarks.drive_lines import drive_lines
 from benchmarks.ros_probe import REPO, DomainLease
-from benchmarks.suite import Layout, Suite, add_run_parameter_option, take_run_parameters
+from benchmarks.suite import (LOCAL_BUS, RUN_PARAMETERS, Layout, Suite,
+                              add_run_parameter_option, take_run_parameters)
 
 VENV_BIN = Path(sys.executable).parent
 PLANT_FILE = REPO / 'src/omniball_sim/config/plant_table1_friction.yaml'
@@ -111,6 +113,14 @@ UNDISTURBED_SHARE = 0.01
 #: model's (0.45 rad/s at its peak); the quiet runs' longest periods were 10.4-14.6 ms.
 STALL_PERIODS = 2.0
 RUN_ATTEMPTS = 3
+#: The suite as on a robot (``--set`` overrides each): the emulated drives in ``sim_node`` on
+#: a local CAN bus, apart from the driver, whose control loop runs in a process of its own
+#: at SCHED_FIFO 50, as ``omniball.launch.py`` starts it on a bus. In bringup with the
+#: embedded simulator the drives share the control thread's interpreter lock: on this VM's
+#: loaded evening of 2026-12-24, 16-48 % of its SYNC periods were more than 1 ms off there,
+#: against 0.1-0.9 % in this layout (doc/identify.md).
+ROBOT_LAYOUT = {'can_interface': LOCAL_BUS, 'control_process': 'true',
+                'control_thread_priority': 50}
 
 
 def wait_for_quiet() -> None:
@@ -131,6 +141,21 @@ def _env(domain_id: int) -> dict[str, str]:
     return env
 
 
+def layout_parameters() -> dict[str, object]:
+    """Return :data:`ROBOT_LAYOUT` less what ``--set`` gives."""
+    return {name: value for name, value in ROBOT_LAYOUT.items() if name not in RUN_PARAMETERS}
+
+
+def layout_words() -> str:
+    """Return where the drives and the control loop run, as the runs have them."""
+    values = {**ROBOT_LAYOUT, **RUN_PARAMETERS}
+    drives = {LOCAL_BUS: 'drives in sim_node', 'virtual': 'embedded simulator'}.get(
+        values['can_interface'], f'drives on {values["can_interface"]}')
+    loop = 'control loop in its own process' if str(values['control_process']) == 'true' \
+        else 'control loop in bringup'
+    return f'bringup, {drives}, {loop}'
+
+
 def excite_on_plant(bag: Path, duration: float, overrides: dict[str, object],
                     workdir: Path) -> None:
     """One run of the suite on the plant, with ``overrides`` over the shared file."""
@@ -139,7 +164,8 @@ def excite_on_plant(bag: Path, duration: float, overrides: dict[str, object],
     env = _env(lease.domain_id)
     workdir.mkdir(parents=True, exist_ok=True)
     suite = Suite(Layout.ONE_PROCESS, env,
-                  {'plant_params_file': str(PLANT_FILE), **overrides}, workdir)
+                  {**layout_parameters(), 'plant_params_file': str(PLANT_FILE), **overrides},
+                  workdir)
     try:
         result = subprocess.run(
             [str(VENV_BIN / 'identify'), 'excite', '--duration', str(duration), '--output',
@@ -495,7 +521,7 @@ def round_trip(duration: float, workdir: Path, other_mode: bool = False
     figures = {'configured': configured,
                'identified': measured_run('identified', workdir / 'identified.bag', duration,
                                           overrides, workdir, models['identified'])}
-    print_figures('the suite on the simulator (bringup, DDS, CAN), as recorded', figures)
+    print_figures(f'the suite on the simulator ({layout_words()}), as recorded', figures)
     rate = plant_values['control_rate']
     for name, run in figures.items():
         if run['joint_rate'] < STARVED_SHARE * rate:
