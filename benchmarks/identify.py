@@ -118,7 +118,7 @@ RUN_ATTEMPTS = 3
 #: at SCHED_FIFO 50, as ``omniball.launch.py`` starts it on a bus. In bringup with the
 #: embedded simulator the drives share the control thread's interpreter lock: on this VM's
 #: loaded evening of 2026-12-24, 16-48 % of its SYNC periods were more than 1 ms off there,
-#: against 0.1-0.9 % in this layout (doc/identify.md).
+#: against 0-2.1 % in this layout (doc/identify.md).
 ROBOT_LAYOUT = {'can_interface': LOCAL_BUS, 'control_process': 'true',
                 'control_thread_priority': 50}
 
