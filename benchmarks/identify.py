@@ -19,8 +19,8 @@ for ``make bench``.
    the feedforward, and the rate at which joint_states came: a suite that did not keep up
    with its control_rate measures the scheduler's delays, not the model.
 5. The same figures from :func:`lockstep_figures`: the same excitation, plant, drive loops
-   and feedforward, stepped together without a scheduler. ``identify excite`` commands on
-   each joint_states, so each SYNC period brings one setpoint. In cyclic synchronous
+   and feedforward, stepped together without a scheduler. ``identify excite`` commands
+   once per SYNC period, so each period brings one setpoint. In cyclic synchronous
    velocity (the shared file's ``velocity_mode``) the drives go to it in a line over the
    period, and the feedforward is that line's torque: the model decides the error. In
    profile velocity each target is a step that the velocity loop closes in its own ~12 ms
@@ -306,8 +306,8 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
     advanced in lockstep, so no stalled thread delays a setpoint or a sample. Its errors are
     what the model and the drive loop make of the excitation, on any machine.
 
-    As in the suite, one setpoint per SYNC period (``identify excite`` commands on each
-    joint_states), taken by the drives at the next SYNC. ``interpolate``: the drives run
+    As in the suite, one setpoint per SYNC period (``identify excite`` commands once per
+    SYNC), taken by the drives at the next SYNC. ``interpolate``: the drives run
     cyclic synchronous velocity, a line to each target over the SYNC period (the emulated
     firmware's :class:`TargetRamp`), with the feedforward of that line; else profile
     velocity, each target a step, with the feedforward of the shared file's filter.
