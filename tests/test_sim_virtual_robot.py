@@ -82,12 +82,11 @@ def test_position_succeeds_wrapping_at_int32_like_a_real_counter(rig):
     assert wrap_int32(2 ** 31) == -2 ** 31 and wrap_int32(-2 ** 31 - 1) == 2 ** 31 - 1
 
 
-def _sync(rig, hold: float = 0.0, meanwhile=None) -> tuple[float, can.Message, can.Message]:
+def _sync(rig, hold: float = 0.0) -> tuple[float, can.Message, can.Message]:
     """Send one SYNC; return its send time (wall clock) and drive 1's TPDO1 and TPDO2 for it.
 
     ``hold`` [s]: the drives' thread is kept from reading the SYNC this long after it went
-    out (the delay being modelled: a reader descheduled or waiting for the GIL); then
-    ``meanwhile`` is called, before it reads it.
+    out (the delay being modelled: a reader descheduled or waiting for the GIL).
     """
     with rig.robot.locked():
         start = time.monotonic()
@@ -95,21 +94,16 @@ def _sync(rig, hold: float = 0.0, meanwhile=None) -> tuple[float, can.Message, c
         rig.master_bus().send(can.Message(arbitration_id=0x80, data=b'', is_extended_id=False))
         sent = (before + time.time()) / 2
         time.sleep(hold)
-        if meanwhile is not None:
-            meanwhile()
     # No SYNC producer runs, so the first TPDOs from here on answer this SYNC.
     return (sent, rig.frames.wait_for(0x181, since=start, what='TPDO1 of the SYNC'),
             rig.frames.wait_for(0x281, since=start, what='TPDO2 of the SYNC'))
 
 
-@pytest.mark.parametrize('reader', [None, 'ground_truth', 'imu_truth'])
-def test_a_sync_read_late_succeeds_sampling_the_roller_when_it_was_on_the_bus(reader):
+def test_a_sync_read_late_succeeds_sampling_the_roller_when_it_was_on_the_bus():
     # A drive latches its feedback as the SYNC crosses the wire, whatever its firmware is
     # busy with; the emulated drives, read late by their thread, integrate the physics to
     # the frame's stamp first. The roller turns at 100000 increments/s: a sample 40 ms late
-    # would put 4000 increments more between two SYNCs than their send times say. A reader
-    # of the truth meanwhile (the IMU's thread, the ground truth) must not move the physics
-    # past the SYNC that waits to be read, or the sample is that late.
+    # would put 4000 increments more between two SYNCs than their send times say.
     rig = make_rig('late-sync')
     try:
         node = operational(rig, 1, sync=False)
@@ -124,8 +118,7 @@ def test_a_sync_read_late_succeeds_sampling_the_roller_when_it_was_on_the_bus(re
             assert time.monotonic() < deadline, 'roller never settled at 100000 increments/s'
         assert state_from_statusword(tpdo1(status)[0]) is State.OPERATION_ENABLED
         first, _, sample = _sync(rig)
-        second, _, late_sample = _sync(
-            rig, hold=0.04, meanwhile=reader and getattr(rig.robot, reader))
+        second, _, late_sample = _sync(rig, hold=0.04)
         turned = struct.unpack('<ih', bytes(late_sample.data))[0] - \
             struct.unpack('<ih', bytes(sample.data))[0]
         # The PI holds the speed within 1 increment/s; the send times are known to a few µs.

@@ -132,10 +132,6 @@ class UnixSocketBus(can.BusABC):
                            data=b'' if flags & REMOTE else payload[:dlc],
                            channel=self._channel, is_rx=True), False
 
-    def fileno(self) -> int:
-        """Return the receiving socket's descriptor, for ``select`` (as SocketCAN's)."""
-        return self._socket.fileno()
-
     def shutdown(self) -> None:
         """Leave the channel: the socket closes and its file goes."""
         super().shutdown()

@@ -12,13 +12,14 @@ each tick advance the physics in fixed ``physics_step`` steps under one lock: a 
 present, a frame to the time it was on the bus (its timestamp), so that it meets the drives
 in the state of that instant however late this thread reads it, as a drive's receive
 hardware latches it on the wire (a SYNC read 2 ms late would otherwise sample the feedback
-and start the period's line 2 ms late). So frames come first, as a drive's receive
-interrupt does: no tick, and no reader of the truth, moves time past a frame still waiting
-(:mod:`omniball_sim.robot.bus_queue`); while the frames read are older than
-``RECEIVE_LAG_TOLERANCE`` (this process fell behind the bus), no deadline is judged.
+and start the period's line 2 ms late). Frames come first, as a
+drive's receive interrupt does: while the frames being read are older than
+``RECEIVE_LAG_TOLERANCE`` (this process fell behind the bus), no deadline is judged, since
+the master's frames of that time are still in the queue.
 
 Frame checking: :mod:`omniball_sim.robot.frame_routing` checks the broadcasts and hands the
-rest to the drives, which check their own (:meth:`VirtualRobot.rejected_frames` sums both).
+rest to the drives, which check their own (:meth:`VirtualRobot.rejected_frames` adds both
+counts up).
 
 The bus belongs to the caller: :meth:`stop` leaves it open.
 """
@@ -45,7 +46,6 @@ from omniball_sim.firmware.frame_faults import FrameFault
 from omniball_sim.physics.floor_features import Floor, FloorLayout
 from omniball_sim.physics.platform_simulator import PlatformSimulator
 from omniball_sim.physics.simulator_records import GroundTruth, SimulatorConfig
-from omniball_sim.robot.bus_queue import frames_waiting
 from omniball_sim.robot.frame_routing import route_frame
 from omniball_sim.robot.malformed_frames import MalformedFrame, frames_towards_master
 
@@ -60,7 +60,8 @@ SHORTEST_STEP = 1e-6
 RECEIVE_LAG_TOLERANCE = 0.02
 #: Pause after a receive error before reading again [s].
 RECEIVE_ERROR_PAUSE = 0.1
-#: A gap longer than this between two runs of the drives is a stall of their process [s].
+#: A gap longer than this between two runs of the drives is a stall of their process: the
+#: drives were not running, so their master-loss deadlines do not count it (beyond this).
 RUN_GAP_TOLERANCE = 0.05
 
 
@@ -103,7 +104,6 @@ class VirtualRobot:
         self._lock = threading.RLock()
         self._rejected: Counter[str] = Counter()
         self._physics_time = 0.0
-        self._frame_in_hand = False
         #: When the drives last ran (any frame, service tick or injected fault).
         self._last_run = 0.0
         self._running = False
@@ -151,7 +151,7 @@ class VirtualRobot:
     def power_off(self, node_id: int) -> None:
         """Cut the drive's power: it goes silent and its motor coasts."""
         with self._lock:
-            self._catch_up()
+            self._advance(time.monotonic())
             self._drive(node_id).power_off()
 
     def power_on(self, node_id: int) -> None:
@@ -171,7 +171,7 @@ class VirtualRobot:
         if not 0 < code <= 0xFFFF:
             raise ValueError(f'EMCY code must be 0x0001..0xFFFF, got {code!r}')
         with self._lock:
-            self._catch_up()
+            self._advance(time.monotonic())
             self._drive(node_id).inject_fault(code, persistent)
 
     def set_quick_stop_input(self, node_id: int, asserted: bool) -> None:
@@ -181,7 +181,7 @@ class VirtualRobot:
         enabled until released.
         """
         with self._lock:
-            self._catch_up()
+            self._advance(time.monotonic())
             self._drive(node_id).set_quick_stop_input(asserted)
 
     def clear_fault(self, node_id: int) -> None:
@@ -192,26 +192,32 @@ class VirtualRobot:
     def set_ball_stuck(self, stuck: bool) -> None:
         """Block the rollers (a jammed ball) or free them again."""
         with self._lock:
-            self._catch_up()
+            self._advance(time.monotonic())
             self.simulator.set_ball_stuck(stuck)
 
     def set_floor_traction(self, traction_coefficient: float | None) -> None:
-        """Override the floor's μ_T (0.05: slips under normal accelerations); None: restore."""
+        """Override the floor's μ_T; None restores the configured value.
+
+        E.g. 0.05: the ball slips under normal accelerations; 0: no grip at all.
+        """
         with self._lock:
-            self._catch_up()
+            self._advance(time.monotonic())
             self.simulator.set_traction_coefficient(traction_coefficient)
 
     def set_platform(self, platform: PlatformParameters) -> None:
         """Set new physical parameters (slope, masses, friction) from now on; motion kept."""
         with self._lock:
-            self._catch_up()
+            self._advance(time.monotonic())
             self.simulator.set_platform(platform)
 
     def set_floor(self, layout: FloorLayout) -> None:
-        """Set an obstacle and a low-friction patch on the floor from now on (or neither)."""
+        """Set an obstacle and a low-friction patch on the floor from now on.
+
+        See :mod:`omniball_sim.physics.floor_features`; ``FloorLayout()``: neither.
+        """
         with self._lock:
             if self._running:
-                self._catch_up()
+                self._advance(time.monotonic())
             self._floor.release(self.simulator)
             self._floor = Floor(layout)
             self._floor.after_step(self.simulator)
@@ -230,7 +236,7 @@ class VirtualRobot:
     def preset_position(self, node_id: int, increments: int) -> None:
         """Make the drive's 0x6064 read ``increments`` now (e.g. just below the int32 wrap)."""
         with self._lock:
-            self._catch_up()
+            self._advance(time.monotonic())
             self._drive(node_id).preset_position(increments)
 
     # -- inspection -----------------------------------------------------------------------
@@ -249,7 +255,7 @@ class VirtualRobot:
         """Pose in odom, twist in base_link, roller speeds, contact state, brought up to now."""
         with self._lock:
             if self._running:
-                self._catch_up()
+                self._advance(time.monotonic())
             return self.simulator.ground_truth()
 
     def imu_truth(self) -> tuple[GroundTruth, float, float, float] | None:
@@ -262,7 +268,7 @@ class VirtualRobot:
         with self._lock:
             if not self._running:
                 return None
-            self._catch_up()
+            self._advance(time.monotonic())
             platform = self.simulator.model.parameters
             return (self.simulator.ground_truth(), platform.slope_angle,
                     platform.slope_direction, self._physics_time)
@@ -290,16 +296,12 @@ class VirtualRobot:
             raise ValueError(f'no drive with node id {node_id}; have {self.node_ids}') from None
 
     # -- time -----------------------------------------------------------------------------
-    def _catch_up(self) -> None:
-        """Bring the physics up to now for a reader (lock held), unless a frame waits."""
-        if not (self._frame_in_hand or frames_waiting(self._bus)):
-            self._advance(time.monotonic())
-
     def _advance(self, now: float, check_deadlines: bool = False, exact: bool = False,
                  until: float | None = None) -> None:
         """Integrate the physics up to ``until`` (default ``now``) in fixed steps.
 
-        Physics already past ``until`` stays where it is: time never runs back.
+        Physics already past ``until`` (a tick ran while the frame waited to be read) stays
+        where it is: time never runs back.
 
         ``exact``: and a last, shorter step to ``until`` itself, for a SYNC. The drives sample
         their feedback and start each period's line to the target at the SYNC, and their
@@ -308,9 +310,12 @@ class VirtualRobot:
         ẇ × 1 ms at that sample that no model can take away.
 
         Then, if asked, the drives' deadlines and event timers (only the reading thread
-        asks, having read the bus). When the drives have not run for a while (their process
-        stalled), they could not have heard the master meanwhile, nor a master in the same
-        process send: that time is taken off their master-loss deadlines.
+        asks, having read the bus).
+
+        When the drives have not run for a while (their process stalled: a long garbage
+        collection, a loaded machine), they could not have heard the master meanwhile, and
+        a master in the same process was stalled as well: the unobserved time is taken off
+        their master-loss deadlines, which a real drive, never stalled, would not need.
         """
         unobserved = now - self._last_run - RUN_GAP_TOLERANCE
         self._last_run = now
@@ -354,14 +359,11 @@ class VirtualRobot:
                 self._stopping.wait(RECEIVE_ERROR_PAUSE)
                 continue
             if msg is not None:
-                self._frame_in_hand = True     # taken, not met yet: readers wait for it
                 self._on_message(msg)
                 if msg.timestamp and time.time() - msg.timestamp > RECEIVE_LAG_TOLERANCE:
                     continue     # behind the bus: read on before judging any deadline
             now = time.monotonic()
             if now >= next_tick:
-                if frames_waiting(self._bus) and now - next_tick < self._service_period:
-                    continue     # frames that came meanwhile first: a SYNC met late else
                 with self._lock:
                     if self._running:
                         self._advance(now, check_deadlines=True)
@@ -370,19 +372,18 @@ class VirtualRobot:
     # -- frames ---------------------------------------------------------------------------
     def _on_message(self, msg: can.Message) -> None:
         with self._lock:
+            if not self._running:
+                return
             try:
-                if self._running:
-                    now = time.monotonic()
-                    self._advance(now, exact=any(msg.arbitration_id == drive.sync_cob_id
-                                                 for drive in self._drives.values()),
-                                  until=_on_the_wire(msg, now))
-                    route_frame(msg, self._drives, self._rejected, now)
+                now = time.monotonic()
+                self._advance(now, exact=any(msg.arbitration_id == drive.sync_cob_id
+                                             for drive in self._drives.values()),
+                              until=_on_the_wire(msg, now))
+                route_frame(msg, self._drives, self._rejected, now)
             except Exception:  # noqa: BLE001 - the emulated drives must never stop listening
                 logger.exception('frame 0x%03X %s broke the simulation', msg.arbitration_id,
                                  bytes(msg.data).hex())
                 self._rejected[FrameFault.INVALID_CONTENT.value] += 1
-            finally:
-                self._frame_in_hand = False
 
 
 def _on_the_wire(msg: can.Message, now: float) -> float:

@@ -18,7 +18,6 @@ itself (rclpy publishers are thread-safe), and :meth:`ImuPublisher.destroy` join
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from typing import Callable
@@ -59,8 +58,6 @@ class ImuPublisher:
         self._model = ImuModel(ImuMounting.from_values(values), ImuErrors.from_values(values),
                                rate, int(values['imu_seed']))
         self._frame = str(values['imu_frame'])
-        #: When the physics had reached the last state sampled (time.monotonic()).
-        self._sampled_at = -math.inf
         # Reliable, so that reliable and best-effort (sensor-data) readers both match.
         self._publisher = node.create_publisher(Imu, TOPIC, QoSProfile(depth=10))
         self._timer = None
@@ -89,11 +86,6 @@ class ImuPublisher:
         if sample is None:
             return
         truth, slope_angle, slope_direction, sampled_at = sample
-        if sampled_at <= self._sampled_at:
-            # The physics has not moved on (a frame waits for the drives' thread): no new
-            # reading, and the next one averages over the whole time since the last.
-            return
-        self._sampled_at = sampled_at
         reading = self._model.measure(truth.time, (truth.vx, truth.vy), truth.yaw_rate,
                                       truth.yaw, slope_angle, slope_direction)
         # A new message each time: readers in this process may be handed the object.
