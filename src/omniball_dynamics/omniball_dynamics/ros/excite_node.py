@@ -13,12 +13,13 @@ excitation's own over one period, and so is its line torque. It goes out
 when the SYNC's joint_states arrive: under load they came 3.8 ms after their SYNC at the
 median and 8.7 ms at p99 (doc/identify.md), and a setpoint sent on them often reached the
 driver after the next SYNC. No command goes out while joint_states have stopped for
-:data:`STALE_PERIODS` periods. The excitation is scaled
-to the limits this node is given (the suite's parameter file: speed, acceleration, roller
-speed, traction), stops, and closes the bag. Every message of the recorded topics is written
-as it arrives, still serialised (``raw=True``), stamped with its receive time as ``ros2 bag
-record`` does; a topic nobody publishes (``imu`` on a robot without one) is simply absent
-from the bag. Ctrl-C stops the robot and keeps the bag.
+:data:`STALE_PERIODS` periods.
+
+The excitation is scaled to the limits this node is given (the suite's parameter file:
+speed, acceleration, roller speed, traction), stops, and closes the bag. Every message of
+the recorded topics is written as it arrives, still serialised (``raw=True``), stamped with
+its receive time as ``ros2 bag record`` does; a topic nobody publishes (``imu`` on a robot
+without one) is simply absent from the bag. Ctrl-C stops the robot and keeps the bag.
 """
 
 from __future__ import annotations
