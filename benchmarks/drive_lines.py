@@ -64,18 +64,21 @@ def setpoint_taken(syncs: np.ndarray, targets: np.ndarray, setpoints: JointSampl
                    units: DriveUnits) -> np.ndarray:
     """Return, per SYNC, the index of the setpoint whose target it took (-1: none had it)."""
     by_target: dict[tuple[int, ...], list[int]] = {}
-    for index, speeds in enumerate(setpoints.velocities):
+    for index in np.argsort(setpoints.stamps_ns, kind='stable'):
+        speeds = setpoints.velocities[index]
         if np.all(np.isfinite(speeds)):
             key = tuple(units.target_velocity(float(speed)) for speed in speeds)
             by_target.setdefault(key, []).append(index)
     stamps = setpoints.stamps_ns * 1e-9
+    # Per target, its setpoints' stamps, in order.
+    stamps_of = {key: stamps[indices] for key, indices in by_target.items()}
     taken = np.full(len(syncs), -1, dtype=np.int64)
     for k, (sync, target) in enumerate(zip(syncs, targets)):
-        candidates = by_target.get(tuple(int(value) for value in target))
-        if candidates:
-            before = [index for index in candidates if stamps[index] < sync]
+        key = tuple(int(value) for value in target)
+        if key in by_target:
+            before = int(np.searchsorted(stamps_of[key], sync, side='left'))
             if before:
-                taken[k] = before[-1]
+                taken[k] = by_target[key][before - 1]
     return taken
 
 
