@@ -63,9 +63,12 @@ class PdoMapper:
             self.map(layout)
             return layout
         except SdoAbort as error:
-            self.switch_off(layout.receive, layout.number)
-            self._degrade(feature, f'unavailable ({error})')
-            return None
+            return self._lost(layout, feature, error)
+
+    def _lost(self, layout: PdoLayout, feature: str, error: SdoAbort) -> None:
+        """Switch off a PDO the drive refused to map, and say ``feature`` is lost; None."""
+        self.switch_off(layout.receive, layout.number)
+        self._degrade(feature, f'unavailable ({error})')
 
     def feedforward(self, layout: PdoLayout | None, at_sync: bool) -> PdoLayout | None:
         """RPDO2 (0x60B2); with ``at_sync``, synchronous: it takes effect at the next SYNC.
@@ -86,9 +89,7 @@ class PdoMapper:
             return synchronous
         except SdoAbort as error:
             if (error.index, error.subindex) != (layout.communication, 2):
-                self.switch_off(layout.receive, layout.number)
-                self._degrade('feedforward', f'unavailable ({error})')
-                return None
+                return self._lost(layout, 'feedforward', error)
             mapped = self.optional(layout, 'feedforward')
             if mapped is not None:
                 self._degrade('feedforward', f'each torque offset applies on reception, '
