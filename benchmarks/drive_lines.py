@@ -43,6 +43,12 @@ class DriveLines:
     matched: np.ndarray
 
 
+def periods_off(stamps: np.ndarray, limit: float) -> np.ndarray:
+    """Return which SYNC periods between ``stamps`` [ns] were over ``limit`` [s] off median."""
+    periods = np.diff(stamps)
+    return np.abs(periods - np.median(periods)) > limit * 1e9
+
+
 def targets_at_syncs(log: Path, node_ids: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """Return the SYNC times [s] of the log and each drive's 0x60FF taken at each (columns).
 
@@ -107,11 +113,11 @@ def drive_lines(log: Path, joints: JointSamples, setpoints: JointSamples,
     own = np.zeros(len(syncs), dtype=bool)          # the line ending at SYNC k + 1
     own[1:] = (taken[1:] >= 0) & (taken[1:] == taken[:-1] + 1)
     broken = ~own[np.clip(before, 0, None)] | (before < 0) | ~matched
-    periods = np.diff(stamps)
-    broken[1:] |= np.abs(periods - np.median(periods)) > jitter_limit
+    broken[1:] |= periods_off(joints.stamps_ns, jitter_limit)
     # On the bus as well: a SYNC can leave later than the time its set is stamped with (the
     # control thread descheduled between the two), and the drives follow the bus.
-    bus_periods = np.diff(syncs, prepend=np.nan)
-    broken |= ~(np.abs(bus_periods[k] - np.median(bus_periods[1:])) <= jitter_limit)
+    bus_off = np.zeros(len(syncs), dtype=bool)      # the period ending at each SYNC
+    bus_off[1:] = periods_off(syncs * 1e9, jitter_limit)
+    broken |= bus_off[k]
     broken[1:] |= np.diff(k) != 1                   # a SYNC without its sample between
     return DriveLines(demand, broken, matched)

@@ -66,7 +66,7 @@ from omniball_sim.firmware.cia402_state_machine import TargetRamp
 from omniball_sim.physics.platform_simulator import PlatformSimulator
 from omniball_sim.robot.parameters import simulator_config_from
 
-from benchmarks.drive_lines import drive_lines
+from benchmarks.drive_lines import drive_lines, periods_off
 from benchmarks.ros_probe import REPO, DomainLease
 from benchmarks.suite import (LOCAL_BUS, RUN_PARAMETERS, Layout, Suite,
                               add_run_parameter_option, take_run_parameters)
@@ -232,12 +232,6 @@ def tracking_figures(bag: Path, model: PlatformModel, can_log: Path,
     return {**figures, 'joint_rate': float(rate),
             'jittered_share': jittered_share(run.stamps_ns),
             'longest_period': float(periods.max()), 'median_period': float(np.median(periods))}
-
-
-def periods_off(stamps: np.ndarray, limit: float) -> np.ndarray:
-    """Return which SYNC periods between ``stamps`` [ns] were over ``limit`` [s] off median."""
-    periods = np.diff(stamps)
-    return np.abs(periods - np.median(periods)) > limit * 1e9
 
 
 def jittered_share(stamps: np.ndarray) -> float:
