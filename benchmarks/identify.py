@@ -292,7 +292,8 @@ def interpolating(values: dict[str, object]) -> bool:
 
 
 def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
-                     late_every: int = 0, compose: bool = True) -> dict[str, float]:
+                     late_every: int = 0, compose: bool = True, one_per_sync: bool = True
+                     ) -> dict[str, float]:
     """Return the errors of the run of :func:`excite_on_plant` without its scheduler.
 
     The same excitation, plant and drive velocity loops (1 ms steps, as the embedded
@@ -307,11 +308,15 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
     velocity, each target a step, with the feedforward of the shared file's filter.
 
     ``late_every``: one setpoint in so many comes a period late, just before the next one
-    (a command the scheduler delayed): the SYNC between holds its target, and the next runs
-    through both. The torque offset each SYNC takes is then, with ``compose``, the one the
-    driver composes for the line the drives really draw
-    (:class:`~omniball_driver.controller.line_torques.LineTorques`); without, the newest
-    line torque, as the driver sent before it had hold torques.
+    (a command the scheduler delayed): the SYNC between holds its target. With
+    ``one_per_sync`` the next takes the late one and each later setpoint a period late, as
+    the driver gives them (:meth:`~omniball_driver.controller.line_torques.LineTorques.
+    due`); without, it runs through both, as the driver did before. The torque offset each
+    SYNC takes is then, with ``compose``, the one the driver composes for the line the
+    drives really draw (:class:`~omniball_driver.controller.line_torques.LineTorques`);
+    without, the newest line torque, as the driver sent before it had hold torques. The
+    velocity demand at each sample is the target its drives took at the SYNC before, as
+    the suite's runs measure it.
     """
     values = _plant_values()
     kinematics = RollerKinematics(values['roller_radius'], values['roller_angle'])
@@ -331,23 +336,22 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
     sync = round(period / LOCKSTEP_STEP)
     # The setpoint of a SYNC period is sent this long after its SYNC (the chain's latency).
     setpoint_phase = sync // 3
-    speeds, torque = np.zeros(2), np.zeros(2)
     taken_speeds, taken_torque = np.zeros(2), np.zeros(2)
     demand = np.zeros(2)
-    setpoints, torques, samples = [], [], []
+    setpoints, torques, samples, taken = {}, [], [], []
     lines = (LineTorques(), LineTorques())
     newest_stamp = taken_stamp = late = None
 
     def deliver(stamp: int, setpoint: np.ndarray) -> None:
-        nonlocal speeds, torque, newest_stamp
+        nonlocal newest_stamp
         result = feedforward.update(stamp, tuple(setpoint), 0.0)
-        speeds, newest_stamp = setpoint, stamp
+        newest_stamp = stamp
         torque = np.clip(result.torque, -peak, peak)
         for axis, axis_lines in enumerate(lines):
-            axis_lines.setpoint(stamp)
+            axis_lines.setpoint(stamp, float(setpoint[axis]))
             axis_lines.torque(stamp, line=float(torque[axis]),
                               hold=float(np.clip(result.hold_torque[axis], -peak, peak)))
-        setpoints.append((stamp, setpoint))
+        setpoints[stamp] = (setpoint, torque)
         torques.append((stamp, torque))
 
     for k in range(steps):
@@ -368,13 +372,20 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
                             simulator.roller_speeds.copy(),
                             np.array([simulator.motor_state(a).torque * gear
                                       for a in range(2)])))
-            taken_speeds, taken_torque = speeds, torque
+            taken.append(taken_speeds)
+            stamp_taken = newest_stamp
+            due = lines[0].due(taken_stamp, newest_stamp) if interpolate and one_per_sync \
+                else None
+            if due is not None:
+                stamp_taken = due[0]
+            if stamp_taken is not None:
+                taken_speeds, taken_torque = setpoints[stamp_taken]
             if compose and interpolate:
-                composed = [axis_lines.offset(taken_stamp, newest_stamp)
+                composed = [axis_lines.offset(taken_stamp, stamp_taken)
                             for axis_lines in lines]
                 if None not in composed:
                     taken_torque = np.clip(composed, -peak, peak)
-            taken_stamp = newest_stamp
+            taken_stamp = stamp_taken
         if interpolate:
             demand = np.array([ramp.demand(d, w, period, LOCKSTEP_STEP)
                                for ramp, d, w in zip(ramps, demand, taken_speeds)])
@@ -385,9 +396,11 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
     nothing = np.full((len(torques), 2), np.nan)
     joints = JointSamples(*(np.array([s[i] for s in samples]) for i in range(4)))
     # A target taken at SYNC n is reached at SYNC n + 1 when interpolated, at once stepped.
-    delay = round(period * 1e9) if interpolate else 0
-    demand = _held(joints.stamps_ns - delay, np.array([s[0] for s in setpoints]),
-                   np.array([s[1] for s in setpoints]))
+    if interpolate:
+        demand = np.array(taken)
+    else:
+        demand = _held(joints.stamps_ns, np.array(list(setpoints)),
+                       np.array([setpoint for setpoint, _ in setpoints.values()]))
     return errors_of(joints, demand, np.zeros(len(joints.stamps_ns), dtype=bool),
                      JointSamples(np.array([s[0] for s in torques]), nothing, nothing,
                                   np.array([s[1] for s in torques])),

@@ -18,11 +18,17 @@ What it must show, each against a figure derived apart from it:
   parameters leave the velocity error within a fifth of the configured model's (measured
   0.90×), far from halving it;
 - one setpoint in twenty a period late (a command the scheduler delayed) leaves a SYNC
-  period holding its target and runs the next through two setpoints: the torque of the
-  line the drives really draw, which the driver composes from each setpoint's hold and
-  line torques, keeps the velocity error within half of what the newest line torque leaves
-  (measured 0.21×). That torque, sent alone, accelerates a roller whose target holds, by
-  H Δw / T for a whole period, and then gives a two-line period one line's torque.
+  period holding its target. The driver gives an interpolating drive one setpoint a SYNC,
+  so the next takes the late one and each later one comes a period late: every period is
+  still one setpoint's line with its own torque, and the velocity error is that of the run
+  without late setpoints (measured equal; bound 1.5×, against the target each SYNC took).
+  Run through two setpoints instead, as the driver did before, the velocity loop answers
+  a period of twice the planned acceleration whatever the torque: with the torque of the
+  line really drawn, composed from each setpoint's hold and line torques, 30× the error
+  of one setpoint a SYNC (bound: over 5×), still within half of what the newest line
+  torque leaves (measured 0.21×). That torque, sent alone, accelerates a roller whose
+  target holds, by H Δw / T for a whole period, and then gives a two-line period one
+  line's torque.
 """
 
 from __future__ import annotations
@@ -49,9 +55,21 @@ def test_target_steps_set_the_velocity_error() -> None:
     assert plant['velocity_rms'] > 0.8 * configured['velocity_rms'], (plant, configured)
 
 
-def test_late_setpoints_cost_less_with_the_torque_of_the_line_really_drawn() -> None:
+def test_late_setpoints_cost_nothing_taken_one_a_sync() -> None:
     plant = plant_model()
-    composed = lockstep_figures(plant, DURATION, interpolate=True, late_every=20)
+    on_time = lockstep_figures(plant, DURATION, interpolate=True)
+    one_a_sync = lockstep_figures(plant, DURATION, interpolate=True, late_every=20)
+    assert one_a_sync['velocity_rms'] <= 1.5 * on_time['velocity_rms'], (one_a_sync, on_time)
+    through_two = lockstep_figures(plant, DURATION, interpolate=True, late_every=20,
+                                   one_per_sync=False)
+    assert through_two['velocity_rms'] > 5.0 * one_a_sync['velocity_rms'], \
+        (through_two, one_a_sync)
+
+
+def test_late_setpoints_run_through_two_cost_less_with_the_torque_of_the_line_drawn() -> None:
+    plant = plant_model()
+    composed = lockstep_figures(plant, DURATION, interpolate=True, late_every=20,
+                                one_per_sync=False)
     newest = lockstep_figures(plant, DURATION, interpolate=True, late_every=20,
-                              compose=False)
+                              compose=False, one_per_sync=False)
     assert composed['velocity_rms'] <= 0.5 * newest['velocity_rms'], (composed, newest)

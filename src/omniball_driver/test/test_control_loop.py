@@ -311,17 +311,28 @@ def test_cycle_succeeds_sending_the_torque_of_the_line_the_sync_really_takes(int
     # hold torque, 0.02 / 0.48 → 42 ‰; stepping, the line torque stays.
     rig.loop.cycle(1.02)
     assert offset_at_sync(rig.sent()) == (42 if interpolating else 208)
-    # Two setpoints before the next SYNC: the line runs from 1 to 3, 0.04 + (0.12 − 0.03) +
-    # (0.14 − 0.04) = 0.23 N·m → 479 ‰ (stepping: the newest, 0.14 → 292 ‰).
+    # Two setpoints before the next SYNC. Interpolating, it takes the older, its line from
+    # 1 as it came, 0.12 → 250 ‰, and the newer waits for the SYNC after (its line from 2,
+    # 0.14 → 292 ‰); stepping, it takes the newest, 0.14 → 292 ‰, at once.
     feedforward(rig.loop, 2_000, 1.2, line=0.12, hold=0.03, now=1.022)
     feedforward(rig.loop, 3_000, 1.4, line=0.14, hold=0.04, now=1.028)
+    speed = rig.first.units.target_velocity
     rig.loop.cycle(1.03)
-    assert offset_at_sync(rig.sent()) == (479 if interpolating else 292)
-    # One setpoint: its line torque as it came, 0.06 → 125 ‰.
+    sent = rig.sent()
+    assert rpdo1_at_sync(sent) == speed(1.2 if interpolating else 1.4)
+    assert offset_at_sync(sent) == (250 if interpolating else 292)
+    # One setpoint more: interpolating, the SYNC takes 3, a period late, and 4 waits in turn;
+    # stepping, 4 and its line torque as it came, 0.06 → 125 ‰.
     feedforward(rig.loop, 4_000, 1.5, line=0.06, hold=0.05, now=1.032)
     rig.loop.cycle(1.04)
-    assert offset_at_sync(rig.sent()) == 125
+    sent = rig.sent()
+    assert rpdo1_at_sync(sent) == speed(1.4 if interpolating else 1.5)
+    assert offset_at_sync(sent) == (292 if interpolating else 125)
+    # No setpoint before the next SYNC: interpolating, it catches up with 4 (125 ‰);
+    # stepping, the drive holds with the line torque it has.
     rig.loop.cycle(1.05)
+    assert offset_at_sync(rig.sent()) == 125
+    rig.loop.cycle(1.06)
     assert offset_at_sync(rig.sent()) == (104 if interpolating else 125)   # 0.05 → 104 ‰
     # The stream ends: 0.5 s after the last setpoint the watchdog zeroes it, hold included.
     rig.loop.cycle(1.5325)
@@ -393,6 +404,62 @@ def test_cycle_succeeds_holding_a_target_back_for_one_sync_at_most():
     sent = rig.sent()
     assert rpdo1_at_sync(sent) == rig.first.units.target_velocity(1.2)
     assert offset_at_sync(sent) == 208
+
+
+def test_cycle_succeeds_giving_an_interpolating_drive_one_setpoint_a_sync():
+    rig = running_at_1_rad_s()
+    speed = rig.first.units.target_velocity
+    # Setpoint 2 is late: the SYNC at 1.02 holds 1 rad/s, and 2 goes out when it comes.
+    rig.loop.cycle(1.02)
+    assert rpdo1_at_sync(rig.sent()) == speed(1.0)
+    feedforward(rig.loop, 2_000, 1.2, line=0.12, hold=0.03, now=1.021)
+    assert rig.sent()[0][2][1] == speed(1.2)
+    # Setpoint 3 follows within the period: nothing goes out, the drive keeps 2 as its
+    # next target. Each later SYNC takes the setpoint after the one before, each with its
+    # own line torque (0.12 → 250 ‰, 0.14 → 292 ‰, 0.06 → 125 ‰), a period late.
+    feedforward(rig.loop, 3_000, 1.4, line=0.14, hold=0.04, now=1.028)
+    assert rig.sent() == []
+    taken = []
+    for now, stamp, target, line, hold in ((1.03, 4_000, 1.5, 0.06, 0.05),
+                                           (1.04, 5_000, 1.5, 0.05, 0.05), (1.05, None, 0, 0, 0),
+                                           (1.06, None, 0, 0, 0)):
+        rig.loop.cycle(now)
+        sent = rig.sent()
+        taken.append((rpdo1_at_sync(sent), offset_at_sync(sent)))
+        if stamp is not None:
+            feedforward(rig.loop, stamp, target, line=line, hold=hold, now=now + 0.002)
+    # 5 (hold 0.05, line 0.05 → 104 ‰) is taken at 1.06, the period without a setpoint
+    # having let the stream catch up; the drive then holds it.
+    assert taken == [(speed(1.2), 250), (speed(1.4), 292), (speed(1.5), 125),
+                     (speed(1.5), 104)]
+
+
+def test_cycle_succeeds_letting_a_setpoint_wait_one_period_at_most():
+    rig = running_at_1_rad_s()
+    speed = rig.first.units.target_velocity
+    # Three setpoints in one period: the SYNC runs through the first two (0.04 + (0.12 −
+    # 0.03) + (0.14 − 0.04) = 0.23 N·m → 479 ‰), and only the newest waits.
+    feedforward(rig.loop, 2_000, 1.2, line=0.12, hold=0.03, now=1.012)
+    feedforward(rig.loop, 3_000, 1.4, line=0.14, hold=0.04, now=1.014)
+    feedforward(rig.loop, 4_000, 1.5, line=0.06, hold=0.05, now=1.016)
+    rig.loop.cycle(1.02)
+    sent = rig.sent()
+    assert (rpdo1_at_sync(sent), offset_at_sync(sent)) == (speed(1.4), 479)
+    rig.loop.cycle(1.03)
+    sent = rig.sent()
+    assert (rpdo1_at_sync(sent), offset_at_sync(sent)) == (speed(1.5), 125)
+
+
+def test_refusal_succeeds_stopping_a_drive_with_setpoints_waiting():
+    rig = running_at_1_rad_s()
+    feedforward(rig.loop, 2_000, 1.2, line=0.12, hold=0.03, now=1.012)
+    feedforward(rig.loop, 3_000, 1.4, line=0.14, hold=0.04, now=1.014)
+    # A refused setpoint: zero at once, and no setpoint that waited comes back after it.
+    rig.loop.refuse_setpoints(now=1.015)
+    for now in (1.02, 1.03):
+        rig.loop.cycle(now)
+        sent = rig.sent()
+        assert (rpdo1_at_sync(sent), offset_at_sync(sent)) == (0, 0)
 
 
 def test_cycle_fails_to_hold_a_target_back_without_hold_torques():

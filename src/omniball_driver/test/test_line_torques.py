@@ -109,3 +109,30 @@ def test_held_back_fails_to_wait_where_no_feedforward_comes():
     # Nothing taken yet, or a start or end it never had.
     assert lines.held_back(None, S3) is None and lines.held_back(S2, None) is None
     assert lines.held_back(S2, S4) is None
+
+
+def history_of(*speeds: float) -> LineTorques:
+    """Return the history of setpoints S1, S2, … at ``speeds``, their feedforward unknown."""
+    lines = LineTorques()
+    for index, speed in enumerate(speeds):
+        lines.setpoint(1_000 * (index + 1), speed)
+    return lines
+
+
+def test_due_succeeds_giving_one_setpoint_a_sync():
+    lines = history_of(1.0, 1.2, 1.4, 1.6)
+    # One new setpoint since the target taken: that one (None: the newest itself).
+    assert lines.due(S1, S2) is None and lines.due(S2, S2) is None
+    # Two: the older; the newer waits for the SYNC after.
+    assert lines.due(S1, S3) == (S2, 1.2)
+    # Three: the one before the newest, so that none waits longer than a period.
+    assert lines.due(S1, S4) == (S3, 1.4)
+
+
+def test_due_fails_to_name_a_setpoint_it_cannot_place():
+    lines = history_of(1.0, 1.2, 1.4)
+    # Nothing taken yet, a zero commanded (no stamp), or a start it never had (forgotten).
+    assert lines.due(None, S3) is None and lines.due(S1, None) is None
+    assert lines.due(500, S3) is None and lines.due(S1, S4) is None
+    lines.setpoint(None)                               # an unstamped setpoint: a restart
+    assert lines.due(S1, S3) is None

@@ -256,7 +256,8 @@ class ControlLoop:
                 for link, velocity, torque_offset in frames:
                     drive = self._table.by_id(link.node_id)
                     drive.sent_rpdo1, drive.sent_rpdo2 = velocity, torque_offset
-                    drive.held_back = drive.commanded_stamp not in (None, drive.velocity_stamp)
+                    drive.held_back = drive.commanded_stamp is not None and \
+                        drive.awaiting_torque
                     drive.taken_stamp = drive.commanded_stamp
                 self._policy.note_cycle()
                 partial = self._feedback.next_sync(now)

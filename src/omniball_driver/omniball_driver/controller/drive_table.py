@@ -127,8 +127,10 @@ class DriveRecord:
         self.taken_stamp: int | None = None
         #: Each recent setpoint's feedforward, of which the torque of a SYNC's line is made.
         self.lines = LineTorques()
-        #: The last SYNC took an earlier target while a setpoint's feedforward was on its
-        #: way (:meth:`commanded_setpoint`): the next one waits no more.
+        #: The setpoint commanded now is an earlier one than due, as the feedforward of
+        #: that one is on its way (:meth:`commanded_setpoint`).
+        self.awaiting_torque = False
+        #: The last SYNC took such a target: the next one waits no more.
         self.held_back = False
         self.velocity_sent = -math.inf
         self.torque_sent = -math.inf
@@ -168,18 +170,25 @@ class DriveRecord:
     def commanded_setpoint(self, at_sync: bool) -> tuple[float, int | None]:
         """Return the velocity setpoint [rad/s] to command now, and its stamp (lock held).
 
-        The newest; but an interpolating drive takes no target before the torque of its
-        line (:meth:`LineTorques.held_back`), for one SYNC at most (``at_sync``: for the
-        SYNC about to go out): a feedforward that does not come by then costs a period,
-        not the stream. Between SYNCs it is waited for, as the next SYNC decides anyway.
+        The newest; but an interpolating drive is given one setpoint a SYNC
+        (:meth:`LineTorques.due`), and takes no target before the torque of its line
+        (:meth:`LineTorques.held_back`), for one SYNC at most (``at_sync``: for the SYNC
+        about to go out): a feedforward that does not come by then costs a period, not the
+        stream. Between SYNCs it is waited for, as the next SYNC decides anyway.
         """
-        if self.setup is not None and self.setup.interpolating and \
-                not (at_sync and self.held_back):
-            earlier = self.lines.held_back(self.taken_stamp, self.velocity_stamp)
+        self.awaiting_torque = False
+        speed, stamp = self.velocity_setpoint, self.velocity_stamp
+        if self.setup is None or not self.setup.interpolating:
+            return speed, stamp
+        due = self.lines.due(self.taken_stamp, stamp)
+        if due is not None:
+            stamp, speed = due
+        if not (at_sync and self.held_back):
+            earlier = self.lines.held_back(self.taken_stamp, stamp)
             if earlier is not None:
+                self.awaiting_torque = True
                 stamp, speed = earlier
-                return speed, stamp
-        return self.velocity_setpoint, self.velocity_stamp
+        return speed, stamp
 
     def line_torque(self) -> float:
         """Return the torque offset [N·m] for the target commanded now (lock held).

@@ -20,8 +20,17 @@ A SYNC between the two would take the new target with the last line's torque: up
 third of a newton-metre off on the simulator's plant, in 3-7 % of the SYNCs of a loaded
 machine (doc/identify.md). So while the feedforward comes (the target held has its hold
 torque), :meth:`LineTorques.held_back` names the setpoint to command instead, the newest
-whose line is known: the drive then holds, or goes part of the way, with the right torque,
-and the next SYNC runs the line on through the new setpoint.
+whose line is known: the drive then holds, or goes part of the way, with the right torque.
+
+A line through two setpoints is the planned motion only in its end points: for a period
+the drive accelerates twice as hard as the command limiter allowed, and the velocity loop
+answers the step whatever the torque (in lockstep with the excitation of ``make identify``,
+one setpoint in ten a period late raised the velocity error with the plant's own model
+from 0.00013 to 0.0048 rad/s). So the next SYNC takes the setpoint after the held one
+(:meth:`LineTorques.due`), and the one after that waits a period: each period is one
+setpoint's line, with its own torque, and the stream runs a period behind until a period
+brings no new setpoint (the same experiment: 0.00013 rad/s). A setpoint waits one period
+at most: where more have come, the SYNC runs through all but the newest.
 """
 
 from __future__ import annotations
@@ -98,6 +107,23 @@ class LineTorques:
         if any(setpoint.line is None or setpoint.hold is None for setpoint in passed):
             return None
         return target.hold + sum(setpoint.line - setpoint.hold for setpoint in passed)
+
+    def due(self, start: int | None, end: int | None) -> tuple[int, float] | None:
+        """Return (stamp, speed) of the setpoint the next SYNC takes instead of ``end``.
+
+        None: ``end`` itself. One setpoint a SYNC: where two came since ``start`` (one
+        late for its SYNC), the older, and the newer waits for the SYNC after; where more
+        came, the one before the newest, so none waits longer than a period.
+        """
+        if start is None or end is None:
+            return None
+        stamps = [setpoint.stamp for setpoint in self._setpoints]
+        if start not in stamps or end not in stamps:
+            return None
+        since = [setpoint for setpoint in self._setpoints if start < setpoint.stamp <= end]
+        if len(since) < 2 or since[-2].speed is None:
+            return None
+        return since[-2].stamp, since[-2].speed
 
     def held_back(self, start: int | None, end: int | None) -> tuple[int, float] | None:
         """Return (stamp, speed) of the setpoint to command instead of ``end`` for now.
