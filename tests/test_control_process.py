@@ -14,7 +14,6 @@ import struct
 import subprocess
 import sys
 import textwrap
-import threading
 import time
 from pathlib import Path
 
@@ -219,47 +218,3 @@ def test_a_request_the_simulator_cannot_take_is_refused_with_its_reason():
         assert controller.pid == pid and controller.restarts == 0
     finally:
         controller.stop()
-
-
-def granted_here(priority: int) -> bool:
-    """Check whether this system grants a thread SCHED_FIFO ``priority`` (root, CAP_SYS_NICE)."""
-    answers = []
-
-    def ask() -> None:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-            answers.append(True)
-        except OSError:
-            answers.append(False)
-    thread = threading.Thread(target=ask)
-    thread.start()
-    thread.join()
-    return answers[0]
-
-
-def test_every_thread_beside_the_control_thread_runs_just_below_its_priority():
-    # Each takes the control thread's interpreter lock: one descheduled while it holds it
-    # would keep the control thread waiting, whatever its priority.
-    settings = ControllerSettings(DriveUnits(), node_ids=(1, 2), control_thread_priority=20)
-    controller = ControlProcess(settings, None, SIMULATION, lambda feedback: None)
-    controller.start()
-    try:
-        wait_for(lambda: controller.status().enabled, TIMEOUT, 'drives enabled')
-        process = control_processes()[0]
-        threads = {}
-        for thread in process.threads():
-            name = Path(f'/proc/{process.pid}/task/{thread.id}/comm').read_text().strip()
-            # The main thread, and each thread the process named (those it started; a
-            # thread still named as the executable is numpy's BLAS worker, which runs no
-            # Python).
-            if thread.id == process.pid or name != process.name():
-                threads[name if thread.id != process.pid else 'main'] = (
-                    os.sched_getscheduler(thread.id), os.sched_getparam(thread.id).sched_priority)
-    finally:
-        controller.stop()
-    assert {'main', 'control-loop', 'setpoint-intake', 'can-notifier'} <= set(threads), threads
-    if not granted_here(20):
-        assert set(threads.values()) == {(os.SCHED_OTHER, 0)}, threads
-        return
-    assert threads.pop('control-loop') == (os.SCHED_FIFO, 20)
-    assert set(threads.values()) == {(os.SCHED_FIFO, 19)}, threads

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import threading
 
-from omniball_driver.controller.realtime import companion_priority, request_for_this_thread
+from omniball_driver.controller.realtime import request_for_this_thread
 
 
 def in_a_thread(priority: int) -> tuple[str, int, int]:
@@ -35,9 +35,3 @@ def test_priority_succeeds_only_as_the_system_grants_it():
         assert answer == 'SCHED_FIFO 20' and policy == os.SCHED_FIFO and priority == 20
     # Only that thread: this one is still an ordinary thread.
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
-
-
-def test_companion_priority_succeeds_one_below_within_the_range():
-    assert companion_priority(0) == 0              # no priority asked: none beside it
-    assert companion_priority(50) == 49 and companion_priority(99) == 98
-    assert companion_priority(1) == 1              # SCHED_FIFO has no priority below 1

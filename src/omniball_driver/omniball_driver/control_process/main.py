@@ -14,10 +14,7 @@ driver_node asks for its ground truth and sets its floor over the command connec
 Threads here: the controller's own (control loop, supervisor, the bus notifier, which also
 writes each feedback set into its ring and wakes the ROS side), the setpoint intake (woken
 by the ROS side; it hands each new setpoint to the controller, which sends it at once as it
-would from the executor) and the main thread, which answers commands. With a
-``control_thread_priority``, all of them run just below it
-(:func:`~omniball_driver.controller.realtime.companion_priority`): each takes the control
-thread's interpreter lock. The ROS side ending in
+would from the executor) and the main thread, which answers commands. The ROS side ending in
 any way (exit, crash, SIGKILL) closes the command connection: the drives are stopped (quick
 stop, disable, pre-operational) and the process ends. A setpoint the ROS side wrote and then
 fell silent after is a setpoint stream that stopped: the controller's setpoint watchdog,
@@ -42,7 +39,6 @@ from omniball_driver.bus.connection import BusSettings, open_bus
 from omniball_driver.bus.embedded_simulator import EmbeddedSimulator
 from omniball_driver.control_process.shared_rings import SetpointKind, SharedRings
 from omniball_driver.controller.drive_controller import drive_controller
-from omniball_driver.controller.realtime import companion_priority, request_for_this_thread
 from omniball_driver.errors import BusUnavailable
 
 logger = logging.getLogger('omniball_driver.control_process')
@@ -92,11 +88,6 @@ class ControlSide:
         self._wake_out = wake_out
         os.set_blocking(wake_out, False)
         settings, bus_settings, simulation = commands.recv()
-        # Before any thread starts: each inherits it.
-        companions = request_for_this_thread(
-            companion_priority(settings.control_thread_priority))
-        if companions.startswith('SCHED_FIFO'):
-            logger.info('control process threads at %s, beside the control thread', companions)
         self.simulator: EmbeddedSimulator | None = None
         if simulation is not None:
             self.simulator = simulation.make()

@@ -8,11 +8,7 @@ process with CAP_SYS_NICE, or within RLIMIT_RTPRIO (e.g. ``@realtime - rtprio 99
 the caller says so in diagnostics.
 
 Python threads still take turns for the GIL: the priority shortens the wait for a core,
-not the wait for the interpreter. An ordinary thread that holds the GIL when the machine's
-other processes take its core keeps it until it runs again, and the control thread waits
-that long (a priority inversion). In the control process every thread shares the control
-thread's GIL, so all of them run at :func:`companion_priority` (new threads inherit the
-policy of the thread that starts them), just below the control thread's.
+not the wait for the interpreter.
 """
 
 from __future__ import annotations
@@ -39,13 +35,3 @@ def request_for_this_thread(priority: int) -> str:
     except (OSError, ValueError) as error:
         return f'refused: {error}'
     return f'SCHED_FIFO {os.sched_getparam(0).sched_priority}'
-
-
-def companion_priority(control_priority: int) -> int:
-    """Return the SCHED_FIFO priority of the threads beside a control thread at that one.
-
-    One below it, within :data:`PRIORITY_RANGE`; 0 (off) where the control thread has none.
-    """
-    if control_priority == 0:
-        return 0
-    return max(PRIORITY_RANGE[0], control_priority - 1)
