@@ -4,7 +4,8 @@ It also shows that the identified model serves it better (issue 21). Also the fi
 for ``make bench``.
 
 1. The suite (bringup, the emulated drives in ``sim_node``, the control loop in a process
-   of its own: :data:`ROBOT_LAYOUT`) runs with the configured model (the paper's 11 kg, no
+   of its own: :data:`ROBOT_LAYOUT`; the plant's IMU and ground truth at 1 Hz:
+   :data:`QUIET_PLANT`) runs with the configured model (the paper's 11 kg, no
    friction) on a plant that differs: ``plant_table1_friction.yaml`` (Table 1's 15 kg and
    drive-train friction) as the simulator's ``plant_params_file``.
 2. ``identify excite`` drives and records it; ``identify fit --mass 15`` identifies it, and
@@ -121,6 +122,15 @@ RUN_ATTEMPTS = 3
 #: against 0-2.1 % in this layout (doc/identify.md).
 ROBOT_LAYOUT = {'can_interface': LOCAL_BUS, 'control_process': 'true',
                 'control_thread_priority': 50}
+#: The plant's IMU and ground truth at their slowest (``--set`` overrides each). Each
+#: reading brings the emulated drives' physics up to now from its own thread, also while a
+#: SYNC waits for the drives' thread, which then meets it late: it samples and starts its
+#: line late, an error of ẇ × the wait whatever the model, that a robot's drives do not
+#: have (a retry to hold the readers back broke the slip detector: doc/identify.md). Four
+#: 40 s runs with the identified model, alternating, 2026-12-24: velocity error 0.0034 and
+#: 0.0042 rad/s at 1 Hz, 0.0103 and 0.0101 rad/s at the defaults (200 Hz, 50 Hz). The fit
+#: reads /joint_states only.
+QUIET_PLANT = {'imu_rate': 1.0, 'ground_truth_rate': 1.0}
 
 
 def wait_for_quiet() -> None:
@@ -142,8 +152,9 @@ def _env(domain_id: int) -> dict[str, str]:
 
 
 def layout_parameters() -> dict[str, object]:
-    """Return :data:`ROBOT_LAYOUT` less what ``--set`` gives."""
-    return {name: value for name, value in ROBOT_LAYOUT.items() if name not in RUN_PARAMETERS}
+    """Return :data:`ROBOT_LAYOUT` and :data:`QUIET_PLANT` less what ``--set`` gives."""
+    return {name: value for name, value in {**ROBOT_LAYOUT, **QUIET_PLANT}.items()
+            if name not in RUN_PARAMETERS}
 
 
 def layout_words() -> str:
@@ -153,7 +164,9 @@ def layout_words() -> str:
         values['can_interface'], f'drives on {values["can_interface"]}')
     loop = 'control loop in its own process' if str(values['control_process']) == 'true' \
         else 'control loop in bringup'
-    return f'bringup, {drives}, {loop}'
+    readers = {**QUIET_PLANT, **RUN_PARAMETERS}
+    return (f'bringup, {drives}, {loop}, imu {float(readers["imu_rate"]):g} Hz, ground truth '
+            f'{float(readers["ground_truth_rate"]):g} Hz')
 
 
 def excite_on_plant(bag: Path, duration: float, overrides: dict[str, object],
