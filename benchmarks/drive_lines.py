@@ -35,12 +35,14 @@ class DriveLines:
 
     ``demand`` [rad/s], one column per drive (NaN where no SYNC of the log came before);
     ``broken``: the line of the period ending at the sample was not one setpoint's own, or
-    the period was off; ``matched``: the sample's stamp met a SYNC of the log.
+    the period was off; ``matched``: the sample's stamp met a SYNC of the log; ``syncs``
+    [s]: the times of the log's SYNCs, as the drives had them.
     """
 
     demand: np.ndarray
     broken: np.ndarray
     matched: np.ndarray
+    syncs: np.ndarray
 
 
 def periods_off(stamps: np.ndarray, limit: float) -> np.ndarray:
@@ -120,4 +122,4 @@ def drive_lines(log: Path, joints: JointSamples, setpoints: JointSamples,
     bus_off[1:] = periods_off(syncs * 1e9, jitter_limit)
     broken |= bus_off[k]
     broken[1:] |= np.diff(k) != 1                   # a SYNC without its sample between
-    return DriveLines(demand, broken, matched)
+    return DriveLines(demand, broken, matched, syncs)

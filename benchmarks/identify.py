@@ -222,7 +222,7 @@ def tracking_figures(bag: Path, model: PlatformModel, can_log: Path,
     (:mod:`benchmarks.drive_lines`): a command that came after its SYNC is not counted as
     the model's tracking error; ``joint_rate`` is the rate at which /joint_states came,
     which shows whether the suite kept up with its control_rate on this machine; of its SYNC
-    periods (the joint_states stamps), ``jittered_share`` is the share more than
+    periods (on the bus, from the CAN log), ``jittered_share`` is the share more than
     :data:`JITTER_LIMIT` off their median, and ``longest_period`` and ``median_period`` [s]
     are what they say.
     """
@@ -241,9 +241,13 @@ def tracking_figures(bag: Path, model: PlatformModel, can_log: Path,
                         interpolating(_plant_values()))
     figures = errors_of(run, lines.demand, after_broken(lines.broken), feedforward, model,
                         min(cutoff, rate / 4.0))
-    periods = np.diff(run.stamps_ns) * 1e-9
+    # The SYNCs on the bus, where the drives met them: a sample lost on its way to the bag
+    # (a feedback set the drives completed after the next SYNC) is no missed SYNC.
+    syncs = lines.syncs[(lines.syncs >= run.stamps_ns[0] * 1e-9)
+                        & (lines.syncs <= run.stamps_ns[-1] * 1e-9)]
+    periods = np.diff(syncs)
     return {**figures, 'joint_rate': float(rate),
-            'jittered_share': jittered_share(run.stamps_ns),
+            'jittered_share': jittered_share(np.round(syncs * 1e9).astype(np.int64)),
             'longest_period': float(periods.max()), 'median_period': float(np.median(periods))}
 
 
@@ -476,7 +480,8 @@ def regularity(figures: dict[str, float]) -> str:
     return (f'{100 * figures["jittered_share"]:.1f} % of its SYNC periods more than '
             f'{JITTER_LIMIT * 1e3:g} ms off, '
             f'{100 * figures["disturbed"] / figures["samples"]:.1f} % of its samples after a '
-            f'broken period, its longest period {figures["longest_period"] * 1e3:.1f} ms')
+            f'broken period, its longest period on the bus {figures["longest_period"] * 1e3:.1f} '
+            'ms')
 
 
 def measured_run(name: str, bag: Path, duration: float, overrides: dict[str, object],
@@ -597,10 +602,10 @@ def print_figures(title: str, figures: dict[str, dict[str, float]]) -> None:
               f'{i["velocity_rms_in_time"] / c["velocity_rms_in_time"]:>8.2f}')
         print(f'{"samples after a broken SYNC period":<44}{c["disturbed"]:>12d}'
               f'{i["disturbed"]:>12d}')
-        label = f'SYNC periods over {JITTER_LIMIT * 1e3:g} ms off [%]'
+        label = f'SYNC periods on the bus over {JITTER_LIMIT * 1e3:g} ms off [%]'
         print(f'{label:<44}{100 * c["jittered_share"]:>12.1f}'
               f'{100 * i["jittered_share"]:>12.1f}')
-        print(f'{"longest SYNC period [ms]":<44}{1e3 * c["longest_period"]:>12.1f}'
+        print(f'{"longest SYNC period on the bus [ms]":<44}{1e3 * c["longest_period"]:>12.1f}'
               f'{1e3 * i["longest_period"]:>12.1f}')
         # Each column at least 12 wide, a space apart even when three attempts overflow it.
         print(f'{"disturbance of each attempt (limit 1)":<43}'
