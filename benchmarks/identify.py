@@ -247,7 +247,7 @@ def tracking_figures(bag: Path, model: PlatformModel, can_log: Path,
                         & (lines.syncs <= run.stamps_ns[-1] * 1e-9)]
     periods = np.diff(syncs)
     return {**figures, 'joint_rate': float(rate),
-            'jittered_share': jittered_share(np.round(syncs * 1e9).astype(np.int64)),
+            'jittered_share': jittered_share(syncs * 1e9),
             'longest_period': float(periods.max()), 'median_period': float(np.median(periods))}
 
 
@@ -355,7 +355,7 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
     setpoint_phase = sync // 3
     taken_speeds, taken_torque = np.zeros(2), np.zeros(2)
     demand = np.zeros(2)
-    setpoints, torques, samples, taken = {}, [], [], []
+    setpoints, samples, taken = {}, [], []
     lines = (LineTorques(), LineTorques())
     newest_stamp = taken_stamp = late = None
 
@@ -369,7 +369,6 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
             axis_lines.torque(stamp, line=float(torque[axis]),
                               hold=float(np.clip(result.hold_torque[axis], -peak, peak)))
         setpoints[stamp] = (setpoint, torque)
-        torques.append((stamp, torque))
 
     for k in range(steps):
         stamp = k * round(LOCKSTEP_STEP * 1e9)
@@ -410,17 +409,18 @@ def lockstep_figures(model: PlatformModel, duration: float, interpolate: bool,
             demand = taken_speeds
         simulator.set_roller_speed_targets(*demand, tuple(taken_torque))
         simulator.step(LOCKSTEP_STEP)
-    nothing = np.full((len(torques), 2), np.nan)
+    stamps = np.array(list(setpoints))
+    nothing = np.full((len(stamps), 2), np.nan)
     joints = JointSamples(*(np.array([s[i] for s in samples]) for i in range(4)))
     # A target taken at SYNC n is reached at SYNC n + 1 when interpolated, at once stepped.
     if interpolate:
         demand = np.array(taken)
     else:
-        demand = _held(joints.stamps_ns, np.array(list(setpoints)),
+        demand = _held(joints.stamps_ns, stamps,
                        np.array([setpoint for setpoint, _ in setpoints.values()]))
     return errors_of(joints, demand, np.zeros(len(joints.stamps_ns), dtype=bool),
-                     JointSamples(np.array([s[0] for s in torques]), nothing, nothing,
-                                  np.array([s[1] for s in torques])),
+                     JointSamples(stamps, nothing, nothing,
+                                  np.array([torque for _, torque in setpoints.values()])),
                      model, zero_phase.DEFAULT_CUTOFF)
 
 
